@@ -1,0 +1,42 @@
+# dqnrepro — `make help` lists the targets.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+TORCH_SPEC ?= torch==2.13.0
+BIN := $(VENV)/bin
+EXPERIMENT ?= cartpole
+ARGS ?=
+
+# Nothing the project runs may phone home.
+export MLFLOW_DISABLE_TELEMETRY := true
+export RAY_USAGE_STATS_ENABLED := 0
+export DO_NOT_TRACK := 1
+
+.DEFAULT_GOAL := help
+.PHONY: help install train test lint clean
+
+help: ## list the targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
+
+$(BIN)/.installed: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $@
+
+install: $(BIN)/.installed ## create .venv and install the project (torch CPU wheel first; TORCH_SPEC overrides)
+
+train: install ## train DQN on CartPole (EXPERIMENT=cartpole, ARGS="key=value ...")
+	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) $(ARGS)
+
+test: install ## run the whole test suite (learning tests included)
+	$(BIN)/python -m pytest $(ARGS)
+
+lint: install ## ruff and mypy
+	$(BIN)/ruff check src tests analysis
+	$(BIN)/ruff format --check src tests analysis
+	$(BIN)/mypy
+
+clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache outputs multirun src/*.egg-info

@@ -1,0 +1,3 @@
+# A fixed epsilon.
+_target_: dqnrepro.exploration.ConstantEpsilon
+value: 0.1

@@ -1,0 +1,2 @@
+# Squared TD error.
+_target_: dqnrepro.losses.MSELoss

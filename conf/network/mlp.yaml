@@ -1,0 +1,4 @@
+# Fully connected Q-network (one stacked copy per agent).
+_target_: dqnrepro.networks.MLP
+hidden_sizes: [128, 128]
+activation: relu   # relu | tanh | elu | gelu | silu

@@ -1,0 +1,7 @@
+# Adam (Kingma & Ba 2015).
+_target_: torch.optim.Adam
+_partial_: true
+lr: 1.0e-3
+eps: 1.0e-8
+amsgrad: false
+foreach: true

@@ -1,0 +1,9 @@
+# RMSProp as DQN ports use it for Nature's settings (centered, lr 2.5e-4; alpha = squared-gradient momentum 0.95).
+_target_: torch.optim.RMSprop
+_partial_: true
+lr: 2.5e-4
+alpha: 0.95
+eps: 0.01
+momentum: 0.0
+centered: true
+foreach: true

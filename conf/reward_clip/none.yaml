@@ -1,0 +1,2 @@
+# Rewards stored as the environment gives them.
+_target_: dqnrepro.reward_clip.NoClip

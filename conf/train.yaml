@@ -1,0 +1,56 @@
+# Root config of `python -m dqnrepro.train`. Pick one option per component group on the command line:
+#   python -m dqnrepro.train +experiment=cartpole optimizer=rmsprop network=dueling_mlp num_seeds=10
+# Presets live in conf/experiment/ and are added with `+experiment=<name>` (never listed here).
+defaults:
+  - network: mlp
+  - replay: uniform
+  - exploration: linear
+  - target_update: hard
+  - reward_clip: none
+  - loss: huber
+  - optimizer: adam
+  - env: cartpole
+  - _self_
+
+experiment_name: default   # MLflow experiment; every preset sets its own
+study: null                # groups the runs of one launch; null: <experiment_name>-<YYYYmmdd-HHMMSS>
+seed: 0                    # root seed of the first agent; agent k uses seed + k
+num_seeds: 1               # K independent agents trained together in this process
+device: cpu                # cpu | cuda | cuda:N
+torch_threads: 1           # 1 is fastest for small networks on a few cores (2 threads: 2.6x slower here)
+tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
+output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
+
+budget:                    # per agent; whichever is reached first ends that agent
+  env_steps: 50_000
+  episodes: null
+
+agent:
+  gamma: 0.99
+  batch_size: 64
+  learning_starts: 1_000        # env steps before the first update (and at least batch_size stored)
+  train_every: 1                # env steps between learning phases
+  gradient_steps: 1             # gradient updates per learning phase
+  double_dqn: false             # Double DQN target (van Hasselt et al. 2016)
+  bootstrap_on_truncation: true # a time-limit cut bootstraps from the true last state
+  grad_clip_value: null         # clip each gradient element to [-v, v]
+  grad_clip_norm: 10.0          # clip each agent's gradient norm
+
+eval:
+  episodes: 10                  # greedy episodes at the end of each agent's budget
+  epsilon: 0.0
+  every_env_steps: null         # also evaluate periodically (env steps); null: only at the end
+
+logging:
+  train_every_env_steps: 1_000  # interval of train/* metrics (env steps)
+  flush_every_s: 10             # seconds between batched MLflow writes
+  progress: true                # progress bar
+
+hydra:
+  job:
+    chdir: false                # keep the user's folder; every path is made absolute at start-up
+  run:
+    dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

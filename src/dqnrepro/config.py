@@ -1,0 +1,216 @@
+"""Validation right after composition: a bad value stops the program before anything is built or logged.
+
+Two layers: the plain sections (``budget``, ``agent``, ``eval``, ``logging`` and the top-level keys)
+are checked against typed dataclasses (unknown keys and wrong types) and then against their allowed
+ranges; component groups (``network``, ``replay``, ...) are checked against their constructor's
+parameters, and their own constructors check ranges when they are built (see ``build``).
+Every message names the key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import InstantiationException
+from hydra.utils import get_method, instantiate
+from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
+
+COMPONENT_GROUPS = ("network", "replay", "exploration", "target_update", "reward_clip", "loss", "optimizer", "env")
+
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot work; the message says which key and what is allowed."""
+
+
+def apply_command_line_choices(cfg: DictConfig, overrides: list[str], conf_dir: Path = CONF_DIR) -> DictConfig:
+    """A group option chosen on the command line starts from that option's own defaults.
+
+    Hydra merges an experiment preset's settings for a group (e.g. the paper's ``optimizer.lr``) into
+    whatever option ends up in that group, so ``+experiment=cartpole_paper target_update=hard`` would
+    carry the paper's ``tau`` into the hard update. Here the chosen option is reloaded from its YAML,
+    and only the command line's own ``group.key=value`` overrides are applied on top.
+    """
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    chosen = {o.key_or_group: o.value() for o in parsed
+              if o.key_or_group in COMPONENT_GROUPS and isinstance(o.value(), str) and not o.is_delete()}
+    if not chosen:
+        return cfg
+    cfg = cfg.copy()
+    for group, option in chosen.items():
+        node = OmegaConf.load(conf_dir / group / f"{option}.yaml")
+        for o in parsed:
+            if o.key_or_group.startswith(f"{group}.") and not o.is_delete():
+                OmegaConf.update(node, o.key_or_group[len(group) + 1 :], o.value(), merge=True, force_add=True)
+        with open_dict(cfg):
+            cfg[group] = node
+    return cfg
+
+
+@dataclass
+class Budget:
+    env_steps: int | None = None  # env steps per agent
+    episodes: int | None = None  # episodes per agent
+
+
+@dataclass
+class AgentSettings:
+    gamma: float = 0.99
+    batch_size: int = 64
+    learning_starts: int = 1000  # env steps
+    train_every: int = 1  # env steps between learning phases
+    gradient_steps: int = 1  # gradient updates per learning phase
+    double_dqn: bool = False
+    bootstrap_on_truncation: bool = True
+    grad_clip_value: float | None = None
+    grad_clip_norm: float | None = 10.0
+
+
+@dataclass
+class EvalSettings:
+    episodes: int = 10
+    epsilon: float = 0.0
+    every_env_steps: int | None = None
+
+
+@dataclass
+class LoggingSettings:
+    train_every_env_steps: int = 1000
+    flush_every_s: float = 10.0
+    progress: bool = True
+
+
+@dataclass
+class TopLevel:
+    experiment_name: str = "default"
+    study: str | None = None
+    seed: int = 0
+    num_seeds: int = 1
+    device: str = "cpu"
+    torch_threads: int = 1
+    tracking_uri: str | None = None
+    output_dir: str | None = None
+    budget: Budget = field(default_factory=Budget)
+    agent: AgentSettings = field(default_factory=AgentSettings)
+    eval: EvalSettings = field(default_factory=EvalSettings)
+    logging: LoggingSettings = field(default_factory=LoggingSettings)
+
+
+def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key} ({value!r}) {allowed}")
+
+
+def _check_types(cfg: DictConfig) -> TopLevel:
+    plain = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in COMPONENT_GROUPS}
+    plain.pop("hydra", None)
+    try:
+        typed = OmegaConf.merge(OmegaConf.structured(TopLevel), plain)
+    except OmegaConfBaseException as err:
+        key = getattr(err, "full_key", None) or ""
+        raise ConfigError(f"invalid config key or value {key!r}: {err.msg if hasattr(err, 'msg') else err}") from None
+    return OmegaConf.to_object(typed)  # type: ignore[return-value]
+
+
+def check_device(device: str) -> torch.device:
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise ConfigError(f"device ({device!r}) is not a torch device; use cpu, cuda or cuda:N") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device ({device!r}) asks for CUDA, but torch.cuda.is_available() is False; use device=cpu")
+    if dev.type not in ("cpu", "cuda"):
+        raise ConfigError(f"device ({device!r}) is not supported; use cpu, cuda or cuda:N")
+    return dev
+
+
+def validate(cfg: DictConfig) -> TopLevel:
+    """Check the composed config; return the plain sections as typed settings."""
+    missing = [g for g in COMPONENT_GROUPS if g not in cfg or cfg[g] is None]
+    if missing:
+        raise ConfigError(f"no option chosen for config group(s) {missing}; add e.g. {missing[0]}=<option>")
+    top = _check_types(cfg)
+    _require(top.num_seeds >= 1, "num_seeds", top.num_seeds, "must be >= 1 (agents trained in this process)")
+    _require(top.torch_threads >= 1, "torch_threads", top.torch_threads, "must be >= 1")
+    b = top.budget
+    _require(b.env_steps is not None or b.episodes is not None, "budget", "env_steps=null, episodes=null",
+             "needs at least one of budget.env_steps or budget.episodes")
+    _require(b.env_steps is None or b.env_steps >= 1, "budget.env_steps", b.env_steps, "must be >= 1 or null")
+    _require(b.episodes is None or b.episodes >= 1, "budget.episodes", b.episodes, "must be >= 1 or null")
+    a = top.agent
+    _require(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "must be in [0, 1]")
+    _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "must be >= 1")
+    _require(a.learning_starts >= 0, "agent.learning_starts", a.learning_starts, "must be >= 0 env steps")
+    _require(a.train_every >= 1, "agent.train_every", a.train_every, "must be >= 1 env steps")
+    _require(a.gradient_steps >= 1, "agent.gradient_steps", a.gradient_steps, "must be >= 1")
+    for key in ("grad_clip_value", "grad_clip_norm"):
+        v = getattr(a, key)
+        _require(v is None or v > 0, f"agent.{key}", v, "must be > 0 or null (no clipping)")
+    e = top.eval
+    _require(e.episodes >= 0, "eval.episodes", e.episodes, "must be >= 0")
+    _require(0.0 <= e.epsilon <= 1.0, "eval.epsilon", e.epsilon, "must be in [0, 1]")
+    _require(e.every_env_steps is None or e.every_env_steps >= 1, "eval.every_env_steps", e.every_env_steps,
+             "must be >= 1 or null")
+    lg = top.logging
+    _require(lg.train_every_env_steps >= 1, "logging.train_every_env_steps", lg.train_every_env_steps, "must be >= 1")
+    _require(lg.flush_every_s >= 0, "logging.flush_every_s", lg.flush_every_s, "must be >= 0")
+    check_device(top.device)
+
+    for group in COMPONENT_GROUPS:
+        _check_component_keys(cfg, group)
+    capacity = cfg.replay.get("capacity")
+    if capacity is not None and a.batch_size > capacity:
+        raise ConfigError(
+            f"replay.capacity ({capacity}) is smaller than agent.batch_size ({a.batch_size}): "
+            "raise replay.capacity or lower agent.batch_size"
+        )
+    lr = cfg.optimizer.get("lr")
+    _require(lr is None or lr > 0, "optimizer.lr", lr, "must be > 0")
+    for key in ("eps", "weight_decay", "momentum", "alpha"):
+        v = cfg.optimizer.get(key)
+        _require(v is None or v >= 0, f"optimizer.{key}", v, "must be >= 0")
+    return top
+
+
+def _check_component_keys(cfg: DictConfig, group: str) -> None:
+    node = cfg[group]
+    target = node.get("_target_")
+    if target is None:
+        raise ConfigError(f"{group} has no _target_; choose one of the options in conf/{group}/")
+    try:
+        fn = get_method(target)
+    except Exception:
+        raise ConfigError(f"{group}._target_ ({target!r}) cannot be imported") from None
+    params = inspect.signature(fn).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    for key in node:
+        if not str(key).startswith("_") and key not in params:
+            allowed = sorted(k for k in params if k not in RUNTIME_ARGS and k not in ("self", "params"))
+            raise ConfigError(f"{group}.{key} is not a setting of {target}; allowed: {allowed}")
+
+
+# Facts known only at run time, passed by the loop as keyword arguments (never set in YAML).
+RUNTIME_ARGS = ("obs_shape", "n_actions", "num_agents", "init_generators", "obs_dtype", "device",
+                "sample_generators")
+
+
+def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:
+    """Instantiate ``cfg[group]``; a constructor's ValueError becomes a ConfigError naming ``group.key``."""
+    try:
+        return instantiate(cfg[group], _convert_="all", **runtime)
+    except InstantiationException as err:
+        cause = err.__cause__
+        if isinstance(cause, ConfigError):
+            raise cause from None
+        if isinstance(cause, (ValueError, TypeError)):
+            raise ConfigError(f"{group}.{cause}") from None
+        raise

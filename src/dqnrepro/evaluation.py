@@ -1,0 +1,62 @@
+"""Evaluation of a population's policies on separate environments (greedy, or a small eval epsilon)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from dqnrepro.agent import DQNLearner
+from dqnrepro.exploration import epsilon_greedy
+
+
+class Evaluator:
+    """One evaluation env and one RNG per agent, kept across calls so every evaluation is reproducible."""
+
+    def __init__(self, envs: Sequence[gym.Env], env_seeds: Sequence[int], rngs: Sequence[np.random.Generator],
+                 obs_shape: Sequence[int], obs_dtype: np.dtype, device: torch.device) -> None:
+        self.envs = list(envs)
+        self.rngs = list(rngs)
+        self._next_seed: list[int | None] = list(env_seeds)  # seed each env on its first reset only
+        self.obs_shape = tuple(obs_shape)
+        self.obs_dtype = obs_dtype
+        self.device = device
+
+    def _reset(self, k: int) -> np.ndarray:
+        obs, _ = self.envs[k].reset(seed=self._next_seed[k])
+        self._next_seed[k] = None
+        return obs
+
+    def run(self, learner: DQNLearner, agents: Sequence[int], episodes: int, epsilon: float) -> dict[int, np.ndarray]:
+        """Play ``episodes`` episodes with each agent in ``agents``; returns their episode returns."""
+        returns: dict[int, list[float]] = {k: [] for k in agents}
+        if episodes == 0:
+            return {k: np.zeros(0) for k in agents}
+        n_agents = len(self.envs)
+        obs = np.zeros((n_agents, *self.obs_shape), dtype=self.obs_dtype)
+        episode_return = np.zeros(n_agents)
+        playing = list(agents)
+        for k in playing:
+            obs[k] = self._reset(k)
+        n_actions = int(self.envs[0].action_space.n)  # type: ignore[attr-defined]
+        while playing:
+            greedy = learner.greedy_actions(torch.as_tensor(obs, device=self.device)).cpu().numpy()
+            actions = greedy.copy()
+            for k in playing:
+                actions[k] = epsilon_greedy(greedy[k : k + 1], epsilon, n_actions, [self.rngs[k]])[0]
+            still = []
+            for k in playing:
+                o, r, terminated, truncated, _ = self.envs[k].step(int(actions[k]))
+                episode_return[k] += float(r)
+                if terminated or truncated:
+                    returns[k].append(episode_return[k])
+                    episode_return[k] = 0.0
+                    if len(returns[k]) >= episodes:
+                        continue
+                    o = self._reset(k)
+                obs[k] = o
+                still.append(k)
+            playing = still
+        return {k: np.asarray(v) for k, v in returns.items()}

@@ -1,0 +1,107 @@
+"""Target-network update rules, applied in place on stacked parameters (no state_dict round trips).
+
+Interface: ``maybe_update(env_step, episode_ends, online, target)``, called once per env step after
+learning. ``env_step`` counts env steps taken per agent (1 after the first step); ``episode_ends`` is an
+array ``[K]`` holding, for each agent, the index (0-based) of the episode that ended on this step, or
+-1 if none did. Agents end episodes at different times, so episode-based rules update only the
+agents whose episode just ended.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+PeriodUnit = Literal["env_steps", "episodes"]
+PERIOD_UNITS = ("env_steps", "episodes")
+
+
+class TargetUpdate(Protocol):
+    def maybe_update(self, env_step: int, episode_ends: np.ndarray, online: nn.Module, target: nn.Module) -> None: ...
+
+
+def _params(module: nn.Module) -> list[torch.Tensor]:
+    return [p.data for p in module.parameters()]
+
+
+@torch.no_grad()
+def hard_copy(online: nn.Module, target: nn.Module, agents: np.ndarray | None = None) -> None:
+    """target <- online, for all agents or only ``agents`` (indices along the leading axis)."""
+    if agents is None:
+        torch._foreach_copy_(_params(target), _params(online))
+        return
+    index = torch.as_tensor(agents, dtype=torch.long, device=next(online.parameters()).device)
+    for t, o in zip(_params(target), _params(online), strict=True):
+        t.index_copy_(0, index, o.index_select(0, index))
+
+
+@torch.no_grad()
+def polyak(online: nn.Module, target: nn.Module, tau: float) -> None:
+    """target <- tau * online + (1 - tau) * target, one fused call over all tensors."""
+    torch._foreach_lerp_(_params(target), _params(online), tau)
+
+
+def _check_period(period: int, unit: str) -> None:
+    if unit not in PERIOD_UNITS:
+        raise ValueError(f"unit ({unit!r}) must be one of {list(PERIOD_UNITS)}")
+    if int(period) < 1:
+        raise ValueError(f"period ({period}) must be >= 1 {unit}")
+
+
+def _check_tau(tau: float, every_env_steps: int) -> None:
+    if not 0.0 < tau <= 1.0:
+        raise ValueError(f"tau ({tau}) must be in (0, 1]")
+    if int(every_env_steps) < 1:
+        raise ValueError(f"every_env_steps ({every_env_steps}) must be >= 1")
+
+
+class HardUpdate:
+    """Copy the online weights every ``period`` env steps (Nature DQN) or episodes (the seed paper).
+
+    In episodes, the copy happens when the episode with index e (0-based) ends and e % period == 0,
+    as in PyTorch's DQN tutorial, which the paper follows.
+    """
+
+    def __init__(self, period: int = 1000, unit: PeriodUnit = "env_steps") -> None:
+        _check_period(period, unit)
+        self.period = int(period)
+        self.unit = unit
+
+    def maybe_update(self, env_step, episode_ends, online, target) -> None:
+        if self.unit == "env_steps":
+            if env_step % self.period == 0:
+                hard_copy(online, target)
+            return
+        due = np.flatnonzero((episode_ends >= 0) & (episode_ends % self.period == 0))
+        if due.size:
+            hard_copy(online, target, due)
+
+
+class SoftUpdate:
+    """Polyak averaging every ``every_env_steps`` env steps (Lillicrap et al. 2016)."""
+
+    def __init__(self, tau: float = 0.005, every_env_steps: int = 1) -> None:
+        _check_tau(tau, every_env_steps)
+        self.tau = float(tau)
+        self.every_env_steps = int(every_env_steps)
+
+    def maybe_update(self, env_step, episode_ends, online, target) -> None:
+        if env_step % self.every_env_steps == 0:
+            polyak(online, target, self.tau)
+
+
+class SoftAndHardUpdate:
+    """The seed paper's rule: a soft update every step and, on top, a hard copy every ``period`` units."""
+
+    def __init__(
+        self, tau: float = 0.005, every_env_steps: int = 1, period: int = 1000, unit: PeriodUnit = "episodes"
+    ) -> None:
+        self.soft = SoftUpdate(tau, every_env_steps)
+        self.hard = HardUpdate(period, unit)
+
+    def maybe_update(self, env_step, episode_ends, online, target) -> None:
+        self.soft.maybe_update(env_step, episode_ends, online, target)
+        self.hard.maybe_update(env_step, episode_ends, online, target)

@@ -1,0 +1,316 @@
+"""Train a population of DQN agents, one MLflow run per agent.
+
+    python -m dqnrepro.train +experiment=cartpole [group=option ...] [key=value ...]
+
+The loop reads top to bottom in the order an agent lives it: act, step, store, learn, update the
+target, log, finish. Every decision is a call to a component built from ``conf/``; the loop never
+branches on a variant's name. All K agents step in lockstep (one env each); tensors carry a leading
+agent axis.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+import hydra
+import numpy as np
+import pandas as pd
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
+
+from dqnrepro import __version__
+from dqnrepro.agent import DQNLearner
+from dqnrepro.checkpoint import agent_slice, save_checkpoint
+from dqnrepro.config import ConfigError, apply_command_line_choices, build, validate
+from dqnrepro.envs import EnvSpec, final_observations
+from dqnrepro.evaluation import Evaluator
+from dqnrepro.exploration import epsilon_greedy
+from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
+from dqnrepro.summary import episode_summary, iqm
+from dqnrepro.tracking import Tracker, flatten, git_state, resolve_tracking_uri
+
+log = logging.getLogger(__name__)
+
+# Overrides that do not change what an agent learns; left out of the `variant` tag.
+NON_VARIANT_KEYS = ("seed", "num_seeds", "study", "tracking_uri", "output_dir", "device", "torch_threads",
+                    "logging")
+
+
+@dataclass
+class AgentResult:
+    seed: int
+    run_id: str
+    final_eval_mean: float
+    final_eval_std: float
+    summary: dict[str, float]
+    checkpoint: Path
+    episode_returns: np.ndarray
+
+
+@dataclass
+class TrainResult:
+    experiment_name: str
+    study: str
+    variant: str
+    tracking_uri: str
+    experiment_id: str
+    output_dir: Path
+    wall_time_s: float
+    env_steps: int  # per agent (the loop's steps)
+    agents: list[AgentResult] = field(default_factory=list)
+
+    @property
+    def objective(self) -> float:
+        """IQM over seeds of the final evaluation: what a sweeper optimises."""
+        return iqm(np.array([a.final_eval_mean for a in self.agents]))
+
+
+def variant_of(overrides: list[str]) -> str:
+    """The overrides that define what the agents learn (seed and bookkeeping left out), last one per key."""
+    by_key = {}
+    for o in overrides:
+        key = o.split("=", 1)[0].lstrip("+~")
+        if key.split(".")[0] not in NON_VARIANT_KEYS:
+            by_key[key] = o
+    return " ".join(sorted(by_key.values())) or "default"
+
+
+def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
+    return torch.from_numpy(np.zeros(0, dtype=np_dtype)).dtype
+
+
+def run_training(cfg: DictConfig, overrides: list[str] | None = None, output_dir: str | Path | None = None) -> TrainResult:
+    """Validate, build every component, then train; MLflow runs start only once all of that worked."""
+    overrides = list(overrides or [])
+    cfg = apply_command_line_choices(cfg, overrides)
+    settings = validate(cfg)
+    torch.set_num_threads(settings.torch_threads)
+    device = torch.device(settings.device)
+    K = settings.num_seeds
+    seeds = [settings.seed + k for k in range(K)]
+    agent_cfg, budget = settings.agent, settings.budget
+
+    # --- build: every component from its config group; runtime facts passed as keyword arguments
+    spec: EnvSpec = build(cfg, "env")
+    envs = spec.make_vector(K)
+    obs_space, n_actions = envs.single_observation_space, int(envs.single_action_space.n)  # type: ignore[attr-defined]
+    obs_shape = tuple(obs_space.shape)  # type: ignore[arg-type]
+    online = build(cfg, "network", obs_shape=obs_shape, n_actions=n_actions, num_agents=K,
+                   init_generators=torch_generators(seeds, "network")).to(device)
+    target = copy.deepcopy(online).requires_grad_(False)
+    try:
+        optimizer = build(cfg, "optimizer")(online.parameters())
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"optimizer: {err}") from None
+    replay = build(cfg, "replay", num_agents=K, obs_shape=obs_shape, obs_dtype=_torch_dtype(obs_space.dtype),
+                   device=device, sample_generators=numpy_generators(seeds, "replay"))
+    exploration = build(cfg, "exploration")
+    target_update = build(cfg, "target_update")
+    reward_clip = build(cfg, "reward_clip")
+    learner = DQNLearner(online, target, optimizer, build(cfg, "loss"), agent_cfg.gamma, agent_cfg.double_dqn,
+                         agent_cfg.bootstrap_on_truncation, agent_cfg.grad_clip_value, agent_cfg.grad_clip_norm)
+    explore_rngs = numpy_generators(seeds, "exploration")
+    evaluator = Evaluator([spec.make() for _ in range(K)], [stream_seed(s, "eval") for s in seeds],
+                          numpy_generators(seeds, "eval"), obs_shape, obs_space.dtype, device)
+
+    # --- where things go: absolute paths, decided once
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    name = settings.experiment_name
+    study = settings.study or f"{name}-{stamp}"
+    out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    tracking_uri = resolve_tracking_uri(settings.tracking_uri)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(resolved, dict)
+    resolved.pop("hydra", None)
+    (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+    (out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
+    variant = variant_of(overrides)
+
+    tracker = Tracker(tracking_uri, name, settings.logging.flush_every_s)
+    source = git_state()
+    tracker.start_runs(
+        [f"{name}/seed{s}" for s in seeds],
+        [{"study": study, "variant": variant, "seed": str(s), "agent_index": str(k), "num_seeds": str(K),
+          **source, "dqnrepro_version": __version__, "overrides": " ".join(overrides)[:5000]}
+         for k, s in enumerate(seeds)],
+        flatten(resolved),
+    )
+    for k in range(K):
+        tracker.log_artifact(k, out / "config.yaml")
+        tracker.log_artifact(k, out / "overrides.yaml")
+
+    max_env_steps = budget.env_steps or sys.maxsize
+    max_episodes = budget.episodes or sys.maxsize
+    active = np.ones(K, dtype=bool)
+    episodes_done = np.zeros(K, dtype=np.int64)
+    episode_return = np.zeros(K)
+    episode_length = np.zeros(K, dtype=np.int64)
+    history: list[list[tuple[int, float, int, int]]] = [[] for _ in range(K)]  # (episode, return, length, env_step)
+    loss_sum = torch.zeros(K, device=device)
+    q_sum = torch.zeros(K, device=device)
+    window_updates, window_start, window_step = 0, time.perf_counter(), 0
+    results: dict[int, AgentResult] = {}
+    start = time.perf_counter()
+    env_step = 0
+    bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
+    bar = tqdm(total=K * budget.episodes if bar_counts_episodes else max_env_steps,
+               unit="ep" if bar_counts_episodes else "step", dynamic_ncols=True,
+               disable=not settings.logging.progress, desc=name)
+    last_bar = 0.0
+
+    def finish(k: int) -> None:
+        """Agent k's budget is spent: evaluate it, summarise, checkpoint, close its run."""
+        wall = time.perf_counter() - start
+        ret = evaluator.run(learner, [k], settings.eval.episodes, settings.eval.epsilon)[k]
+        eval_mean = float(ret.mean()) if ret.size else float("nan")
+        eval_std = float(ret.std()) if ret.size else float("nan")
+        returns = np.array([h[1] for h in history[k]])
+        summary = episode_summary(returns, spec.success_score)
+        summary.update(final_eval_mean=eval_mean, final_eval_std=eval_std, wall_time_s=wall,
+                       env_steps=env_step, updates=learner.updates, env_steps_per_s=env_step / max(wall, 1e-9),
+                       solved=float(eval_mean >= spec.solved_score))
+        if ret.size:
+            tracker.log_metrics(k, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, step=env_step)
+        tracker.log_metrics(k, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
+        agent_dir = out / f"seed{seeds[k]}"
+        agent_dir.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(history[k], columns=["episode", "return", "length", "env_step"]).to_csv(
+            agent_dir / "episodes.csv", index=False)
+        policy = agent_slice(online.state_dict(), k, K)
+        torch.save(policy, agent_dir / "policy.pt")
+        ckpt = save_checkpoint(agent_dir / "checkpoint.pt", {
+            "dqnrepro_version": __version__, "config": resolved, "seed": seeds[k], "run_id": tracker.runs[k],
+            "env_step": env_step, "episodes": int(episodes_done[k]), "updates": learner.updates,
+            "online": policy, "target": agent_slice(target.state_dict(), k, K),
+            "optimizer": agent_slice(optimizer.state_dict(), k, K),
+            "replay": agent_slice(replay.state_dict(), k, K),
+            "exploration_rng": explore_rngs[k].bit_generator.state,
+        })
+        for path in ("episodes.csv", "policy.pt", "checkpoint.pt"):
+            tracker.log_artifact(k, agent_dir / path)
+        tracker.set_tags(k, {"checkpoint": str(ckpt)})
+        tracker.end_run(k, "FINISHED")
+        results[k] = AgentResult(seeds[k], tracker.runs[k], eval_mean, eval_std, summary, ckpt, returns)
+        active[k] = False
+
+    try:
+        obs, _ = envs.reset(seed=[stream_seed(s, "env") for s in seeds])
+        while active.any():
+            # act: epsilon-greedy on the online network, each agent with its own random stream
+            epsilon = exploration.epsilon(env_step)
+            greedy = learner.greedy_actions(torch.as_tensor(obs, device=device)).cpu().numpy()
+            actions = epsilon_greedy(greedy, epsilon, n_actions, explore_rngs)
+            next_obs, reward, terminated, truncated, info = envs.step(actions)
+            env_step += 1
+            done = terminated | truncated
+            # store: the true last observation of a finished episode, not the next episode's first
+            replay.add(obs, actions, reward_clip.transform(reward), final_observations(next_obs, done, info),
+                       terminated, truncated)
+            episode_return += reward
+            episode_length += 1
+            episode_ends = np.full(K, -1, dtype=np.int64)
+            for k in np.flatnonzero(done):
+                episode_ends[k] = episodes_done[k]
+                if active[k]:
+                    history[k].append((int(episodes_done[k]), float(episode_return[k]), int(episode_length[k]), env_step))
+                    tracker.log_metrics(k, {"episode/return": episode_return[k], "episode/length": episode_length[k],
+                                            "episode/env_step": env_step}, step=int(episodes_done[k]))
+                episodes_done[k] += 1
+                episode_return[k], episode_length[k] = 0.0, 0
+            obs = next_obs
+
+            # learn
+            if (env_step >= agent_cfg.learning_starts and len(replay) >= agent_cfg.batch_size
+                    and env_step % agent_cfg.train_every == 0):
+                for _ in range(agent_cfg.gradient_steps):
+                    stats = learner.update(replay.sample(agent_cfg.batch_size))
+                    loss_sum += stats.loss
+                    q_sum += stats.q_mean
+                    window_updates += 1
+            target_update.maybe_update(env_step, episode_ends, online, target)
+
+            # log (one host sync per logging window, not per step)
+            if env_step % settings.logging.train_every_env_steps == 0:
+                now = time.perf_counter()
+                sps = (env_step - window_step) / max(now - window_start, 1e-9)
+                losses = (loss_sum / max(window_updates, 1)).tolist()
+                qs = (q_sum / max(window_updates, 1)).tolist()
+                for k in np.flatnonzero(active):
+                    metrics = {"train/epsilon": epsilon, "train/sps": sps, "train/updates": learner.updates}
+                    if window_updates:
+                        metrics.update({"train/loss": losses[k], "train/q_mean": qs[k]})
+                    tracker.log_metrics(k, metrics, step=env_step)
+                loss_sum.zero_()
+                q_sum.zero_()
+                window_updates, window_start, window_step = 0, now, env_step
+            if settings.eval.every_env_steps and env_step % settings.eval.every_env_steps == 0:
+                agents = list(np.flatnonzero(active))
+                for k, ret in evaluator.run(learner, agents, settings.eval.episodes, settings.eval.epsilon).items():
+                    tracker.log_metrics(k, {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}, step=env_step)
+
+            # finish agents whose budget is spent
+            spent = active & ((env_step >= max_env_steps) | (episodes_done >= max_episodes))
+            for k in np.flatnonzero(spent):
+                finish(int(k))
+            tracker.maybe_flush()
+            now = time.perf_counter()
+            if now - last_bar > 0.5 or not active.any():
+                last_bar = now
+                recent = [h[-1][1] for h, a in zip(history, active, strict=True) if h]
+                bar.n = (int(np.minimum(episodes_done, max_episodes).sum()) if bar_counts_episodes else env_step)
+                bar.set_postfix(step=env_step, episodes=int(episodes_done.mean()),
+                                ret=f"{np.mean(recent):.1f}" if recent else "-", eps=f"{epsilon:.3f}",
+                                sps=f"{env_step / max(now - start, 1e-9):.0f}", refresh=False)
+                bar.refresh()
+    except BaseException as err:
+        status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
+        reason = "interrupted" if status == "KILLED" else f"{type(err).__name__}: {err}"
+        for k in np.flatnonzero(active):
+            tracker.end_run(int(k), status, reason)
+        raise
+    finally:
+        bar.close()
+        envs.close()
+
+    return TrainResult(name, study, variant, tracking_uri, tracker.experiment_id, out,
+                       time.perf_counter() - start, env_step, [results[k] for k in range(K)])
+
+
+def report(result: TrainResult) -> str:
+    lines = [f"experiment {result.experiment_name!r}, study {result.study!r}, variant {result.variant!r}",
+             f"  {len(result.agents)} agent(s), {result.env_steps} env steps each, {result.wall_time_s:.1f} s"]
+    for a in result.agents:
+        s = a.summary
+        lines.append(f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f}, "
+                     f"success rate {s.get('success_rate', 0):.1%}, last-100 mean {s.get('last100_mean', 0):.1f}, "
+                     f"run {a.run_id}")
+    lines.append(f"  IQM of final eval over seeds: {result.objective:.1f}")
+    lines.append(f"  MLflow store: {result.tracking_uri} (experiment id {result.experiment_id})")
+    if result.tracking_uri.startswith("sqlite:///"):
+        lines.append(f"  open it: mlflow ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
+    lines.append(f"  checkpoints: {result.output_dir}/seed<N>/checkpoint.pt")
+    return "\n".join(lines)
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+def main(cfg: DictConfig) -> float:
+    hc = HydraConfig.get()
+    try:
+        result = run_training(cfg, list(hc.overrides.task), output_dir=hc.runtime.output_dir)
+    except ConfigError as err:
+        print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(report(result))
+    return result.objective
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+"""Shared helpers: compose configs from conf/, train for real into a real MLflow store in a temp dir."""
+
+from __future__ import annotations
+
+import os
+
+# Nothing a test runs may phone home (set before mlflow is imported anywhere).
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+os.environ.setdefault("DO_NOT_TRACK", "1")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
+from mlflow.tracking import MlflowClient  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from dqnrepro.train import TrainResult, run_training  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+GROUPS = ("network", "replay", "exploration", "target_update", "reward_clip", "loss", "optimizer", "env")
+EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def compose_config(overrides: list[str]) -> DictConfig:
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF)):
+        return compose("train", overrides=overrides)
+
+
+@pytest.fixture(autouse=True)
+def _no_external_tracking_uri(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+
+
+@pytest.fixture(scope="session")
+def store_uri(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """One real SQLite store for the session (creating one costs seconds); tests tell runs apart by study."""
+    return f"sqlite:///{tmp_path_factory.mktemp('store') / 'mlflow.db'}"
+
+
+@pytest.fixture
+def train(store_uri: str, tmp_path: Path, request: pytest.FixtureRequest):
+    """train(overrides) -> TrainResult: a real short training into the session store."""
+
+    def _train(overrides: list[str], study: str | None = None) -> TrainResult:
+        study = study or request.node.name
+        full = [*overrides, f"tracking_uri={store_uri}", f"output_dir={tmp_path / study}",
+                f"study={study}", "logging.progress=false"]
+        cfg = compose_config(full)
+        return run_training(cfg, overrides)
+
+    return _train
+
+
+@pytest.fixture
+def client(store_uri: str) -> MlflowClient:
+    return MlflowClient(tracking_uri=store_uri)
+
+
+# A few hundred env steps with learning switched on early: enough to exercise every code path.
+SMOKE = ["budget.env_steps=300", "budget.episodes=null", "agent.learning_starts=64", "agent.batch_size=32",
+         "agent.train_every=1", "agent.gradient_steps=1", "eval.episodes=1", "logging.train_every_env_steps=50"]

@@ -1,0 +1,95 @@
+"""The population axis: K agents in one update are exactly K independent single-agent updates."""
+
+import numpy as np
+import torch
+
+from dqnrepro.agent import DQNLearner, clip_grad_norm_per_agent_
+from dqnrepro.losses import HuberLoss
+from dqnrepro.networks import MLP, DuelingMLP
+from dqnrepro.replay import Batch
+
+K, B, OBS, A = 3, 8, 4, 2
+
+
+def _net(cls, seeds):
+    return cls((OBS,), A, len(seeds), [torch.Generator().manual_seed(s) for s in seeds], hidden_sizes=[16, 16])
+
+
+def _learner(cls, seeds, double=False):
+    online = _net(cls, seeds)
+    target = _net(cls, [s + 100 for s in seeds]).requires_grad_(False)
+    opt = torch.optim.AdamW(online.parameters(), lr=1e-2, amsgrad=True)
+    return DQNLearner(online, target, opt, HuberLoss(), 0.99, double_dqn=double, grad_clip_norm=0.5)
+
+
+def _batch(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        obs=torch.randn(K, B, OBS, generator=g),
+        action=torch.randint(0, A, (K, B), generator=g),
+        reward=torch.randn(K, B, generator=g),
+        next_obs=torch.randn(K, B, OBS, generator=g),
+        terminated=torch.rand(K, B, generator=g) < 0.2,
+        truncated=torch.rand(K, B, generator=g) < 0.2,
+    )
+
+
+def _agent_batch(batch, k):
+    return Batch(*(t[k : k + 1] for t in batch))
+
+
+def test_network_init_of_an_agent_does_not_depend_on_the_population():
+    population = _net(MLP, [5, 6, 7])
+    alone = _net(MLP, [6])
+    for p, q in zip(population.parameters(), alone.parameters(), strict=True):
+        assert torch.equal(p[1], q[0])
+
+
+def test_k_agent_updates_equal_k_single_agent_updates():
+    for cls in (MLP, DuelingMLP):
+        for double in (False, True):
+            seeds = [0, 1, 2]
+            population = _learner(cls, seeds, double)
+            singles = [_learner(cls, [s], double) for s in seeds]
+            for step in range(5):
+                batch = _batch(step)
+                stats = population.update(batch)
+                for k, single in enumerate(singles):
+                    single_stats = single.update(_agent_batch(batch, k))
+                    torch.testing.assert_close(stats.loss[k : k + 1], single_stats.loss)
+            for k, single in enumerate(singles):
+                for p, q in zip(population.online.parameters(), single.online.parameters(), strict=True):
+                    torch.testing.assert_close(p[k], q[0], rtol=1e-4, atol=1e-5)
+
+
+def test_agents_never_share_gradients():
+    learner = _learner(MLP, [0, 1, 2])
+    batch = _batch()
+    poisoned = Batch(batch.obs, batch.action, batch.reward.clone(), batch.next_obs, batch.terminated, batch.truncated)
+    poisoned.reward[1] = 1e6  # only agent 1's data changes
+    grads = []
+    for b in (batch, poisoned):
+        learner.optimizer.zero_grad()
+        q = learner.online(b.obs).gather(-1, b.action.unsqueeze(-1)).squeeze(-1)
+        (HuberLoss()(q, learner.td_target(b)).mean(-1).sum()).backward()
+        grads.append([p.grad.clone() for p in learner.online.parameters()])
+    for g_clean, g_poisoned in zip(*grads, strict=True):
+        assert torch.equal(g_clean[0], g_poisoned[0]) and torch.equal(g_clean[2], g_poisoned[2])
+        assert not torch.equal(g_clean[1], g_poisoned[1])
+
+
+def test_gradient_norm_is_clipped_per_agent():
+    p = torch.nn.Parameter(torch.zeros(2, 2))
+    p.grad = torch.tensor([[3.0, 4.0], [0.3, 0.4]])  # agent norms 5 and 0.5
+    norms = clip_grad_norm_per_agent_([p], max_norm=1.0)
+    np.testing.assert_allclose(norms.numpy(), [5.0, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(p.grad.numpy(), [[0.6, 0.8], [0.3, 0.4]], rtol=1e-5)
+
+
+def test_dueling_head_is_value_plus_centred_advantage():
+    net = _net(DuelingMLP, [0])
+    obs = torch.randn(1, 5, OBS)
+    x = net.features(obs)
+    value = net.value_out(torch.relu(net.value_hidden(x)))
+    q = net(obs)
+    torch.testing.assert_close(q.mean(-1, keepdim=True), value)

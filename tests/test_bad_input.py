@@ -1,0 +1,103 @@
+"""Bad input stops the program before training or any MLflow run starts, naming the key and what is allowed."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import mlflow
+import pytest
+from hydra.errors import ConfigCompositionException, HydraException
+from mlflow.tracking import MlflowClient
+
+from conftest import ROOT, compose_config
+from dqnrepro.config import ConfigError
+from dqnrepro.train import run_training
+
+BAD = [
+    (["optimizer.lr=-0.001"], r"optimizer\.lr \(-0\.001\) must be > 0"),
+    (["agent.batch_size=256", "replay.capacity=100"], r"replay\.capacity \(100\) is smaller than agent\.batch_size \(256\)"),
+    (["agent.gamma=1.5"], r"agent\.gamma \(1\.5\) must be in \[0, 1\]"),
+    (["agent.gamma=-0.1"], r"agent\.gamma"),
+    (["env.id=NoSuchEnv-v9"], r"env\.id \('NoSuchEnv-v9'\) is not a registered Gymnasium environment"),
+    (["env.id=Pendulum-v1"], r"env\.id \('Pendulum-v1'\) has action space Box.*Discrete"),
+    (["num_seeds=0"], r"num_seeds \(0\) must be >= 1"),
+    (["+agent.gama=0.9"], r"gama"),
+    (["+replay.capcity=10"], r"replay\.capcity is not a setting of .*UniformReplay; allowed: \['capacity'\]"),
+    (["+no_such_key=1"], r"no_such_key"),
+    (["agent.batch_size=abc"], r"agent\.batch_size"),
+    (["budget.env_steps=null", "budget.episodes=null"], r"budget.*needs at least one of"),
+    (["budget.episodes=-5"], r"budget\.episodes \(-5\)"),
+    (["exploration.end=2"], r"exploration\.end \(2\) must be a probability in \[0, 1\]"),
+    (["target_update=hard", "target_update.unit=frames"], r"target_update\.unit \('frames'\) must be one of"),
+    (["network.activation=sigmoidish"], r"network\.activation \('sigmoidish'\) is not one of"),
+    (["device=tpu"], r"device \('tpu'\)"),
+    (["eval.epsilon=1.2"], r"eval\.epsilon \(1\.2\)"),
+]
+
+
+@pytest.mark.parametrize("overrides,message", BAD, ids=[" ".join(o) for o, _ in BAD])
+def test_bad_value_is_refused_before_any_run(overrides, message, tmp_path):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cfg = compose_config(["+experiment=cartpole", f"tracking_uri={uri}", f"output_dir={tmp_path / 'out'}",
+                          "logging.progress=false", *overrides])
+    with pytest.raises(ConfigError, match=message):
+        run_training(cfg, overrides)
+    # Nothing was logged: no store was even created, so no run can be left RUNNING.
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_unknown_option_is_refused_by_composition():
+    with pytest.raises((ConfigCompositionException, HydraException), match="replay"):
+        compose_config(["replay=no_such_replay"])
+
+
+def test_unknown_key_without_plus_is_refused_by_composition():
+    with pytest.raises((ConfigCompositionException, HydraException), match="no_such_key"):
+        compose_config(["no_such_key=1"])
+
+
+def test_cli_prints_a_clear_error_and_starts_no_run(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "agent.gamma=2"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        env={**__import__("os").environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT / "src")},
+    )
+    assert out.returncode == 2
+    assert "agent.gamma (2.0) must be in [0, 1]" in out.stderr
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+class _BreaksMidEpisode(gym.Wrapper):
+    """CartPole whose simulator raises after 150 steps, as a crashing environment would."""
+
+    def __init__(self):
+        super().__init__(gym.make("CartPole-v1"))
+        self.steps = 0
+
+    def step(self, action):
+        self.steps += 1
+        if self.steps > 150:
+            raise RuntimeError("simulator crashed")
+        return self.env.step(action)
+
+
+gym.register(id="DqnreproTest/BreaksMidEpisode-v0", entry_point=_BreaksMidEpisode)
+
+
+def test_run_that_fails_mid_training_is_marked_failed(tmp_path):
+    """An error after the runs started leaves them FAILED with the reason, never RUNNING."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    cfg = compose_config(["+experiment=cartpole", f"tracking_uri={uri}", f"output_dir={tmp_path / 'out'}",
+                          "logging.progress=false", "num_seeds=2", "budget.env_steps=1000",
+                          "agent.learning_starts=50", "agent.batch_size=16",
+                          "env.id=DqnreproTest/BreaksMidEpisode-v0"])
+    with pytest.raises(RuntimeError, match="simulator crashed"):
+        run_training(cfg, [])
+    client = MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    assert len(runs) == 2
+    for run in runs:
+        assert run.info.status == "FAILED"
+        assert run.data.tags["status_reason"] == "RuntimeError: simulator crashed"
+        assert len(client.get_metric_history(run.info.run_id, "episode/return")) > 0  # what was logged is kept
+    assert mlflow.active_run() is None

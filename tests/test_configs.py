@@ -1,0 +1,59 @@
+"""Every option of every config group composes and instantiates; every preset runs in a smoke mode."""
+
+import pytest
+import torch
+from mlflow.entities import RunStatus
+
+from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
+from dqnrepro.config import build, validate
+from dqnrepro.seeding import numpy_generators, torch_generators
+
+RUNTIME = {
+    "network": dict(obs_shape=(4,), n_actions=2, num_agents=2, init_generators=torch_generators([0, 1], "network")),
+    "replay": dict(num_agents=2, obs_shape=(4,), obs_dtype=torch.float32, device="cpu",
+                   sample_generators=numpy_generators([0, 1], "replay")),
+}
+
+
+def test_every_group_has_its_required_options():
+    required = {
+        "network": {"mlp", "dueling_mlp"}, "replay": {"uniform"}, "exploration": {"exponential", "linear", "constant"},
+        "target_update": {"hard", "soft", "soft_and_hard"}, "reward_clip": {"none", "clip", "sign"},
+        "loss": {"huber", "mse"}, "optimizer": {"adamw", "adam", "rmsprop"},
+        "env": {"cartpole", "acrobot", "mountaincar"},
+    }
+    for group in GROUPS:
+        assert required[group] <= set(options(group)), group
+    assert {"cartpole", "cartpole_paper", "cartpole_tuned"} <= set(EXPERIMENTS)
+
+
+@pytest.mark.parametrize("group,option", [(g, o) for g in GROUPS for o in options(g)])
+def test_option_composes_and_instantiates(group, option):
+    cfg = compose_config([f"{group}={option}"])
+    validate(cfg)
+    component = build(cfg, group, **RUNTIME.get(group, {}))
+    if group == "optimizer":
+        net = build(cfg, "network", **RUNTIME["network"])
+        component = component(net.parameters())
+        assert isinstance(component, torch.optim.Optimizer)
+    if group == "network":
+        assert component(torch.zeros(2, 5, 4)).shape == (2, 5, 2)
+    assert component is not None
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
+    result = train([f"+experiment={experiment}", "num_seeds=2", *SMOKE])
+    assert len(result.agents) == 2 and result.env_steps == 300
+    for agent in result.agents:
+        run = client.get_run(agent.run_id)
+        assert run.info.status == RunStatus.to_string(RunStatus.FINISHED)
+        assert run.data.tags["study"] == result.study
+        assert agent.checkpoint.exists()
+
+
+def test_command_line_choice_beats_the_preset():
+    cfg = compose_config(["+experiment=cartpole_paper", "optimizer=rmsprop", "target_update=hard"])
+    assert cfg.optimizer._target_ == "torch.optim.RMSprop"
+    assert cfg.target_update._target_.endswith("HardUpdate")
+    assert cfg.agent.bootstrap_on_truncation is False  # the rest of the preset still applies

@@ -1,0 +1,80 @@
+"""Replay ring buffer and the transitions that reach it from real Gymnasium vector envs."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from dqnrepro.envs import EnvSpec, final_observations
+from dqnrepro.replay import UniformReplay
+
+
+def _add(replay, value, num_agents=2):
+    obs = np.full((num_agents, 3), value, dtype=np.float32)
+    replay.add(obs, np.full(num_agents, value % 2), np.full(num_agents, float(value)), obs + 0.5,
+               np.full(num_agents, value == 4), np.full(num_agents, value == 5))
+
+
+def test_ring_buffer_wraps_around_keeping_the_newest():
+    replay = UniformReplay(capacity=4, num_agents=2, obs_shape=(3,))
+    for v in range(6):
+        _add(replay, v)
+    assert len(replay) == 4 and replay.pos == 2
+    # slots 0 and 1 were overwritten by transitions 4 and 5
+    assert replay.reward[0].tolist() == [4.0, 5.0, 2.0, 3.0]
+    assert replay.terminated[1].tolist() == [True, False, False, False]
+    assert replay.truncated[1].tolist() == [False, True, False, False]  # stored apart from terminated
+
+
+def test_sampling_is_seeded_per_agent_and_gathers_matching_rows():
+    def sampled(seeds):
+        replay = UniformReplay(4, 2, (3,), sample_generators=[np.random.default_rng(s) for s in seeds])
+        for v in range(6):
+            _add(replay, v)
+        return replay.sample(16)
+
+    a, b, c = sampled([1, 2]), sampled([1, 2]), sampled([1, 3])
+    assert a.obs.shape == (2, 16, 3) and a.action.shape == (2, 16) and a.action.dtype == torch.int64
+    assert torch.equal(a.reward, b.reward)
+    assert torch.equal(a.reward[0], c.reward[0]) and not torch.equal(a.reward[1], c.reward[1])
+    # each sampled row is one stored transition: obs, next_obs, reward, action belong together
+    torch.testing.assert_close(a.obs[..., 0], a.reward)
+    torch.testing.assert_close(a.next_obs[..., 0], a.reward + 0.5)
+    assert set(a.reward.unique().tolist()) <= {2.0, 3.0, 4.0, 5.0}
+
+
+def test_state_dict_round_trip():
+    replay = UniformReplay(4, 1, (3,), sample_generators=[np.random.default_rng(0)])
+    for v in range(3):
+        _add(replay, v, 1)
+    state = replay.state_dict()
+    other = UniformReplay(4, 1, (3,), sample_generators=[np.random.default_rng(99)])
+    other.load_state_dict(state)
+    assert torch.equal(other.sample(8).reward, replay.sample(8).reward)
+
+
+def test_capacity_must_be_positive():
+    with pytest.raises(ValueError, match=r"capacity \(0\)"):
+        UniformReplay(0)
+
+
+def test_truncated_transition_stores_the_true_final_observation():
+    """Same-step autoreset: the stored next_obs of a time-limit cut is the last real state, not a reset."""
+    spec = EnvSpec(id="CartPole-v1", success_score=500, solved_score=475, max_episode_steps=5)
+    envs = spec.make_vector(2)
+    reference = gym.make("CartPole-v1", max_episode_steps=5)
+    obs, _ = envs.reset(seed=[7, 8])
+    ref_obs, _ = reference.reset(seed=7)
+    np.testing.assert_array_equal(obs[0], ref_obs)
+    replay = UniformReplay(16, 2, (4,))
+    for t in range(5):
+        actions = np.array([t % 2, t % 2])
+        next_obs, reward, terminated, truncated, info = envs.step(actions)
+        ref_next, *_ = reference.step(int(actions[0]))
+        done = terminated | truncated
+        replay.add(obs, actions, reward, final_observations(next_obs, done, info), terminated, truncated)
+        obs = next_obs
+    assert truncated.all() and not terminated.any()
+    np.testing.assert_allclose(replay.next_obs[0, 4].numpy(), ref_next)  # the final state, bootstrappable
+    assert not np.allclose(obs[0], ref_next)  # the env itself already moved on to a new episode
+    assert replay.truncated[:, 4].all() and not replay.terminated[:, 4].any()

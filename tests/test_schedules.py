@@ -1,0 +1,108 @@
+"""Exploration schedules, target updates and reward clips against hand-worked numbers."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dqnrepro.exploration import ConstantEpsilon, ExponentialDecay, LinearDecay, epsilon_greedy
+from dqnrepro.networks import MLP
+from dqnrepro.reward_clip import ClipReward, NoClip, SignReward
+from dqnrepro.target_update import HardUpdate, SoftAndHardUpdate, SoftUpdate
+
+NO_EPISODE_END = np.array([-1, -1])
+
+
+def test_exponential_is_the_papers_formula():
+    s = ExponentialDecay(start=0.9, end=0.1, decay_steps=10)
+    assert s.epsilon(0) == pytest.approx(0.9)
+    assert s.epsilon(10) == pytest.approx(0.1 + 0.8 * math.exp(-1))
+    assert s.epsilon(50) == pytest.approx(0.1 + 0.8 * math.exp(-5))  # ~0.105: effectively constant 0.1
+
+
+def test_linear_with_warmup_in_env_steps():
+    s = LinearDecay(start=1.0, end=0.1, decay_steps=100, warmup_steps=50)
+    assert [s.epsilon(t) for t in (0, 50, 100, 150, 10_000)] == pytest.approx([1.0, 1.0, 0.55, 0.1, 0.1])
+
+
+def test_constant_and_range_checks():
+    assert ConstantEpsilon(0.2).epsilon(123456) == 0.2
+    with pytest.raises(ValueError, match=r"end \(1.5\)"):
+        LinearDecay(end=1.5)
+    with pytest.raises(ValueError, match="decay_steps"):
+        ExponentialDecay(decay_steps=0)
+
+
+def test_epsilon_greedy_uses_each_agents_own_stream():
+    greedy = np.array([1, 1])
+    assert epsilon_greedy(greedy, 0.0, 2, [np.random.default_rng(0), np.random.default_rng(1)]).tolist() == [1, 1]
+    draws = np.stack([epsilon_greedy(greedy, 1.0, 4, [np.random.default_rng(s), np.random.default_rng(s + 1)])
+                      for s in range(200)])
+    assert set(draws.ravel()) == {0, 1, 2, 3}
+
+
+def _pair(num_agents=2):
+    online = MLP((3,), 2, num_agents, [torch.Generator().manual_seed(i) for i in range(num_agents)], [4])
+    target = MLP((3,), 2, num_agents, [torch.Generator().manual_seed(10 + i) for i in range(num_agents)], [4])
+    return online, target
+
+
+def _same(a, b, agent):
+    return all(torch.equal(p[agent], q[agent]) for p, q in zip(a.parameters(), b.parameters(), strict=True))
+
+
+def test_hard_update_in_env_steps():
+    online, target = _pair()
+    rule = HardUpdate(period=3, unit="env_steps")
+    rule.maybe_update(2, NO_EPISODE_END, online, target)
+    assert not _same(online, target, 0)
+    rule.maybe_update(3, NO_EPISODE_END, online, target)
+    assert _same(online, target, 0) and _same(online, target, 1)
+
+
+def test_hard_update_in_episodes_copies_only_the_agents_whose_episode_index_is_due():
+    online, target = _pair()
+    rule = HardUpdate(period=1000, unit="episodes")
+    rule.maybe_update(7, np.array([1000, 999]), online, target)  # agent 0 ended episode 1000, agent 1 ended 999
+    assert _same(online, target, 0) and not _same(online, target, 1)
+    rule.maybe_update(8, np.array([-1, 0]), online, target)  # episode index 0 is a multiple of 1000 (the paper)
+    assert _same(online, target, 1)
+
+
+def test_soft_update_hand_worked():
+    online, target = _pair(1)
+    before = [p.clone() for p in target.parameters()]
+    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(1, np.array([-1]), online, target)
+    assert all(torch.equal(p, b) for p, b in zip(target.parameters(), before, strict=True))  # not due
+    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(2, np.array([-1]), online, target)
+    for p, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
+        torch.testing.assert_close(p, 0.25 * o + 0.75 * b)
+
+
+def test_soft_and_hard_is_the_papers_rule():
+    online, target = _pair(1)
+    before = [p.clone() for p in target.parameters()]
+    rule = SoftAndHardUpdate(tau=0.5, every_env_steps=1, period=1000, unit="episodes")
+    rule.maybe_update(1, np.array([-1]), online, target)
+    for p, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
+        torch.testing.assert_close(p, 0.5 * o + 0.5 * b)
+    rule.maybe_update(2, np.array([0]), online, target)
+    assert _same(online, target, 0)
+
+
+def test_target_update_rejects_bad_settings():
+    with pytest.raises(ValueError, match="unit"):
+        HardUpdate(10, "frames")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="tau"):
+        SoftUpdate(tau=0.0)
+
+
+def test_reward_clips():
+    r = np.array([-3.0, -0.5, 0.0, 0.2, 7.0])
+    assert NoClip().transform(r).tolist() == pytest.approx(r.tolist())
+    assert ClipReward(-1, 1).transform(r).tolist() == pytest.approx([-1, -0.5, 0, 0.2, 1])
+    assert SignReward().transform(r).tolist() == [-1, -1, 0, 1, 1]
+    assert SignReward().transform(r).dtype == np.float32
+    with pytest.raises(ValueError, match="low"):
+        ClipReward(2, 1)
