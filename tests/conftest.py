@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 # Nothing a test runs may phone home (set before mlflow is imported anywhere).
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
@@ -49,7 +50,7 @@ def train(store_uri: str, tmp_path: Path, request: pytest.FixtureRequest):
     """train(overrides) -> TrainResult: a real short training into the session store."""
 
     def _train(overrides: list[str], study: str | None = None) -> TrainResult:
-        study = study or request.node.name
+        study = study or re.sub(r"[^A-Za-z0-9_-]+", "-", request.node.name).strip("-")
         full = [*overrides, f"tracking_uri={store_uri}", f"output_dir={tmp_path / study}",
                 f"study={study}", "logging.progress=false"]
         cfg = compose_config(full)

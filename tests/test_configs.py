@@ -5,7 +5,7 @@ import torch
 from mlflow.entities import RunStatus
 
 from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
-from dqnrepro.config import build, validate
+from dqnrepro.config import apply_command_line_choices, build, validate
 from dqnrepro.seeding import numpy_generators, torch_generators
 
 RUNTIME = {
@@ -52,8 +52,14 @@ def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
         assert agent.checkpoint.exists()
 
 
-def test_command_line_choice_beats_the_preset():
-    cfg = compose_config(["+experiment=cartpole_paper", "optimizer=rmsprop", "target_update=hard"])
+def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults():
+    overrides = ["+experiment=cartpole_paper", "optimizer=rmsprop", "target_update=hard", "target_update.period=7"]
+    cfg = apply_command_line_choices(compose_config(overrides), overrides)
     assert cfg.optimizer._target_ == "torch.optim.RMSprop"
-    assert cfg.target_update._target_.endswith("HardUpdate")
+    assert cfg.optimizer.lr == 2.5e-4  # rmsprop's own lr, not the paper's AdamW 1e-4
+    assert "amsgrad" not in cfg.optimizer
+    assert dict(cfg.target_update) == {"_target_": "dqnrepro.target_update.HardUpdate", "period": 7,
+                                       "unit": "env_steps"}  # no tau carried over from the paper's rule
     assert cfg.agent.bootstrap_on_truncation is False  # the rest of the preset still applies
+    assert cfg.replay.capacity == 1000  # groups not chosen on the command line keep the preset's settings
+    validate(cfg)

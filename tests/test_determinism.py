@@ -1,0 +1,31 @@
+"""Same config and seed: identical numbers. Different seeds: different numbers."""
+
+import numpy as np
+
+from conftest import SMOKE
+
+SHORT = [*SMOKE, "budget.env_steps=600", "eval.episodes=3"]
+
+
+def _history(client, run_id, key):
+    return [(m.step, m.value) for m in client.get_metric_history(run_id, key)]
+
+
+def test_same_seed_gives_identical_metrics_and_different_seeds_differ(train, client):
+    a = train(["+experiment=cartpole", "num_seeds=2", "seed=11", *SHORT], study="det-a")
+    b = train(["+experiment=cartpole", "num_seeds=2", "seed=11", *SHORT], study="det-b")
+    for x, y in zip(a.agents, b.agents, strict=True):
+        np.testing.assert_array_equal(x.episode_returns, y.episode_returns)
+        assert x.final_eval_mean == y.final_eval_mean
+        assert _history(client, x.run_id, "train/loss") == _history(client, y.run_id, "train/loss")
+        assert _history(client, x.run_id, "train/q_mean") == _history(client, y.run_id, "train/q_mean")
+    # the two agents of one population (seeds 11 and 12) are different agents
+    assert not np.array_equal(a.agents[0].episode_returns, a.agents[1].episode_returns)
+    assert _history(client, a.agents[0].run_id, "train/loss") != _history(client, a.agents[1].run_id, "train/loss")
+
+
+def test_an_agent_trains_the_same_alone_as_inside_a_population(train):
+    population = train(["+experiment=cartpole", "num_seeds=3", "seed=20", *SHORT], study="pop")
+    alone = train(["+experiment=cartpole", "num_seeds=1", "seed=21", *SHORT], study="alone")
+    np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)
+    assert population.agents[1].final_eval_mean == alone.agents[0].final_eval_mean
