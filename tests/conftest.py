@@ -51,8 +51,13 @@ def train(store_uri: str, tmp_path: Path, request: pytest.FixtureRequest):
 
     def _train(overrides: list[str], study: str | None = None) -> TrainResult:
         study = study or re.sub(r"[^A-Za-z0-9_-]+", "-", request.node.name).strip("-")
-        full = [*overrides, f"tracking_uri={store_uri}", f"output_dir={tmp_path / study}",
-                f"study={study}", "logging.progress=false"]
+        full = [
+            *overrides,
+            f"tracking_uri={store_uri}",
+            f"output_dir={tmp_path / study}",
+            f"study={study}",
+            "logging.progress=false",
+        ]
         cfg = compose_config(full)
         return run_training(cfg, overrides)
 
@@ -65,5 +70,13 @@ def client(store_uri: str) -> MlflowClient:
 
 
 # A few hundred env steps with learning switched on early: enough to exercise every code path.
-SMOKE = ["budget.env_steps=300", "budget.episodes=null", "agent.learning_starts=64", "agent.batch_size=32",
-         "agent.train_every=1", "agent.gradient_steps=1", "eval.episodes=1", "logging.train_every_env_steps=50"]
+SMOKE = [
+    "budget.env_steps=300",
+    "budget.episodes=null",
+    "agent.learning_starts=64",
+    "agent.batch_size=32",
+    "agent.train_every=1",
+    "agent.gradient_steps=1",
+    "eval.episodes=1",
+    "logging.train_every_env_steps=50",
+]

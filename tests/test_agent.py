@@ -12,7 +12,9 @@ K, B, OBS, A = 3, 8, 4, 2
 
 
 def _net(cls, seeds):
-    return cls((OBS,), A, len(seeds), [torch.Generator().manual_seed(s) for s in seeds], hidden_sizes=[16, 16])
+    return cls(
+        (OBS,), A, len(seeds), [torch.Generator().manual_seed(s) for s in seeds], hidden_sizes=[16, 16]
+    )
 
 
 def _learner(cls, seeds, double=False):
@@ -65,7 +67,9 @@ def test_k_agent_updates_equal_k_single_agent_updates():
 def test_agents_never_share_gradients():
     learner = _learner(MLP, [0, 1, 2])
     batch = _batch()
-    poisoned = Batch(batch.obs, batch.action, batch.reward.clone(), batch.next_obs, batch.terminated, batch.truncated)
+    poisoned = Batch(
+        batch.obs, batch.action, batch.reward.clone(), batch.next_obs, batch.terminated, batch.truncated
+    )
     poisoned.reward[1] = 1e6  # only agent 1's data changes
     grads = []
     for b in (batch, poisoned):

@@ -1,4 +1,4 @@
-"""Bad input stops the program before training or any MLflow run starts, naming the key and what is allowed."""
+"""Bad input stops the program before training or any MLflow run starts, naming the key and the fix."""
 
 import subprocess
 import sys
@@ -6,16 +6,19 @@ import sys
 import gymnasium as gym
 import mlflow
 import pytest
+from conftest import ROOT, compose_config
 from hydra.errors import ConfigCompositionException, HydraException
 from mlflow.tracking import MlflowClient
 
-from conftest import ROOT, compose_config
 from dqnrepro.config import ConfigError
 from dqnrepro.train import run_training
 
 BAD = [
     (["optimizer.lr=-0.001"], r"optimizer\.lr \(-0\.001\) must be > 0"),
-    (["agent.batch_size=256", "replay.capacity=100"], r"replay\.capacity \(100\) is smaller than agent\.batch_size \(256\)"),
+    (
+        ["agent.batch_size=256", "replay.capacity=100"],
+        r"replay\.capacity \(100\) is smaller than agent\.batch_size \(256\)",
+    ),
     (["agent.gamma=1.5"], r"agent\.gamma \(1\.5\) must be in \[0, 1\]"),
     (["agent.gamma=-0.1"], r"agent\.gamma"),
     (["env.id=NoSuchEnv-v9"], r"env\.id \('NoSuchEnv-v9'\) is not a registered Gymnasium environment"),
@@ -38,8 +41,15 @@ BAD = [
 @pytest.mark.parametrize("overrides,message", BAD, ids=[" ".join(o) for o, _ in BAD])
 def test_bad_value_is_refused_before_any_run(overrides, message, tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    cfg = compose_config(["+experiment=cartpole", f"tracking_uri={uri}", f"output_dir={tmp_path / 'out'}",
-                          "logging.progress=false", *overrides])
+    cfg = compose_config(
+        [
+            "+experiment=cartpole",
+            f"tracking_uri={uri}",
+            f"output_dir={tmp_path / 'out'}",
+            "logging.progress=false",
+            *overrides,
+        ]
+    )
     with pytest.raises(ConfigError, match=message):
         run_training(cfg, overrides)
     # Nothing was logged: no store was even created, so no run can be left RUNNING.
@@ -59,7 +69,10 @@ def test_unknown_key_without_plus_is_refused_by_composition():
 def test_cli_prints_a_clear_error_and_starts_no_run(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "agent.gamma=2"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
         env={**__import__("os").environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT / "src")},
     )
     assert out.returncode == 2
@@ -87,10 +100,19 @@ gym.register(id="DqnreproTest/BreaksMidEpisode-v0", entry_point=_BreaksMidEpisod
 def test_run_that_fails_mid_training_is_marked_failed(tmp_path):
     """An error after the runs started leaves them FAILED with the reason, never RUNNING."""
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    cfg = compose_config(["+experiment=cartpole", f"tracking_uri={uri}", f"output_dir={tmp_path / 'out'}",
-                          "logging.progress=false", "num_seeds=2", "budget.env_steps=1000",
-                          "agent.learning_starts=50", "agent.batch_size=16",
-                          "env.id=DqnreproTest/BreaksMidEpisode-v0"])
+    cfg = compose_config(
+        [
+            "+experiment=cartpole",
+            f"tracking_uri={uri}",
+            f"output_dir={tmp_path / 'out'}",
+            "logging.progress=false",
+            "num_seeds=2",
+            "budget.env_steps=1000",
+            "agent.learning_starts=50",
+            "agent.batch_size=16",
+            "env.id=DqnreproTest/BreaksMidEpisode-v0",
+        ]
+    )
     with pytest.raises(RuntimeError, match="simulator crashed"):
         run_training(cfg, [])
     client = MlflowClient(uri)
@@ -99,5 +121,7 @@ def test_run_that_fails_mid_training_is_marked_failed(tmp_path):
     for run in runs:
         assert run.info.status == "FAILED"
         assert run.data.tags["status_reason"] == "RuntimeError: simulator crashed"
-        assert len(client.get_metric_history(run.info.run_id, "episode/return")) > 0  # what was logged is kept
+        assert (
+            len(client.get_metric_history(run.info.run_id, "episode/return")) > 0
+        )  # what was logged is kept
     assert mlflow.active_run() is None

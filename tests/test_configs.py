@@ -2,24 +2,35 @@
 
 import pytest
 import torch
+from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
 from mlflow.entities import RunStatus
 
-from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
 from dqnrepro.config import apply_command_line_choices, build, validate
 from dqnrepro.seeding import numpy_generators, torch_generators
 
 RUNTIME = {
-    "network": dict(obs_shape=(4,), n_actions=2, num_agents=2, init_generators=torch_generators([0, 1], "network")),
-    "replay": dict(num_agents=2, obs_shape=(4,), obs_dtype=torch.float32, device="cpu",
-                   sample_generators=numpy_generators([0, 1], "replay")),
+    "network": dict(
+        obs_shape=(4,), n_actions=2, num_agents=2, init_generators=torch_generators([0, 1], "network")
+    ),
+    "replay": dict(
+        num_agents=2,
+        obs_shape=(4,),
+        obs_dtype=torch.float32,
+        device="cpu",
+        sample_generators=numpy_generators([0, 1], "replay"),
+    ),
 }
 
 
 def test_every_group_has_its_required_options():
     required = {
-        "network": {"mlp", "dueling_mlp"}, "replay": {"uniform"}, "exploration": {"exponential", "linear", "constant"},
-        "target_update": {"hard", "soft", "soft_and_hard"}, "reward_clip": {"none", "clip", "sign"},
-        "loss": {"huber", "mse"}, "optimizer": {"adamw", "adam", "rmsprop"},
+        "network": {"mlp", "dueling_mlp"},
+        "replay": {"uniform"},
+        "exploration": {"exponential", "linear", "constant"},
+        "target_update": {"hard", "soft", "soft_and_hard"},
+        "reward_clip": {"none", "clip", "sign"},
+        "loss": {"huber", "mse"},
+        "optimizer": {"adamw", "adam", "rmsprop"},
         "env": {"cartpole", "acrobot", "mountaincar"},
     }
     for group in GROUPS:
@@ -53,13 +64,21 @@ def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
 
 
 def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults():
-    overrides = ["+experiment=cartpole_paper", "optimizer=rmsprop", "target_update=hard", "target_update.period=7"]
+    overrides = [
+        "+experiment=cartpole_paper",
+        "optimizer=rmsprop",
+        "target_update=hard",
+        "target_update.period=7",
+    ]
     cfg = apply_command_line_choices(compose_config(overrides), overrides)
     assert cfg.optimizer._target_ == "torch.optim.RMSprop"
     assert cfg.optimizer.lr == 2.5e-4  # rmsprop's own lr, not the paper's AdamW 1e-4
     assert "amsgrad" not in cfg.optimizer
-    assert dict(cfg.target_update) == {"_target_": "dqnrepro.target_update.HardUpdate", "period": 7,
-                                       "unit": "env_steps"}  # no tau carried over from the paper's rule
+    assert dict(cfg.target_update) == {
+        "_target_": "dqnrepro.target_update.HardUpdate",
+        "period": 7,
+        "unit": "env_steps",
+    }  # no tau carried over from the paper's rule
     assert cfg.agent.bootstrap_on_truncation is False  # the rest of the preset still applies
     assert cfg.replay.capacity == 1000  # groups not chosen on the command line keep the preset's settings
     validate(cfg)

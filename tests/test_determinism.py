@@ -1,7 +1,6 @@
 """Same config and seed: identical numbers. Different seeds: different numbers."""
 
 import numpy as np
-
 from conftest import SMOKE
 
 SHORT = [*SMOKE, "budget.env_steps=600", "eval.episodes=3"]
@@ -21,7 +20,9 @@ def test_same_seed_gives_identical_metrics_and_different_seeds_differ(train, cli
         assert _history(client, x.run_id, "train/q_mean") == _history(client, y.run_id, "train/q_mean")
     # the two agents of one population (seeds 11 and 12) are different agents
     assert not np.array_equal(a.agents[0].episode_returns, a.agents[1].episode_returns)
-    assert _history(client, a.agents[0].run_id, "train/loss") != _history(client, a.agents[1].run_id, "train/loss")
+    assert _history(client, a.agents[0].run_id, "train/loss") != _history(
+        client, a.agents[1].run_id, "train/loss"
+    )
 
 
 def test_an_agent_trains_the_same_alone_as_inside_a_population(train):

@@ -39,7 +39,9 @@ def test_double_dqn_target_uses_online_argmax_and_target_value():
 
 def test_targets_keep_a_leading_agent_axis_and_check_shapes():
     d = discount(0.9, TERMINATED, TRUNCATED)
-    stacked = q_learning_target(torch.stack([R_T, R_T]), torch.stack([d, d]), torch.stack([Q_T_TARGET, Q_T_TARGET]))
+    stacked = q_learning_target(
+        torch.stack([R_T, R_T]), torch.stack([d, d]), torch.stack([Q_T_TARGET, Q_T_TARGET])
+    )
     assert stacked.shape == (2, 3)
     with pytest.raises(ValueError, match="shape mismatch"):
         q_learning_target(R_T, d, Q_T_TARGET[:2])

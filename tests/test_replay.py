@@ -11,8 +11,14 @@ from dqnrepro.replay import UniformReplay
 
 def _add(replay, value, num_agents=2):
     obs = np.full((num_agents, 3), value, dtype=np.float32)
-    replay.add(obs, np.full(num_agents, value % 2), np.full(num_agents, float(value)), obs + 0.5,
-               np.full(num_agents, value == 4), np.full(num_agents, value == 5))
+    replay.add(
+        obs,
+        np.full(num_agents, value % 2),
+        np.full(num_agents, float(value)),
+        obs + 0.5,
+        np.full(num_agents, value == 4),
+        np.full(num_agents, value == 5),
+    )
 
 
 def test_ring_buffer_wraps_around_keeping_the_newest():

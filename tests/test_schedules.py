@@ -36,9 +36,16 @@ def test_constant_and_range_checks():
 
 def test_epsilon_greedy_uses_each_agents_own_stream():
     greedy = np.array([1, 1])
-    assert epsilon_greedy(greedy, 0.0, 2, [np.random.default_rng(0), np.random.default_rng(1)]).tolist() == [1, 1]
-    draws = np.stack([epsilon_greedy(greedy, 1.0, 4, [np.random.default_rng(s), np.random.default_rng(s + 1)])
-                      for s in range(200)])
+    assert epsilon_greedy(greedy, 0.0, 2, [np.random.default_rng(0), np.random.default_rng(1)]).tolist() == [
+        1,
+        1,
+    ]
+    draws = np.stack(
+        [
+            epsilon_greedy(greedy, 1.0, 4, [np.random.default_rng(s), np.random.default_rng(s + 1)])
+            for s in range(200)
+        ]
+    )
     assert set(draws.ravel()) == {0, 1, 2, 3}
 
 
@@ -64,9 +71,13 @@ def test_hard_update_in_env_steps():
 def test_hard_update_in_episodes_copies_only_the_agents_whose_episode_index_is_due():
     online, target = _pair()
     rule = HardUpdate(period=1000, unit="episodes")
-    rule.maybe_update(7, np.array([1000, 999]), online, target)  # agent 0 ended episode 1000, agent 1 ended 999
+    rule.maybe_update(
+        7, np.array([1000, 999]), online, target
+    )  # agent 0 ended episode 1000, agent 1 ended 999
     assert _same(online, target, 0) and not _same(online, target, 1)
-    rule.maybe_update(8, np.array([-1, 0]), online, target)  # episode index 0 is a multiple of 1000 (the paper)
+    rule.maybe_update(
+        8, np.array([-1, 0]), online, target
+    )  # episode index 0 is a multiple of 1000 (the paper)
     assert _same(online, target, 1)
 
 

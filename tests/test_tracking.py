@@ -8,9 +8,9 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, SMOKE, compose_config
 from mlflow.tracking import MlflowClient
 
-from conftest import ROOT, SMOKE, compose_config
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.tracking import PARAM_VALUE_LIMIT, TRUNCATION_MARKER, flatten, resolve_tracking_uri
 from dqnrepro.train import run_training
@@ -25,9 +25,11 @@ def test_short_run_leaves_params_metrics_tags_and_artifacts(train, client, tmp_p
         assert run.info.status == "FINISHED"
         tags = run.data.tags
         assert tags["study"] == result.study and tags["seed"] == str(agent.seed)
-        assert tags["variant"] == "+experiment=cartpole agent.batch_size=32 agent.gradient_steps=1 " \
-            "agent.learning_starts=64 agent.train_every=1 budget.env_steps=300 budget.episodes=null " \
-            "eval.episodes=2"  # seed and logging settings are not part of the variant
+        assert (
+            tags["variant"] == "+experiment=cartpole agent.batch_size=32 agent.gradient_steps=1 "
+            "agent.learning_starts=64 agent.train_every=1 budget.env_steps=300 budget.episodes=null "
+            "eval.episodes=2"
+        )  # seed and logging settings are not part of the variant
         assert len(tags["git_commit"]) >= 7 and tags["dqnrepro_version"]
         params = run.data.params
         assert params["agent.gamma"] == "0.99" and params["replay.capacity"] == "50000"
@@ -40,10 +42,24 @@ def test_short_run_leaves_params_metrics_tags_and_artifacts(train, client, tmp_p
         for key in ("train/loss", "train/q_mean", "train/epsilon", "train/sps"):
             history = client.get_metric_history(agent.run_id, key)
             assert history, key
-        assert [m.step for m in client.get_metric_history(agent.run_id, "train/epsilon")] == [50, 100, 150, 200, 250, 300]
+        assert [m.step for m in client.get_metric_history(agent.run_id, "train/epsilon")] == [
+            50,
+            100,
+            150,
+            200,
+            250,
+            300,
+        ]
         metrics = run.data.metrics
-        for key in ("summary/success_rate", "summary/mean_score", "summary/last100_mean", "summary/final_eval_mean",
-                    "summary/wall_time_s", "eval/return_mean", "eval/return_std"):
+        for key in (
+            "summary/success_rate",
+            "summary/mean_score",
+            "summary/last100_mean",
+            "summary/final_eval_mean",
+            "summary/wall_time_s",
+            "eval/return_mean",
+            "eval/return_std",
+        ):
             assert key in metrics, key
         assert metrics["summary/final_eval_mean"] == pytest.approx(agent.final_eval_mean)
         assert metrics["summary/mean_score"] == pytest.approx(sum(m.value for m in episodes) / len(episodes))
@@ -79,7 +95,11 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     env.pop("MLFLOW_TRACKING_URI", None)
     out = subprocess.run(
         [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", *SMOKE],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert (tmp_path / "mlflow.db").exists() and not (tmp_path / "mlruns").exists()
@@ -103,10 +123,25 @@ def _free_port() -> int:
 def mlflow_server(tmp_path):
     port = _free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "server", "--host", "127.0.0.1", "--port", str(port),
-         "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}", "--artifacts-destination",
-         str(tmp_path / "server-artifacts"), "--workers", "1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env(),
+        [
+            sys.executable,
+            "-m",
+            "mlflow",
+            "server",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--backend-store-uri",
+            f"sqlite:///{tmp_path / 'server.db'}",
+            "--artifacts-destination",
+            str(tmp_path / "server-artifacts"),
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=_env(),
     )
     url = f"http://127.0.0.1:{port}"
     deadline = time.time() + 90
@@ -129,8 +164,14 @@ def mlflow_server(tmp_path):
 def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, tmp_path, monkeypatch):
     monkeypatch.setenv("MLFLOW_TRACKING_URI", mlflow_server)
     overrides = ["+experiment=cartpole", *SMOKE]
-    cfg = compose_config([*overrides, "tracking_uri=sqlite:///not-used.db", f"output_dir={tmp_path / 'out'}",
-                          "logging.progress=false"])
+    cfg = compose_config(
+        [
+            *overrides,
+            "tracking_uri=sqlite:///not-used.db",
+            f"output_dir={tmp_path / 'out'}",
+            "logging.progress=false",
+        ]
+    )
     result = run_training(cfg, overrides)
     assert result.tracking_uri == mlflow_server
     client = MlflowClient(mlflow_server)

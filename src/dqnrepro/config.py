@@ -21,7 +21,16 @@ from hydra.utils import get_method, instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
-COMPONENT_GROUPS = ("network", "replay", "exploration", "target_update", "reward_clip", "loss", "optimizer", "env")
+COMPONENT_GROUPS = (
+    "network",
+    "replay",
+    "exploration",
+    "target_update",
+    "reward_clip",
+    "loss",
+    "optimizer",
+    "env",
+)
 
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -31,7 +40,9 @@ class ConfigError(ValueError):
     """A configuration value that cannot work; the message says which key and what is allowed."""
 
 
-def apply_command_line_choices(cfg: DictConfig, overrides: list[str], conf_dir: Path = CONF_DIR) -> DictConfig:
+def apply_command_line_choices(
+    cfg: DictConfig, overrides: list[str], conf_dir: Path = CONF_DIR
+) -> DictConfig:
     """A group option chosen on the command line starts from that option's own defaults.
 
     Hydra merges an experiment preset's settings for a group (e.g. the paper's ``optimizer.lr``) into
@@ -40,8 +51,11 @@ def apply_command_line_choices(cfg: DictConfig, overrides: list[str], conf_dir: 
     and only the command line's own ``group.key=value`` overrides are applied on top.
     """
     parsed = OverridesParser.create().parse_overrides(overrides)
-    chosen = {o.key_or_group: o.value() for o in parsed
-              if o.key_or_group in COMPONENT_GROUPS and isinstance(o.value(), str) and not o.is_delete()}
+    chosen = {
+        o.key_or_group: o.value()
+        for o in parsed
+        if o.key_or_group in COMPONENT_GROUPS and isinstance(o.value(), str) and not o.is_delete()
+    }
     if not chosen:
         return cfg
     cfg = cfg.copy()
@@ -49,7 +63,9 @@ def apply_command_line_choices(cfg: DictConfig, overrides: list[str], conf_dir: 
         node = OmegaConf.load(conf_dir / group / f"{option}.yaml")
         for o in parsed:
             if o.key_or_group.startswith(f"{group}.") and not o.is_delete():
-                OmegaConf.update(node, o.key_or_group[len(group) + 1 :], o.value(), merge=True, force_add=True)
+                OmegaConf.update(
+                    node, o.key_or_group[len(group) + 1 :], o.value(), merge=True, force_add=True
+                )
         with open_dict(cfg):
             cfg[group] = node
     return cfg
@@ -110,13 +126,17 @@ def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
 
 
 def _check_types(cfg: DictConfig) -> TopLevel:
-    plain = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items() if k not in COMPONENT_GROUPS}
+    container = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(container, dict)
+    plain = {k: v for k, v in container.items() if k not in COMPONENT_GROUPS}
     plain.pop("hydra", None)
     try:
         typed = OmegaConf.merge(OmegaConf.structured(TopLevel), plain)
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None) or ""
-        raise ConfigError(f"invalid config key or value {key!r}: {err.msg if hasattr(err, 'msg') else err}") from None
+        raise ConfigError(
+            f"invalid config key or value {key!r}: {err.msg if hasattr(err, 'msg') else err}"
+        ) from None
     return OmegaConf.to_object(typed)  # type: ignore[return-value]
 
 
@@ -126,7 +146,9 @@ def check_device(device: str) -> torch.device:
     except RuntimeError:
         raise ConfigError(f"device ({device!r}) is not a torch device; use cpu, cuda or cuda:N") from None
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"device ({device!r}) asks for CUDA, but torch.cuda.is_available() is False; use device=cpu")
+        raise ConfigError(
+            f"device ({device!r}) asks for CUDA, but torch.cuda.is_available() is False; use device=cpu"
+        )
     if dev.type not in ("cpu", "cuda"):
         raise ConfigError(f"device ({device!r}) is not supported; use cpu, cuda or cuda:N")
     return dev
@@ -141,8 +163,12 @@ def validate(cfg: DictConfig) -> TopLevel:
     _require(top.num_seeds >= 1, "num_seeds", top.num_seeds, "must be >= 1 (agents trained in this process)")
     _require(top.torch_threads >= 1, "torch_threads", top.torch_threads, "must be >= 1")
     b = top.budget
-    _require(b.env_steps is not None or b.episodes is not None, "budget", "env_steps=null, episodes=null",
-             "needs at least one of budget.env_steps or budget.episodes")
+    _require(
+        b.env_steps is not None or b.episodes is not None,
+        "budget",
+        "env_steps=null, episodes=null",
+        "needs at least one of budget.env_steps or budget.episodes",
+    )
     _require(b.env_steps is None or b.env_steps >= 1, "budget.env_steps", b.env_steps, "must be >= 1 or null")
     _require(b.episodes is None or b.episodes >= 1, "budget.episodes", b.episodes, "must be >= 1 or null")
     a = top.agent
@@ -157,10 +183,19 @@ def validate(cfg: DictConfig) -> TopLevel:
     e = top.eval
     _require(e.episodes >= 0, "eval.episodes", e.episodes, "must be >= 0")
     _require(0.0 <= e.epsilon <= 1.0, "eval.epsilon", e.epsilon, "must be in [0, 1]")
-    _require(e.every_env_steps is None or e.every_env_steps >= 1, "eval.every_env_steps", e.every_env_steps,
-             "must be >= 1 or null")
+    _require(
+        e.every_env_steps is None or e.every_env_steps >= 1,
+        "eval.every_env_steps",
+        e.every_env_steps,
+        "must be >= 1 or null",
+    )
     lg = top.logging
-    _require(lg.train_every_env_steps >= 1, "logging.train_every_env_steps", lg.train_every_env_steps, "must be >= 1")
+    _require(
+        lg.train_every_env_steps >= 1,
+        "logging.train_every_env_steps",
+        lg.train_every_env_steps,
+        "must be >= 1",
+    )
     _require(lg.flush_every_s >= 0, "logging.flush_every_s", lg.flush_every_s, "must be >= 0")
     check_device(top.device)
 
@@ -199,8 +234,15 @@ def _check_component_keys(cfg: DictConfig, group: str) -> None:
 
 
 # Facts known only at run time, passed by the loop as keyword arguments (never set in YAML).
-RUNTIME_ARGS = ("obs_shape", "n_actions", "num_agents", "init_generators", "obs_dtype", "device",
-                "sample_generators")
+RUNTIME_ARGS = (
+    "obs_shape",
+    "n_actions",
+    "num_agents",
+    "init_generators",
+    "obs_dtype",
+    "device",
+    "sample_generators",
+)
 
 
 def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:

@@ -15,8 +15,15 @@ from dqnrepro.exploration import epsilon_greedy
 class Evaluator:
     """One evaluation env and one RNG per agent, kept across calls so every evaluation is reproducible."""
 
-    def __init__(self, envs: Sequence[gym.Env], env_seeds: Sequence[int], rngs: Sequence[np.random.Generator],
-                 obs_shape: Sequence[int], obs_dtype: np.dtype, device: torch.device) -> None:
+    def __init__(
+        self,
+        envs: Sequence[gym.Env],
+        env_seeds: Sequence[int],
+        rngs: Sequence[np.random.Generator],
+        obs_shape: Sequence[int],
+        obs_dtype: np.dtype,
+        device: torch.device,
+    ) -> None:
         self.envs = list(envs)
         self.rngs = list(rngs)
         self._next_seed: list[int | None] = list(env_seeds)  # seed each env on its first reset only
@@ -29,7 +36,9 @@ class Evaluator:
         self._next_seed[k] = None
         return obs
 
-    def run(self, learner: DQNLearner, agents: Sequence[int], episodes: int, epsilon: float) -> dict[int, np.ndarray]:
+    def run(
+        self, learner: DQNLearner, agents: Sequence[int], episodes: int, epsilon: float
+    ) -> dict[int, np.ndarray]:
         """Play ``episodes`` episodes with each agent in ``agents``; returns their episode returns."""
         returns: dict[int, list[float]] = {k: [] for k in agents}
         if episodes == 0:

@@ -33,16 +33,21 @@ def discount(
 def q_learning_target(r_t: torch.Tensor, discount_t: torch.Tensor, q_t: torch.Tensor) -> torch.Tensor:
     """DQN (Mnih et al. 2015): r_t + discount_t * max_a q_t[a], with q_t from the target network."""
     if q_t.shape[:-1] != r_t.shape or discount_t.shape != r_t.shape:
-        raise ValueError(f"shape mismatch: r_t {tuple(r_t.shape)}, discount_t {tuple(discount_t.shape)}, q_t {tuple(q_t.shape)}")
+        raise ValueError(
+            f"shape mismatch: r_t {tuple(r_t.shape)}, discount_t {tuple(discount_t.shape)}, "
+            f"q_t {tuple(q_t.shape)}"
+        )
     return r_t + discount_t * q_t.max(dim=-1).values
 
 
 def double_q_learning_target(
     r_t: torch.Tensor, discount_t: torch.Tensor, q_t_value: torch.Tensor, q_t_selector: torch.Tensor
 ) -> torch.Tensor:
-    """Double DQN (van Hasselt, Guez & Silver 2016): the online net picks argmax_a, the target net values it."""
+    """Double DQN (van Hasselt, Guez & Silver 2016): the online net picks argmax_a, the target values it."""
     if q_t_value.shape != q_t_selector.shape:
-        raise ValueError(f"shape mismatch: q_t_value {tuple(q_t_value.shape)}, q_t_selector {tuple(q_t_selector.shape)}")
+        raise ValueError(
+            f"shape mismatch: q_t_value {tuple(q_t_value.shape)}, q_t_selector {tuple(q_t_selector.shape)}"
+        )
     best = q_t_selector.argmax(dim=-1, keepdim=True)
     return q_learning_target(r_t, discount_t, q_t_value.gather(-1, best))
 

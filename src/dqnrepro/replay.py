@@ -69,9 +69,11 @@ class UniformReplay:
         self.capacity = int(capacity)
         self.num_agents = num_agents
         self.device = torch.device(device)
-        self.rngs = list(sample_generators) if sample_generators is not None else [
-            np.random.default_rng() for _ in range(num_agents)
-        ]
+        self.rngs = (
+            list(sample_generators)
+            if sample_generators is not None
+            else [np.random.default_rng() for _ in range(num_agents)]
+        )
         shape = (num_agents, self.capacity)
         self.obs = torch.zeros((*shape, *obs_shape), dtype=obs_dtype, device=self.device)
         self.next_obs = torch.zeros_like(self.obs)

@@ -20,7 +20,9 @@ PERIOD_UNITS = ("env_steps", "episodes")
 
 
 class TargetUpdate(Protocol):
-    def maybe_update(self, env_step: int, episode_ends: np.ndarray, online: nn.Module, target: nn.Module) -> None: ...
+    def maybe_update(
+        self, env_step: int, episode_ends: np.ndarray, online: nn.Module, target: nn.Module
+    ) -> None: ...
 
 
 def _params(module: nn.Module) -> list[torch.Tensor]:

@@ -25,13 +25,13 @@ PARAMS_PER_BATCH = 100
 
 
 def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str:
-    """MLFLOW_TRACKING_URI, else the config's URI, else sqlite:///<cwd>/mlflow.db; local paths made absolute."""
+    """MLFLOW_TRACKING_URI, else the config's URI, else sqlite:///<cwd>/mlflow.db; paths made absolute."""
     uri = os.environ.get("MLFLOW_TRACKING_URI") or config_uri
     base = (cwd or Path.cwd()).resolve()
     if not uri:
         return f"sqlite:///{base / 'mlflow.db'}"
     if uri.startswith("sqlite:///"):
-        path = Path(uri[len("sqlite:///"):])
+        path = Path(uri[len("sqlite:///") :])
         return f"sqlite:///{path if path.is_absolute() else (base / path).resolve()}"
     return uri
 
@@ -39,12 +39,12 @@ def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str
 def local_artifact_root(tracking_uri: str) -> str | None:
     """Artifacts of a local SQLite store go to ``mlartifacts/`` beside the database (not ``./mlruns``)."""
     if tracking_uri.startswith("sqlite:///"):
-        return str(Path(tracking_uri[len("sqlite:///"):]).parent / "mlartifacts")
+        return str(Path(tracking_uri[len("sqlite:///") :]).parent / "mlartifacts")
     return None
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
-    """Nested config -> ``{"agent.gamma": "0.99", ...}``, values cut to MLflow's length limit with a marker."""
+    """Nested config -> ``{"agent.gamma": "0.99", ...}``, values cut to MLflow's limit with a marker."""
     out: dict[str, str] = {}
     for key, value in config.items():
         name = f"{prefix}{key}"
@@ -62,11 +62,18 @@ def git_state() -> dict[str, str]:
     """The source's commit and whether it had uncommitted changes (tags git_commit, git_dirty)."""
     here = Path(__file__).resolve().parent
     try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5)
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+        )
         if head.returncode != 0:
             return {"git_commit": "unknown"}
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                                capture_output=True, text=True, timeout=5)
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
         return {"git_commit": head.stdout.strip(), "git_dirty": str(bool(status.stdout.strip())).lower()}
     except (OSError, subprocess.SubprocessError):
         return {"git_commit": "unknown"}
@@ -94,14 +101,18 @@ class Tracker:
         if found is not None:
             return found.experiment_id
         try:
-            return self.client.create_experiment(name, artifact_location=local_artifact_root(self.tracking_uri))
+            return self.client.create_experiment(
+                name, artifact_location=local_artifact_root(self.tracking_uri)
+            )
         except MlflowException:  # created meanwhile by a parallel job
             found = self.client.get_experiment_by_name(name)
             if found is None:
                 raise
             return found.experiment_id
 
-    def start_runs(self, run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]) -> list[str]:
+    def start_runs(
+        self, run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
+    ) -> list[str]:
         param_list = [Param(k, v) for k, v in params.items()]
         for name, run_tags in zip(run_names, tags, strict=True):
             run = self.client.create_run(self.experiment_id, run_name=name, tags=run_tags)

@@ -17,6 +17,8 @@ import time
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+
+import gymnasium as gym
 import hydra
 import numpy as np
 import pandas as pd
@@ -28,19 +30,30 @@ from tqdm.auto import tqdm
 from dqnrepro import __version__
 from dqnrepro.agent import DQNLearner
 from dqnrepro.checkpoint import agent_slice, save_checkpoint
-from dqnrepro.config import ConfigError, apply_command_line_choices, build, validate
+from dqnrepro.config import ConfigError, TopLevel, apply_command_line_choices, build, validate
 from dqnrepro.envs import EnvSpec, final_observations
 from dqnrepro.evaluation import Evaluator
-from dqnrepro.exploration import epsilon_greedy
+from dqnrepro.exploration import ExplorationSchedule, epsilon_greedy
+from dqnrepro.replay import ReplayMemory
+from dqnrepro.reward_clip import RewardTransform
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.summary import episode_summary, iqm
+from dqnrepro.target_update import TargetUpdate
 from dqnrepro.tracking import Tracker, flatten, git_state, resolve_tracking_uri
 
 log = logging.getLogger(__name__)
 
 # Overrides that do not change what an agent learns; left out of the `variant` tag.
-NON_VARIANT_KEYS = ("seed", "num_seeds", "study", "tracking_uri", "output_dir", "device", "torch_threads",
-                    "logging")
+NON_VARIANT_KEYS = (
+    "seed",
+    "num_seeds",
+    "study",
+    "tracking_uri",
+    "output_dir",
+    "device",
+    "torch_threads",
+    "logging",
+)
 
 
 @dataclass
@@ -86,7 +99,120 @@ def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
     return torch.from_numpy(np.zeros(0, dtype=np_dtype)).dtype
 
 
-def run_training(cfg: DictConfig, overrides: list[str] | None = None, output_dir: str | Path | None = None) -> TrainResult:
+@dataclass
+class Components:
+    """Everything the loop calls, built from the config groups before any run starts."""
+
+    spec: EnvSpec
+    envs: gym.vector.VectorEnv
+    n_actions: int
+    learner: DQNLearner
+    replay: ReplayMemory
+    exploration: ExplorationSchedule
+    target_update: TargetUpdate
+    reward_clip: RewardTransform
+    explore_rngs: list[np.random.Generator]
+    evaluator: Evaluator
+
+
+def build_components(
+    cfg: DictConfig, settings: TopLevel, seeds: list[int], device: torch.device
+) -> Components:
+    """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments."""
+    K, agent = len(seeds), settings.agent
+    spec: EnvSpec = build(cfg, "env")
+    envs = spec.make_vector(K)
+    obs_space, action_space = envs.single_observation_space, envs.single_action_space
+    assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
+    obs_shape, n_actions = tuple(obs_space.shape), int(action_space.n)
+    online = build(
+        cfg,
+        "network",
+        obs_shape=obs_shape,
+        n_actions=n_actions,
+        num_agents=K,
+        init_generators=torch_generators(seeds, "network"),
+    ).to(device)
+    target = copy.deepcopy(online).requires_grad_(False)
+    try:
+        optimizer = build(cfg, "optimizer")(online.parameters())
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"optimizer: {err}") from None
+    learner = DQNLearner(
+        online,
+        target,
+        optimizer,
+        build(cfg, "loss"),
+        agent.gamma,
+        agent.double_dqn,
+        agent.bootstrap_on_truncation,
+        agent.grad_clip_value,
+        agent.grad_clip_norm,
+    )
+    replay = build(
+        cfg,
+        "replay",
+        num_agents=K,
+        obs_shape=obs_shape,
+        obs_dtype=_torch_dtype(obs_space.dtype),
+        device=device,
+        sample_generators=numpy_generators(seeds, "replay"),
+    )
+    evaluator = Evaluator(
+        [spec.make() for _ in range(K)],
+        [stream_seed(s, "eval") for s in seeds],
+        numpy_generators(seeds, "eval"),
+        obs_shape,
+        obs_space.dtype,
+        device,
+    )
+    return Components(
+        spec,
+        envs,
+        n_actions,
+        learner,
+        replay,
+        build(cfg, "exploration"),
+        build(cfg, "target_update"),
+        build(cfg, "reward_clip"),
+        numpy_generators(seeds, "exploration"),
+        evaluator,
+    )
+
+
+def _start_runs(
+    tracker: Tracker,
+    name: str,
+    study: str,
+    variant: str,
+    seeds: list[int],
+    overrides: list[str],
+    resolved: dict,
+    out: Path,
+) -> None:
+    source = git_state()
+    tags = [
+        {
+            "study": study,
+            "variant": variant,
+            "seed": str(s),
+            "agent_index": str(k),
+            "num_seeds": str(len(seeds)),
+            "dqnrepro_version": __version__,
+            "overrides": " ".join(overrides)[:5000],
+            **source,
+        }
+        for k, s in enumerate(seeds)
+    ]
+    tracker.start_runs([f"{name}/seed{s}" for s in seeds], tags, flatten(resolved))
+    for k in range(len(seeds)):
+        tracker.log_artifact(k, out / "config.yaml")
+        tracker.log_artifact(k, out / "overrides.yaml")
+
+
+def run_training(
+    cfg: DictConfig, overrides: list[str] | None = None, output_dir: str | Path | None = None
+) -> TrainResult:
     """Validate, build every component, then train; MLflow runs start only once all of that worked."""
     overrides = list(overrides or [])
     cfg = apply_command_line_choices(cfg, overrides)
@@ -95,30 +221,9 @@ def run_training(cfg: DictConfig, overrides: list[str] | None = None, output_dir
     device = torch.device(settings.device)
     K = settings.num_seeds
     seeds = [settings.seed + k for k in range(K)]
-    agent_cfg, budget = settings.agent, settings.budget
-
-    # --- build: every component from its config group; runtime facts passed as keyword arguments
-    spec: EnvSpec = build(cfg, "env")
-    envs = spec.make_vector(K)
-    obs_space, n_actions = envs.single_observation_space, int(envs.single_action_space.n)  # type: ignore[attr-defined]
-    obs_shape = tuple(obs_space.shape)  # type: ignore[arg-type]
-    online = build(cfg, "network", obs_shape=obs_shape, n_actions=n_actions, num_agents=K,
-                   init_generators=torch_generators(seeds, "network")).to(device)
-    target = copy.deepcopy(online).requires_grad_(False)
-    try:
-        optimizer = build(cfg, "optimizer")(online.parameters())
-    except (ValueError, TypeError) as err:
-        raise ConfigError(f"optimizer: {err}") from None
-    replay = build(cfg, "replay", num_agents=K, obs_shape=obs_shape, obs_dtype=_torch_dtype(obs_space.dtype),
-                   device=device, sample_generators=numpy_generators(seeds, "replay"))
-    exploration = build(cfg, "exploration")
-    target_update = build(cfg, "target_update")
-    reward_clip = build(cfg, "reward_clip")
-    learner = DQNLearner(online, target, optimizer, build(cfg, "loss"), agent_cfg.gamma, agent_cfg.double_dqn,
-                         agent_cfg.bootstrap_on_truncation, agent_cfg.grad_clip_value, agent_cfg.grad_clip_norm)
-    explore_rngs = numpy_generators(seeds, "exploration")
-    evaluator = Evaluator([spec.make() for _ in range(K)], [stream_seed(s, "eval") for s in seeds],
-                          numpy_generators(seeds, "eval"), obs_shape, obs_space.dtype, device)
+    agent_cfg, budget, log_cfg, eval_cfg = settings.agent, settings.budget, settings.logging, settings.eval
+    c = build_components(cfg, settings, seeds, device)
+    learner, replay = c.learner, c.replay
 
     # --- where things go: absolute paths, decided once
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -126,74 +231,89 @@ def run_training(cfg: DictConfig, overrides: list[str] | None = None, output_dir
     study = settings.study or f"{name}-{stamp}"
     out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    tracking_uri = resolve_tracking_uri(settings.tracking_uri)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
     resolved.pop("hydra", None)
     (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
     (out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
     variant = variant_of(overrides)
+    tracker = Tracker(resolve_tracking_uri(settings.tracking_uri), name, log_cfg.flush_every_s)
+    _start_runs(tracker, name, study, variant, seeds, overrides, resolved, out)
 
-    tracker = Tracker(tracking_uri, name, settings.logging.flush_every_s)
-    source = git_state()
-    tracker.start_runs(
-        [f"{name}/seed{s}" for s in seeds],
-        [{"study": study, "variant": variant, "seed": str(s), "agent_index": str(k), "num_seeds": str(K),
-          **source, "dqnrepro_version": __version__, "overrides": " ".join(overrides)[:5000]}
-         for k, s in enumerate(seeds)],
-        flatten(resolved),
-    )
-    for k in range(K):
-        tracker.log_artifact(k, out / "config.yaml")
-        tracker.log_artifact(k, out / "overrides.yaml")
-
+    # --- per-agent state of the loop
     max_env_steps = budget.env_steps or sys.maxsize
     max_episodes = budget.episodes or sys.maxsize
-    active = np.ones(K, dtype=bool)
+    active = np.ones(K, dtype=bool)  # agents still within budget: they learn and log
     episodes_done = np.zeros(K, dtype=np.int64)
     episode_return = np.zeros(K)
     episode_length = np.zeros(K, dtype=np.int64)
-    history: list[list[tuple[int, float, int, int]]] = [[] for _ in range(K)]  # (episode, return, length, env_step)
-    loss_sum = torch.zeros(K, device=device)
-    q_sum = torch.zeros(K, device=device)
+    history: list[list[tuple[int, float, int, int]]] = [
+        [] for _ in range(K)
+    ]  # episode, return, length, env_step
+    loss_sum, q_sum = (
+        torch.zeros(K, device=device),
+        torch.zeros(K, device=device),
+    )  # summed on device, read per window
     window_updates, window_start, window_step = 0, time.perf_counter(), 0
     results: dict[int, AgentResult] = {}
     start = time.perf_counter()
     env_step = 0
     bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
-    bar = tqdm(total=K * budget.episodes if bar_counts_episodes else max_env_steps,
-               unit="ep" if bar_counts_episodes else "step", dynamic_ncols=True,
-               disable=not settings.logging.progress, desc=name)
+    bar = tqdm(
+        total=K * max_episodes if bar_counts_episodes else max_env_steps,
+        unit="ep" if bar_counts_episodes else "step",
+        desc=name,
+        dynamic_ncols=True,
+        disable=not log_cfg.progress,
+    )
     last_bar = 0.0
 
     def finish(k: int) -> None:
         """Agent k's budget is spent: evaluate it, summarise, checkpoint, close its run."""
         wall = time.perf_counter() - start
-        ret = evaluator.run(learner, [k], settings.eval.episodes, settings.eval.epsilon)[k]
+        ret = c.evaluator.run(learner, [k], eval_cfg.episodes, eval_cfg.epsilon)[k]
         eval_mean = float(ret.mean()) if ret.size else float("nan")
         eval_std = float(ret.std()) if ret.size else float("nan")
         returns = np.array([h[1] for h in history[k]])
-        summary = episode_summary(returns, spec.success_score)
-        summary.update(final_eval_mean=eval_mean, final_eval_std=eval_std, wall_time_s=wall,
-                       env_steps=env_step, updates=learner.updates, env_steps_per_s=env_step / max(wall, 1e-9),
-                       solved=float(eval_mean >= spec.solved_score))
+        summary = episode_summary(returns, c.spec.success_score)
+        summary.update(
+            final_eval_mean=eval_mean,
+            final_eval_std=eval_std,
+            wall_time_s=wall,
+            env_steps=env_step,
+            updates=learner.updates,
+            env_steps_per_s=env_step / max(wall, 1e-9),
+            solved=float(eval_mean >= c.spec.solved_score),
+        )
         if ret.size:
-            tracker.log_metrics(k, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, step=env_step)
+            tracker.log_metrics(
+                k, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, step=env_step
+            )
         tracker.log_metrics(k, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
         agent_dir = out / f"seed{seeds[k]}"
         agent_dir.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(history[k], columns=["episode", "return", "length", "env_step"]).to_csv(
-            agent_dir / "episodes.csv", index=False)
-        policy = agent_slice(online.state_dict(), k, K)
+            agent_dir / "episodes.csv", index=False
+        )
+        policy = agent_slice(learner.online.state_dict(), k, K)
         torch.save(policy, agent_dir / "policy.pt")
-        ckpt = save_checkpoint(agent_dir / "checkpoint.pt", {
-            "dqnrepro_version": __version__, "config": resolved, "seed": seeds[k], "run_id": tracker.runs[k],
-            "env_step": env_step, "episodes": int(episodes_done[k]), "updates": learner.updates,
-            "online": policy, "target": agent_slice(target.state_dict(), k, K),
-            "optimizer": agent_slice(optimizer.state_dict(), k, K),
-            "replay": agent_slice(replay.state_dict(), k, K),
-            "exploration_rng": explore_rngs[k].bit_generator.state,
-        })
+        ckpt = save_checkpoint(
+            agent_dir / "checkpoint.pt",
+            {
+                "dqnrepro_version": __version__,
+                "config": resolved,
+                "seed": seeds[k],
+                "run_id": tracker.runs[k],
+                "env_step": env_step,
+                "episodes": int(episodes_done[k]),
+                "updates": learner.updates,
+                "online": policy,
+                "target": agent_slice(learner.target.state_dict(), k, K),
+                "optimizer": agent_slice(learner.optimizer.state_dict(), k, K),
+                "replay": agent_slice(replay.state_dict(), k, K),
+                "exploration_rng": c.explore_rngs[k].bit_generator.state,
+            },
+        )
         for path in ("episodes.csv", "policy.pt", "checkpoint.pt"):
             tracker.log_artifact(k, agent_dir / path)
         tracker.set_tags(k, {"checkpoint": str(ckpt)})
@@ -202,48 +322,66 @@ def run_training(cfg: DictConfig, overrides: list[str] | None = None, output_dir
         active[k] = False
 
     try:
-        obs, _ = envs.reset(seed=[stream_seed(s, "env") for s in seeds])
+        obs, _ = c.envs.reset(seed=[stream_seed(s, "env") for s in seeds])  # type: ignore[arg-type]
         while active.any():
             # act: epsilon-greedy on the online network, each agent with its own random stream
-            epsilon = exploration.epsilon(env_step)
+            epsilon = c.exploration.epsilon(env_step)
             greedy = learner.greedy_actions(torch.as_tensor(obs, device=device)).cpu().numpy()
-            actions = epsilon_greedy(greedy, epsilon, n_actions, explore_rngs)
-            next_obs, reward, terminated, truncated, info = envs.step(actions)
+            actions = epsilon_greedy(greedy, epsilon, c.n_actions, c.explore_rngs)
+            next_obs, reward, terminated, truncated, info = c.envs.step(actions)
             env_step += 1
             done = terminated | truncated
             # store: the true last observation of a finished episode, not the next episode's first
-            replay.add(obs, actions, reward_clip.transform(reward), final_observations(next_obs, done, info),
-                       terminated, truncated)
+            replay.add(
+                obs,
+                actions,
+                c.reward_clip.transform(reward),
+                final_observations(next_obs, done, info),
+                terminated,
+                truncated,
+            )
             episode_return += reward
             episode_length += 1
-            episode_ends = np.full(K, -1, dtype=np.int64)
-            for k in np.flatnonzero(done):
-                episode_ends[k] = episodes_done[k]
-                if active[k]:
-                    history[k].append((int(episodes_done[k]), float(episode_return[k]), int(episode_length[k]), env_step))
-                    tracker.log_metrics(k, {"episode/return": episode_return[k], "episode/length": episode_length[k],
-                                            "episode/env_step": env_step}, step=int(episodes_done[k]))
-                episodes_done[k] += 1
-                episode_return[k], episode_length[k] = 0.0, 0
+            episode_ends = np.where(
+                done, episodes_done, -1
+            )  # index of the episode that just ended, per agent
+            for k in np.flatnonzero(done & active).tolist():
+                history[k].append(
+                    (int(episodes_done[k]), float(episode_return[k]), int(episode_length[k]), env_step)
+                )
+                tracker.log_metrics(
+                    k,
+                    {
+                        "episode/return": episode_return[k],
+                        "episode/length": episode_length[k],
+                        "episode/env_step": env_step,
+                    },
+                    step=int(episodes_done[k]),
+                )
+            episodes_done += done
+            episode_return[done], episode_length[done] = 0.0, 0
             obs = next_obs
 
-            # learn
-            if (env_step >= agent_cfg.learning_starts and len(replay) >= agent_cfg.batch_size
-                    and env_step % agent_cfg.train_every == 0):
+            # learn, then update the target network
+            if (
+                env_step >= agent_cfg.learning_starts
+                and len(replay) >= agent_cfg.batch_size
+                and env_step % agent_cfg.train_every == 0
+            ):
                 for _ in range(agent_cfg.gradient_steps):
                     stats = learner.update(replay.sample(agent_cfg.batch_size))
                     loss_sum += stats.loss
                     q_sum += stats.q_mean
                     window_updates += 1
-            target_update.maybe_update(env_step, episode_ends, online, target)
+            c.target_update.maybe_update(env_step, episode_ends, learner.online, learner.target)
 
-            # log (one host sync per logging window, not per step)
-            if env_step % settings.logging.train_every_env_steps == 0:
+            # log: one host sync per logging window, not per step
+            if env_step % log_cfg.train_every_env_steps == 0:
                 now = time.perf_counter()
                 sps = (env_step - window_step) / max(now - window_start, 1e-9)
                 losses = (loss_sum / max(window_updates, 1)).tolist()
                 qs = (q_sum / max(window_updates, 1)).tolist()
-                for k in np.flatnonzero(active):
+                for k in np.flatnonzero(active).tolist():
                     metrics = {"train/epsilon": epsilon, "train/sps": sps, "train/updates": learner.updates}
                     if window_updates:
                         metrics.update({"train/loss": losses[k], "train/q_mean": qs[k]})
@@ -251,47 +389,69 @@ def run_training(cfg: DictConfig, overrides: list[str] | None = None, output_dir
                 loss_sum.zero_()
                 q_sum.zero_()
                 window_updates, window_start, window_step = 0, now, env_step
-            if settings.eval.every_env_steps and env_step % settings.eval.every_env_steps == 0:
-                agents = list(np.flatnonzero(active))
-                for k, ret in evaluator.run(learner, agents, settings.eval.episodes, settings.eval.epsilon).items():
-                    tracker.log_metrics(k, {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}, step=env_step)
+            if eval_cfg.every_env_steps and env_step % eval_cfg.every_env_steps == 0:
+                agents = np.flatnonzero(active).tolist()
+                for k, ret in c.evaluator.run(learner, agents, eval_cfg.episodes, eval_cfg.epsilon).items():
+                    tracker.log_metrics(
+                        k, {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}, env_step
+                    )
 
-            # finish agents whose budget is spent
+            # finish the agents whose budget is spent
             spent = active & ((env_step >= max_env_steps) | (episodes_done >= max_episodes))
-            for k in np.flatnonzero(spent):
-                finish(int(k))
+            for k in np.flatnonzero(spent).tolist():
+                finish(k)
             tracker.maybe_flush()
             now = time.perf_counter()
-            if now - last_bar > 0.5 or not active.any():
+            if log_cfg.progress and (now - last_bar > 0.5 or not active.any()):
                 last_bar = now
-                recent = [h[-1][1] for h, a in zip(history, active, strict=True) if h]
-                bar.n = (int(np.minimum(episodes_done, max_episodes).sum()) if bar_counts_episodes else env_step)
-                bar.set_postfix(step=env_step, episodes=int(episodes_done.mean()),
-                                ret=f"{np.mean(recent):.1f}" if recent else "-", eps=f"{epsilon:.3f}",
-                                sps=f"{env_step / max(now - start, 1e-9):.0f}", refresh=False)
+                recent = [h[-1][1] for h in history if h]
+                bar.n = (
+                    int(np.minimum(episodes_done, max_episodes).sum()) if bar_counts_episodes else env_step
+                )
+                bar.set_postfix(
+                    step=env_step,
+                    episodes=int(episodes_done.mean()),
+                    eps=f"{epsilon:.3f}",
+                    ret=f"{np.mean(recent):.1f}" if recent else "-",
+                    sps=f"{env_step / max(now - start, 1e-9):.0f}",
+                    refresh=False,
+                )
                 bar.refresh()
     except BaseException as err:
         status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
-        reason = "interrupted" if status == "KILLED" else f"{type(err).__name__}: {err}"
-        for k in np.flatnonzero(active):
-            tracker.end_run(int(k), status, reason)
+        reason = "interrupted by the user" if status == "KILLED" else f"{type(err).__name__}: {err}"
+        for k in np.flatnonzero(active).tolist():
+            tracker.end_run(k, status, reason)
         raise
     finally:
         bar.close()
-        envs.close()
+        c.envs.close()
 
-    return TrainResult(name, study, variant, tracking_uri, tracker.experiment_id, out,
-                       time.perf_counter() - start, env_step, [results[k] for k in range(K)])
+    return TrainResult(
+        name,
+        study,
+        variant,
+        tracker.tracking_uri,
+        tracker.experiment_id,
+        out,
+        time.perf_counter() - start,
+        env_step,
+        [results[k] for k in range(K)],
+    )
 
 
 def report(result: TrainResult) -> str:
-    lines = [f"experiment {result.experiment_name!r}, study {result.study!r}, variant {result.variant!r}",
-             f"  {len(result.agents)} agent(s), {result.env_steps} env steps each, {result.wall_time_s:.1f} s"]
+    lines = [
+        f"experiment {result.experiment_name!r}, study {result.study!r}, variant {result.variant!r}",
+        f"  {len(result.agents)} agent(s), {result.env_steps} env steps each, {result.wall_time_s:.1f} s",
+    ]
     for a in result.agents:
         s = a.summary
-        lines.append(f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f}, "
-                     f"success rate {s.get('success_rate', 0):.1%}, last-100 mean {s.get('last100_mean', 0):.1f}, "
-                     f"run {a.run_id}")
+        lines.append(
+            f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f}, "
+            f"success rate {s.get('success_rate', 0):.1%}, last-100 mean {s.get('last100_mean', 0):.1f}, "
+            f"run {a.run_id}"
+        )
     lines.append(f"  IQM of final eval over seeds: {result.objective:.1f}")
     lines.append(f"  MLflow store: {result.tracking_uri} (experiment id {result.experiment_id})")
     if result.tracking_uri.startswith("sqlite:///"):
