@@ -1,0 +1,22 @@
+"""Learning itself: real CartPole-v1 trainings with fixed seeds reach a greedy evaluation of >= 475."""
+
+import pytest
+
+SOLVED = 475  # Gymnasium's reward_threshold for CartPole-v1
+
+
+@pytest.mark.slow
+def test_cartpole_tuned_solves_with_fixed_seeds(train, client):
+    result = train(["+experiment=cartpole_tuned", "num_seeds=2", "seed=0"])
+    for agent in result.agents:
+        assert agent.final_eval_mean >= SOLVED, (agent.seed, agent.final_eval_mean)
+        assert client.get_run(agent.run_id).data.metrics["summary/solved"] == 1.0
+        assert agent.summary["last100_mean"] > 100  # it learned during training, not by luck at the end
+
+
+@pytest.mark.slow
+def test_cartpole_preset_solves_with_a_fixed_seed(train):
+    result = train(["+experiment=cartpole", "seed=0"])
+    agent = result.agents[0]
+    assert agent.final_eval_mean >= SOLVED, agent.final_eval_mean
+    assert agent.summary["success_rate"] > 0.0
