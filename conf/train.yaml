@@ -1,6 +1,8 @@
 # Root config of `python -m dqnrepro.train`. Pick one option per component group on the command line:
 #   python -m dqnrepro.train +experiment=cartpole optimizer=rmsprop network=dueling_mlp num_seeds=10
 # Presets live in conf/experiment/ and are added with `+experiment=<name>` (never listed here).
+# A group option named on the command line starts from its own YAML (a preset's settings for that
+# group do not carry over); `group.key=value` on the command line still applies on top.
 defaults:
   - network: mlp
   - replay: uniform

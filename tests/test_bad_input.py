@@ -38,18 +38,21 @@ BAD = [
 ]
 
 
+def _config_in(tmp_path, overrides):
+    """The cartpole preset with its own store and output folder under tmp_path."""
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    fixed = [
+        "+experiment=cartpole",
+        f"tracking_uri={uri}",
+        f"output_dir={tmp_path / 'out'}",
+        "logging.progress=false",
+    ]
+    return compose_config([*fixed, *overrides]), uri
+
+
 @pytest.mark.parametrize("overrides,message", BAD, ids=[" ".join(o) for o, _ in BAD])
 def test_bad_value_is_refused_before_any_run(overrides, message, tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    cfg = compose_config(
-        [
-            "+experiment=cartpole",
-            f"tracking_uri={uri}",
-            f"output_dir={tmp_path / 'out'}",
-            "logging.progress=false",
-            *overrides,
-        ]
-    )
+    cfg, _ = _config_in(tmp_path, overrides)
     with pytest.raises(ConfigError, match=message):
         run_training(cfg, overrides)
     # Nothing was logged: no store was even created, so no run can be left RUNNING.
@@ -99,19 +102,15 @@ gym.register(id="DqnreproTest/BreaksMidEpisode-v0", entry_point=_BreaksMidEpisod
 
 def test_run_that_fails_mid_training_is_marked_failed(tmp_path):
     """An error after the runs started leaves them FAILED with the reason, never RUNNING."""
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    cfg = compose_config(
+    cfg, uri = _config_in(
+        tmp_path,
         [
-            "+experiment=cartpole",
-            f"tracking_uri={uri}",
-            f"output_dir={tmp_path / 'out'}",
-            "logging.progress=false",
             "num_seeds=2",
             "budget.env_steps=1000",
             "agent.learning_starts=50",
             "agent.batch_size=16",
             "env.id=DqnreproTest/BreaksMidEpisode-v0",
-        ]
+        ],
     )
     with pytest.raises(RuntimeError, match="simulator crashed"):
         run_training(cfg, [])

@@ -105,7 +105,8 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     assert (tmp_path / "mlflow.db").exists() and not (tmp_path / "mlruns").exists()
     assert f"sqlite:///{tmp_path.resolve()}/mlflow.db" in out.stdout
     assert "checkpoints:" in out.stdout and "final eval" in out.stdout
-    assert "step/s" in out.stderr or "step" in out.stderr  # the progress bar
+    bar = out.stderr.replace("\r", "\n").splitlines()
+    assert any("300/300" in line and "eps=" in line and "sps=" in line and "ret=" in line for line in bar)
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
     runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
     assert len(runs) == 1 and runs[0].info.status == "FINISHED"

@@ -10,7 +10,7 @@ Every message names the key, the value and what is allowed.
 from __future__ import annotations
 
 import inspect
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import InstantiationException
 from hydra.utils import get_method, instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
 COMPONENT_GROUPS = (
     "network",
@@ -133,10 +133,18 @@ def _check_types(cfg: DictConfig) -> TopLevel:
     try:
         typed = OmegaConf.merge(OmegaConf.structured(TopLevel), plain)
     except OmegaConfBaseException as err:
-        key = getattr(err, "full_key", None) or ""
-        raise ConfigError(
-            f"invalid config key or value {key!r}: {err.msg if hasattr(err, 'msg') else err}"
-        ) from None
+        key = str(getattr(err, "full_key", "") or "")
+        first_line = str(getattr(err, "msg", err)).splitlines()[0]
+        if isinstance(err, ConfigKeyError):
+            section, _, _ = key.rpartition(".")
+            schema: Any = TopLevel
+            for part in filter(None, section.split(".")):
+                schema = {f.name: f.default_factory for f in fields(schema)}[part]  # type: ignore[index]
+            allowed = [f.name for f in fields(schema)] + ([] if section else list(COMPONENT_GROUPS))
+            raise ConfigError(
+                f"{key} is not a known key; allowed in {section or 'the top level'}: {allowed}"
+            ) from None
+        raise ConfigError(f"{key}: {first_line}") from None
     return OmegaConf.to_object(typed)  # type: ignore[return-value]
 
 
