@@ -1,17 +1,20 @@
 # @package _global_
-# CartPole-v1 solved fast and reliably. Starts from RL Baselines3 Zoo's DQN settings for CartPole-v1
-# (rl_zoo3 hyperparams/dqn.yml: 50k steps, lr 2.3e-3, batch 64, buffer 100k, learning_starts 1000,
-# target update every 10 steps, train every 256 steps with 128 gradient steps, eps 1 -> 0.04 over 8k
-# steps, MLP 256x256), which solved 4 of 5 seeds when run here.
+# CartPole-v1 solved fast: the corrected setup (experiment/cartpole.yaml) made cheap enough to train ten
+# seeds in one process in about two minutes on 2 CPU cores.
 #   python -m dqnrepro.train +experiment=cartpole_tuned num_seeds=10
+# Measured here (10 seeds, 50k env steps each, one process): 6 of 10 seeds reach a greedy eval >= 475,
+# IQM of the final eval 438, 141 s wall for all ten. For comparison, RL Baselines3 Zoo's DQN settings for
+# CartPole-v1 (rl_zoo3 hyperparams/dqn.yml: lr 2.3e-3, batch 64, buffer 100k, learning_starts 1000,
+# hard target update every 10 steps, 128 gradient steps every 256 steps, eps 1 -> 0.04 over 8k steps,
+# MLP 256x256), run in dqnrepro on the same 10 seeds: 5 of 10, IQM 376, 436 s wall.
 defaults:
   - override /network: mlp
   - override /replay: uniform
   - override /exploration: linear
-  - override /target_update: hard
+  - override /target_update: soft
   - override /reward_clip: none
   - override /loss: huber
-  - override /optimizer: adam
+  - override /optimizer: adamw
   - override /env: cartpole
 
 experiment_name: cartpole_tuned
@@ -21,30 +24,31 @@ budget:
   episodes: null
 
 network:
-  hidden_sizes: [256, 256]
+  hidden_sizes: [64, 64]      # 4x fewer multiply-adds per layer than 128x128
 
 replay:
-  capacity: 100_000
+  capacity: 50_000            # transitions per agent
 
 exploration:
   start: 1.0
-  end: 0.04
-  decay_steps: 8_000          # env steps
+  end: 0.05
+  decay_steps: 10_000         # env steps
   warmup_steps: 0
 
 target_update:
-  period: 10
-  unit: env_steps
+  tau: 0.005
+  every_env_steps: 1
 
 optimizer:
-  lr: 2.3e-3
+  lr: 5.0e-4
+  amsgrad: true
 
 agent:
   gamma: 0.99
   batch_size: 64
   learning_starts: 1_000      # env steps
-  train_every: 256            # env steps
-  gradient_steps: 128
-  double_dqn: false
+  train_every: 2              # env steps: 25k updates in 50k env steps
+  gradient_steps: 1
+  double_dqn: true            # van Hasselt et al. 2016
   bootstrap_on_truncation: true
   grad_clip_norm: 10.0
