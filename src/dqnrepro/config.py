@@ -139,7 +139,7 @@ def _check_types(cfg: DictConfig) -> TopLevel:
             section, _, _ = key.rpartition(".")
             schema: Any = TopLevel
             for part in filter(None, section.split(".")):
-                schema = {f.name: f.default_factory for f in fields(schema)}[part]  # type: ignore[index]
+                schema = {f.name: f.default_factory for f in fields(schema)}[part]
             allowed = [f.name for f in fields(schema)] + ([] if section else list(COMPONENT_GROUPS))
             raise ConfigError(
                 f"{key} is not a known key; allowed in {section or 'the top level'}: {allowed}"

@@ -11,7 +11,6 @@ agent axis.
 from __future__ import annotations
 
 import copy
-import logging
 import sys
 import time
 from dataclasses import dataclass, field
@@ -25,7 +24,7 @@ import pandas as pd
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from dqnrepro import __version__
 from dqnrepro.agent import DQNLearner
@@ -40,8 +39,6 @@ from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.summary import episode_summary, iqm
 from dqnrepro.target_update import TargetUpdate
 from dqnrepro.tracking import Tracker, flatten, git_state, resolve_tracking_uri
-
-log = logging.getLogger(__name__)
 
 # Overrides that do not change what an agent learns; left out of the `variant` tag.
 NON_VARIANT_KEYS = (
@@ -247,13 +244,11 @@ def run_training(
     episodes_done = np.zeros(K, dtype=np.int64)
     episode_return = np.zeros(K)
     episode_length = np.zeros(K, dtype=np.int64)
-    history: list[list[tuple[int, float, int, int]]] = [
-        [] for _ in range(K)
-    ]  # episode, return, length, env_step
-    loss_sum, q_sum = (
-        torch.zeros(K, device=device),
-        torch.zeros(K, device=device),
-    )  # summed on device, read per window
+    # per agent: (episode, return, length, env step at its end), kept for the summary and episodes.csv
+    history: list[list[tuple[int, float, int, int]]] = [[] for _ in range(K)]
+    # training statistics summed on the device and read once per logging window
+    loss_sum = torch.zeros(K, device=device)
+    q_sum = torch.zeros(K, device=device)
     window_updates, window_start, window_step = 0, time.perf_counter(), 0
     results: dict[int, AgentResult] = {}
     start = time.perf_counter()
@@ -409,7 +404,7 @@ def run_training(
                     int(np.minimum(episodes_done, max_episodes).sum()) if bar_counts_episodes else env_step
                 )
                 bar.set_postfix(
-                    step=env_step,
+                    step=str(env_step),
                     episodes=int(episodes_done.mean()),
                     eps=f"{epsilon:.3f}",
                     ret=f"{np.mean(recent):.1f}" if recent else "-",
