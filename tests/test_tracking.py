@@ -123,6 +123,7 @@ def _free_port() -> int:
 @pytest.fixture
 def mlflow_server(tmp_path):
     port = _free_port()
+    log = open(tmp_path / "server.log", "w")  # noqa: SIM115 (closed below)
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -141,8 +142,8 @@ def mlflow_server(tmp_path):
             "1",
         ],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        env=_env(),
+        stderr=log,  # a file, not a pipe: a full pipe would block the server
+        env=_env(MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false"),  # 2 processes, ~0.5 GiB
     )
     url = f"http://127.0.0.1:{port}"
     deadline = time.time() + 90
@@ -152,7 +153,7 @@ def mlflow_server(tmp_path):
                 break
         except OSError:
             if proc.poll() is not None:
-                raise RuntimeError(proc.stderr.read().decode()[-2000:]) from None
+                raise RuntimeError((tmp_path / "server.log").read_text()[-2000:]) from None
             time.sleep(0.5)
     else:
         proc.kill()
@@ -160,6 +161,7 @@ def mlflow_server(tmp_path):
     yield url
     proc.terminate()
     proc.wait(timeout=30)
+    log.close()
 
 
 def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, tmp_path, monkeypatch):
