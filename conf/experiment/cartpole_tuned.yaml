@@ -2,11 +2,14 @@
 # CartPole-v1 solved fast: the corrected setup (experiment/cartpole.yaml) made cheap enough to train ten
 # seeds in one process in about two minutes on 2 CPU cores.
 #   python -m dqnrepro.train +experiment=cartpole_tuned num_seeds=10
-# Measured here (10 seeds, 50k env steps each, one process): 6 of 10 seeds reach a greedy eval >= 475,
-# IQM of the final eval 438, 141 s wall for all ten. For comparison, RL Baselines3 Zoo's DQN settings for
-# CartPole-v1 (rl_zoo3 hyperparams/dqn.yml: lr 2.3e-3, batch 64, buffer 100k, learning_starts 1000,
-# hard target update every 10 steps, 128 gradient steps every 256 steps, eps 1 -> 0.04 over 8k steps,
-# MLP 256x256), run in dqnrepro on the same 10 seeds: 5 of 10, IQM 376, 436 s wall.
+# Measured here (seeds 0-9, 50k env steps each, one process, 2 cores shared with another training):
+# 8 of 10 seeds end with a greedy eval >= 475, IQM of the final eval 500, 156 s wall for all ten.
+# Variants tried on the same seeds solved 0 to 6 of 10: an update every 2 env steps (6), batch 128 (6),
+# two updates per step (5), lr 1e-3 (3), gamma 0.95 (0) or 0.995 (4), MSE (3), no weight decay,
+# hard target updates every 500 steps. RL Baselines3 Zoo's DQN settings for CartPole-v1 (rl_zoo3
+# hyperparams/dqn.yml: lr 2.3e-3, batch 64, buffer 100k, learning_starts 1000, hard target update every
+# 10 steps, 128 gradient steps every 256 steps, eps 1 -> 0.04 over 8k steps, MLP 256x256), run in
+# dqnrepro on the same seeds: 5 of 10, IQM 376, 436 s wall.
 defaults:
   - override /network: mlp
   - override /replay: uniform
@@ -47,7 +50,7 @@ agent:
   gamma: 0.99
   batch_size: 64
   learning_starts: 1_000      # env steps
-  train_every: 2              # env steps: 25k updates in 50k env steps
+  train_every: 1              # env steps: one update per env step
   gradient_steps: 1
   double_dqn: true            # van Hasselt et al. 2016
   bootstrap_on_truncation: true
