@@ -12,6 +12,7 @@ defaults:
   - loss: huber
   - optimizer: adam
   - env: cartpole
+  - override hydra/launcher: joblib   # multirun (-m): parallel processes, as many as the machine's cores
   - _self_
 
 experiment_name: default   # MLflow experiment; every preset sets its own
@@ -49,6 +50,9 @@ logging:
   progress: true                # progress bar
 
 hydra:
+  callbacks:
+    mlflow_sweep:                # multirun: MLflow store, experiment and parent run created before any job
+      _target_: dqnrepro.sweep.SweepCallback
   job:
     chdir: false                # keep the user's folder; every path is made absolute at start-up
   run:

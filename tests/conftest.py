@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import os
 import re
+import socket
+import subprocess
+import sys
+import time
 
 # Nothing a test runs may phone home (set before mlflow is imported anywhere).
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
@@ -80,3 +84,58 @@ SMOKE = [
     "eval.episodes=1",
     "logging.train_every_env_steps=50",
 ]
+
+
+def subprocess_env(**extra: str) -> dict[str, str]:
+    """The environment for a child process: telemetry off, this checkout's sources first."""
+    return {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT / "src"), **extra}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def mlflow_server(tmp_path):
+    port = _free_port()
+    log = open(tmp_path / "server.log", "w")  # noqa: SIM115 (closed below)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "mlflow",
+            "server",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--backend-store-uri",
+            f"sqlite:///{tmp_path / 'server.db'}",
+            "--artifacts-destination",
+            str(tmp_path / "server-artifacts"),
+            "--workers",
+            "1",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=log,  # a file, not a pipe: a full pipe would block the server
+        env=subprocess_env(MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false"),  # 2 processes, ~0.5 GiB
+    )
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 90
+    while time.time() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1):
+                break
+        except OSError:
+            if proc.poll() is not None:
+                raise RuntimeError((tmp_path / "server.log").read_text()[-2000:]) from None
+            time.sleep(0.5)
+    else:
+        proc.kill()
+        raise RuntimeError("mlflow server did not start")
+    yield url
+    proc.terminate()
+    proc.wait(timeout=30)
+    log.close()

@@ -6,10 +6,10 @@ import sys
 import gymnasium as gym
 import mlflow
 import pytest
-from conftest import ROOT, compose_config
 from hydra.errors import ConfigCompositionException, HydraException
 from mlflow.tracking import MlflowClient
 
+from conftest import compose_config, subprocess_env
 from dqnrepro.config import ConfigError
 from dqnrepro.train import run_training
 
@@ -76,7 +76,7 @@ def test_cli_prints_a_clear_error_and_starts_no_run(tmp_path):
         capture_output=True,
         text=True,
         timeout=120,
-        env={**__import__("os").environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT / "src")},
+        env=subprocess_env(),
     )
     assert out.returncode == 2
     assert "agent.gamma (2.0) must be in [0, 1]" in out.stderr

@@ -2,9 +2,9 @@
 
 import pytest
 import torch
-from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
 from mlflow.entities import RunStatus
 
+from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
 from dqnrepro.config import apply_command_line_choices, build, validate
 from dqnrepro.seeding import numpy_generators, torch_generators
 

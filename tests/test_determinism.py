@@ -1,6 +1,7 @@
 """Same config and seed: identical numbers. Different seeds: different numbers."""
 
 import numpy as np
+
 from conftest import SMOKE
 
 SHORT = [*SMOKE, "budget.env_steps=600", "eval.episodes=3"]

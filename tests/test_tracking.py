@@ -1,16 +1,13 @@
 """What a run leaves in MLflow, read back through MLflow's client: a real SQLite store and a real server."""
 
-import os
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, SMOKE, compose_config
 from mlflow.tracking import MlflowClient
 
+from conftest import SMOKE, compose_config, subprocess_env
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.tracking import PARAM_VALUE_LIMIT, TRUNCATION_MARKER, flatten, resolve_tracking_uri
 from dqnrepro.train import run_training
@@ -85,13 +82,9 @@ def test_tracking_uri_resolution(tmp_path, monkeypatch):
     assert resolve_tracking_uri("sqlite:///ignored.db", tmp_path) == "http://127.0.0.1:1234"
 
 
-def _env(**extra):
-    return {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT / "src"), **extra}
-
-
 def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     """`python -m dqnrepro.train` from any folder: mlflow.db there (absolute URI), no ./mlruns file store."""
-    env = _env()
+    env = subprocess_env()
     env.pop("MLFLOW_TRACKING_URI", None)
     out = subprocess.run(
         [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", *SMOKE],
@@ -112,56 +105,6 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     assert len(runs) == 1 and runs[0].info.status == "FINISHED"
     ckpt = Path(runs[0].data.tags["checkpoint"])
     assert ckpt.is_absolute() and ckpt.exists() and str(ckpt).startswith(str(tmp_path.resolve()))
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def mlflow_server(tmp_path):
-    port = _free_port()
-    log = open(tmp_path / "server.log", "w")  # noqa: SIM115 (closed below)
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "mlflow",
-            "server",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-            "--backend-store-uri",
-            f"sqlite:///{tmp_path / 'server.db'}",
-            "--artifacts-destination",
-            str(tmp_path / "server-artifacts"),
-            "--workers",
-            "1",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=log,  # a file, not a pipe: a full pipe would block the server
-        env=_env(MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false"),  # 2 processes, ~0.5 GiB
-    )
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 90
-    while time.time() < deadline:
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=1):
-                break
-        except OSError:
-            if proc.poll() is not None:
-                raise RuntimeError((tmp_path / "server.log").read_text()[-2000:]) from None
-            time.sleep(0.5)
-    else:
-        proc.kill()
-        raise RuntimeError("mlflow server did not start")
-    yield url
-    proc.terminate()
-    proc.wait(timeout=30)
-    log.close()
 
 
 def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, tmp_path, monkeypatch):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import sys
 import time
+import traceback
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy as np
 import pandas as pd
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
@@ -37,6 +39,7 @@ from dqnrepro.replay import ReplayMemory
 from dqnrepro.reward_clip import RewardTransform
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.summary import episode_summary, iqm
+from dqnrepro.sweep import JobRecord, SweepContext
 from dqnrepro.target_update import TargetUpdate
 from dqnrepro.tracking import Tracker, flatten, git_state, resolve_tracking_uri
 
@@ -74,7 +77,8 @@ class TrainResult:
     output_dir: Path
     wall_time_s: float
     env_steps: int  # per agent (the loop's steps)
-    agents: list[AgentResult] = field(default_factory=list)
+    agents: list[AgentResult] = field(default_factory=list)  # the agents that finished their budget
+    failed: dict[int, str] = field(default_factory=dict)  # seed -> reason, for agents that diverged
 
     @property
     def objective(self) -> float:
@@ -186,6 +190,7 @@ def _start_runs(
     overrides: list[str],
     resolved: dict,
     out: Path,
+    extra_tags: dict[str, str],
 ) -> None:
     source = git_state()
     tags = [
@@ -198,6 +203,7 @@ def _start_runs(
             "dqnrepro_version": __version__,
             "overrides": " ".join(overrides)[:5000],
             **source,
+            **extra_tags,
         }
         for k, s in enumerate(seeds)
     ]
@@ -208,9 +214,16 @@ def _start_runs(
 
 
 def run_training(
-    cfg: DictConfig, overrides: list[str] | None = None, output_dir: str | Path | None = None
+    cfg: DictConfig,
+    overrides: list[str] | None = None,
+    output_dir: str | Path | None = None,
+    sweep: SweepContext | None = None,
+    job_num: int | None = None,
 ) -> TrainResult:
-    """Validate, build every component, then train; MLflow runs start only once all of that worked."""
+    """Validate, build every component, then train; MLflow runs start only once all of that worked.
+
+    Inside a sweep, the runs join the sweep's study and nest under its parent run.
+    """
     overrides = list(overrides or [])
     cfg = apply_command_line_choices(cfg, overrides)
     settings = validate(cfg)
@@ -225,7 +238,7 @@ def run_training(
     # --- where things go: absolute paths, decided once
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     name = settings.experiment_name
-    study = settings.study or f"{name}-{stamp}"
+    study = sweep.study if sweep else settings.study or f"{name}-{stamp}"
     out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
     out.mkdir(parents=True, exist_ok=True)
     resolved = OmegaConf.to_container(cfg, resolve=True)
@@ -235,7 +248,10 @@ def run_training(
     (out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
     variant = variant_of(overrides)
     tracker = Tracker(resolve_tracking_uri(settings.tracking_uri), name, log_cfg.flush_every_s)
-    _start_runs(tracker, name, study, variant, seeds, overrides, resolved, out)
+    sweep_tags = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
+    if job_num is not None:
+        sweep_tags["hydra.job.num"] = str(job_num)
+    _start_runs(tracker, name, study, variant, seeds, overrides, resolved, out, sweep_tags)
 
     # --- per-agent state of the loop
     max_env_steps = budget.env_steps or sys.maxsize
@@ -251,6 +267,7 @@ def run_training(
     q_sum = torch.zeros(K, device=device)
     window_updates, window_start, window_step = 0, time.perf_counter(), 0
     results: dict[int, AgentResult] = {}
+    failures: dict[int, str] = {}  # seed -> why its agent stopped
     start = time.perf_counter()
     env_step = 0
     bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
@@ -316,6 +333,13 @@ def run_training(
         results[k] = AgentResult(seeds[k], tracker.runs[k], eval_mean, eval_std, summary, ckpt, returns)
         active[k] = False
 
+    def fail(k: int, reason: str) -> None:
+        """Agent k diverged: its run is FAILED with the reason; the other agents go on."""
+        tracker.set_tags(k, {"failed_at_env_step": str(env_step)})
+        tracker.end_run(k, "FAILED", reason)
+        failures[seeds[k]] = reason
+        active[k] = False
+
     try:
         obs, _ = c.envs.reset(seed=[stream_seed(s, "env") for s in seeds])  # type: ignore[arg-type]
         while active.any():
@@ -377,6 +401,9 @@ def run_training(
                 losses = (loss_sum / max(window_updates, 1)).tolist()
                 qs = (q_sum / max(window_updates, 1)).tolist()
                 for k in np.flatnonzero(active).tolist():
+                    if window_updates and not (np.isfinite(losses[k]) and np.isfinite(qs[k])):
+                        fail(k, f"non-finite loss ({losses[k]}) or Q-value ({qs[k]}) by env step {env_step}")
+                        continue
                     metrics = {"train/epsilon": epsilon, "train/sps": sps, "train/updates": learner.updates}
                     if window_updates:
                         metrics.update({"train/loss": losses[k], "train/q_mean": qs[k]})
@@ -422,6 +449,10 @@ def run_training(
         bar.close()
         c.envs.close()
 
+    if not results:
+        raise FloatingPointError(
+            "every agent failed: " + "; ".join(f"seed {s}: {r}" for s, r in failures.items())
+        )
     return TrainResult(
         name,
         study,
@@ -431,7 +462,8 @@ def run_training(
         out,
         time.perf_counter() - start,
         env_step,
-        [results[k] for k in range(K)],
+        [results[k] for k in sorted(results)],
+        failures,
     )
 
 
@@ -447,6 +479,8 @@ def report(result: TrainResult) -> str:
             f"success rate {s.get('success_rate', 0):.1%}, last-100 mean {s.get('last100_mean', 0):.1f}, "
             f"run {a.run_id}"
         )
+    for seed, reason in result.failed.items():
+        lines.append(f"  seed {seed}: FAILED, {reason}")
     lines.append(f"  IQM of final eval over seeds: {result.objective:.1f}")
     lines.append(f"  MLflow store: {result.tracking_uri} (experiment id {result.experiment_id})")
     if result.tracking_uri.startswith("sqlite:///"):
@@ -458,13 +492,35 @@ def report(result: TrainResult) -> str:
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
 def main(cfg: DictConfig) -> float:
     hc = HydraConfig.get()
+    overrides = list(hc.overrides.task)
+    sweep = SweepContext.from_env() if hc.mode == RunMode.MULTIRUN else None
+    if sweep is None:
+        try:
+            result = run_training(cfg, overrides, output_dir=hc.runtime.output_dir)
+        except ConfigError as err:
+            print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+            sys.exit(2)
+        print(report(result))
+        return result.objective
+    # One job of a sweep: a failure is recorded for the sweep's summary instead of ending the sweep
+    # (Hydra would stop at, and report, only the first failed job); the sweeper sees NaN.
+    record = JobRecord(job_num=int(hc.job.num), overrides=overrides, variant=variant_of(overrides))
     try:
-        result = run_training(cfg, list(hc.overrides.task), output_dir=hc.runtime.output_dir)
-    except ConfigError as err:
-        print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(report(result))
-    return result.objective
+        result = run_training(cfg, overrides, hc.runtime.output_dir, sweep=sweep, job_num=record.job_num)
+        record.status, record.objective = "FINISHED", result.objective
+        record.final_evals = [a.final_eval_mean for a in result.agents]
+        record.run_ids = [a.run_id for a in result.agents]
+        record.wall_time_s = result.wall_time_s
+        print(report(result))
+    except Exception as err:
+        record.reason = f"{type(err).__name__}: {err}"
+        if isinstance(err, ConfigError):
+            print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+        else:
+            traceback.print_exc()
+    finally:
+        record.write(sweep.records_dir)
+    return record.objective
 
 
 if __name__ == "__main__":

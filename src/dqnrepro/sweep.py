@@ -1,0 +1,161 @@
+"""Hydra multirun into MLflow: one parent run per sweep, each job's agents nested under it.
+
+``SweepCallback`` runs in the launching process. Before any job starts it creates the MLflow store
+(schema and experiment) and the sweep's parent run, so N parallel jobs never race on a fresh SQLite
+database's migration, and hands the parent run to the jobs through the environment (inherited by
+joblib's worker processes, Submitit's jobs and a local Ray cluster). Each job writes a small record
+of how it ended; at the end the callback prints the sweep's summary, every failed job included (Hydra
+itself reports only the first), logs it to the parent run, and exits non-zero if any job failed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import asdict, dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig
+
+from dqnrepro.summary import iqm
+from dqnrepro.tracking import Tracker, resolve_tracking_uri
+
+ENV_VAR = "DQNREPRO_SWEEP"
+
+
+@dataclass
+class SweepContext:
+    """What every job of a sweep shares; travels as JSON in the DQNREPRO_SWEEP environment variable."""
+
+    study: str
+    tracking_uri: str
+    experiment_name: str
+    parent_run_id: str
+    records_dir: str  # where each job leaves its JobRecord
+
+    @classmethod
+    def from_env(cls) -> SweepContext | None:
+        raw = os.environ.get(ENV_VAR)
+        return cls(**json.loads(raw)) if raw else None
+
+
+@dataclass
+class JobRecord:
+    job_num: int
+    overrides: list[str]
+    variant: str = ""
+    status: str = "FAILED"  # FINISHED | FAILED
+    reason: str = ""
+    objective: float = float("nan")
+    final_evals: list[float] = field(default_factory=list)
+    run_ids: list[str] = field(default_factory=list)
+    wall_time_s: float = float("nan")
+
+    def write(self, records_dir: str | Path) -> None:
+        path = Path(records_dir) / f"job{self.job_num:05d}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(asdict(self)))
+        tmp.replace(path)
+
+
+def read_records(records_dir: str | Path) -> list[JobRecord]:
+    return [JobRecord(**json.loads(p.read_text())) for p in sorted(Path(records_dir).glob("job*.json"))]
+
+
+def summarize(records: list[JobRecord]) -> pd.DataFrame:
+    """One row per variant: jobs, agents, failures and the objective (IQM of all its agents' final evals)."""
+    rows = []
+    for variant in sorted({r.variant for r in records}):
+        jobs = [r for r in records if r.variant == variant]
+        evals = np.array([e for r in jobs if r.status == "FINISHED" for e in r.final_evals])
+        rows.append(
+            {
+                "variant": variant,
+                "jobs": len(jobs),
+                "failed": sum(r.status != "FINISHED" for r in jobs),
+                "agents": int(evals.size),
+                "objective_iqm_final_eval": iqm(evals) if evals.size else float("nan"),
+                "mean_final_eval": float(evals.mean()) if evals.size else float("nan"),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+class SweepCallback(Callback):
+    """Registered in conf/train.yaml under hydra.callbacks; acts only in multirun mode."""
+
+    def __init__(self) -> None:
+        self.context: SweepContext | None = None
+        self.tracker: Tracker | None = None
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        name = str(config.experiment_name)
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        study = str(config.study) if config.get("study") else f"{name}-sweep-{stamp}"
+        uri = resolve_tracking_uri(config.get("tracking_uri"))
+        # Creating the client and experiment here builds the store's schema once, before any job.
+        self.tracker = Tracker(uri, name)
+        parent = self.tracker.client.create_run(
+            self.tracker.experiment_id,
+            run_name=f"{name}/sweep",
+            tags={
+                "study": study,
+                "sweep": "parent",
+                "overrides": " ".join(config.hydra.overrides.task)[:5000],
+            },
+        )
+        records_dir = Path(str(config.hydra.sweep.dir)).resolve() / ".dqnrepro-jobs"
+        records_dir.mkdir(parents=True, exist_ok=True)
+        self.context = SweepContext(study, uri, name, parent.info.run_id, str(records_dir))
+        os.environ[ENV_VAR] = json.dumps(asdict(self.context))
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        if self.context is None or self.tracker is None:
+            return
+        ctx, client = self.context, self.tracker.client
+        records = read_records(ctx.records_dir)
+        table = summarize(records)
+        failed = [r for r in records if r.status != "FINISHED"]
+        table_path = Path(ctx.records_dir) / "sweep_summary.csv"
+        table.to_csv(table_path, index=False)
+        client.log_artifact(ctx.parent_run_id, str(table_path))
+        client.set_tag(ctx.parent_run_id, "jobs", str(len(records)))
+        client.set_tag(ctx.parent_run_id, "failed_jobs", str(len(failed)))
+        client.set_terminated(
+            ctx.parent_run_id, "FAILED" if failed and len(failed) == len(records) else "FINISHED"
+        )
+        print(format_summary(ctx, records, table))
+        os.environ.pop(ENV_VAR, None)
+        if failed:
+            sys.exit(1)
+
+
+def format_summary(ctx: SweepContext, records: list[JobRecord], table: pd.DataFrame) -> str:
+    lines = [
+        f"sweep {ctx.study!r}: {len(records)} job(s), {len(table)} variant(s), "
+        f"{sum(r.status != 'FINISHED' for r in records)} failed"
+    ]
+    # Show each variant by what sets it apart; the overrides all of them share are printed once.
+    tokens = [set(v.split()) for v in table["variant"]] if len(table) else []
+    shared = set.intersection(*tokens) if len(tokens) > 1 else set()
+    if shared:
+        lines.append(f"  shared overrides: {' '.join(sorted(shared))}")
+    shown = table.assign(
+        variant=[" ".join(t for t in v.split() if t not in shared) or "-" for v in table["variant"]]
+    )
+    with pd.option_context("display.max_colwidth", 80, "display.width", 200):
+        lines.append(shown.to_string(index=False, float_format=lambda v: f"{v:.1f}"))
+    for r in records:
+        if r.status != "FINISHED":
+            lines.append(f"  FAILED job {r.job_num} ({' '.join(r.overrides)}): {r.reason}")
+    lines.append(
+        f"  MLflow: {ctx.tracking_uri}, experiment {ctx.experiment_name!r}, parent run {ctx.parent_run_id}"
+    )
+    lines.append("  compare the runs: make ui")
+    return "\n".join(lines)
