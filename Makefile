@@ -6,6 +6,9 @@ TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 EXPERIMENT ?= cartpole
 ARGS ?=
+PORT ?= 5000
+STORE ?= sqlite:///$(CURDIR)/mlflow.db
+ARTIFACTS ?= $(CURDIR)/mlartifacts
 
 # Nothing the project runs may phone home.
 export MLFLOW_DISABLE_TELEMETRY := true
@@ -13,7 +16,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint clean
+.PHONY: help install train test lint ui server clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -37,6 +40,13 @@ lint: install ## ruff and mypy
 	$(BIN)/ruff check src tests analysis
 	$(BIN)/ruff format --check src tests analysis
 	$(BIN)/mypy
+
+ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the local store (STORE=..., PORT=...)
+	$(BIN)/mlflow ui --backend-store-uri "$(STORE)" --default-artifact-root "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT)
+
+server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend + artifact root, 2 processes
+	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow server --backend-store-uri "$(STORE)" \
+		--artifacts-destination "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
 
 clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache outputs multirun src/*.egg-info

@@ -126,3 +126,27 @@ def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, 
     assert len(client.get_metric_history(run.info.run_id, "episode/return")) >= 3
     assert "checkpoint.pt" in {a.path for a in client.list_artifacts(run.info.run_id)}
     assert not (tmp_path / "not-used.db").exists()
+
+
+def test_a_write_blocked_longer_than_sqlites_busy_timeout_is_retried_not_lost(tmp_path):
+    """Another process holding the database past MLflow's 20 s busy timeout: the batch still lands."""
+    import sqlite3
+    import threading
+    import time
+
+    from dqnrepro.tracking import Tracker
+
+    db = tmp_path / "mlflow.db"
+    tracker = Tracker(f"sqlite:///{db}", "locked")
+    tracker.start_runs(["locked/seed0"], [{"seed": "0"}], {"a": "1"})
+    holder = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
+    holder.execute("BEGIN EXCLUSIVE")
+    release = threading.Timer(23.0, lambda: holder.execute("COMMIT"))
+    release.start()
+    started = time.monotonic()
+    tracker.log_metrics(0, {"x": 1.0, "y": 2.0}, step=3)
+    tracker.flush()
+    assert time.monotonic() - started >= 20  # the first attempt really hit the lock
+    release.join()
+    history = tracker.client.get_metric_history(tracker.runs[0], "x")
+    assert [(m.step, m.value) for m in history] == [(3, 1.0)]

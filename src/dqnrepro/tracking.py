@@ -10,9 +10,9 @@ from __future__ import annotations
 import os
 import subprocess
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
@@ -22,6 +22,7 @@ PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
 METRICS_PER_BATCH = 1000  # log_batch limits
 PARAMS_PER_BATCH = 100
+T = TypeVar("T")
 
 
 def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str:
@@ -79,6 +80,27 @@ def git_state() -> dict[str, str]:
         return {"git_commit": "unknown"}
 
 
+LOCKED_RETRIES = 8
+
+
+def with_retry(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """Call an MLflow write, retrying when SQLite reports the database locked by a parallel job.
+
+    MLflow already waits 20 s on a busy SQLite database per session; this covers the rest with
+    exponential backoff rather than losing the write.
+    """
+    delay = 0.2
+    for attempt in range(LOCKED_RETRIES):
+        try:
+            return fn(*args, **kwargs)
+        except Exception as err:  # MlflowException or SQLAlchemy's OperationalError, depending on the call
+            if "database is locked" not in str(err) or attempt == LOCKED_RETRIES - 1:
+                raise
+            time.sleep(delay)
+            delay = min(delay * 2, 10.0)
+    raise AssertionError("unreachable")
+
+
 def _chunks(items: list, size: int) -> Iterable[list]:
     for i in range(0, len(items), size):
         yield items[i : i + size]
@@ -115,11 +137,11 @@ class Tracker:
     ) -> list[str]:
         param_list = [Param(k, v) for k, v in params.items()]
         for name, run_tags in zip(run_names, tags, strict=True):
-            run = self.client.create_run(self.experiment_id, run_name=name, tags=run_tags)
+            run = with_retry(self.client.create_run, self.experiment_id, run_name=name, tags=run_tags)
             self.runs.append(run.info.run_id)
             self._pending[run.info.run_id] = []
             for chunk in _chunks(param_list, PARAMS_PER_BATCH):
-                self.client.log_batch(run.info.run_id, params=chunk)
+                with_retry(self.client.log_batch, run.info.run_id, params=chunk)
         return self.runs
 
     def log_metrics(self, agent: int, metrics: Mapping[str, float], step: int) -> None:
@@ -134,12 +156,12 @@ class Tracker:
     def flush(self) -> None:
         for run_id, pending in self._pending.items():
             for chunk in _chunks(pending, METRICS_PER_BATCH):
-                self.client.log_batch(run_id, metrics=chunk)
+                with_retry(self.client.log_batch, run_id, metrics=chunk)
             pending.clear()
         self._last_flush = time.monotonic()
 
     def set_tags(self, agent: int, tags: Mapping[str, str]) -> None:
-        self.client.log_batch(self.runs[agent], tags=[RunTag(k, str(v)) for k, v in tags.items()])
+        with_retry(self.client.log_batch, self.runs[agent], tags=[RunTag(k, str(v)) for k, v in tags.items()])
 
     def log_artifact(self, agent: int, path: Path, artifact_path: str | None = None) -> None:
         self.client.log_artifact(self.runs[agent], str(path), artifact_path)
@@ -147,11 +169,11 @@ class Tracker:
     def end_run(self, agent: int, status: str = "FINISHED", reason: str | None = None) -> None:
         run_id = self.runs[agent]
         for chunk in _chunks(self._pending[run_id], METRICS_PER_BATCH):
-            self.client.log_batch(run_id, metrics=chunk)
+            with_retry(self.client.log_batch, run_id, metrics=chunk)
         self._pending[run_id].clear()
         if reason:
-            self.client.set_tag(run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
-        self.client.set_terminated(run_id, status)
+            with_retry(self.client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
+        with_retry(self.client.set_terminated, run_id, status)
 
     def run_url(self, agent: int) -> str:
         run_id = self.runs[agent]
