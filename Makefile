@@ -42,7 +42,8 @@ lint: install ## ruff and mypy
 	$(BIN)/mypy
 
 ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the local store (STORE=..., PORT=...)
-	$(BIN)/mlflow ui --backend-store-uri "$(STORE)" --default-artifact-root "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT)
+	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow ui --backend-store-uri "$(STORE)" \
+		--default-artifact-root "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
 
 server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend + artifact root, 2 processes
 	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow server --backend-store-uri "$(STORE)" \
