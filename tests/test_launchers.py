@@ -1,0 +1,85 @@
+"""Sweeps on the cluster launchers, run locally: Submitit's local executor and a local Ray instance."""
+
+import importlib.util
+import shutil
+import subprocess
+import sys
+import tempfile
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from conftest import SMOKE, subprocess_env
+
+
+def _sweep_ok(tmp_path, out):
+    assert out.returncode == 0, out.stderr[-3000:]
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    parent = [r for r in runs if r.data.tags.get("sweep") == "parent"]
+    children = [r for r in runs if r.data.tags.get("sweep") != "parent"]
+    assert len(parent) == 1 and parent[0].info.status == "FINISHED"
+    assert sorted(r.data.tags["seed"] for r in children) == ["0", "1"]
+    assert all(r.info.status == "FINISHED" for r in children)
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {parent[0].info.run_id}
+    assert "2 job(s), 1 variant(s), 0 failed" in out.stdout
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None,
+    reason="the submitit extra is not installed",
+)
+def test_submitit_local_launcher_runs_two_jobs(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "dqnrepro.train",
+        "-m",
+        "+experiment=cartpole",
+        *SMOKE,
+        "seed=0,1",
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=10",
+    ]
+    out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=subprocess_env())
+    _sweep_ok(tmp_path, out)
+
+
+def _loopback_namespace_allowed() -> bool:
+    try:
+        return subprocess.run(["unshare", "-n", "true"], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
+    reason="the ray extra is not installed",
+)
+@pytest.mark.skipif(not _loopback_namespace_allowed(), reason="network namespaces are not permitted here")
+def test_ray_launcher_runs_two_jobs_inside_a_loopback_only_namespace(tmp_path):
+    """Ray listens on every address it finds, so it runs where only the loopback interface exists."""
+    ray_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
+    cmd = [
+        sys.executable,
+        "-m",
+        "dqnrepro.train",
+        "-m",
+        "+experiment=cartpole",
+        *SMOKE,
+        "seed=0,1",
+        "hydra/launcher=ray_local",
+        f"+hydra.launcher.ray.init._temp_dir={ray_dir}",
+    ]
+    try:
+        out = subprocess.run(
+            ["unshare", "-n", "bash", "-c", "ip link set lo up && " + " ".join(cmd)],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env=subprocess_env(RAY_USAGE_STATS_ENABLED="0"),
+        )
+    finally:
+        shutil.rmtree(ray_dir, ignore_errors=True)
+    _sweep_ok(tmp_path, out)
