@@ -16,7 +16,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint ui server clean
+.PHONY: help install train test lint ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -48,6 +48,9 @@ ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the local store (STORE=..., P
 server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend + artifact root, 2 processes
 	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow server --backend-store-uri "$(STORE)" \
 		--artifacts-destination "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
+
+screenshot: install ## docs/mlflow_sweep.png: the newest sweep's run comparison in the MLflow UI (needs chromium)
+	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep.png
 
 clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache outputs multirun src/*.egg-info

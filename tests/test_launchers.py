@@ -12,6 +12,19 @@ from mlflow.tracking import MlflowClient
 from conftest import SMOKE, subprocess_env
 
 
+def _two_seed_sweep(*launcher_overrides: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "dqnrepro.train",
+        "-m",
+        "+experiment=cartpole",
+        *SMOKE,
+        "seed=0,1",
+        *launcher_overrides,
+    ]
+
+
 def _sweep_ok(tmp_path, out):
     assert out.returncode == 0, out.stderr[-3000:]
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
@@ -30,17 +43,7 @@ def _sweep_ok(tmp_path, out):
     reason="the submitit extra is not installed",
 )
 def test_submitit_local_launcher_runs_two_jobs(tmp_path):
-    cmd = [
-        sys.executable,
-        "-m",
-        "dqnrepro.train",
-        "-m",
-        "+experiment=cartpole",
-        *SMOKE,
-        "seed=0,1",
-        "hydra/launcher=submitit_local",
-        "hydra.launcher.timeout_min=10",
-    ]
+    cmd = _two_seed_sweep("hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
     out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=subprocess_env())
     _sweep_ok(tmp_path, out)
 
@@ -60,17 +63,7 @@ def _loopback_namespace_allowed() -> bool:
 def test_ray_launcher_runs_two_jobs_inside_a_loopback_only_namespace(tmp_path):
     """Ray listens on every address it finds, so it runs where only the loopback interface exists."""
     ray_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
-    cmd = [
-        sys.executable,
-        "-m",
-        "dqnrepro.train",
-        "-m",
-        "+experiment=cartpole",
-        *SMOKE,
-        "seed=0,1",
-        "hydra/launcher=ray_local",
-        f"+hydra.launcher.ray.init._temp_dir={ray_dir}",
-    ]
+    cmd = _two_seed_sweep("hydra/launcher=ray_local", f"+hydra.launcher.ray.init._temp_dir={ray_dir}")
     try:
         out = subprocess.run(
             ["unshare", "-n", "bash", "-c", "ip link set lo up && " + " ".join(cmd)],

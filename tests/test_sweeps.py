@@ -1,12 +1,13 @@
 """Hydra multirun into MLflow with real parallel processes: nothing lost, runs nested, failures listed."""
 
+import shutil
 import subprocess
 import sys
 
 import pytest
 from mlflow.tracking import MlflowClient
 
-from conftest import SMOKE, subprocess_env
+from conftest import ROOT, SMOKE, subprocess_env
 
 LOG_EVERY = 50  # SMOKE's logging.train_every_env_steps
 ENV_STEPS = 300
@@ -85,3 +86,27 @@ def test_a_failing_job_is_failed_in_mlflow_and_listed_while_the_others_finish(tm
     assert failed.data.tags["status_reason"].startswith("non-finite loss")
     assert "optimizer.lr=1e+30" in failed.data.tags["variant"]
     assert parent.data.tags["failed_jobs"] == "1"
+
+
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
+def test_ui_screenshot_of_a_sweep_comparison(tmp_path):
+    out = _multirun(tmp_path, "seed=0,1", "hydra.launcher.n_jobs=2")
+    assert out.returncode == 0, out.stderr[-2000:]
+    png = tmp_path / "shot.png"
+    shot = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "analysis" / "mlflow_ui_screenshot.py"),
+            "--store",
+            f"sqlite:///{tmp_path / 'mlflow.db'}",
+            "--out",
+            str(png),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=subprocess_env(),
+    )
+    assert shot.returncode == 0, shot.stderr[-2000:]
+    assert "2 runs of the sweep compared" in shot.stdout
+    assert png.stat().st_size > 20_000  # a rendered page, not a blank one
