@@ -25,10 +25,10 @@ $(BIN)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,ray,submitit]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,ray,submitit,optuna]"
 	touch $@
 
-install: $(BIN)/.installed ## create .venv, install the project with its dev, ray and submitit extras (torch CPU wheel first)
+install: $(BIN)/.installed ## create .venv, install the project with its dev, ray, submitit and optuna extras (torch CPU wheel first)
 
 train: install ## train DQN on CartPole (EXPERIMENT=cartpole, ARGS="key=value ...")
 	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) $(ARGS)
