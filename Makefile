@@ -9,6 +9,8 @@ ARGS ?=
 PORT ?= 5000
 STORE ?= sqlite:///$(CURDIR)/mlflow.db
 ARTIFACTS ?= $(CURDIR)/mlartifacts
+STUDY ?=
+REPORTS ?= reports
 
 # Nothing the project runs may phone home.
 export MLFLOW_DISABLE_TELEMETRY := true
@@ -16,7 +18,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint ui server screenshot clean
+.PHONY: help install train test lint report study ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -36,6 +38,20 @@ train: install ## train DQN on CartPole (EXPERIMENT=cartpole, ARGS="key=value ..
 test: install ## run the whole test suite (learning tests included)
 	$(BIN)/python -m pytest $(ARGS)
 
+report: install ## reports/<study>/report.md and .html from MLflow (every study; STUDY=..., EXPERIMENT=... to choose)
+	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \
+		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
+
+# The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes, one
+# job per round, so a round that plays 500-step episodes does not hold the others up), then the
+# corrected and tuned presets on the same seeds 0-9 (two jobs of five agents), under one study name.
+study: STUDY := $(or $(STUDY),paper10)
+study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
+	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole_paper study=$(STUDY) num_seeds=1 seed=0,1,2,3,4,5,6,7,8,9 logging.progress=false
+	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false
+	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole_tuned study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false
+	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
+
 lint: install ## ruff and mypy
 	$(BIN)/ruff check src tests analysis
 	$(BIN)/ruff format --check src tests analysis
@@ -53,4 +69,4 @@ screenshot: install ## docs/mlflow_sweep.png: the newest sweep's run comparison 
 	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep.png
 
 clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache outputs multirun src/*.egg-info
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache outputs multirun reports src/*.egg-info

@@ -1,0 +1,416 @@
+"""Build ``reports/<study>/``: figures, CSV tables and one page (report.md and report.html).
+
+    python -m analysis.report                          # every study in ./mlflow.db
+    python -m analysis.report --study paper10 --experiment cartpole_paper
+    python -m analysis.report --newest --store http://127.0.0.1:5000
+
+Reads MLflow through its API only. Runs that are RUNNING, FAILED or KILLED, or that lack the
+per-episode metric, are listed in the report and left out of every number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import markdown
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from analysis import figures
+from analysis.replication import PAPER_EXPERIMENT, replication_table
+from analysis.runs import ReportError, StudyRuns, list_studies, load_study, open_store
+from analysis.statistics import (
+    CONFIDENCE,
+    RANDOM_STATE,
+    REPS_CURVE,
+    REPS_POINT,
+    aggregate_estimates,
+    bootstrap_ci,
+    improvement_table,
+    iqm,
+    learning_curve_band,
+    mean,
+    median_first_success,
+    moving_average,
+    performance_profile,
+    run_summary,
+)
+
+FINAL = "final greedy evaluation score"
+
+
+def default_store() -> str:
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")[:80] or "variant"
+
+
+def _ci(estimate: float, low: float, high: float, fmt: str = "{:.1f}") -> str:
+    if np.isnan(estimate):
+        return "n/a"
+    if np.isnan(low):
+        return fmt.format(estimate)
+    return f"{fmt.format(estimate)} [{fmt.format(low)}, {fmt.format(high)}]"
+
+
+@dataclass
+class Study:
+    """Everything the page shows, computed once."""
+
+    data: StudyRuns
+    per_run: pd.DataFrame
+    labels: list[str]
+    table: pd.DataFrame
+    estimates: pd.DataFrame
+    profiles: dict[str, pd.DataFrame]
+    improvement: pd.DataFrame
+    bands: dict[str, pd.DataFrame]
+    replication: pd.DataFrame | None
+    paper_label: str | None
+
+
+def per_run_table(data: StudyRuns) -> pd.DataFrame:
+    """One row per run: the paper's per-round figures computed from its episode scores."""
+    grouped = dict(tuple(data.episodes.groupby("run_id")))
+    rows = []
+    for run in data.runs.itertuples(index=False):
+        scores = grouped[run.run_id].sort_values("episode")["score"].to_numpy()
+        rows.append({**run._asdict(), **run_summary(scores, run.success_score)})
+    return pd.DataFrame(rows)
+
+
+def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
+    rows = []
+    for label in labels:
+        d = per_run[per_run["label"] == label]
+        rate = d["success_rate"].to_numpy()
+        mean_score = d["mean_score"].to_numpy()
+        final = d["final_eval"].dropna().to_numpy()
+        first = d["first_success_episode"].to_numpy()
+        median_first = median_first_success(first)
+        reached = int(np.isfinite(first).sum())
+        rate_ci = bootstrap_ci((rate,), mean)
+        score_ci = bootstrap_ci((mean_score,), mean)
+        final_ci = bootstrap_ci((final,), iqm) if final.size else (np.nan, np.nan)
+        rows.append(
+            {
+                "variant": label,
+                "seeds": len(d),
+                "success rate % [95% CI]": _ci(
+                    100 * rate.mean(), 100 * float(rate_ci[0]), 100 * float(rate_ci[1])
+                ),
+                "mean score [95% CI]": _ci(mean_score.mean(), float(score_ci[0]), float(score_ci[1])),
+                "median first max-score episode": (
+                    f"{median_first:.0f} ({reached}/{len(d)} reached)"
+                    if np.isfinite(median_first)
+                    else f"not reached by half ({reached}/{len(d)} reached)"
+                ),
+                "last-100 mean": f"{d['last100_mean'].mean():.1f}",
+                "final eval IQM [95% CI]": (
+                    _ci(float(iqm(final)), float(final_ci[0]), float(final_ci[1])) if final.size else "n/a"
+                ),
+                "final eval mean": f"{final.mean():.1f}" if final.size else "n/a",
+                "solved (eval >= threshold)": f"{int((d['final_eval'] >= d['solved_score']).sum())}/{len(d)}",
+                "wall time per run (s, median)": f"{d['wall_time_s'].median():.3g}",
+                "env steps/s (median)": f"{d['env_steps_per_s'].median():.0f}",
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def analyse(data: StudyRuns) -> Study:
+    per_run = per_run_table(data)
+    experiments = per_run.groupby("label")["experiment"].first()
+    paper = [lbl for lbl, e in experiments.items() if e == PAPER_EXPERIMENT]
+    # the paper's preset first, then the others by name: the same order in every figure and table
+    labels = paper + sorted(lbl for lbl in experiments.index if lbl not in paper)
+    paper_label = paper[0] if paper else None
+    estimates, profiles, finals, bands = [], {}, {}, {}
+    top = float(per_run["success_score"].max())
+    taus = np.linspace(0.0, top, 101)
+    for label in labels:
+        d = per_run[per_run["label"] == label]
+        final = d["final_eval"].dropna().to_numpy()
+        if final.size:
+            finals[label] = final
+            estimates.append(aggregate_estimates(final).assign(label=label))
+            profiles[label] = performance_profile(final, taus)
+        # learning curves over the episodes every run of the variant has
+        runs = data.episodes[data.episodes["label"] == label]
+        curves = [g.sort_values("episode")["score"].to_numpy() for _, g in runs.groupby("run_id")]
+        common = min(len(c) for c in curves)
+        bands[label] = learning_curve_band(np.stack([moving_average(c)[:common] for c in curves]))
+    return Study(
+        data,
+        per_run,
+        labels,
+        variant_table(per_run, labels),
+        pd.concat(estimates, ignore_index=True) if estimates else pd.DataFrame(),
+        profiles,
+        improvement_table(finals) if len(finals) > 1 else pd.DataFrame(),
+        bands,
+        replication_table(per_run, data.episodes, paper_label) if paper_label else None,
+        paper_label,
+    )
+
+
+def _save(fig: Figure, folder: Path, name: str) -> str:
+    fig.savefig(folder / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
+def draw(study: Study, folder: Path) -> dict[str, str]:
+    colours = figures.palette(study.labels)
+    drawn = {
+        "success": _save(
+            figures.success_rate_bars(study.per_run, colours), folder, "success_rate_per_round.png"
+        ),
+        "mean_score": _save(
+            figures.mean_score_bars(study.per_run, colours), folder, "mean_score_per_round.png"
+        ),
+        "boxplot": _save(
+            figures.score_boxplots(study.data.episodes, colours), folder, "score_boxplot_per_round.png"
+        ),
+        "distribution": _save(
+            figures.score_distribution(study.data.episodes, colours), folder, "score_distribution.png"
+        ),
+        "mean_curve": _save(
+            figures.mean_learning_curves(study.bands, colours), folder, "mean_learning_curve.png"
+        ),
+    }
+    for label in study.labels:
+        drawn[f"curves:{label}"] = _save(
+            figures.round_learning_curves(study.data.episodes, label, colours[label]),
+            folder,
+            f"learning_curves_{_slug(label)}.png",
+        )
+    if not study.estimates.empty:
+        drawn["aggregates"] = _save(
+            figures.aggregate_intervals(
+                study.estimates, colours, FINAL, float(study.per_run["success_score"].max())
+            ),
+            folder,
+            "final_score_aggregates.png",
+        )
+        drawn["profile"] = _save(
+            figures.performance_profiles(study.profiles, colours, FINAL), folder, "performance_profile.png"
+        )
+    if not study.improvement.empty:
+        drawn["improvement"] = _save(
+            figures.improvement_heatmap(study.improvement, list(study.profiles)),
+            folder,
+            "probability_of_improvement.png",
+        )
+    return drawn
+
+
+def _md_table(df: pd.DataFrame) -> str:
+    return df.to_markdown(index=False, floatfmt=".3g")
+
+
+def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float) -> str:
+    d = study.data
+    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = [
+        f"# Study `{d.study}`",
+        "",
+        f"{len(d.runs)} finished run(s) in {len(study.labels)} variant(s), read from `{d.tracking_uri}` "
+        f"on {now}. A *round* is one independent run (one seed), as in the seed paper.",
+        "",
+    ]
+    if not d.left_out.empty:
+        lines += [
+            f"**Left out ({len(d.left_out)} run(s))**: not finished or not usable; none of their data is "
+            "in any number below.",
+            "",
+            _md_table(d.left_out),
+            "",
+        ]
+    if d.shared_overrides:
+        lines += [f"Overrides shared by every variant (left out of their names): `{d.shared_overrides}`", ""]
+    lines += [f"Note: {n}." for n in d.notes] + ([""] if d.notes else [])
+    lines += ["## Summary per variant", "", _md_table(study.table), ""]
+    if study.replication is not None:
+        rep = study.replication
+        lines += [
+            "## Replication of the seed paper",
+            "",
+            '"Reviving DeepMind\'s DQN: A Replication Study" (DQN on CartPole-v1, 10 rounds x 1000 '
+            f"episodes). Column `{study.paper_label}` is the paper's algorithm as its code ran; the verdict "
+            "applies the test in the next column to it. The other columns measure the same thing for the "
+            "study's other variants (the corrected and tuned presets when `make study` ran them).",
+            "",
+            _md_table(rep),
+            "",
+        ]
+    lines += [
+        "## The paper's figures",
+        "",
+        f"![Success rate per round]({drawn['success']})",
+        "",
+        "Share of each round's training episodes that reached the maximum score (CartPole: 500); the "
+        "dashed line is the mean over rounds.",
+        "",
+        f"![Average score per round]({drawn['mean_score']})",
+        "",
+        f"![Score box plot per round]({drawn['boxplot']})",
+        "",
+        f"![Score distribution]({drawn['distribution']})",
+        "",
+    ]
+    for label in study.labels:
+        lines += [f"![Learning curves of {label}]({drawn[f'curves:{label}']})", ""]
+    lines += [
+        "## Statistics that hold up",
+        "",
+        f"![Mean learning curve]({drawn['mean_curve']})",
+        "",
+        "Mean over rounds of each round's 100-episode moving average, over the episodes every round of "
+        f"the variant has, with a {CONFIDENCE:.0%} percentile-bootstrap band across rounds.",
+        "",
+    ]
+    if "aggregates" in drawn:
+        est = study.estimates.assign(
+            value=[_ci(e, lo, hi) for e, lo, hi in study.estimates[["estimate", "low", "high"]].to_numpy()]
+        ).pivot(index="label", columns="metric", values="value")
+        est = est.reindex(
+            index=[x for x in study.labels if x in est.index], columns=["IQM", "mean", "median"]
+        )
+        lines += [
+            f"![Aggregates of the final score]({drawn['aggregates']})",
+            "",
+            f"Final score = the {FINAL} of each run (its greedy policy after training).",
+            "",
+            _md_table(est.reset_index().rename(columns={"label": "variant"})),
+            "",
+            f"![Performance profile]({drawn['profile']})",
+            "",
+        ]
+    if "improvement" in drawn:
+        imp = study.improvement.assign(
+            **{
+                "P(X > Y) [95% CI]": [
+                    _ci(p, lo, hi, "{:.2f}")
+                    for p, lo, hi in study.improvement[["P(X > Y)", "low", "high"]].to_numpy()
+                ]
+            }
+        )[["X", "Y", "P(X > Y) [95% CI]"]]
+        lines += [f"![Probability of improvement]({drawn['improvement']})", "", _md_table(imp), ""]
+    lines += [
+        "## Definitions",
+        "",
+        "- Success rate: share of a round's training episodes whose score reached the environment's "
+        "maximum (`env.success_score`); mean over rounds, with its bootstrap CI.",
+        "- First max-score episode: 0-based index of a round's first such episode; the median counts a "
+        "round that never got there as later than any.",
+        "- IQM: mean of the middle 50% of runs; probability of improvement: Mann-Whitney U / (n_x n_y), "
+        "ties 1/2; performance profile: share of runs scoring >= tau (Agarwal et al. 2021, rliable's "
+        "definitions).",
+        f"- Intervals: {CONFIDENCE:.0%} percentile bootstrap over runs (scipy.stats.bootstrap; "
+        f"{REPS_POINT:,} resamples for point metrics and P(X > Y), {REPS_CURVE:,} for profiles and "
+        f"curves), random state {RANDOM_STATE}: the same runs give the same report.",
+        "",
+        f"Built in {build_s:.1f} s by `python -m analysis.report`. Tables as CSV beside this page.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+HTML = """<!doctype html>
+<html><head><meta charset="utf-8"><title>{title}</title>
+<style>
+body {{ font-family: system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em; }}
+table {{ border-collapse: collapse; font-size: 0.85em; margin: 1em 0; }}
+th, td {{ border: 1px solid #ccc; padding: 4px 8px; text-align: left; vertical-align: top; }}
+th {{ background: #f3f3f3; }}
+img {{ max-width: 100%; }}
+code {{ background: #f3f3f3; padding: 0 3px; }}
+</style></head><body>
+{body}
+</body></html>
+"""
+
+
+def build_report(client, tracking_uri: str, study: str, experiment: str | None, out: Path) -> Path:
+    """Write reports/<study>/ and return the folder."""
+    start = time.perf_counter()
+    data = load_study(client, study, experiment, tracking_uri)
+    s = analyse(data)
+    folder = out / _slug(study)
+    folder.mkdir(parents=True, exist_ok=True)
+    drawn = draw(s, folder)
+    s.per_run.drop(columns=["start_time"]).to_csv(folder / "per_run.csv", index=False)
+    s.table.to_csv(folder / "summary.csv", index=False)
+    if not s.estimates.empty:
+        s.estimates.to_csv(folder / "final_score_aggregates.csv", index=False)
+    if not s.improvement.empty:
+        s.improvement.to_csv(folder / "probability_of_improvement.csv", index=False)
+    if s.replication is not None:
+        s.replication.to_csv(folder / "replication.csv", index=False)
+    if not data.left_out.empty:
+        data.left_out.to_csv(folder / "left_out.csv", index=False)
+    page = write_page(s, drawn, folder, time.perf_counter() - start)
+    (folder / "report.md").write_text(page)
+    body = markdown.markdown(page, extensions=["tables"])
+    (folder / "report.html").write_text(HTML.format(title=f"dqnrepro study {study}", body=body))
+    print(f"study {study!r}: {len(data.runs)} run(s), {len(s.labels)} variant(s) -> {folder / 'report.md'}")
+    if not data.left_out.empty:
+        for r in data.left_out.itertuples():
+            print(f"  left out {r.run_name} ({r.status}): {r.reason}")
+    for note in data.notes:
+        print(f"  note: {note}")
+    print(s.table.to_string(index=False))
+    if s.replication is not None:
+        print(s.replication[["claim", s.paper_label, "verdict"]].to_string(index=False))
+    return folder
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--store", default=None, help="MLflow tracking URI (default: MLFLOW_TRACKING_URI or ./mlflow.db)"
+    )
+    parser.add_argument("--study", default=None, help="the study (tag) to report; default: every study")
+    parser.add_argument("--experiment", default=None, help="only runs of this MLflow experiment")
+    parser.add_argument("--newest", action="store_true", help="only the newest study")
+    parser.add_argument("--out", type=Path, default=Path("reports"))
+    args = parser.parse_args(argv)
+    uri = args.store or default_store()
+    try:
+        client = open_store(uri)
+        if args.study:
+            studies = [args.study]
+        else:
+            known = list_studies(client, args.experiment)
+            if known.empty:
+                where = f"experiment {args.experiment!r}" if args.experiment else uri
+                raise ReportError(f"no dqnrepro runs in {where}: train first (make train, make study)")
+            studies = list(known["study"].head(1) if args.newest else known["study"])
+    except ReportError as err:
+        print(f"report: {err}", file=sys.stderr)
+        return 2
+    failed = 0
+    for study in studies:
+        try:
+            build_report(client, uri, study, args.experiment, args.out)
+        except ReportError as err:
+            print(f"report: {err}", file=sys.stderr)
+            failed += 1
+    return 2 if failed == len(studies) else (1 if failed else 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

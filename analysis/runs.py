@@ -1,0 +1,275 @@
+"""A study's runs, read back from MLflow: one row per agent run, plus its per-episode scores.
+
+Only MLflow's API is used. A run is one agent; the tags written at training time say which study,
+variant and seed it belongs to. Runs that did not finish (RUNNING, FAILED, KILLED) or lack the
+per-episode metric are reported and left out, never mixed in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from mlflow.entities import Run, ViewType
+from mlflow.tracking import MlflowClient
+
+EPISODE_METRIC = "episode/return"
+PAGE = 1000  # runs per search page (MLflow's default maximum)
+
+
+class ReportError(Exception):
+    """Something the user must fix before a report can be drawn; the message says what."""
+
+
+@dataclass
+class StudyRuns:
+    study: str
+    tracking_uri: str
+    runs: pd.DataFrame  # one row per usable run (see RUN_COLUMNS)
+    episodes: pd.DataFrame  # long form: run_id, variant, seed, episode, score
+    left_out: pd.DataFrame  # run_id, run_name, variant, seed, status, reason
+    notes: list[str] = field(default_factory=list)  # metrics missing from some runs, and what was used
+    shared_overrides: str = ""  # overrides every variant has: left out of the labels, said once
+
+
+RUN_COLUMNS = [
+    "run_id",
+    "run_name",
+    "experiment",
+    "variant",
+    "label",
+    "seed",
+    "success_score",
+    "solved_score",
+    "final_eval",
+    "wall_time_s",
+    "env_steps",
+    "env_steps_per_s",
+    "start_time",
+]
+
+
+def open_store(tracking_uri: str) -> MlflowClient:
+    """A client on an existing store; a missing SQLite file or an unreachable server is an error here
+    (MLflow itself would silently create an empty database)."""
+    if tracking_uri.startswith("sqlite:///"):
+        path = Path(tracking_uri[len("sqlite:///") :])
+        if not path.is_file():
+            raise ReportError(
+                f"no MLflow store at {path}: train first (make train, make study) or point "
+                "STORE=... / --store / MLFLOW_TRACKING_URI at an existing store"
+            )
+    client = MlflowClient(tracking_uri=tracking_uri)
+    try:
+        client.search_experiments(max_results=1)
+    except Exception as err:
+        raise ReportError(
+            f"cannot read the MLflow store {tracking_uri}: {type(err).__name__}: {err}"
+        ) from None
+    return client
+
+
+def _search(client: MlflowClient, experiment_ids: list[str], filter_string: str) -> list[Run]:
+    runs: list[Run] = []
+    token = None
+    while True:
+        page = client.search_runs(
+            experiment_ids,
+            filter_string,
+            ViewType.ACTIVE_ONLY,
+            max_results=PAGE,
+            order_by=["attributes.start_time ASC"],
+            page_token=token,
+        )
+        runs.extend(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def _experiments(client: MlflowClient, experiment: str | None) -> dict[str, str]:
+    """experiment id -> name; only the named one if given (an unknown name lists the known ones)."""
+    found = {e.experiment_id: e.name for e in client.search_experiments(ViewType.ACTIVE_ONLY)}
+    if experiment is None:
+        return found
+    chosen = {i: n for i, n in found.items() if n == experiment}
+    if not chosen:
+        names = ", ".join(sorted(found.values())) or "none"
+        raise ReportError(f"no experiment {experiment!r} in the store; its experiments: {names}")
+    return chosen
+
+
+def list_studies(client: MlflowClient, experiment: str | None = None) -> pd.DataFrame:
+    """Every study in the store (or in one experiment): runs per status, newest first."""
+    experiments = _experiments(client, experiment)
+    rows = [
+        {
+            "study": r.data.tags["study"],
+            "experiment": experiments[r.info.experiment_id],
+            "status": r.info.status,
+            "start_time": r.info.start_time,
+        }
+        for r in _search(client, list(experiments), "")
+        if "study" in r.data.tags and r.data.tags.get("sweep") != "parent"
+    ]
+    if not rows:
+        return pd.DataFrame(columns=["study", "experiments", "runs", "finished", "newest"])
+    df = pd.DataFrame(rows)
+    return (
+        df.groupby("study")
+        .agg(
+            experiments=("experiment", lambda s: ", ".join(sorted(set(s)))),
+            runs=("status", "size"),
+            finished=("status", lambda s: int((s == "FINISHED").sum())),
+            newest=("start_time", "max"),
+        )
+        .reset_index()
+        .sort_values("newest", ascending=False, ignore_index=True)
+    )
+
+
+def _overrides(variant: str) -> list[str]:
+    return [t for t in variant.split() if not t.lstrip("+").startswith("experiment=") and t != "default"]
+
+
+def variant_label(experiment: str, variant: str, shared: frozenset[str] = frozenset()) -> str:
+    """A readable name: the experiment preset, then the overrides that set the variant apart."""
+    return " ".join([experiment, *(t for t in _overrides(variant) if t not in shared)])
+
+
+def _metric_history(client: MlflowClient, run_id: str, key: str) -> pd.Series:
+    """The whole history of one metric in one call, by step (a repeated step keeps its last value)."""
+    points = client.get_metric_history(run_id, key)
+    if not points:
+        return pd.Series(dtype=float)
+    s = pd.Series([p.value for p in points], index=[p.step for p in points], dtype=float)
+    return s[~s.index.duplicated(keep="last")].sort_index()
+
+
+def _number(value: str | None) -> float:
+    try:
+        return float(value) if value is not None else float("nan")
+    except ValueError:
+        return float("nan")
+
+
+def load_study(
+    client: MlflowClient, study: str, experiment: str | None = None, tracking_uri: str = ""
+) -> StudyRuns:
+    experiments = _experiments(client, experiment)
+    found = [
+        r
+        for r in _search(client, list(experiments), f"tags.study = '{study}'")
+        if r.data.tags.get("sweep") != "parent"
+    ]
+    if not found:
+        known = list_studies(client, experiment)
+        listing = ", ".join(known["study"].head(15)) or "none"
+        where = f"experiment {experiment!r}" if experiment else "the store"
+        raise ReportError(f"no runs of study {study!r} in {where}; studies there (newest first): {listing}")
+
+    rows, episodes, left_out = [], [], []
+    missing: dict[str, list[str]] = {}
+    variants = {r.data.tags.get("variant", "default") for r in found}
+    shared = (
+        frozenset.intersection(*(frozenset(_overrides(v)) for v in variants))
+        if len(variants) > 1
+        else frozenset()
+    )
+    for r in found:
+        tags, metrics, params = r.data.tags, r.data.metrics, r.data.params
+        exp_name = experiments[r.info.experiment_id]
+        variant = tags.get("variant", "default")
+        seed = int(_number(tags.get("seed"))) if tags.get("seed", "").lstrip("-").isdigit() else -1
+        base = {"run_id": r.info.run_id, "run_name": r.info.run_name, "variant": variant, "seed": seed}
+        if r.info.status != "FINISHED":
+            reason = tags.get("status_reason", "")
+            left_out.append({**base, "status": r.info.status, "reason": reason or "did not finish"})
+            continue
+        scores = _metric_history(client, r.info.run_id, EPISODE_METRIC)
+        if scores.empty:
+            left_out.append(
+                {
+                    **base,
+                    "status": r.info.status,
+                    "reason": f"no {EPISODE_METRIC} metric (not a dqnrepro run?)",
+                }
+            )
+            continue
+        final_eval = metrics.get("summary/final_eval_mean", metrics.get("eval/return_mean"))
+        if final_eval is None:
+            missing.setdefault("a final greedy evaluation (summary/final_eval_mean)", []).append(
+                r.info.run_id
+            )
+        wall = metrics.get("summary/wall_time_s")
+        if wall is None and r.info.end_time:
+            wall = (r.info.end_time - r.info.start_time) / 1000
+            missing.setdefault("summary/wall_time_s (the run's start and end times used)", []).append(
+                r.info.run_id
+            )
+        env_steps = metrics.get("summary/env_steps")
+        sps = metrics.get("summary/env_steps_per_s")
+        if sps is None and env_steps and wall:
+            sps = env_steps / wall
+        success_score = _number(params.get("env.success_score"))
+        if np.isnan(success_score):
+            missing.setdefault("the param env.success_score (the scores' maximum used)", []).append(
+                r.info.run_id
+            )
+            success_score = float(scores.max())
+        label = variant_label(exp_name, variant, shared)
+        rows.append(
+            {
+                **base,
+                "experiment": exp_name,
+                "label": label,
+                "success_score": success_score,
+                "solved_score": _number(params.get("env.solved_score")),
+                "final_eval": float("nan") if final_eval is None else final_eval,
+                "wall_time_s": float("nan") if wall is None else wall,
+                "env_steps": float("nan") if env_steps is None else env_steps,
+                "env_steps_per_s": float("nan") if sps is None else sps,
+                "start_time": r.info.start_time,
+            }
+        )
+        episodes.append(
+            pd.DataFrame(
+                {
+                    "run_id": r.info.run_id,
+                    "label": label,
+                    "seed": seed,
+                    "episode": scores.index.astype(int),
+                    "score": scores.to_numpy(),
+                }
+            )
+        )
+    notes = [f"{len(ids)} run(s) lack {what}" for what, ids in missing.items()]
+    runs = pd.DataFrame(rows, columns=RUN_COLUMNS)
+    # A study launched twice has two runs of the same variant and seed: the newest counts.
+    older = runs.duplicated(["label", "seed"], keep="last")
+    for r in runs[older].itertuples():
+        left_out.append(
+            {
+                "run_id": r.run_id,
+                "run_name": r.run_name,
+                "variant": r.variant,
+                "seed": r.seed,
+                "status": "FINISHED",
+                "reason": "superseded by a newer run of the same variant and seed",
+            }
+        )
+    runs = runs[~older]
+    if runs.empty:
+        reasons = "; ".join(f"{x['run_name']}: {x['status']}, {x['reason']}" for x in left_out[:10])
+        raise ReportError(f"study {study!r} has no finished dqnrepro runs to report: {reasons}")
+    return StudyRuns(
+        study,
+        tracking_uri,
+        runs.sort_values(["label", "seed"], ignore_index=True),
+        pd.concat([e for e in episodes if e["run_id"].iloc[0] in set(runs["run_id"])], ignore_index=True),
+        pd.DataFrame(left_out, columns=["run_id", "run_name", "variant", "seed", "status", "reason"]),
+        notes,
+        " ".join(sorted(shared)),
+    )

@@ -1,0 +1,220 @@
+"""make report: numbers checked against hand-computed ones, figures drawn, bad stores refused clearly.
+
+Runs are written through MLflow's API into a real SQLite store, as training writes them; one test
+trains two real variants first.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import numpy as np
+import pandas as pd
+import pytest
+from mlflow.entities import Metric, Param, RunTag
+from mlflow.tracking import MlflowClient
+
+from analysis import figures
+from analysis.report import analyse, build_report, main
+from analysis.runs import ReportError, load_study, open_store
+from analysis.statistics import aggregate_estimates, bootstrap_ci, iqm, probability_of_improvement
+
+# Per-seed episode scores and final evaluations, chosen so every value is easy to work out by hand.
+SCORES = {
+    0: [10, 500, 500, 20],  # success 2/4, mean 257.5, first success 1
+    1: [100, 200, 300, 500],  # success 1/4, mean 275, first success 3
+    2: [50, 60, 70, 80],  # never: success 0, mean 65
+    3: [500, 500, 500, 500],  # success 1, mean 500, first success 0
+}
+FINALS = {0: 100.0, 1: 200.0, 2: 300.0, 3: 400.0}
+
+
+def log_run(
+    client: MlflowClient,
+    experiment_id: str,
+    study: str,
+    variant: str,
+    seed: int,
+    scores: list[float] | None,
+    final_eval: float | None,
+    status: str = "FINISHED",
+    reason: str | None = None,
+) -> str:
+    tags = {"study": study, "variant": variant, "seed": str(seed)}
+    run_id = client.create_run(experiment_id, run_name=f"test/seed{seed}", tags=tags).info.run_id
+    client.log_batch(run_id, params=[Param("env.success_score", "500"), Param("env.solved_score", "475")])
+    now = int(time.time() * 1000)
+    metrics = [Metric("episode/return", float(s), now, i) for i, s in enumerate(scores or [])]
+    if final_eval is not None:
+        metrics += [
+            Metric("summary/final_eval_mean", final_eval, now, 0),
+            Metric("summary/wall_time_s", 10.0, now, 0),
+        ]
+        metrics += [Metric("summary/env_steps_per_s", 1000.0, now, 0)]
+    if metrics:
+        client.log_batch(run_id, metrics=metrics)
+    if reason:
+        client.log_batch(run_id, tags=[RunTag("status_reason", reason)])
+    if status != "RUNNING":
+        client.set_terminated(run_id, status)
+    return run_id
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> tuple[str, MlflowClient, str]:
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    client = MlflowClient(tracking_uri=uri)
+    return uri, client, client.create_experiment("cartpole_paper", artifact_location=str(tmp_path / "art"))
+
+
+def fill_known(client: MlflowClient, experiment_id: str, study: str = "known") -> None:
+    for seed, scores in SCORES.items():
+        log_run(client, experiment_id, study, "+experiment=cartpole_paper", seed, scores, FINALS[seed])
+
+
+def test_every_table_value_equals_the_hand_computed_one(store):
+    uri, client, exp = store
+    fill_known(client, exp)
+    s = analyse(load_study(client, "known", tracking_uri=uri))
+    per_run = s.per_run.set_index("seed")
+    assert per_run["success_rate"].to_dict() == {0: 0.5, 1: 0.25, 2: 0.0, 3: 1.0}
+    assert per_run["mean_score"].to_dict() == {0: 257.5, 1: 275.0, 2: 65.0, 3: 500.0}
+    assert per_run["last100_mean"].to_dict() == per_run["mean_score"].to_dict()  # fewer than 100 episodes
+    assert per_run["first_success_episode"].fillna(-1).to_dict() == {0: 1.0, 1: 3.0, 2: -1.0, 3: 0.0}
+    row = s.table.iloc[0]
+    assert row["seeds"] == 4
+    assert row["success rate % [95% CI]"].startswith("43.8 [")  # (50 + 25 + 0 + 100) / 4
+    assert row["mean score [95% CI]"].startswith("274.4 [")  # (257.5 + 275 + 65 + 500) / 4
+    # first successes 1, 3, never, 0 -> sorted 0, 1, 3, inf -> median (1 + 3) / 2
+    assert row["median first max-score episode"] == "2 (3/4 reached)"
+    assert row["final eval IQM [95% CI]"].startswith("250.0 [")  # middle two of 100..400
+    assert row["final eval mean"] == "250.0"
+    assert row["solved (eval >= threshold)"] == "0/4"
+    est = s.estimates.set_index("metric")["estimate"]
+    assert est.to_dict() == {"IQM": 250.0, "mean": 250.0, "median": 250.0}
+    # the replication verdicts are computed from the same numbers
+    rep = s.replication.set_index("claim")
+    assert rep.loc["Some rounds never reach 500", "verdict"] == "reproduced"
+    assert "1/4 rounds never reach" in rep.loc["Some rounds never reach 500", "cartpole_paper"]
+    assert rep.loc["Success rate of about 40% in most rounds", "verdict"] == "not reproduced"
+
+
+def test_statistics_match_their_definitions():
+    x = np.array([1.0, 2.0, 3.0, 4.0, 100.0, 7.0, 8.0, 9.0])
+    assert iqm(x) == pytest.approx(np.mean([3.0, 4.0, 7.0, 8.0]))
+    y = np.array([1.0, 2.0, 3.0])
+    z = np.array([2.0, 2.0, 0.0])
+    # y_i > z_j: 1 beats 0 | 2 beats 0 and ties 2, 2 (1/2 each) | 3 beats all three -> 6 / 9
+    assert probability_of_improvement(y, z) == pytest.approx((1 + 1 + 1 + 3) / 9)
+    assert probability_of_improvement(y, z) + probability_of_improvement(z, y) == pytest.approx(1.0)
+
+
+def test_intervals_contain_the_estimate_shrink_with_more_seeds_and_are_reproducible():
+    rng = np.random.default_rng(0)
+    few, many = rng.normal(300, 80, size=5), rng.normal(300, 80, size=80)
+    a_few, a_many = aggregate_estimates(few), aggregate_estimates(many)
+    for est in (a_few, a_many):
+        assert (est["low"] <= est["estimate"]).all() and (est["estimate"] <= est["high"]).all()
+    width = lambda e: (e["high"] - e["low"]).to_numpy()  # noqa: E731
+    assert (width(a_many) < width(a_few)).all()
+    pd.testing.assert_frame_equal(aggregate_estimates(few), a_few)  # fixed random state
+    assert np.isnan(bootstrap_ci((np.array([5.0]),), iqm)[0])  # one run: no interval
+
+
+def test_report_files_and_figures(store, tmp_path):
+    uri, client, exp = store
+    fill_known(client, exp)
+    folder = build_report(client, uri, "known", None, tmp_path / "reports")
+    page = (folder / "report.md").read_text()
+    for name in [
+        "success_rate_per_round.png",
+        "mean_score_per_round.png",
+        "score_boxplot_per_round.png",
+        "score_distribution.png",
+        "mean_learning_curve.png",
+        "learning_curves_cartpole_paper.png",
+        "final_score_aggregates.png",
+        "performance_profile.png",
+    ]:
+        image = mpimg.imread(folder / name)
+        assert image.std() > 0.01, f"{name} is blank"
+        assert f"]({name})" in page
+    assert (folder / "report.html").read_text().count("<img") >= 8
+    assert pd.read_csv(folder / "summary.csv")["seeds"].tolist() == [4]
+    assert "## Replication of the seed paper" in page
+    # one bar per round (seed) in each variant's panel
+    s = analyse(load_study(client, "known", tracking_uri=uri))
+    fig = figures.success_rate_bars(s.per_run, figures.palette(s.labels))
+    assert [len(ax.patches) for ax in fig.axes] == [len(SCORES)]
+    heights = [p.get_height() for p in fig.axes[0].patches]
+    assert heights == pytest.approx([50.0, 25.0, 0.0, 100.0])
+
+
+def test_running_failed_and_incomplete_runs_are_listed_and_left_out(store, tmp_path, capsys):
+    uri, client, exp = store
+    fill_known(client, exp, "mixed")
+    log_run(client, exp, "mixed", "+experiment=cartpole_paper", 10, [500, 500], 500.0, status="RUNNING")
+    log_run(client, exp, "mixed", "+experiment=cartpole_paper", 11, [500], None, "FAILED", "non-finite loss")
+    log_run(client, exp, "mixed", "+experiment=cartpole_paper", 12, None, 500.0)  # no per-episode scores
+    log_run(client, exp, "mixed", "+experiment=cartpole_paper", 13, [500, 500], None)  # no final eval
+    newer = log_run(client, exp, "mixed", "+experiment=cartpole_paper", 3, [500, 10], 100.0)  # seed 3 again
+    data = load_study(client, "mixed", tracking_uri=uri)
+    assert data.runs.set_index("seed").loc[3, "run_id"] == newer  # the newest run of a seed counts
+    assert data.left_out["reason"].str.contains("superseded").sum() == 1
+    assert set(data.episodes[data.episodes["seed"] == 3]["score"]) == {500, 10}
+    left = data.left_out.set_index("seed")
+    assert left.loc[10, "status"] == "RUNNING"
+    assert left.loc[11, "status"] == "FAILED" and left.loc[11, "reason"] == "non-finite loss"
+    assert "no episode/return metric" in left.loc[12, "reason"]
+    assert sorted(data.runs["seed"]) == [0, 1, 2, 3, 13]
+    assert any("final greedy evaluation" in n for n in data.notes)
+    s = analyse(data)
+    # finals 100, 200, 300 and the newer seed 3's 100 (seed 13 has none): IQM of 100, 100, 200, 300
+    assert s.table.iloc[0]["final eval IQM [95% CI]"].startswith("150.0 [")
+    folder = build_report(client, uri, "mixed", None, tmp_path / "reports")
+    page = (folder / "report.md").read_text()
+    assert "Left out (4 run(s))" in page and "non-finite loss" in page
+    assert "left out test/seed10 (RUNNING)" in capsys.readouterr().out
+
+
+def test_clear_errors_for_a_missing_store_study_or_experiment(store, tmp_path, capsys):
+    uri, client, exp = store
+    missing = tmp_path / "nowhere" / "mlflow.db"
+    with pytest.raises(ReportError, match="no MLflow store at .*nowhere"):
+        open_store(f"sqlite:///{missing}")
+    assert not missing.exists()  # not created by asking
+    assert main(["--store", f"sqlite:///{missing}", "--out", str(tmp_path / "r")]) == 2
+    assert "train first" in capsys.readouterr().err
+    assert main(["--store", uri, "--out", str(tmp_path / "r")]) == 2  # a store with no runs
+    assert "no dqnrepro runs" in capsys.readouterr().err
+    fill_known(client, exp, "paper10")
+    with pytest.raises(ReportError, match="no runs of study 'other'.*paper10"):
+        load_study(client, "other")
+    with pytest.raises(ReportError, match="no experiment 'atari'.*cartpole_paper"):
+        load_study(client, "paper10", experiment="atari")
+    only_running = "stillrunning"
+    log_run(client, exp, only_running, "v", 0, [1, 2], 3.0, status="RUNNING")
+    with pytest.raises(ReportError, match="no finished dqnrepro runs.*RUNNING"):
+        load_study(client, only_running)
+    assert main(["--store", uri, "--study", "paper10", "--out", str(tmp_path / "r")]) == 0
+    assert (tmp_path / "r" / "paper10" / "report.html").is_file()
+
+
+def test_two_real_variants_end_to_end(train, store_uri, tmp_path):
+    from conftest import SMOKE
+
+    study = "report-e2e"
+    train([*SMOKE, "+experiment=cartpole", "num_seeds=2"], study=study)
+    train([*SMOKE, "+experiment=cartpole", "num_seeds=2", "optimizer.lr=0.01"], study=study)
+    assert main(["--store", store_uri, "--study", study, "--out", str(tmp_path / "reports")]) == 0
+    summary = pd.read_csv(tmp_path / "reports" / study / "summary.csv")
+    # the overrides both variants share (the smoke budget) are said once, not in every name
+    assert summary["variant"].tolist() == ["cartpole", "cartpole optimizer.lr=0.01"]
+    assert summary["seeds"].tolist() == [2, 2]
+    imp = pd.read_csv(tmp_path / "reports" / study / "probability_of_improvement.csv")
+    assert len(imp) == 2 and imp["P(X > Y)"].sum() == pytest.approx(1.0)
+    page = (tmp_path / "reports" / study / "report.md").read_text()
+    assert "Overrides shared by every variant" in page and "budget.env_steps=300" in page
+    assert "Replication" not in page  # no cartpole_paper runs in this study
