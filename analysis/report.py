@@ -64,6 +64,10 @@ def _ci(estimate: float, low: float, high: float, fmt: str = "{:.1f}") -> str:
     return f"{fmt.format(estimate)} [{fmt.format(low)}, {fmt.format(high)}]"
 
 
+def _seconds(value: float) -> str:
+    return "n/a" if np.isnan(value) else f"{value:.0f}" if value >= 10 else f"{value:.2g}"
+
+
 @dataclass
 class Study:
     """Everything the page shows, computed once."""
@@ -122,7 +126,7 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                 ),
                 "final eval mean": f"{final.mean():.1f}" if final.size else "n/a",
                 "solved (eval >= threshold)": f"{int((d['final_eval'] >= d['solved_score']).sum())}/{len(d)}",
-                "wall time per run (s, median)": f"{d['wall_time_s'].median():.3g}",
+                "wall time per run (s, median)": _seconds(d["wall_time_s"].median()),
                 "env steps/s (median)": f"{d['env_steps_per_s'].median():.0f}",
             }
         )
