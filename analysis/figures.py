@@ -45,7 +45,7 @@ def _per_variant_bars(per_run: pd.DataFrame, column: str, ylabel: str, title: st
         ax.bar(d["seed"].astype(str), d[column], color=colours[label], edgecolor="black", linewidth=0.5)
         mean = d[column].mean()
         ax.axhline(mean, color="black", linestyle="--", linewidth=1)
-        ax.annotate(f"mean {mean:.3g}", (0.02, 0.93), xycoords="axes fraction", fontsize=9)
+        ax.annotate(f"mean {mean:.1f}", (0.02, 0.93), xycoords="axes fraction", fontsize=9)
         ax.set_title(wrap(label), fontsize=9)
         ax.set_xlabel("round (seed)")
     axes[0][0].set_ylabel(ylabel)

@@ -111,6 +111,10 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
             {
                 "variant": label,
                 "seeds": len(d),
+                "episodes (median)": f"{d['episodes'].median():.0f}",
+                "env steps (median)": f"{d['env_steps'].median():.0f}"
+                if d["env_steps"].notna().any()
+                else "n/a",
                 "success rate % [95% CI]": _ci(
                     100 * rate.mean(), 100 * float(rate_ci[0]), 100 * float(rate_ci[1])
                 ),
@@ -254,7 +258,10 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
             '"Reviving DeepMind\'s DQN: A Replication Study" (DQN on CartPole-v1, 10 rounds x 1000 '
             f"episodes). Column `{study.paper_label}` is the paper's algorithm as its code ran; the verdict "
             "applies the test in the next column to it. The other columns measure the same thing for the "
-            "study's other variants (the corrected and tuned presets when `make study` ran them).",
+            "study's other variants (the corrected and tuned presets when `make study` ran them). Budgets "
+            "differ (the paper's preset trains 1000 episodes, the others a fixed number of env steps; see "
+            "the summary table), so compare training-episode rates with that in mind; the final greedy "
+            "evaluation below is the like-for-like comparison.",
             "",
             _md_table(rep),
             "",

@@ -210,6 +210,8 @@ def load_study(
                 r.info.run_id
             )
         env_steps = metrics.get("summary/env_steps")
+        if env_steps is None:
+            env_steps = metrics.get("episode/env_step")  # the env step at which its last episode ended
         sps = metrics.get("summary/env_steps_per_s")
         if sps is None and env_steps and wall:
             sps = env_steps / wall

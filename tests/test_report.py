@@ -85,6 +85,7 @@ def test_every_table_value_equals_the_hand_computed_one(store):
     assert per_run["first_success_episode"].fillna(-1).to_dict() == {0: 1.0, 1: 3.0, 2: -1.0, 3: 0.0}
     row = s.table.iloc[0]
     assert row["seeds"] == 4
+    assert row["episodes (median)"] == "4"
     assert row["success rate % [95% CI]"].startswith("43.8 [")  # (50 + 25 + 0 + 100) / 4
     assert row["mean score [95% CI]"].startswith("274.4 [")  # (257.5 + 275 + 65 + 500) / 4
     # first successes 1, 3, never, 0 -> sorted 0, 1, 3, inf -> median (1 + 3) / 2

@@ -2,8 +2,9 @@
 # CartPole-v1 solved fast: the corrected setup (experiment/cartpole.yaml) made cheap enough to train ten
 # seeds in one process in about two minutes on 2 CPU cores.
 #   python -m dqnrepro.train +experiment=cartpole_tuned num_seeds=10
-# Measured here (seeds 0-9, 50k env steps each, one process, 2 cores shared with another training):
-# 8 of 10 seeds end with a greedy eval >= 475, IQM of the final eval 500, 156 s wall for all ten.
+# Measured here (seeds 0-9, 50k env steps each): first tuning runs (K = 10, one process) had 8 of 10
+# seeds end with a greedy eval >= 475 in 156 s; `make study` on 2026-12-14 (two jobs of five agents,
+# ~105 s each, in parallel) had 7 of 10 (seeds 6, 8, 9 end near 110-125), final-eval IQM 437.5.
 # Variants tried on the same seeds solved 0 to 6 of 10: an update every 2 env steps (6), batch 128 (6),
 # two updates per step (5), lr 1e-3 (3), gamma 0.95 (0) or 0.995 (4), MSE (3), no weight decay,
 # hard target updates every 500 steps. RL Baselines3 Zoo's DQN settings for CartPole-v1 (rl_zoo3
