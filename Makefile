@@ -18,7 +18,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint report study ui server screenshot clean
+.PHONY: help install train test lint report study bench ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -52,9 +52,13 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole_tuned study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
 
+bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmarks/results/ (~20 min; ARGS=--quick)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	$(BIN)/python benchmarks/bench.py $(ARGS)
+
 lint: install ## ruff and mypy
-	$(BIN)/ruff check src tests analysis
-	$(BIN)/ruff format --check src tests analysis
+	$(BIN)/ruff check src tests analysis benchmarks
+	$(BIN)/ruff format --check src tests analysis benchmarks
 	$(BIN)/mypy
 
 ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the local store (STORE=..., PORT=...)

@@ -48,6 +48,7 @@ logging:
   train_every_env_steps: 1_000  # interval of train/* metrics (env steps)
   flush_every_s: 10             # seconds between batched MLflow writes
   progress: true                # progress bar
+  mlflow: true                  # false: no MLflow runs at all (what benchmarks compare tracking against)
 
 hydra:
   callbacks:

@@ -6,4 +6,4 @@ alpha: 0.95
 eps: 0.01
 momentum: 0.0
 centered: true
-foreach: true
+foreach: true               # RMSprop has no fused kernel; foreach batches its tensor ops

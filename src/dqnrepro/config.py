@@ -102,6 +102,7 @@ class LoggingSettings:
     train_every_env_steps: int = 1000
     flush_every_s: float = 10.0
     progress: bool = True
+    mlflow: bool = True
 
 
 @dataclass

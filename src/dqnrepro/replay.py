@@ -83,6 +83,11 @@ class UniformReplay:
         self.truncated = torch.zeros(shape, dtype=torch.bool, device=self.device)
         # Row offsets turn (agent, index) into one flat index: one index_select per field.
         self._row_offset = np.arange(num_agents, dtype=np.int64)[:, None] * self.capacity
+        # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
+        # field instead of ~10 us through torch.as_tensor and tensor indexing).
+        self._views = (
+            [t.numpy() for t in self._fields().values()] if self.device.type == "cpu" else None
+        )
         self.pos = 0  # next slot to write
         self.size = 0
 
@@ -101,8 +106,12 @@ class UniformReplay:
 
     def add(self, obs, action, reward, next_obs, terminated, truncated) -> None:
         values = (obs, action, reward, next_obs, terminated, truncated)
-        for buffer, value in zip(self._fields().values(), values, strict=True):
-            buffer[:, self.pos] = torch.as_tensor(value, device=self.device)
+        if self._views is not None:
+            for view, value in zip(self._views, values, strict=True):
+                view[:, self.pos] = value
+        else:
+            for buffer, value in zip(self._fields().values(), values, strict=True):
+                buffer[:, self.pos] = torch.as_tensor(value, device=self.device)
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 

@@ -25,25 +25,38 @@ class TargetUpdate(Protocol):
     ) -> None: ...
 
 
-def _params(module: nn.Module) -> list[torch.Tensor]:
-    return [p.data for p in module.parameters()]
+class _ParamLists:
+    """The online and target parameter tensors as two lists, built once: listing a module's
+    parameters costs more than the fused update itself (~20 us against ~6 us for a small MLP)."""
+
+    def __init__(self) -> None:
+        self._modules: tuple[nn.Module, nn.Module] | None = None
+        self.online: list[torch.Tensor] = []
+        self.target: list[torch.Tensor] = []
+
+    def __call__(self, online: nn.Module, target: nn.Module) -> _ParamLists:
+        if self._modules is None or self._modules[0] is not online or self._modules[1] is not target:
+            self._modules = (online, target)
+            self.online = [p.data for p in online.parameters()]
+            self.target = [p.data for p in target.parameters()]
+        return self
 
 
 @torch.no_grad()
-def hard_copy(online: nn.Module, target: nn.Module, agents: np.ndarray | None = None) -> None:
+def hard_copy(params: _ParamLists, agents: np.ndarray | None = None) -> None:
     """target <- online, for all agents or only ``agents`` (indices along the leading axis)."""
     if agents is None:
-        torch._foreach_copy_(_params(target), _params(online))
+        torch._foreach_copy_(params.target, params.online)
         return
-    index = torch.as_tensor(agents, dtype=torch.long, device=next(online.parameters()).device)
-    for t, o in zip(_params(target), _params(online), strict=True):
+    index = torch.as_tensor(agents, dtype=torch.long, device=params.online[0].device)
+    for t, o in zip(params.target, params.online, strict=True):
         t.index_copy_(0, index, o.index_select(0, index))
 
 
 @torch.no_grad()
-def polyak(online: nn.Module, target: nn.Module, tau: float) -> None:
+def polyak(params: _ParamLists, tau: float) -> None:
     """target <- tau * online + (1 - tau) * target, one fused call over all tensors."""
-    torch._foreach_lerp_(_params(target), _params(online), tau)
+    torch._foreach_lerp_(params.target, params.online, tau)
 
 
 def _check_period(period: int, unit: str) -> None:
@@ -71,15 +84,16 @@ class HardUpdate:
         _check_period(period, unit)
         self.period = int(period)
         self.unit = unit
+        self.params = _ParamLists()
 
     def maybe_update(self, env_step, episode_ends, online, target) -> None:
         if self.unit == "env_steps":
             if env_step % self.period == 0:
-                hard_copy(online, target)
+                hard_copy(self.params(online, target))
             return
         due = np.flatnonzero((episode_ends >= 0) & (episode_ends % self.period == 0))
         if due.size:
-            hard_copy(online, target, due)
+            hard_copy(self.params(online, target), due)
 
 
 class SoftUpdate:
@@ -89,10 +103,11 @@ class SoftUpdate:
         _check_tau(tau, every_env_steps)
         self.tau = float(tau)
         self.every_env_steps = int(every_env_steps)
+        self.params = _ParamLists()
 
     def maybe_update(self, env_step, episode_ends, online, target) -> None:
         if env_step % self.every_env_steps == 0:
-            polyak(online, target, self.tau)
+            polyak(self.params(online, target), self.tau)
 
 
 class SoftAndHardUpdate:

@@ -180,3 +180,35 @@ class Tracker:
         if self.tracking_uri.startswith("http"):
             return f"{self.tracking_uri.rstrip('/')}/#/experiments/{self.experiment_id}/runs/{run_id}"
         return f"run {run_id} (experiment {self.experiment_id})"
+
+
+class NullTracker(Tracker):
+    """Tracker's interface with nothing written (``logging.mlflow=false``): what tracking costs is
+    measured against this."""
+
+    def __init__(self, tracking_uri: str = "none", experiment_name: str = "", flush_every_s: float = 0) -> None:
+        self.tracking_uri = "none (logging.mlflow=false)"
+        self.experiment_id = ""
+        self.runs = []
+
+    def start_runs(self, run_names, tags, params) -> list[str]:
+        self.runs = [f"offline-{k}" for k in range(len(run_names))]
+        return self.runs
+
+    def log_metrics(self, agent, metrics, step) -> None:
+        pass
+
+    def maybe_flush(self) -> None:
+        pass
+
+    def flush(self) -> None:
+        pass
+
+    def set_tags(self, agent, tags) -> None:
+        pass
+
+    def log_artifact(self, agent, path, artifact_path=None) -> None:
+        pass
+
+    def end_run(self, agent, status="FINISHED", reason=None) -> None:
+        pass

@@ -41,7 +41,7 @@ from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.summary import episode_summary, iqm
 from dqnrepro.sweep import JobRecord, SweepContext
 from dqnrepro.target_update import TargetUpdate
-from dqnrepro.tracking import Tracker, flatten, git_state, resolve_tracking_uri
+from dqnrepro.tracking import NullTracker, Tracker, flatten, git_state, resolve_tracking_uri
 
 # Overrides that do not change what an agent learns; left out of the `variant` tag.
 NON_VARIANT_KEYS = (
@@ -247,7 +247,11 @@ def run_training(
     (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
     (out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
     variant = variant_of(overrides)
-    tracker = Tracker(resolve_tracking_uri(settings.tracking_uri), name, log_cfg.flush_every_s)
+    tracker = (
+        Tracker(resolve_tracking_uri(settings.tracking_uri), name, log_cfg.flush_every_s)
+        if log_cfg.mlflow
+        else NullTracker()
+    )
     sweep_tags = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
     if job_num is not None:
         sweep_tags["hydra.job.num"] = str(job_num)
@@ -270,6 +274,7 @@ def run_training(
     failures: dict[int, str] = {}  # seed -> why its agent stopped
     start = time.perf_counter()
     env_step = 0
+    no_episode_ends = np.full(K, -1, dtype=np.int64)
     bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
     bar = tqdm(
         total=K * max_episodes if bar_counts_episodes else max_env_steps,
@@ -361,24 +366,25 @@ def run_training(
             )
             episode_return += reward
             episode_length += 1
-            episode_ends = np.where(
-                done, episodes_done, -1
-            )  # index of the episode that just ended, per agent
-            for k in np.flatnonzero(done & active).tolist():
-                history[k].append(
-                    (int(episodes_done[k]), float(episode_return[k]), int(episode_length[k]), env_step)
-                )
-                tracker.log_metrics(
-                    k,
-                    {
-                        "episode/return": episode_return[k],
-                        "episode/length": episode_length[k],
-                        "episode/env_step": env_step,
-                    },
-                    step=int(episodes_done[k]),
-                )
-            episodes_done += done
-            episode_return[done], episode_length[done] = 0.0, 0
+            any_done = bool(done.any())
+            episode_ends = no_episode_ends  # per agent: index of the episode that just ended, or -1
+            if any_done:
+                episode_ends = np.where(done, episodes_done, -1)
+                for k in np.flatnonzero(done & active).tolist():
+                    history[k].append(
+                        (int(episodes_done[k]), float(episode_return[k]), int(episode_length[k]), env_step)
+                    )
+                    tracker.log_metrics(
+                        k,
+                        {
+                            "episode/return": episode_return[k],
+                            "episode/length": episode_length[k],
+                            "episode/env_step": env_step,
+                        },
+                        step=int(episodes_done[k]),
+                    )
+                episodes_done += done
+                episode_return[done], episode_length[done] = 0.0, 0
             obs = next_obs
 
             # learn, then update the target network
@@ -418,10 +424,11 @@ def run_training(
                         k, {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}, env_step
                     )
 
-            # finish the agents whose budget is spent
-            spent = active & ((env_step >= max_env_steps) | (episodes_done >= max_episodes))
-            for k in np.flatnonzero(spent).tolist():
-                finish(k)
+            # finish the agents whose budget is spent (budgets only run out at an episode's end or a step limit)
+            if any_done or env_step >= max_env_steps:
+                spent = active & ((env_step >= max_env_steps) | (episodes_done >= max_episodes))
+                for k in np.flatnonzero(spent).tolist():
+                    finish(k)
             tracker.maybe_flush()
             now = time.perf_counter()
             if log_cfg.progress and (now - last_bar > 0.5 or not active.any()):
@@ -432,7 +439,7 @@ def run_training(
                 )
                 bar.set_postfix(
                     step=str(env_step),
-                    episodes=int(episodes_done.mean()),
+                    episodes=int(np.minimum(episodes_done, max_episodes).mean()),
                     eps=f"{epsilon:.3f}",
                     ret=f"{np.mean(recent):.1f}" if recent else "-",
                     sps=f"{env_step / max(now - start, 1e-9):.0f}",

@@ -1,0 +1,340 @@
+"""dqnrepro against Stable-Baselines3's DQN on this machine, side by side, as ratios.
+
+    make bench                       # or: python benchmarks/bench.py [--quick] [--out benchmarks/results]
+
+Every measurement runs in a fresh subprocess (so its peak RSS is its own) and the two sides
+alternate, A B A B, with the median reported: the machine is shared and noisy, so only ratios
+measured in the same run mean anything. Cases:
+
+- paper_k1: the seed paper's cadence (1 update per env step, batch 128, MLP 128x128, replay 1000,
+  soft target tau 0.005 every step, AdamW 1e-4 amsgrad, gamma 0.95), env steps/s of one agent;
+- paper_k10: the same for 10 seeds, dqnrepro as one process (K = 10) against SB3 run seed after seed,
+  aggregate agent-steps/s;
+- tracking: dqnrepro paper_k1 with MLflow logging on against logging.mlflow=false;
+- tuned: cartpole_tuned for seeds 0-9 against SB3 with RL Baselines3 Zoo's CartPole-v1 settings on the
+  same seeds, wall time to finish all ten and seeds whose greedy eval reaches 475. Both sides get the
+  whole machine: dqnrepro as two multirun-style processes of five agents, SB3 as two worker processes
+  of five seeds.
+
+SB3 cannot clip gradients by value, so its side clips the norm at 10 where the paper clips values at
+5; everything else is the same setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import datetime, timezone
+from pathlib import Path
+
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+ROOT = Path(__file__).resolve().parents[1]
+SOLVED = 475.0
+
+# The seed paper's cadence, for both sides.
+PAPER = dict(lr=1e-4, weight_decay=0.01, gamma=0.95, buffer=1000, batch=128, starts=128, tau=0.005)
+# RL Baselines3 Zoo 2.9.2, hyperparams/dqn.yml, CartPole-v1.
+ZOO = dict(
+    n_timesteps=50_000,
+    learning_rate=2.3e-3,
+    batch_size=64,
+    buffer_size=100_000,
+    learning_starts=1000,
+    gamma=0.99,
+    target_update_interval=10,
+    train_freq=256,
+    gradient_steps=128,
+    exploration_fraction=0.16,
+    exploration_final_eps=0.04,
+    policy_kwargs=dict(net_arch=[256, 256]),
+)
+
+
+def peak_rss_mib() -> float:
+    """The largest resident set of this process or any child it waited for (the tuned cases fork)."""
+    usage = (resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    return max(usage) / 1024
+
+
+def cpu_name() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
+# ---------------------------------------------------------------- the measured sides (in a subprocess)
+def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str) -> dict:
+    sys.path.insert(0, str(ROOT / "src"))
+    from hydra import compose, initialize_config_dir
+
+    from dqnrepro.train import run_training
+
+    overrides = [
+        "+experiment=cartpole_paper",
+        f"budget.env_steps={steps}",
+        "budget.episodes=null",
+        f"num_seeds={num_seeds}",
+        "eval.episodes=1",
+        "logging.progress=false",
+        f"logging.mlflow={str(mlflow).lower()}",
+        f"tracking_uri={store}",
+        f"output_dir={tempfile.mkdtemp(prefix='bench-out-')}",
+    ]
+    with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "conf")):
+        cfg = compose("train", overrides=overrides)
+    result = run_training(cfg, overrides)
+    return {"wall_s": result.wall_time_s, "agent_steps": steps * num_seeds}
+
+
+def sb3_paper_model(seed: int, total_steps: int):
+    import torch
+    from stable_baselines3 import DQN
+
+    return DQN(
+        "MlpPolicy",
+        "CartPole-v1",
+        learning_rate=PAPER["lr"],
+        buffer_size=PAPER["buffer"],
+        learning_starts=PAPER["starts"],
+        batch_size=PAPER["batch"],
+        tau=PAPER["tau"],
+        gamma=PAPER["gamma"],
+        train_freq=1,
+        gradient_steps=1,
+        target_update_interval=1,
+        exploration_initial_eps=0.9,
+        exploration_final_eps=0.1,
+        exploration_fraction=min(1.0, 50 / total_steps),  # ~0.1 after 50 steps, as the paper's decay
+        max_grad_norm=10.0,
+        policy_kwargs=dict(
+            net_arch=[128, 128],
+            optimizer_class=torch.optim.AdamW,
+            optimizer_kwargs=dict(amsgrad=True, weight_decay=PAPER["weight_decay"]),
+        ),
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def sb3_paper(steps: int, num_seeds: int) -> dict:
+    import torch
+
+    torch.set_num_threads(1)
+    wall = 0.0
+    for seed in range(num_seeds):
+        model = sb3_paper_model(seed, steps)
+        start = time.perf_counter()
+        model.learn(total_timesteps=steps)
+        wall += time.perf_counter() - start
+    return {"wall_s": wall, "agent_steps": steps * num_seeds}
+
+
+def _sb3_zoo_seed(seed: int, steps: int = ZOO["n_timesteps"]) -> float:
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import DQN
+
+    torch.set_num_threads(1)
+    params = {k: v for k, v in ZOO.items() if k != "n_timesteps"}
+    model = DQN("MlpPolicy", "CartPole-v1", seed=seed, device="cpu", verbose=0, **params)
+    model.learn(total_timesteps=steps)
+    env = gym.make("CartPole-v1")
+    returns = []
+    for episode in range(10):
+        obs, _ = env.reset(seed=10_000 + seed * 100 + episode)
+        done, total = False, 0.0
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(int(action))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+def sb3_zoo(seeds: int, steps: int) -> dict:
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        evals = list(pool.map(_sb3_zoo_seed, range(seeds), [steps] * seeds))
+    return {"wall_s": time.perf_counter() - start, "evals": evals, "solved": sum(e >= SOLVED for e in evals)}
+
+
+def dqnrepro_tuned(seeds: int, steps: int, store: str) -> dict:
+    """cartpole_tuned on seeds 0..seeds-1: two processes of seeds/2 agents, as `-m ... seed=0,5` runs."""
+    half = seeds // 2
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MLFLOW_TRACKING_URI": store}
+    out = Path(tempfile.mkdtemp(prefix="bench-tuned-"))
+    start = time.perf_counter()
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "dqnrepro.train",
+                "+experiment=cartpole_tuned",
+                f"budget.env_steps={steps}",
+                f"num_seeds={half}",
+                f"seed={first}",
+                "logging.progress=false",
+                f"hydra.run.dir={out / str(first)}",
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for first in (0, half)
+    ]
+    logs = [p.communicate()[0] for p in procs]
+    wall = time.perf_counter() - start
+    if any(p.returncode for p in procs):
+        raise RuntimeError("cartpole_tuned failed:\n" + "\n".join(log[-2000:] for log in logs))
+    evals = [
+        float(line.split("final eval ")[1].split()[0])
+        for log in logs
+        for line in log.splitlines()
+        if "final eval " in line
+    ]
+    return {"wall_s": wall, "evals": evals, "solved": sum(e >= SOLVED for e in evals)}
+
+
+CASES = {
+    "dqnrepro_paper": lambda a: dqnrepro_paper(a.steps, a.seeds, a.mlflow, a.store),
+    "sb3_paper": lambda a: sb3_paper(a.steps, a.seeds),
+    "dqnrepro_tuned": lambda a: dqnrepro_tuned(a.seeds, a.steps, a.store),
+    "sb3_zoo": lambda a: sb3_zoo(a.seeds, a.steps),
+}
+
+
+def run_case(case: str, **kwargs) -> dict:
+    """One measurement in a fresh Python process; returns its JSON result with peak RSS."""
+    args = [sys.executable, __file__, "--case", case]
+    for k, v in kwargs.items():
+        args += [f"--{k}", str(v)]
+    done = subprocess.run(
+        args, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"{case} {kwargs} failed:\n{done.stderr[-3000:]}")
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    print(f"  {case} {kwargs}: {result['wall_s']:.1f} s", flush=True)
+    return result
+
+
+# ---------------------------------------------------------------- the comparison
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--case", choices=sorted(CASES))
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--mlflow", type=lambda s: s == "True", default=True)
+    parser.add_argument("--store", default="")
+    parser.add_argument("--quick", action="store_true", help="short runs, one repetition: checks the script")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    args = parser.parse_args()
+    if args.case:  # inside the subprocess
+        result = CASES[args.case](args)
+        print(json.dumps({**result, "peak_rss_mib": peak_rss_mib()}))
+        return
+
+    reps = 1 if args.quick else 2
+    k1_steps, k10_steps, sb3_k10_steps = (2_000, 1_000, 500) if args.quick else (20_000, 20_000, 5_000)
+    store_dir = Path(tempfile.mkdtemp(prefix="bench-store-"))
+    store = f"sqlite:///{store_dir / 'mlflow.db'}"
+    rows = []
+
+    def pair(name: str, a: tuple[str, dict], b: tuple[str, dict], target: float) -> dict:
+        ra, rb = [], []
+        for _ in range(reps):  # A B A B
+            ra.append(run_case(a[0], **a[1]))
+            rb.append(run_case(b[0], **b[1]))
+        speed_a = statistics.median(r["agent_steps"] / r["wall_s"] for r in ra)
+        speed_b = statistics.median(r["agent_steps"] / r["wall_s"] for r in rb)
+        row = {
+            "case": name,
+            "dqnrepro": f"{speed_a:.0f}",
+            "peer": f"{speed_b:.0f}",
+            "ratio": speed_a / speed_b,
+            "target": f">= {target:g}",
+            "met": speed_a / speed_b >= target,
+            "dqnrepro_peak_rss_mib": max(r["peak_rss_mib"] for r in ra),
+            "peer_peak_rss_mib": max(r["peak_rss_mib"] for r in rb),
+        }
+        rows.append(row)
+        return row
+
+    print("paper cadence, one agent")
+    pair(
+        "paper cadence K=1: env steps/s (peer: SB3 DQN)",
+        ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store)),
+        ("sb3_paper", dict(steps=k1_steps, seeds=1)),
+        2.0,
+    )
+    print("paper cadence, ten agents")
+    pair(
+        "paper cadence K=10 in one process: agent-steps/s (peer: SB3, 10 seeds one after another)",
+        ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store)),
+        ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
+        8.0,
+    )
+    print("tracking overhead")
+    tracking = pair(
+        "MLflow logging on: env steps/s (peer: the same run with logging.mlflow=false)",
+        ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=True)),
+        ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=False)),
+        0.95,
+    )
+    tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
+    print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
+    seeds, steps = (2, 3_000) if args.quick else (10, ZOO["n_timesteps"])  # both: 50k env steps per seed
+    tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=steps, store=store)
+    zoo = run_case("sb3_zoo", seeds=seeds, steps=steps)
+    ratio = zoo["wall_s"] / tuned["wall_s"]
+    rows.append(
+        {
+            "case": f"cartpole_tuned, {seeds} seeds: wall s (solved) (peer: SB3 with the Zoo's settings)",
+            "dqnrepro": f"{tuned['wall_s']:.1f} ({tuned['solved']}/{seeds})",
+            "peer": f"{zoo['wall_s']:.1f} ({zoo['solved']}/{seeds})",
+            "ratio": ratio,
+            "target": f">= 8, {seeds}/{seeds} solved",
+            "met": ratio >= 8 and tuned["solved"] == seeds,
+            "dqnrepro_peak_rss_mib": tuned["peak_rss_mib"],
+            "peer_peak_rss_mib": zoo["peak_rss_mib"],
+        }
+    )
+    write(rows, args.out, args.quick)
+
+
+def write(rows: list[dict], out: Path, quick: bool) -> None:
+    import pandas as pd
+    import torch
+
+    out.mkdir(parents=True, exist_ok=True)
+    df = pd.DataFrame(rows).fillna("")
+    machine = (
+        f"{cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"torch {torch.__version__} (threads 1), {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}"
+    )
+    stem = "bench_quick" if quick else "bench"
+    df.to_csv(out / f"{stem}.csv", index=False)
+    text = f"# Benchmark\n\nMachine: {machine}\n\n{df.to_markdown(index=False, floatfmt='.2f')}\n"
+    (out / f"{stem}.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
