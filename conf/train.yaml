@@ -21,6 +21,8 @@ seed: 0                    # root seed of the first agent; agent k uses seed + k
 num_seeds: 1               # K independent agents trained together in this process
 device: cpu                # cpu | cuda | cuda:N
 torch_threads: 1           # 1 is fastest for small networks on a few cores (2 threads: 2.6x slower here)
+flush_denormal: true       # CPU: treat floats below 1e-38 as 0; Adam's tiny second moments otherwise slow
+                           # every op on them (paper cadence: K=1 +12%, K=10 +28% here); see docs/performance.md
 tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
 output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
 

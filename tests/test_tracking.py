@@ -150,3 +150,16 @@ def test_a_write_blocked_longer_than_sqlites_busy_timeout_is_retried_not_lost(tm
     release.join()
     history = tracker.client.get_metric_history(tracker.runs[0], "x")
     assert [(m.step, m.value) for m in history] == [(3, 1.0)]
+
+
+def test_logging_mlflow_false_trains_the_same_agent_without_touching_any_store(tmp_path):
+    store = tmp_path / "never" / "mlflow.db"
+    common = [*SMOKE, "+experiment=cartpole", "logging.progress=false", f"tracking_uri=sqlite:///{store}"]
+    off = run_training(compose_config([*common, "logging.mlflow=false", f"output_dir={tmp_path / 'off'}"]))
+    assert not store.exists() and not store.parent.exists()
+    assert off.agents[0].run_id == "offline-0" and off.agents[0].checkpoint.is_file()
+    store.parent.mkdir()
+    on = run_training(compose_config([*common, f"output_dir={tmp_path / 'on'}"]))
+    # tracking changes nothing an agent does
+    assert on.agents[0].final_eval_mean == off.agents[0].final_eval_mean
+    assert (on.agents[0].episode_returns == off.agents[0].episode_returns).all()

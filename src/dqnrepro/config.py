@@ -113,6 +113,7 @@ class TopLevel:
     num_seeds: int = 1
     device: str = "cpu"
     torch_threads: int = 1
+    flush_denormal: bool = True
     tracking_uri: str | None = None
     output_dir: str | None = None
     budget: Budget = field(default_factory=Budget)

@@ -85,9 +85,7 @@ class UniformReplay:
         self._row_offset = np.arange(num_agents, dtype=np.int64)[:, None] * self.capacity
         # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
         # field instead of ~10 us through torch.as_tensor and tensor indexing).
-        self._views = (
-            [t.numpy() for t in self._fields().values()] if self.device.type == "cpu" else None
-        )
+        self._views = [t.numpy() for t in self._fields().values()] if self.device.type == "cpu" else None
         self.pos = 0  # next slot to write
         self.size = 0
 

@@ -186,7 +186,9 @@ class NullTracker(Tracker):
     """Tracker's interface with nothing written (``logging.mlflow=false``): what tracking costs is
     measured against this."""
 
-    def __init__(self, tracking_uri: str = "none", experiment_name: str = "", flush_every_s: float = 0) -> None:
+    def __init__(
+        self, tracking_uri: str = "none", experiment_name: str = "", flush_every_s: float = 0
+    ) -> None:
         self.tracking_uri = "none (logging.mlflow=false)"
         self.experiment_id = ""
         self.runs = []

@@ -52,6 +52,7 @@ NON_VARIANT_KEYS = (
     "output_dir",
     "device",
     "torch_threads",
+    "flush_denormal",
     "logging",
 )
 
@@ -228,6 +229,7 @@ def run_training(
     cfg = apply_command_line_choices(cfg, overrides)
     settings = validate(cfg)
     torch.set_num_threads(settings.torch_threads)
+    torch.set_flush_denormal(settings.flush_denormal)
     device = torch.device(settings.device)
     K = settings.num_seeds
     seeds = [settings.seed + k for k in range(K)]
@@ -424,7 +426,7 @@ def run_training(
                         k, {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}, env_step
                     )
 
-            # finish the agents whose budget is spent (budgets only run out at an episode's end or a step limit)
+            # finish the agents whose budget is spent (only at an episode's end or the step limit)
             if any_done or env_step >= max_env_steps:
                 spent = active & ((env_step >= max_env_steps) | (episodes_done >= max_episodes))
                 for k in np.flatnonzero(spent).tolist():
