@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import resource
 import statistics
 import subprocess
@@ -201,12 +202,7 @@ def dqnrepro_tuned(seeds: int, steps: int, store: str) -> dict:
     wall = time.perf_counter() - start
     if any(p.returncode for p in procs):
         raise RuntimeError("cartpole_tuned failed:\n" + "\n".join(log[-2000:] for log in logs))
-    evals = [
-        float(line.split("final eval ")[1].split()[0])
-        for log in logs
-        for line in log.splitlines()
-        if "final eval " in line
-    ]
+    evals = [float(m) for log in logs for m in re.findall(r"seed \d+: final eval ([0-9.]+)", log)]
     return {"wall_s": wall, "evals": evals, "solved": sum(e >= SOLVED for e in evals)}
 
 
