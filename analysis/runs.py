@@ -182,7 +182,8 @@ def load_study(
         tags, metrics, params = r.data.tags, r.data.metrics, r.data.params
         exp_name = experiments[r.info.experiment_id]
         variant = tags.get("variant", "default")
-        seed = int(_number(tags.get("seed"))) if tags.get("seed", "").lstrip("-").isdigit() else -1
+        seed_tag = tags.get("seed", "")
+        seed = int(seed_tag) if seed_tag.lstrip("-").isdigit() else -1
         base = {"run_id": r.info.run_id, "run_name": r.info.run_name, "variant": variant, "seed": seed}
         if r.info.status != "FINISHED":
             reason = tags.get("status_reason", "")
