@@ -4,8 +4,8 @@ import numpy as np
 import torch
 
 from dqnrepro.agent import DQNLearner, clip_grad_norm_per_agent_
-from dqnrepro.losses import HuberLoss
-from dqnrepro.networks import MLP, DuelingMLP
+from dqnrepro.losses import HuberLoss, MSELoss
+from dqnrepro.networks import MLP, DuelingMLP, flatten_parameters
 from dqnrepro.replay import Batch
 
 K, B, OBS, A = 3, 8, 4, 2
@@ -20,8 +20,11 @@ def _net(cls, seeds):
 def _learner(cls, seeds, double=False):
     online = _net(cls, seeds)
     target = _net(cls, [s + 100 for s in seeds]).requires_grad_(False)
-    opt = torch.optim.AdamW(online.parameters(), lr=1e-2, amsgrad=True)
-    return DQNLearner(online, target, opt, HuberLoss(), 0.99, double_dqn=double, grad_clip_norm=0.5)
+
+    def adamw(params):
+        return torch.optim.AdamW(params, lr=1e-2, amsgrad=True)
+
+    return DQNLearner(online, target, adamw, HuberLoss(), 0.99, double_dqn=double, grad_clip_norm=0.5)
 
 
 def _batch(seed=0):
@@ -73,9 +76,7 @@ def test_agents_never_share_gradients():
     poisoned.reward[1] = 1e6  # only agent 1's data changes
     grads = []
     for b in (batch, poisoned):
-        learner.optimizer.zero_grad()
-        q = learner.online(b.obs).gather(-1, b.action.unsqueeze(-1)).squeeze(-1)
-        (HuberLoss()(q, learner.td_target(b)).mean(-1).sum()).backward()
+        learner.compute_grads(b)
         grads.append([p.grad.clone() for p in learner.online.parameters()])
     for g_clean, g_poisoned in zip(*grads, strict=True):
         assert torch.equal(g_clean[0], g_poisoned[0]) and torch.equal(g_clean[2], g_poisoned[2])
@@ -97,3 +98,48 @@ def test_dueling_head_is_value_plus_centred_advantage():
     value = net.value_out(torch.relu(net.value_hidden(x)))
     q = net(obs)
     torch.testing.assert_close(q.mean(-1, keepdim=True), value)
+
+
+def test_manual_backward_equals_autograd():
+    for activation in ("relu", "tanh"):
+        for loss in (HuberLoss(), MSELoss()):
+            gens = [torch.Generator().manual_seed(s) for s in range(K)]
+            net = MLP((OBS,), A, K, gens, [16, 16], activation)
+            b = _batch(3)
+            target = torch.randn(K, B) * 2  # errors both inside and outside Huber's [-1, 1]
+            action = b.action.unsqueeze(-1)
+            q_tm1 = net(b.obs).gather(-1, action).squeeze(-1)
+            expected = torch.autograd.grad(loss(q_tm1, target).mean(-1).sum(), list(net.parameters()))
+            flatten_parameters(net)
+            q, inputs = net.forward_with_activations(b.obs)
+            value, grad = loss.value_and_grad(q.gather(-1, action).squeeze(-1), target)
+            torch.testing.assert_close(value, loss(q_tm1, target).detach())
+            grad_q = torch.zeros_like(q).scatter_(-1, action, (grad / B).unsqueeze(-1))
+            net.backward_into_grads(inputs, grad_q)
+            for p, g in zip(net.parameters(), expected, strict=True):
+                torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-7)
+
+
+def test_flat_parameters_are_the_layers_storage():
+    net = _net(MLP, [0, 1])
+    before = [p.detach().clone() for p in net.parameters()]
+    flat = flatten_parameters(net)
+    assert flat.shape == (2, sum(p[0].numel() for p in before))
+    for p, old in zip(net.parameters(), before, strict=True):
+        torch.testing.assert_close(p, old)  # values moved over
+    with torch.no_grad():
+        flat.add_(1.0)  # what an optimiser step does
+    for p, old in zip(net.parameters(), before, strict=True):
+        torch.testing.assert_close(p, old + 1.0)
+
+
+def test_manual_and_autograd_updates_train_the_same_weights():
+    manual = _learner(MLP, [0, 1, 2])
+    generic = _learner(MLP, [0, 1, 2])
+    generic.manual_backward = False
+    assert manual.manual_backward
+    for step in range(10):
+        a, g = manual.update(_batch(step)), generic.update(_batch(step))
+        torch.testing.assert_close(a.loss, g.loss, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(manual.flat_online, generic.flat_online, rtol=1e-5, atol=1e-6)
+    assert not torch.equal(manual.flat_online, _learner(MLP, [0, 1, 2]).flat_online)  # it did learn

@@ -31,3 +31,17 @@ def test_an_agent_trains_the_same_alone_as_inside_a_population(train):
     alone = train(["+experiment=cartpole", "num_seeds=1", "seed=21", *SHORT], study="alone")
     np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)
     assert population.agents[1].final_eval_mean == alone.agents[0].final_eval_mean
+
+
+def test_agents_that_finish_early_are_dropped_without_changing_the_others(train):
+    # An episode budget: the three agents finish at different env steps, and each time one does, the
+    # learner and the replay drop it. Every agent must still train exactly as it does alone.
+    args = ["+experiment=cartpole_paper", *SMOKE, "budget.episodes=25", "eval.episodes=2"]
+    population = train([*args, "num_seeds=3", "seed=30"], study="drop")
+    steps = [a.summary["env_steps"] for a in population.agents]
+    assert len(set(steps)) == 3, f"the agents should finish at different steps: {steps}"
+    for k, seed in enumerate((30, 31, 32)):
+        alone = train([*args, "num_seeds=1", f"seed={seed}"], study=f"drop-alone{seed}")
+        np.testing.assert_array_equal(population.agents[k].episode_returns, alone.agents[0].episode_returns)
+        assert population.agents[k].final_eval_mean == alone.agents[0].final_eval_mean
+        assert population.agents[k].summary["env_steps"] == alone.agents[0].summary["env_steps"]

@@ -7,12 +7,15 @@ element-wise over the stacked parameters, i.e. K independent optimisers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from torch import nn
 
 from dqnrepro.losses import Loss, discount, double_q_learning_target, q_learning_target
+from dqnrepro.networks import MLP, flatten_parameters, select_agents_
 from dqnrepro.replay import Batch
 
 
@@ -34,11 +37,17 @@ def clip_grad_norm_per_agent_(params: list[nn.Parameter], max_norm: float) -> to
 
 
 class DQNLearner:
+    """Owns the online and target networks and the optimiser of a population.
+
+    Both networks' parameters are moved into one ``[K, N]`` tensor each (``flatten_parameters``), and
+    the optimiser is built on that single tensor: one optimiser call per update however many layers.
+    """
+
     def __init__(
         self,
         online: nn.Module,
         target: nn.Module,
-        optimizer: torch.optim.Optimizer,
+        make_optimizer: Callable[[list[nn.Parameter]], torch.optim.Optimizer],
         loss: Loss,
         gamma: float,
         double_dqn: bool = False,
@@ -47,16 +56,44 @@ class DQNLearner:
         grad_clip_norm: float | None = None,
     ) -> None:
         self.online = online
-        self.target = target
-        self.optimizer = optimizer
+        self.target = target.requires_grad_(False)
+        self.flat_online = flatten_parameters(online)
+        self.flat_target = flatten_parameters(target)
+        self.optimizer = make_optimizer([self.flat_online])
         self.loss = loss
         self.gamma = gamma
         self.double_dqn = double_dqn
         self.bootstrap_on_truncation = bootstrap_on_truncation
         self.grad_clip_value = grad_clip_value
         self.grad_clip_norm = grad_clip_norm
-        self.params = list(online.parameters())
+        self.params = list(online.parameters())  # views of flat_online
+        self.grads = self._grad_views()
+        self.manual_backward = bool(getattr(online, "has_manual_backward", False)) and hasattr(
+            loss, "value_and_grad"
+        )
         self.updates = 0  # gradient updates so far (the same for every agent)
+
+    @property
+    def num_agents(self) -> int:
+        return self.flat_online.shape[0]
+
+    def keep_agents(self, index: torch.Tensor) -> None:
+        """Keep the agents at positions ``index`` (in that order) and drop the others: networks,
+        optimiser state and gradients. Agents that finished their budget then cost no compute."""
+        index = index.to(self.flat_online.device)
+        select_agents_(self.online, self.flat_online, index)
+        select_agents_(self.target, self.flat_target, index)
+        for state in self.optimizer.state.values():
+            for key, value in state.items():
+                if isinstance(value, torch.Tensor) and value.dim() >= 1:  # a shared step count has dim 0
+                    state[key] = value.index_select(0, index)
+        self.grads = self._grad_views()
+
+    def _grad_views(self) -> list[torch.Tensor]:
+        """Each parameter's gradient: a view of flat_online.grad."""
+        grads = [p.grad for p in self.params]
+        assert all(g is not None for g in grads)
+        return cast(list[torch.Tensor], grads)
 
     @torch.inference_mode()
     def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
@@ -71,16 +108,34 @@ class DQNLearner:
                 return double_q_learning_target(batch.reward, discount_t, q_t, self.online(batch.next_obs))
             return q_learning_target(batch.reward, discount_t, q_t)
 
-    def update(self, batch: Batch) -> UpdateStats:
+    def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fill the gradient of every agent's mean loss; returns (loss [K], Q(s, a) [K, B]), detached."""
         target = self.td_target(batch)
-        q_tm1 = self.online(batch.obs).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)  # [K, B]
+        action = batch.action.unsqueeze(-1)
+        if self.manual_backward:
+            network = cast(MLP, self.online)
+            with torch.no_grad():
+                q, inputs = network.forward_with_activations(batch.obs)
+                q_tm1 = q.gather(-1, action).squeeze(-1)  # [K, B]
+                value, grad = self.loss.value_and_grad(q_tm1, target)
+                grad_q = torch.zeros_like(q).scatter_(-1, action, grad.div_(q_tm1.shape[-1]).unsqueeze(-1))
+                network.backward_into_grads(inputs, grad_q)
+                return value.mean(dim=-1), q_tm1
+        q_tm1 = self.online(batch.obs).gather(-1, action).squeeze(-1)
         per_agent_loss = self.loss(q_tm1, target).mean(dim=-1)  # [K]
-        self.optimizer.zero_grad(set_to_none=True)
-        per_agent_loss.sum().backward()
+        # The K losses summed: d loss / d theta_k involves agent k alone.
+        grads = torch.autograd.grad(per_agent_loss.sum(), self.params)
+        torch._foreach_copy_(self.grads, list(grads))
+        return per_agent_loss.detach(), q_tm1.detach()
+
+    def update(self, batch: Batch) -> UpdateStats:
+        loss, q_tm1 = self.compute_grads(batch)
+        grad = self.flat_online.grad
+        assert grad is not None
         if self.grad_clip_value is not None:
-            torch.nn.utils.clip_grad_value_(self.params, self.grad_clip_value)
+            grad.clamp_(-self.grad_clip_value, self.grad_clip_value)
         if self.grad_clip_norm is not None:
-            clip_grad_norm_per_agent_(self.params, self.grad_clip_norm)
+            clip_grad_norm_per_agent_([self.flat_online], self.grad_clip_norm)
         self.optimizer.step()
         self.updates += 1
-        return UpdateStats(per_agent_loss.detach(), q_tm1.detach().mean(dim=-1))
+        return UpdateStats(loss, q_tm1.mean(dim=-1))

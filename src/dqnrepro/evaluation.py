@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -37,27 +37,33 @@ class Evaluator:
         return obs
 
     def run(
-        self, learner: DQNLearner, agents: Sequence[int], episodes: int, epsilon: float
+        self,
+        learner: DQNLearner,
+        agents: Sequence[int],
+        episodes: int,
+        epsilon: float,
+        row_of: Mapping[int, int] | None = None,
     ) -> dict[int, np.ndarray]:
-        """Play ``episodes`` episodes with each agent in ``agents``; returns their episode returns."""
+        """Play ``episodes`` episodes with each agent in ``agents``; returns their episode returns.
+
+        ``row_of[k]`` is agent k's position in the learner once finished agents were dropped.
+        """
         returns: dict[int, list[float]] = {k: [] for k in agents}
         if episodes == 0:
             return {k: np.zeros(0) for k in agents}
-        n_agents = len(self.envs)
-        obs = np.zeros((n_agents, *self.obs_shape), dtype=self.obs_dtype)
-        episode_return = np.zeros(n_agents)
+        row = {k: (row_of[k] if row_of is not None else k) for k in agents}
+        net_obs = np.zeros((learner.num_agents, *self.obs_shape), dtype=self.obs_dtype)  # one row per agent
+        episode_return = np.zeros(len(self.envs))
         playing = list(agents)
         for k in playing:
-            obs[k] = self._reset(k)
+            net_obs[row[k]] = self._reset(k)
         n_actions = int(self.envs[0].action_space.n)  # type: ignore[attr-defined]
         while playing:
-            greedy = learner.greedy_actions(torch.as_tensor(obs, device=self.device)).cpu().numpy()
-            actions = greedy.copy()
-            for k in playing:
-                actions[k] = epsilon_greedy(greedy[k : k + 1], epsilon, n_actions, [self.rngs[k]])[0]
+            greedy = learner.greedy_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
             still = []
             for k in playing:
-                o, r, terminated, truncated, _ = self.envs[k].step(int(actions[k]))
+                action = epsilon_greedy(greedy[row[k] : row[k] + 1], epsilon, n_actions, [self.rngs[k]])[0]
+                o, r, terminated, truncated, _ = self.envs[k].step(int(action))
                 episode_return[k] += float(r)
                 if terminated or truncated:
                     returns[k].append(episode_return[k])
@@ -65,7 +71,7 @@ class Evaluator:
                     if len(returns[k]) >= episodes:
                         continue
                     o = self._reset(k)
-                obs[k] = o
+                net_obs[row[k]] = o
                 still.append(k)
             playing = still
         return {k: np.asarray(v) for k, v in returns.items()}

@@ -16,6 +16,10 @@ class Loss(Protocol):
         """Element-wise loss, same shape as ``q_tm1``."""
         ...
 
+    def value_and_grad(self, q_tm1: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The element-wise loss and its derivative with respect to ``q_tm1`` (for the manual backward)."""
+        ...
+
 
 def discount(
     gamma: float, terminated: torch.Tensor, truncated: torch.Tensor, bootstrap_on_truncation: bool = True
@@ -63,9 +67,19 @@ class HuberLoss:
     def __call__(self, q_tm1: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         return torch.nn.functional.huber_loss(q_tm1, target, reduction="none", delta=self.delta)
 
+    def value_and_grad(self, q_tm1: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        error = q_tm1 - target
+        grad = error.clamp(-self.delta, self.delta)
+        # grad * (error - grad / 2): 0.5 error^2 inside [-delta, delta], delta (|error| - delta / 2) outside
+        return grad * (error - 0.5 * grad), grad
+
 
 class MSELoss:
     """Squared TD error (q - target)^2, as CleanRL and SB3 use it."""
 
     def __call__(self, q_tm1: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         return torch.nn.functional.mse_loss(q_tm1, target, reduction="none")
+
+    def value_and_grad(self, q_tm1: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        error = q_tm1 - target
+        return error * error, 2.0 * error

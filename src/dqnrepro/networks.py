@@ -21,6 +21,12 @@ ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "gelu": nn.functional.gelu,
     "silu": nn.functional.silu,
 }
+# d activation(x) / dx written in terms of the activation's output y, for the hand-written backward
+# (the kernels autograd itself calls).
+DERIVATIVES: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
+    "relu": lambda grad, y: torch.ops.aten.threshold_backward(grad, y, 0),
+    "tanh": lambda grad, y: torch.ops.aten.tanh_backward(grad, y),
+}
 
 
 def _activation(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -59,6 +65,48 @@ class StackedLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+def flatten_parameters(module: nn.Module) -> nn.Parameter:
+    """Move every parameter of ``module`` (and its gradient) into one ``[K, N]`` tensor; returns it.
+
+    The layers' parameters become views of it, so the module computes as before, while the optimiser,
+    gradient clipping and target updates make one call per step instead of one per tensor. They are
+    element-wise, so the results do not change. Call it once, after ``.to(device)`` and after any copy.
+    """
+    params = list(module.parameters())
+    num_agents = params[0].shape[0]
+    with torch.no_grad():
+        flat = nn.Parameter(
+            torch.cat([p.reshape(num_agents, -1) for p in params], 1), params[0].requires_grad
+        )
+    if flat.requires_grad:
+        flat.grad = torch.zeros_like(flat)
+    _bind_views(module, flat)
+    return flat
+
+
+def _bind_views(module: nn.Module, flat: nn.Parameter) -> None:
+    offset = 0
+    for p in module.parameters():
+        shape = (flat.shape[0], *p.shape[1:])
+        n = math.prod(shape[1:])
+        p.grad = None
+        p.data = flat.data[:, offset : offset + n].view(shape)
+        if flat.grad is not None:
+            p.grad = flat.grad[:, offset : offset + n].view(shape)
+        offset += n
+
+
+@torch.no_grad()
+def select_agents_(module: nn.Module, flat: nn.Parameter, index: torch.Tensor) -> None:
+    """Keep the agents at positions ``index`` of a flattened module, in that order, and drop the rest."""
+    grad = flat.grad
+    flat.grad = None
+    flat.data = flat.data.index_select(0, index)
+    if grad is not None:
+        flat.grad = grad.index_select(0, index)
+    _bind_views(module, flat)
+
+
 def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | None) -> list[torch.Generator]:
     if init_generators is None:
         return [torch.default_generator] * num_agents
@@ -71,6 +119,8 @@ def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | No
 class MLP(nn.Module):
     """Fully connected Q-network: obs -> hidden_sizes (activation) -> n_actions."""
 
+    head: StackedLinear
+
     def __init__(
         self,
         obs_shape: Sequence[int],
@@ -82,11 +132,12 @@ class MLP(nn.Module):
     ) -> None:
         super().__init__()
         self.obs_dims = len(obs_shape)
+        self.activation_name = activation
         self.activation = _activation(activation)
         widths = [math.prod(obs_shape), *_check_sizes(hidden_sizes)]
-        self.hidden = nn.ModuleList(
-            StackedLinear(num_agents, i, o) for i, o in zip(widths[:-1], widths[1:], strict=True)
-        )
+        trunk = [StackedLinear(num_agents, i, o) for i, o in zip(widths[:-1], widths[1:], strict=True)]
+        self.hidden = nn.ModuleList(trunk)
+        self.trunk = trunk  # the same layers, typed, for the hot loops below
         self.build_head(num_agents, widths[-1], n_actions)
         gens = _generators(num_agents, init_generators)
         for layer in self.modules():  # registration order: trunk first, then the head(s)
@@ -98,12 +149,43 @@ class MLP(nn.Module):
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
-        for layer in self.hidden:
-            x = self.activation(layer(x))
+        for layer in self.trunk:
+            x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))  # layer(x), minus Module.__call__
         return x
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(obs))
+        return torch.baddbmm(self.head.bias, self.features(obs), self.head.weight)
+
+    # A hand-written backward pass: for networks this small, autograd's per-op bookkeeping costs more
+    # than the arithmetic (about half of an update at K = 1). Same maths and kernels; tests compare it
+    # with autograd.
+    @property
+    def has_manual_backward(self) -> bool:
+        return type(self) is MLP and self.activation_name in DERIVATIVES
+
+    @torch.no_grad()
+    def forward_with_activations(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Q-values and each layer's input (what the backward pass needs)."""
+        x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
+        inputs = [x]
+        for layer in self.trunk:
+            x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))
+            inputs.append(x)
+        return torch.baddbmm(self.head.bias, x, self.head.weight), inputs
+
+    @torch.no_grad()
+    def backward_into_grads(self, inputs: list[torch.Tensor], grad_q: torch.Tensor) -> None:
+        """Write d loss / d parameter into each parameter's ``.grad`` (allocated by flatten_parameters)."""
+        derivative = DERIVATIVES[self.activation_name]
+        layers = [*self.trunk, self.head]
+        grad = grad_q
+        for j in reversed(range(len(layers))):
+            layer = layers[j]
+            assert layer.weight.grad is not None and layer.bias.grad is not None
+            torch.bmm(inputs[j].transpose(1, 2), grad, out=layer.weight.grad)
+            torch.sum(grad, dim=1, keepdim=True, out=layer.bias.grad)
+            if j:  # the observations need no gradient
+                grad = derivative(torch.bmm(grad, layer.weight.transpose(1, 2)), inputs[j])
 
 
 class DuelingMLP(MLP):

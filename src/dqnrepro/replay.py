@@ -43,6 +43,8 @@ class ReplayMemory(Protocol):
 
     def sample(self, batch_size: int) -> Batch: ...
 
+    def keep_agents(self, index: np.ndarray) -> None: ...
+
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
@@ -81,13 +83,25 @@ class UniformReplay:
         self.reward = torch.zeros(shape, dtype=torch.float32, device=self.device)
         self.terminated = torch.zeros(shape, dtype=torch.bool, device=self.device)
         self.truncated = torch.zeros(shape, dtype=torch.bool, device=self.device)
+        self._index_agents()
+        self.pos = 0  # next slot to write
+        self.size = 0
+
+    def _index_agents(self) -> None:
         # Row offsets turn (agent, index) into one flat index: one index_select per field.
-        self._row_offset = np.arange(num_agents, dtype=np.int64)[:, None] * self.capacity
+        self._row_offset = np.arange(self.num_agents, dtype=np.int64)[:, None] * self.capacity
         # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
         # field instead of ~10 us through torch.as_tensor and tensor indexing).
         self._views = [t.numpy() for t in self._fields().values()] if self.device.type == "cpu" else None
-        self.pos = 0  # next slot to write
-        self.size = 0
+
+    def keep_agents(self, index: np.ndarray) -> None:
+        """Keep the agents at positions ``index`` (in that order): their transitions and generators."""
+        rows = torch.as_tensor(index, dtype=torch.long, device=self.device)
+        for name, buffer in self._fields().items():
+            setattr(self, name, buffer.index_select(0, rows))
+        self.rngs = [self.rngs[i] for i in index]
+        self.num_agents = len(index)
+        self._index_agents()
 
     def __len__(self) -> int:
         return self.size

@@ -26,8 +26,9 @@ class TargetUpdate(Protocol):
 
 
 class _ParamLists:
-    """The online and target parameter tensors as two lists, built once: listing a module's
-    parameters costs more than the fused update itself (~20 us against ~6 us for a small MLP)."""
+    """The online and target parameters as two lists, built once: listing a module's parameters
+    costs more than the fused update itself (~20 us against ~6 us for a small MLP). The Parameter
+    objects stay valid when the learner drops finished agents (it swaps their data)."""
 
     def __init__(self) -> None:
         self._modules: tuple[nn.Module, nn.Module] | None = None
@@ -37,8 +38,8 @@ class _ParamLists:
     def __call__(self, online: nn.Module, target: nn.Module) -> _ParamLists:
         if self._modules is None or self._modules[0] is not online or self._modules[1] is not target:
             self._modules = (online, target)
-            self.online = [p.data for p in online.parameters()]
-            self.target = [p.data for p in target.parameters()]
+            self.online = list(online.parameters())
+            self.target = list(target.parameters())
         return self
 
 

@@ -135,22 +135,21 @@ def build_components(
         num_agents=K,
         init_generators=torch_generators(seeds, "network"),
     ).to(device)
-    target = copy.deepcopy(online).requires_grad_(False)
+    loss = build(cfg, "loss")
     try:
-        optimizer = build(cfg, "optimizer")(online.parameters())
+        learner = DQNLearner(
+            online,
+            copy.deepcopy(online),
+            build(cfg, "optimizer"),
+            loss,
+            agent.gamma,
+            agent.double_dqn,
+            agent.bootstrap_on_truncation,
+            agent.grad_clip_value,
+            agent.grad_clip_norm,
+        )
     except (ValueError, TypeError) as err:
         raise ConfigError(f"optimizer: {err}") from None
-    learner = DQNLearner(
-        online,
-        target,
-        optimizer,
-        build(cfg, "loss"),
-        agent.gamma,
-        agent.double_dqn,
-        agent.bootstrap_on_truncation,
-        agent.grad_clip_value,
-        agent.grad_clip_norm,
-    )
     replay = build(
         cfg,
         "replay",
@@ -277,6 +276,11 @@ def run_training(
     start = time.perf_counter()
     env_step = 0
     no_episode_ends = np.full(K, -1, dtype=np.int64)
+    # The learner and the replay hold only the agents still training, in the order of `live`
+    # (agent k sits in row row_of[k]): a finished agent stops costing compute while the others go on.
+    live = np.arange(K)
+    row_of = {k: k for k in range(K)}
+    live_rngs = c.explore_rngs
     bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
     bar = tqdm(
         total=K * max_episodes if bar_counts_episodes else max_env_steps,
@@ -290,7 +294,7 @@ def run_training(
     def finish(k: int) -> None:
         """Agent k's budget is spent: evaluate it, summarise, checkpoint, close its run."""
         wall = time.perf_counter() - start
-        ret = c.evaluator.run(learner, [k], eval_cfg.episodes, eval_cfg.epsilon)[k]
+        ret = c.evaluator.run(learner, [k], eval_cfg.episodes, eval_cfg.epsilon, row_of)[k]
         eval_mean = float(ret.mean()) if ret.size else float("nan")
         eval_std = float(ret.std()) if ret.size else float("nan")
         returns = np.array([h[1] for h in history[k]])
@@ -314,7 +318,8 @@ def run_training(
         pd.DataFrame(history[k], columns=["episode", "return", "length", "env_step"]).to_csv(
             agent_dir / "episodes.csv", index=False
         )
-        policy = agent_slice(learner.online.state_dict(), k, K)
+        row, rows = row_of[k], learner.num_agents
+        policy = agent_slice(learner.online.state_dict(), row, rows)
         torch.save(policy, agent_dir / "policy.pt")
         ckpt = save_checkpoint(
             agent_dir / "checkpoint.pt",
@@ -327,9 +332,9 @@ def run_training(
                 "episodes": int(episodes_done[k]),
                 "updates": learner.updates,
                 "online": policy,
-                "target": agent_slice(learner.target.state_dict(), k, K),
-                "optimizer": agent_slice(learner.optimizer.state_dict(), k, K),
-                "replay": agent_slice(replay.state_dict(), k, K),
+                "target": agent_slice(learner.target.state_dict(), row, rows),
+                "optimizer": agent_slice(learner.optimizer.state_dict(), row, rows),
+                "replay": agent_slice(replay.state_dict(), row, rows),
                 "exploration_rng": c.explore_rngs[k].bit_generator.state,
             },
         )
@@ -352,13 +357,18 @@ def run_training(
         while active.any():
             # act: epsilon-greedy on the online network, each agent with its own random stream
             epsilon = c.exploration.epsilon(env_step)
-            greedy = learner.greedy_actions(torch.as_tensor(obs, device=device)).cpu().numpy()
-            actions = epsilon_greedy(greedy, epsilon, c.n_actions, c.explore_rngs)
+            all_live = live.size == K
+            net_obs = obs if all_live else obs[live]
+            greedy = learner.greedy_actions(torch.as_tensor(net_obs, device=device)).cpu().numpy()
+            actions = epsilon_greedy(greedy, epsilon, c.n_actions, live_rngs)
+            if not all_live:  # the envs of finished agents idle along with action 0
+                live_actions, actions = actions, np.zeros(K, dtype=actions.dtype)
+                actions[live] = live_actions
             next_obs, reward, terminated, truncated, info = c.envs.step(actions)
             env_step += 1
             done = terminated | truncated
             # store: the true last observation of a finished episode, not the next episode's first
-            replay.add(
+            transition = (
                 obs,
                 actions,
                 c.reward_clip.transform(reward),
@@ -366,6 +376,7 @@ def run_training(
                 terminated,
                 truncated,
             )
+            replay.add(*(transition if all_live else (x[live] for x in transition)))
             episode_return += reward
             episode_length += 1
             any_done = bool(done.any())
@@ -400,7 +411,9 @@ def run_training(
                     loss_sum += stats.loss
                     q_sum += stats.q_mean
                     window_updates += 1
-            c.target_update.maybe_update(env_step, episode_ends, learner.online, learner.target)
+            c.target_update.maybe_update(
+                env_step, episode_ends if all_live else episode_ends[live], learner.online, learner.target
+            )
 
             # log: one host sync per logging window, not per step
             if env_step % log_cfg.train_every_env_steps == 0:
@@ -409,19 +422,22 @@ def run_training(
                 losses = (loss_sum / max(window_updates, 1)).tolist()
                 qs = (q_sum / max(window_updates, 1)).tolist()
                 for k in np.flatnonzero(active).tolist():
-                    if window_updates and not (np.isfinite(losses[k]) and np.isfinite(qs[k])):
-                        fail(k, f"non-finite loss ({losses[k]}) or Q-value ({qs[k]}) by env step {env_step}")
+                    loss, q = losses[row_of[k]], qs[row_of[k]]
+                    if window_updates and not (np.isfinite(loss) and np.isfinite(q)):
+                        fail(k, f"non-finite loss ({loss}) or Q-value ({q}) by env step {env_step}")
                         continue
                     metrics = {"train/epsilon": epsilon, "train/sps": sps, "train/updates": learner.updates}
                     if window_updates:
-                        metrics.update({"train/loss": losses[k], "train/q_mean": qs[k]})
+                        metrics.update({"train/loss": loss, "train/q_mean": q})
                     tracker.log_metrics(k, metrics, step=env_step)
                 loss_sum.zero_()
                 q_sum.zero_()
                 window_updates, window_start, window_step = 0, now, env_step
             if eval_cfg.every_env_steps and env_step % eval_cfg.every_env_steps == 0:
                 agents = np.flatnonzero(active).tolist()
-                for k, ret in c.evaluator.run(learner, agents, eval_cfg.episodes, eval_cfg.epsilon).items():
+                for k, ret in c.evaluator.run(
+                    learner, agents, eval_cfg.episodes, eval_cfg.epsilon, row_of
+                ).items():
                     tracker.log_metrics(
                         k, {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}, env_step
                     )
@@ -431,6 +447,15 @@ def run_training(
                 spent = active & ((env_step >= max_env_steps) | (episodes_done >= max_episodes))
                 for k in np.flatnonzero(spent).tolist():
                     finish(k)
+            if active.any() and active.sum() < live.size:  # some agents finished or failed: drop them
+                keep = np.array([row_of[k] for k in np.flatnonzero(active).tolist()])
+                learner.keep_agents(torch.as_tensor(keep))
+                replay.keep_agents(keep)
+                keep_rows = torch.as_tensor(keep, device=device)
+                loss_sum, q_sum = loss_sum[keep_rows], q_sum[keep_rows]
+                live = np.flatnonzero(active)
+                row_of = {int(k): j for j, k in enumerate(live)}
+                live_rngs = [c.explore_rngs[k] for k in live]
             tracker.maybe_flush()
             now = time.perf_counter()
             if log_cfg.progress and (now - last_bar > 0.5 or not active.any()):
