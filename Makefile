@@ -42,12 +42,13 @@ report: install ## reports/<study>/report.md and .html from MLflow (every study;
 	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \
 		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
 
-# The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes, one
-# job per round, so a round that plays 500-step episodes does not hold the others up), then the
-# corrected and tuned presets on the same seeds 0-9 (two jobs of five agents), under one study name.
+# The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), then
+# the corrected and tuned presets on the same seeds 0-9, under one study name. Each preset runs as two
+# jobs of five agents, one per core; a round that finishes its 1000 episodes early leaves its job's
+# population, so it does not slow the others down.
 study: STUDY := $(or $(STUDY),paper10)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
-	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole_paper study=$(STUDY) num_seeds=1 seed=0,1,2,3,4,5,6,7,8,9 logging.progress=false
+	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole_paper study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false
 	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false
 	time $(BIN)/python -m dqnrepro.train -m +experiment=cartpole_tuned study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
