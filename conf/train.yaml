@@ -11,6 +11,7 @@ defaults:
   - reward_clip: none
   - loss: huber
   - optimizer: adam
+  - lr_schedule: constant
   - env: cartpole
   - override hydra/launcher: joblib   # multirun (-m): parallel processes, as many as the machine's cores
   - _self_

@@ -25,7 +25,17 @@ from dqnrepro.train import TrainResult, run_training  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
-GROUPS = ("network", "replay", "exploration", "target_update", "reward_clip", "loss", "optimizer", "env")
+GROUPS = (
+    "network",
+    "replay",
+    "exploration",
+    "target_update",
+    "reward_clip",
+    "loss",
+    "optimizer",
+    "lr_schedule",
+    "env",
+)
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 
 

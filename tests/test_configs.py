@@ -31,6 +31,7 @@ def test_every_group_has_its_required_options():
         "reward_clip": {"none", "clip", "sign"},
         "loss": {"huber", "mse"},
         "optimizer": {"adamw", "adam", "rmsprop"},
+        "lr_schedule": {"constant", "linear"},
         "env": {"cartpole", "acrobot", "mountaincar"},
     }
     for group in GROUPS:
@@ -47,6 +48,16 @@ def test_option_composes_and_instantiates(group, option):
         net = build(cfg, "network", **RUNTIME["network"])
         component = component(net.parameters())
         assert isinstance(component, torch.optim.Optimizer)
+    if group == "lr_schedule":
+        optimizer = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+        schedule = component(optimizer)
+        if option == "constant":
+            assert schedule is None
+            return
+        for _ in range(schedule.total_iters + 5):
+            optimizer.step()
+            schedule.step()
+        assert optimizer.param_groups[0]["lr"] == pytest.approx(schedule.end_factor)
     if group == "network":
         assert component(torch.zeros(2, 5, 4)).shape == (2, 5, 2)
     assert component is not None

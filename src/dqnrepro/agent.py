@@ -36,6 +36,14 @@ def clip_grad_norm_per_agent_(params: list[nn.Parameter], max_norm: float) -> to
     return norms
 
 
+LRSchedule = torch.optim.lr_scheduler.LRScheduler
+
+
+def constant_lr(optimizer: torch.optim.Optimizer) -> None:
+    """The ``lr_schedule=constant`` option: keep the optimiser's lr (no scheduler to step)."""
+    return None
+
+
 class DQNLearner:
     """Owns the online and target networks and the optimiser of a population.
 
@@ -54,12 +62,14 @@ class DQNLearner:
         bootstrap_on_truncation: bool = True,
         grad_clip_value: float | None = None,
         grad_clip_norm: float | None = None,
+        make_lr_schedule: Callable[[torch.optim.Optimizer], LRSchedule | None] = constant_lr,
     ) -> None:
         self.online = online
         self.target = target.requires_grad_(False)
         self.flat_online = flatten_parameters(online)
         self.flat_target = flatten_parameters(target)
         self.optimizer = make_optimizer([self.flat_online])
+        self.lr_schedule = make_lr_schedule(self.optimizer)
         self.loss = loss
         self.gamma = gamma
         self.double_dqn = double_dqn
@@ -137,5 +147,7 @@ class DQNLearner:
         if self.grad_clip_norm is not None:
             clip_grad_norm_per_agent_([self.flat_online], self.grad_clip_norm)
         self.optimizer.step()
+        if self.lr_schedule is not None:
+            self.lr_schedule.step()
         self.updates += 1
         return UpdateStats(loss, q_tm1.mean(dim=-1))

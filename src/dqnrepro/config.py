@@ -29,6 +29,7 @@ COMPONENT_GROUPS = (
     "reward_clip",
     "loss",
     "optimizer",
+    "lr_schedule",
     "env",
 )
 

@@ -147,9 +147,10 @@ def build_components(
             agent.bootstrap_on_truncation,
             agent.grad_clip_value,
             agent.grad_clip_norm,
+            build(cfg, "lr_schedule"),
         )
     except (ValueError, TypeError) as err:
-        raise ConfigError(f"optimizer: {err}") from None
+        raise ConfigError(f"optimizer or lr_schedule: {err}") from None
     replay = build(
         cfg,
         "replay",
@@ -334,6 +335,7 @@ def run_training(
                 "online": policy,
                 "target": agent_slice(learner.target.state_dict(), row, rows),
                 "optimizer": agent_slice(learner.optimizer.state_dict(), row, rows),
+                "lr_schedule": learner.lr_schedule.state_dict() if learner.lr_schedule else None,
                 "replay": agent_slice(replay.state_dict(), row, rows),
                 "exploration_rng": c.explore_rngs[k].bit_generator.state,
             },
@@ -421,12 +423,18 @@ def run_training(
                 sps = (env_step - window_step) / max(now - window_start, 1e-9)
                 losses = (loss_sum / max(window_updates, 1)).tolist()
                 qs = (q_sum / max(window_updates, 1)).tolist()
+                lr = float(learner.optimizer.param_groups[0]["lr"])
                 for k in np.flatnonzero(active).tolist():
                     loss, q = losses[row_of[k]], qs[row_of[k]]
                     if window_updates and not (np.isfinite(loss) and np.isfinite(q)):
                         fail(k, f"non-finite loss ({loss}) or Q-value ({q}) by env step {env_step}")
                         continue
-                    metrics = {"train/epsilon": epsilon, "train/sps": sps, "train/updates": learner.updates}
+                    metrics = {
+                        "train/epsilon": epsilon,
+                        "train/sps": sps,
+                        "train/updates": learner.updates,
+                        "train/lr": lr,
+                    }
                     if window_updates:
                         metrics.update({"train/loss": loss, "train/q_mean": q})
                     tracker.log_metrics(k, metrics, step=env_step)
