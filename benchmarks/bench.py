@@ -173,7 +173,8 @@ def sb3_zoo(seeds: int, steps: int) -> dict:
 
 
 def dqnrepro_tuned(seeds: int, steps: int, store: str) -> dict:
-    """cartpole_tuned on seeds 0..seeds-1: two processes of seeds/2 agents, as `-m ... seed=0,5` runs."""
+    """cartpole_tuned on seeds 0..seeds-1: two processes of seeds/2 agents, as `-m ... seed=0,5` runs;
+    ``steps`` 0 keeps the preset's own budget."""
     half = seeds // 2
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MLFLOW_TRACKING_URI": store}
     out = Path(tempfile.mkdtemp(prefix="bench-tuned-"))
@@ -185,7 +186,7 @@ def dqnrepro_tuned(seeds: int, steps: int, store: str) -> dict:
                 "-m",
                 "dqnrepro.train",
                 "+experiment=cartpole_tuned",
-                f"budget.env_steps={steps}",
+                *([f"budget.env_steps={steps}"] if steps else []),
                 f"num_seeds={half}",
                 f"seed={first}",
                 "logging.progress=false",
@@ -296,9 +297,10 @@ def main() -> None:
     )
     tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
     print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
-    seeds, steps = (2, 3_000) if args.quick else (10, ZOO["n_timesteps"])  # both: 50k env steps per seed
-    tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=steps, store=store)
-    zoo = run_case("sb3_zoo", seeds=seeds, steps=steps)
+    # Each side at its own budget: the preset's (steps=0) and the Zoo's 50k env steps per seed.
+    seeds = 2 if args.quick else 10
+    tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=3_000 if args.quick else 0, store=store)
+    zoo = run_case("sb3_zoo", seeds=seeds, steps=3_000 if args.quick else ZOO["n_timesteps"])
     ratio = zoo["wall_s"] / tuned["wall_s"]
     rows.append(
         {

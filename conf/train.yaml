@@ -26,6 +26,7 @@ flush_denormal: true       # CPU: treat floats below 1e-38 as 0; Adam's tiny sec
                            # every op on them (paper cadence: K=1 +12%, K=10 +28% here); see docs/performance.md
 tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
 output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
+objective: iqm             # what a job returns to a sweeper: iqm | mean of its seeds' final greedy evals
 
 budget:                    # per agent; whichever is reached first ends that agent
   env_steps: 50_000

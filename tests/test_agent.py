@@ -143,3 +143,24 @@ def test_manual_and_autograd_updates_train_the_same_weights():
         torch.testing.assert_close(a.loss, g.loss, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(manual.flat_online, generic.flat_online, rtol=1e-5, atol=1e-6)
     assert not torch.equal(manual.flat_online, _learner(MLP, [0, 1, 2]).flat_online)  # it did learn
+
+
+def test_dropping_agents_leaves_the_others_training_as_before():
+    population = _learner(MLP, [0, 1, 2])
+    singles = {k: _learner(MLP, [s]) for k, s in enumerate([0, 1, 2])}
+    for step in range(3):
+        batch = _batch(step)
+        population.update(batch)
+        for k, single in singles.items():
+            single.update(_agent_batch(batch, k))
+    population.keep_agents(torch.tensor([2, 0]))  # agent 1 is done; Adam's moments go with each agent
+    assert population.num_agents == 2 and population.flat_online.grad.shape == population.flat_online.shape
+    for step in range(3, 6):
+        batch = _batch(step)
+        population.update(Batch(*(t[[2, 0]] for t in batch)))
+        for k in (2, 0):
+            singles[k].update(_agent_batch(batch, k))
+    for row, k in enumerate((2, 0)):
+        online = singles[k].flat_online[0]
+        torch.testing.assert_close(population.flat_online[row], online, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(population.flat_target[row], singles[k].flat_target[0])

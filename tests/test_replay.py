@@ -84,3 +84,25 @@ def test_truncated_transition_stores_the_true_final_observation():
     np.testing.assert_allclose(replay.next_obs[0, 4].numpy(), ref_next)  # the final state, bootstrappable
     assert not np.allclose(obs[0], ref_next)  # the env itself already moved on to a new episode
     assert replay.truncated[:, 4].all() and not replay.terminated[:, 4].any()
+
+
+def test_dropping_agents_keeps_the_others_transitions_and_sampling_streams():
+    def replay_of(n):
+        replay = UniformReplay(8, n, (3,), sample_generators=[np.random.default_rng(s) for s in range(n)])
+        for v in range(5):
+            obs = np.arange(n, dtype=np.float32)[:, None].repeat(3, 1) * 100 + v  # agent k's values: 100k + v
+            replay.add(obs, np.zeros(n, dtype=np.int64), obs[:, 0], obs, np.zeros(n, bool), np.zeros(n, bool))
+        return replay
+
+    population, alone = replay_of(3), replay_of(3)
+    population.keep_agents(np.array([2, 0]))  # agent 1 finished; the order given is the new order
+    assert population.num_agents == 2 and population.obs.shape == (2, 8, 3)
+    np.testing.assert_array_equal(population.reward[:, :5].numpy(), alone.reward[[2, 0], :5].numpy())
+    _add(population, 7, num_agents=2)  # writes go on at the shared position
+    assert population.reward[:, 5].tolist() == [7.0, 7.0] and len(population) == 6
+    batch = population.sample(16)
+    expected = [alone.rngs[2].integers(0, 6, 16), alone.rngs[0].integers(0, 6, 16)]
+    for row, k in enumerate((2, 0)):  # each survivor keeps drawing from its own generator
+        idx = expected[row]
+        rewards = np.where(idx == 5, 7.0, 100.0 * k + idx)
+        np.testing.assert_array_equal(batch.reward[row].numpy(), rewards)

@@ -19,6 +19,7 @@ defaults:
   - override /reward_clip: none
   - override /loss: huber
   - override /optimizer: adamw
+  - override /lr_schedule: linear
   - override /env: cartpole
 
 experiment_name: cartpole_tuned
@@ -46,6 +47,10 @@ target_update:
 optimizer:
   lr: 5.0e-4
   amsgrad: true
+
+lr_schedule:
+  end_factor: 0.1
+  total_iters: ${budget.env_steps}   # ~ the updates of the budget (one per env step after learning_starts)
 
 agent:
   gamma: 0.99

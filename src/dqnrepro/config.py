@@ -117,6 +117,7 @@ class TopLevel:
     flush_denormal: bool = True
     tracking_uri: str | None = None
     output_dir: str | None = None
+    objective: str = "iqm"
     budget: Budget = field(default_factory=Budget)
     agent: AgentSettings = field(default_factory=AgentSettings)
     eval: EvalSettings = field(default_factory=EvalSettings)
@@ -173,6 +174,7 @@ def validate(cfg: DictConfig) -> TopLevel:
     top = _check_types(cfg)
     _require(top.num_seeds >= 1, "num_seeds", top.num_seeds, "must be >= 1 (agents trained in this process)")
     _require(top.torch_threads >= 1, "torch_threads", top.torch_threads, "must be >= 1")
+    _require(top.objective in ("iqm", "mean"), "objective", top.objective, "must be 'iqm' or 'mean'")
     b = top.budget
     _require(
         b.env_steps is not None or b.episodes is not None,

@@ -53,6 +53,7 @@ NON_VARIANT_KEYS = (
     "device",
     "torch_threads",
     "flush_denormal",
+    "objective",
     "logging",
 )
 
@@ -80,11 +81,13 @@ class TrainResult:
     env_steps: int  # per agent (the loop's steps)
     agents: list[AgentResult] = field(default_factory=list)  # the agents that finished their budget
     failed: dict[int, str] = field(default_factory=dict)  # seed -> reason, for agents that diverged
+    objective_name: str = "iqm"
 
     @property
     def objective(self) -> float:
-        """IQM over seeds of the final evaluation: what a sweeper optimises."""
-        return iqm(np.array([a.final_eval_mean for a in self.agents]))
+        """What a sweeper optimises: the IQM (or mean) over seeds of the final evaluation."""
+        evals = np.array([a.final_eval_mean for a in self.agents])
+        return float(evals.mean()) if self.objective_name == "mean" else iqm(evals)
 
 
 def variant_of(overrides: list[str]) -> str:
@@ -506,6 +509,7 @@ def run_training(
         env_step,
         [results[k] for k in sorted(results)],
         failures,
+        settings.objective,
     )
 
 
@@ -523,7 +527,8 @@ def report(result: TrainResult) -> str:
         )
     for seed, reason in result.failed.items():
         lines.append(f"  seed {seed}: FAILED, {reason}")
-    lines.append(f"  IQM of final eval over seeds: {result.objective:.1f}")
+    evals = np.array([a.final_eval_mean for a in result.agents])
+    lines.append(f"  final eval over seeds: IQM {iqm(evals):.1f}, mean {evals.mean():.1f}")
     lines.append(f"  MLflow store: {result.tracking_uri} (experiment id {result.experiment_id})")
     if result.tracking_uri.startswith("sqlite:///"):
         lines.append(f"  open it: mlflow ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
