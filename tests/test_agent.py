@@ -124,7 +124,8 @@ def test_flat_parameters_are_the_layers_storage():
     net = _net(MLP, [0, 1])
     before = [p.detach().clone() for p in net.parameters()]
     flat = flatten_parameters(net)
-    assert flat.shape == (2, sum(p[0].numel() for p in before))
+    n = sum(p[0].numel() for p in before)
+    assert flat.shape[0] == 2 and n <= flat.shape[1] < n + 64 and not flat[:, n:].any()  # zero padding
     for p, old in zip(net.parameters(), before, strict=True):
         torch.testing.assert_close(p, old)  # values moved over
     with torch.no_grad():

@@ -1,8 +1,10 @@
 """Same config and seed: identical numbers. Different seeds: different numbers."""
 
 import numpy as np
+import torch
 
 from conftest import SMOKE
+from dqnrepro.checkpoint import load_checkpoint
 
 SHORT = [*SMOKE, "budget.env_steps=600", "eval.episodes=3"]
 
@@ -31,6 +33,10 @@ def test_an_agent_trains_the_same_alone_as_inside_a_population(train):
     alone = train(["+experiment=cartpole", "num_seeds=1", "seed=21", *SHORT], study="alone")
     np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)
     assert population.agents[1].final_eval_mean == alone.agents[0].final_eval_mean
+    # bit for bit: any rounding difference would grow until the returns differ in longer runs
+    weights = [load_checkpoint(r.agents[k].checkpoint)["online"] for r, k in ((population, 1), (alone, 0))]
+    for name, tensor in weights[0].items():
+        assert torch.equal(tensor, weights[1][name]), name
 
 
 def test_agents_that_finish_early_are_dropped_without_changing_the_others(train):

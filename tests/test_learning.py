@@ -12,10 +12,9 @@ def test_cartpole_tuned_solves_with_fixed_seeds(train, client):
     for agent in result.agents:
         assert agent.final_eval_mean >= SOLVED, (agent.seed, agent.final_eval_mean)
         assert client.get_run(agent.run_id).data.metrics["summary/solved"] == 1.0
-        first100 = agent.episode_returns[:100].mean()  # epsilon near 1: a random policy's ~22 steps
-        assert (
-            agent.summary["last100_mean"] > 2 * first100
-        )  # training episodes improved too, not only the eval
+        # the first ten episodes come before learning starts, at epsilon near 1: ~22 steps, a random policy's
+        first10 = agent.episode_returns[:10].mean()
+        assert agent.summary["last100_mean"] > 2 * first10  # training improved too, not only the eval
 
 
 @pytest.mark.slow

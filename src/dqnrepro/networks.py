@@ -65,6 +65,9 @@ class StackedLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+ROW_ALIGN = 64  # floats: a multiple of every CPU vector width and unroll factor torch uses
+
+
 def flatten_parameters(module: nn.Module) -> nn.Parameter:
     """Move every parameter of ``module`` (and its gradient) into one ``[K, N]`` tensor; returns it.
 
@@ -74,10 +77,15 @@ def flatten_parameters(module: nn.Module) -> nn.Parameter:
     """
     params = list(module.parameters())
     num_agents = params[0].shape[0]
-    with torch.no_grad():
-        flat = nn.Parameter(
-            torch.cat([p.reshape(num_agents, -1) for p in params], 1), params[0].requires_grad
-        )
+    values = torch.cat([p.detach().reshape(num_agents, -1) for p in params], 1)
+    # Each row padded with zeros to a multiple of ROW_ALIGN floats: vectorised kernels then treat
+    # every agent's elements alike whatever K is. (Fused AdamW's scalar tail rounds its weight decay
+    # differently from its vector body, which made an agent's weights depend on K.) The padding has
+    # zero gradient and stays zero.
+    width = -(-values.shape[1] // ROW_ALIGN) * ROW_ALIGN
+    padded = torch.zeros(num_agents, width, dtype=values.dtype, device=values.device)
+    padded[:, : values.shape[1]] = values
+    flat = nn.Parameter(padded, params[0].requires_grad)
     if flat.requires_grad:
         flat.grad = torch.zeros_like(flat)
     _bind_views(module, flat)
