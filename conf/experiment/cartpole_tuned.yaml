@@ -1,12 +1,13 @@
 # @package _global_
 # CartPole-v1 fast: the corrected setup (experiment/cartpole.yaml) with the settings an Optuna search
-# found for a 25k-env-step budget (conf/hparams_search/cartpole_tuned_optuna.yaml: 30 trials, ten seeds
-# each, objective the mean final greedy eval; this is its best trial, mean 422.9 on seeds 0-9).
+# found for a 25k-env-step budget (conf/hparams_search/cartpole_tuned_optuna.yaml: 30 trials of ten
+# seeds, objective the mean final greedy eval; its best trial, lr rounded to 2.06e-3).
 #   python -m dqnrepro.train +experiment=cartpole_tuned num_seeds=10
-# It does not solve every seed: 6/10 of seeds 0-9 end with a greedy eval >= 475 (the others 203-457);
-# see the README's preset table for other seeds. Its solved count is fragile: the previous settings of
-# this preset solved 7/10 with foreach AdamW and 1/10 with fused AdamW, which differ only in rounding
-# (docs/performance.md).
+# It does not solve every seed. Measured here (two processes of five agents, ~45 s for ten seeds on
+# 2 cores): 5/10 of seeds 0-9 end with a greedy eval >= 475 (seeds 3-7; the others 123-471), and 5/10
+# of seeds 10-19, which the search never saw. Solved counts of this size are fragile: the previous
+# settings of this preset solved 7/10 with foreach AdamW and 1/10 with fused AdamW, which differ only
+# in rounding (docs/performance.md).
 defaults:
   - override /network: mlp
   - override /replay: uniform
