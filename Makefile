@@ -64,7 +64,7 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 	tail -n 30 $$paper_log; echo "all three presets trained in $$(( $$(date +%s) - start )) s"
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
 
-bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmarks/results/ (~20 min; ARGS=--quick)
+bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmarks/results/ (~17 min; ARGS=--quick)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python benchmarks/bench.py $(ARGS)
 
