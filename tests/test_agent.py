@@ -40,7 +40,7 @@ def _batch(seed=0):
 
 
 def _agent_batch(batch, k):
-    return Batch(*(t[k : k + 1] for t in batch))
+    return Batch(*(None if t is None else t[k : k + 1] for t in batch))
 
 
 def test_network_init_of_an_agent_does_not_depend_on_the_population():
@@ -158,7 +158,7 @@ def test_dropping_agents_leaves_the_others_training_as_before():
     assert population.num_agents == 2 and population.flat_online.grad.shape == population.flat_online.shape
     for step in range(3, 6):
         batch = _batch(step)
-        population.update(Batch(*(t[[2, 0]] for t in batch)))
+        population.update(Batch(*(None if t is None else t[[2, 0]] for t in batch)))
         for k in (2, 0):
             singles[k].update(_agent_batch(batch, k))
     for row, k in enumerate((2, 0)):

@@ -25,7 +25,11 @@ BAD = [
     (["env.id=Pendulum-v1"], r"env\.id \('Pendulum-v1'\) has action space Box.*Discrete"),
     (["num_seeds=0"], r"num_seeds \(0\) must be >= 1"),
     (["+agent.gama=0.9"], r"gama"),
-    (["+replay.capcity=10"], r"replay\.capcity is not a setting of .*UniformReplay; allowed: \['capacity'\]"),
+    (
+        ["+replay.capcity=10"],
+        r"replay\.capcity is not a setting of .*UniformReplay; allowed: \['capacity', 'n_step'\]",
+    ),
+    (["replay.n_step=0"], r"replay\.n_step \(0\) must be >= 1"),
     (["+no_such_key=1"], r"no_such_key"),
     (["agent.batch_size=abc"], r"agent\.batch_size"),
     (["budget.env_steps=null", "budget.episodes=null"], r"budget.*needs at least one of"),

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import SMOKE
 from dqnrepro.envs import EnvSpec, final_observations
 from dqnrepro.replay import UniformReplay
 
@@ -106,3 +107,69 @@ def test_dropping_agents_keeps_the_others_transitions_and_sampling_streams():
         idx = expected[row]
         rewards = np.where(idx == 5, 7.0, 100.0 * k + idx)
         np.testing.assert_array_equal(batch.reward[row].numpy(), rewards)
+
+
+def _trajectory(capacity, n_step, gamma=0.5):
+    """One agent, steps t = 0..8 with reward t + 1; step 2 terminates, step 4 is cut by a time limit."""
+    replay = UniformReplay(capacity, 1, (1,), n_step=n_step, gamma=gamma)
+    for t in range(9):
+        obs = np.array([[float(t)]], dtype=np.float32)
+        replay.add(
+            obs, np.array([t % 2]), np.array([t + 1.0]), obs + 0.5, np.array([t == 2]), np.array([t == 4])
+        )
+    return replay
+
+
+def test_n_step_returns_on_a_hand_worked_trajectory():
+    replay = _trajectory(capacity=16, n_step=3)
+    # sampled step -> (discounted reward sum, steps summed, step whose next_obs/flags are used)
+    expected = {
+        0: (1 + 0.5 * 2 + 0.25 * 3, 3, 2),  # ends with step 2's termination, which counts
+        1: (2 + 0.5 * 3, 2, 2),  # across the termination: stops after step 2
+        3: (4 + 0.5 * 5, 2, 4),  # across the truncation: stops after step 4, bootstraps from it
+        5: (6 + 0.5 * 7 + 0.25 * 8, 3, 7),  # mid-episode: three full steps
+        7: (8 + 0.5 * 9, 2, 8),  # cut at the newest stored step
+        8: (9, 1, 8),
+    }
+    batch = replay.gather(np.array([list(expected)]))
+    for j, (t, (reward, steps, last)) in enumerate(expected.items()):
+        assert batch.obs[0, j, 0].item() == t and batch.action[0, j].item() == t % 2
+        assert batch.reward[0, j].item() == pytest.approx(reward)
+        assert batch.n_steps[0, j].item() == steps
+        assert batch.next_obs[0, j, 0].item() == last + 0.5
+        assert batch.terminated[0, j].item() == (last == 2) and batch.truncated[0, j].item() == (last == 4)
+
+
+def test_n_step_windows_wrap_around_the_ring_and_one_step_is_unchanged():
+    wrapped = _trajectory(capacity=6, n_step=3)  # steps 6, 7, 8 overwrote slots 0, 1, 2
+    batch = wrapped.gather(np.array([[5, 2]]))  # step 5 (window 5, 6, 7 across the ring's end), step 8
+    assert batch.reward[0].tolist() == [pytest.approx(6 + 0.5 * 7 + 0.25 * 8), 9.0]
+    assert batch.n_steps[0].tolist() == [3, 1] and batch.next_obs[0, :, 0].tolist() == [7.5, 8.5]
+    one = _trajectory(capacity=16, n_step=1).gather(np.array([[0, 2, 4]]))
+    assert one.n_steps is None and one.reward[0].tolist() == [1.0, 3.0, 5.0]
+
+
+def test_the_learner_discounts_an_n_step_bootstrap_by_gamma_to_the_n():
+    from dqnrepro.agent import DQNLearner
+    from dqnrepro.losses import HuberLoss
+    from dqnrepro.networks import MLP
+
+    net = MLP((1,), 2, 1, [torch.Generator().manual_seed(0)], [8])
+    learner = DQNLearner(
+        net, MLP((1,), 2, 1, [torch.Generator().manual_seed(1)], [8]), torch.optim.Adam, HuberLoss(), 0.5
+    )
+    batch = _trajectory(capacity=16, n_step=3, gamma=0.5).gather(np.array([[0, 3, 5]]))
+    q_next = learner.target(batch.next_obs).max(-1).values[0]
+    target = learner.td_target(batch)[0]
+    # step 0's window ends in a termination (no bootstrap); steps 3 and 5 bootstrap 2 and 3 steps later
+    expected = batch.reward[0] + torch.tensor([0.0, 0.5**2, 0.5**3]) * q_next
+    torch.testing.assert_close(target, expected)
+
+
+def test_a_short_training_with_n_step_returns(train, client):
+    result = train(["+experiment=cartpole", *SMOKE, "replay.n_step=3", "agent.double_dqn=true"])
+    agent = result.agents[0]
+    run = client.get_run(agent.run_id)
+    assert run.data.params["replay.n_step"] == "3" and run.info.status == "FINISHED"
+    losses = [m.value for m in client.get_metric_history(agent.run_id, "train/loss")]
+    assert losses and all(np.isfinite(losses))

@@ -113,6 +113,8 @@ class DQNLearner:
     def td_target(self, batch: Batch) -> torch.Tensor:
         with torch.no_grad():
             discount_t = discount(self.gamma, batch.terminated, batch.truncated, self.bootstrap_on_truncation)
+            if batch.n_steps is not None:  # an n-step return bootstraps gamma^n later
+                discount_t = discount_t * self.gamma ** (batch.n_steps - 1).to(discount_t.dtype)
             q_t = self.target(batch.next_obs)
             if self.double_dqn:
                 return double_q_learning_target(batch.reward, discount_t, q_t, self.online(batch.next_obs))

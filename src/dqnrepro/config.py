@@ -255,6 +255,7 @@ RUNTIME_ARGS = (
     "obs_dtype",
     "device",
     "sample_generators",
+    "gamma",
 )
 
 

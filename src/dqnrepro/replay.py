@@ -24,6 +24,9 @@ class Batch(NamedTuple):
     next_obs: torch.Tensor  # [K, B, *obs_shape], the true final observation at episode ends
     terminated: torch.Tensor  # [K, B] bool: the MDP ended (no bootstrap)
     truncated: torch.Tensor  # [K, B] bool: cut by a time limit (bootstrap unless told otherwise)
+    # n-step replay: transitions summed into each sample [K, B] (reward is then their discounted sum,
+    # next_obs / terminated / truncated those of the last one); None means one step each
+    n_steps: torch.Tensor | None = None
 
 
 class ReplayMemory(Protocol):
@@ -55,6 +58,11 @@ class UniformReplay:
 
     Storage is preallocated once as ``[K, capacity, ...]`` tensors. All agents step in lockstep, so
     one write pointer serves them all. Each agent samples its own indices from its own generator.
+
+    ``n_step > 1`` returns n-step transitions (Sutton 1988; as in Rainbow, Hessel et al. 2018): from a
+    sampled step t, the rewards r_t + gamma r_t+1 + ... of up to n steps, stopping after the step that
+    ends the episode (terminated or truncated) and at the newest stored step, with that last step's
+    next observation and flags; the learner discounts the bootstrap by gamma^(steps summed).
     """
 
     def __init__(
@@ -65,10 +73,16 @@ class UniformReplay:
         obs_dtype: torch.dtype = torch.float32,
         device: str | torch.device = "cpu",
         sample_generators: Sequence[np.random.Generator] | None = None,
+        n_step: int = 1,
+        gamma: float = 0.99,
     ) -> None:
         if int(capacity) < 1:
             raise ValueError(f"capacity ({capacity}) must be a positive number of transitions")
+        if int(n_step) < 1:
+            raise ValueError(f"n_step ({n_step}) must be >= 1 (1: one-step transitions)")
         self.capacity = int(capacity)
+        self.n_step = int(n_step)
+        self.gamma = float(gamma)
         self.num_agents = num_agents
         self.device = torch.device(device)
         self.rngs = (
@@ -133,7 +147,17 @@ class UniformReplay:
             raise RuntimeError("cannot sample from an empty replay memory")
         return np.stack([rng.integers(0, self.size, batch_size) for rng in self.rngs])
 
+    def _rows(self, buffer: torch.Tensor, indices: np.ndarray) -> torch.Tensor:
+        flat = torch.from_numpy(
+            (indices + self._row_offset.reshape(-1, *[1] * (indices.ndim - 1))).reshape(-1)
+        )
+        return (
+            buffer.flatten(0, 1).index_select(0, flat.to(self.device)).view(*indices.shape, *buffer.shape[2:])
+        )
+
     def gather(self, indices: np.ndarray) -> Batch:
+        if self.n_step > 1:
+            return self._gather_n_step(indices)
         flat = torch.from_numpy((indices + self._row_offset).reshape(-1)).to(self.device)
         k, b = indices.shape
         out = {}
@@ -141,6 +165,29 @@ class UniformReplay:
             rows = buffer.flatten(0, 1).index_select(0, flat)
             out[name] = rows.view(k, b, *buffer.shape[2:])
         return Batch(**out)
+
+    def _gather_n_step(self, indices: np.ndarray) -> Batch:
+        n = self.n_step
+        ahead = (indices[..., None] + np.arange(n)) % self.capacity  # [K, B, n]: t, t+1, ..., t+n-1
+        stored = (self.pos - 1 - indices) % self.capacity + 1  # steps from t to the newest, t included
+        reward = self._rows(self.reward, ahead)
+        ends = self._rows(self.terminated, ahead) | self._rows(self.truncated, ahead)
+        offsets = torch.arange(n, device=self.device)
+        # step t+j counts if it is stored and no earlier step of the window ended the episode
+        ended_before = (ends.long().cumsum(-1) - ends.long()) > 0
+        counted = (offsets < torch.from_numpy(stored).to(self.device)[..., None]) & ~ended_before
+        n_steps = counted.sum(-1)  # >= 1: step t itself always counts
+        discounts = self.gamma ** offsets.to(torch.float32)
+        last = np.take_along_axis(ahead, (n_steps - 1).cpu().numpy()[..., None], -1)[..., 0]
+        return Batch(
+            obs=self._rows(self.obs, indices),
+            action=self._rows(self.action, indices),
+            reward=(reward * counted * discounts).sum(-1),
+            next_obs=self._rows(self.next_obs, last),
+            terminated=self._rows(self.terminated, last),
+            truncated=self._rows(self.truncated, last),
+            n_steps=n_steps,
+        )
 
     def sample(self, batch_size: int) -> Batch:
         return self.gather(self.sample_indices(batch_size))

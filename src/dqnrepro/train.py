@@ -162,6 +162,7 @@ def build_components(
         obs_dtype=_torch_dtype(obs_space.dtype),
         device=device,
         sample_generators=numpy_generators(seeds, "replay"),
+        gamma=agent.gamma,
     )
     evaluator = Evaluator(
         [spec.make() for _ in range(K)],
