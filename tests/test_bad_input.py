@@ -30,6 +30,8 @@ BAD = [
         r"replay\.capcity is not a setting of .*UniformReplay; allowed: \['capacity', 'n_step'\]",
     ),
     (["replay.n_step=0"], r"replay\.n_step \(0\) must be >= 1"),
+    (["replay=prioritized", "replay.alpha=-1"], r"replay\.alpha \(-1\) must be >= 0"),
+    (["replay=prioritized", "replay.beta_start=1.5"], r"replay\.beta_start \(1\.5\) must be in \[0, 1\]"),
     (["+no_such_key=1"], r"no_such_key"),
     (["agent.batch_size=abc"], r"agent\.batch_size"),
     (["budget.env_steps=null", "budget.episodes=null"], r"budget.*needs at least one of"),

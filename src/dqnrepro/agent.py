@@ -23,6 +23,7 @@ from dqnrepro.replay import Batch
 class UpdateStats:
     loss: torch.Tensor  # [K], detached
     q_mean: torch.Tensor  # [K] mean Q(s, a) of the minibatch, detached
+    td_error: torch.Tensor | None = None  # [K, B] Q(s, a) - target, for prioritized replay only
 
 
 def clip_grad_norm_per_agent_(params: list[nn.Parameter], max_norm: float) -> torch.Tensor:
@@ -120,8 +121,9 @@ class DQNLearner:
                 return double_q_learning_target(batch.reward, discount_t, q_t, self.online(batch.next_obs))
             return q_learning_target(batch.reward, discount_t, q_t)
 
-    def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fill the gradient of every agent's mean loss; returns (loss [K], Q(s, a) [K, B]), detached."""
+    def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Fill the gradient of every agent's mean loss (importance-weighted if the batch has weights);
+        returns (loss [K], Q(s, a) [K, B], target [K, B]), detached."""
         target = self.td_target(batch)
         action = batch.action.unsqueeze(-1)
         if self.manual_backward:
@@ -130,18 +132,23 @@ class DQNLearner:
                 q, inputs = network.forward_with_activations(batch.obs)
                 q_tm1 = q.gather(-1, action).squeeze(-1)  # [K, B]
                 value, grad = self.loss.value_and_grad(q_tm1, target)
+                if batch.weights is not None:
+                    value, grad = value * batch.weights, grad * batch.weights
                 grad_q = torch.zeros_like(q).scatter_(-1, action, grad.div_(q_tm1.shape[-1]).unsqueeze(-1))
                 network.backward_into_grads(inputs, grad_q)
-                return value.mean(dim=-1), q_tm1
+                return value.mean(dim=-1), q_tm1, target
         q_tm1 = self.online(batch.obs).gather(-1, action).squeeze(-1)
-        per_agent_loss = self.loss(q_tm1, target).mean(dim=-1)  # [K]
+        value = self.loss(q_tm1, target)
+        if batch.weights is not None:
+            value = value * batch.weights
+        per_agent_loss = value.mean(dim=-1)  # [K]
         # The K losses summed: d loss / d theta_k involves agent k alone.
         grads = torch.autograd.grad(per_agent_loss.sum(), self.params)
         torch._foreach_copy_(self.grads, list(grads))
-        return per_agent_loss.detach(), q_tm1.detach()
+        return per_agent_loss.detach(), q_tm1.detach(), target
 
     def update(self, batch: Batch) -> UpdateStats:
-        loss, q_tm1 = self.compute_grads(batch)
+        loss, q_tm1, target = self.compute_grads(batch)
         grad = self.flat_online.grad
         assert grad is not None
         if self.grad_clip_value is not None:
@@ -152,4 +159,5 @@ class DQNLearner:
         if self.lr_schedule is not None:
             self.lr_schedule.step()
         self.updates += 1
-        return UpdateStats(loss, q_tm1.mean(dim=-1))
+        td_error = q_tm1 - target if batch.weights is not None else None
+        return UpdateStats(loss, q_tm1.mean(dim=-1), td_error)

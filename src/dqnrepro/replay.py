@@ -10,6 +10,7 @@ bootstrapping (it should not, except in the paper's faithful preset).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple, Protocol
 
@@ -27,6 +28,9 @@ class Batch(NamedTuple):
     # n-step replay: transitions summed into each sample [K, B] (reward is then their discounted sum,
     # next_obs / terminated / truncated those of the last one); None means one step each
     n_steps: torch.Tensor | None = None
+    # prioritized replay: importance-sampling weights [K, B] for the loss, and the sampled slots
+    weights: torch.Tensor | None = None
+    indices: np.ndarray | None = None
 
 
 class ReplayMemory(Protocol):
@@ -47,6 +51,8 @@ class ReplayMemory(Protocol):
     def sample(self, batch_size: int) -> Batch: ...
 
     def keep_agents(self, index: np.ndarray) -> None: ...
+
+    def update_priorities(self, batch: Batch, td_error: torch.Tensor | None) -> None: ...
 
     def state_dict(self) -> dict: ...
 
@@ -160,11 +166,13 @@ class UniformReplay:
             return self._gather_n_step(indices)
         flat = torch.from_numpy((indices + self._row_offset).reshape(-1)).to(self.device)
         k, b = indices.shape
-        out = {}
+        out: dict[str, torch.Tensor] = {}
         for name, buffer in self._fields().items():
             rows = buffer.flatten(0, 1).index_select(0, flat)
             out[name] = rows.view(k, b, *buffer.shape[2:])
-        return Batch(**out)
+        return Batch(
+            out["obs"], out["action"], out["reward"], out["next_obs"], out["terminated"], out["truncated"]
+        )
 
     def _gather_n_step(self, indices: np.ndarray) -> Batch:
         n = self.n_step
@@ -192,6 +200,9 @@ class UniformReplay:
     def sample(self, batch_size: int) -> Batch:
         return self.gather(self.sample_indices(batch_size))
 
+    def update_priorities(self, batch: Batch, td_error: torch.Tensor | None) -> None:
+        """Uniform sampling keeps no priorities."""
+
     def state_dict(self) -> dict:
         return {
             **{name: t.cpu() for name, t in self._fields().items()},
@@ -206,3 +217,136 @@ class UniformReplay:
         self.pos, self.size = int(state["pos"]), int(state["size"])
         for rng, rng_state in zip(self.rngs, state["rng_states"], strict=True):
             rng.bit_generator.state = rng_state
+
+
+class SumTree:
+    """K sum trees of ``capacity`` leaves each, in one array ``[K, 2 * size]`` (size: a power of two):
+    node 1 is a tree's root, node i's children are 2i and 2i + 1, leaf j is node size + j."""
+
+    def __init__(self, num_trees: int, capacity: int) -> None:
+        self.depth = max(1, math.ceil(math.log2(capacity)))
+        self.size = 1 << self.depth
+        self.nodes = np.zeros((num_trees, 2 * self.size))
+        self._rows = np.arange(num_trees)[:, None]
+
+    def total(self) -> np.ndarray:
+        return self.nodes[:, 1]
+
+    def leaves(self, leaves: np.ndarray) -> np.ndarray:
+        return self.nodes[self._rows, leaves + self.size]
+
+    def update(self, leaves: np.ndarray, values: np.ndarray) -> None:
+        """Set leaves ``[K, M]`` to ``values``, then recompute their ancestors (repeated leaves are fine)."""
+        node = leaves + self.size
+        self.nodes[self._rows, node] = values
+        for _ in range(self.depth):
+            node = node // 2
+            self.nodes[self._rows, node] = (
+                self.nodes[self._rows, 2 * node] + self.nodes[self._rows, 2 * node + 1]
+            )
+
+    def find(self, prefix: np.ndarray) -> np.ndarray:
+        """Per tree, the leaf where the running sum of leaves passes ``prefix`` ``[K, B]``."""
+        node = np.ones(prefix.shape, dtype=np.int64)
+        prefix = prefix.copy()
+        for _ in range(self.depth):
+            left = self.nodes[self._rows, 2 * node]
+            right = prefix >= left
+            prefix -= left * right
+            node = 2 * node + right
+        return node - self.size
+
+
+class PrioritizedReplay(UniformReplay):
+    """Proportional prioritized replay (Schaul, Quan, Antonoglou & Silver 2016, "Prioritized Experience
+    Replay"): transition i is sampled with probability p_i^alpha / sum_j p_j^alpha, p_i = |TD error| + eps
+    (new transitions get the largest priority seen so far), and its loss is weighted by the importance-
+    sampling weight (N P(i))^-beta / max_j w_j over the minibatch, beta annealed linearly from
+    ``beta_start`` to 1 over ``beta_steps`` env steps. One sum tree per agent; stratified sampling
+    (one draw per 1/B of the total), each agent from its own generator.
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        num_agents: int = 1,
+        obs_shape: Sequence[int] = (1,),
+        obs_dtype: torch.dtype = torch.float32,
+        device: str | torch.device = "cpu",
+        sample_generators: Sequence[np.random.Generator] | None = None,
+        n_step: int = 1,
+        gamma: float = 0.99,
+        alpha: float = 0.6,
+        beta_start: float = 0.4,
+        beta_steps: int = 100_000,
+        eps: float = 1e-6,
+    ) -> None:
+        super().__init__(capacity, num_agents, obs_shape, obs_dtype, device, sample_generators, n_step, gamma)
+        if alpha < 0:
+            raise ValueError(f"alpha ({alpha}) must be >= 0 (0: uniform sampling)")
+        if not 0.0 <= beta_start <= 1.0:
+            raise ValueError(f"beta_start ({beta_start}) must be in [0, 1]")
+        if int(beta_steps) < 1:
+            raise ValueError(f"beta_steps ({beta_steps}) must be >= 1 env steps")
+        if eps <= 0:
+            raise ValueError(f"eps ({eps}) must be > 0")
+        self.alpha, self.beta_start, self.beta_steps, self.eps = alpha, beta_start, int(beta_steps), eps
+        self.tree = SumTree(num_agents, self.capacity)
+        self.max_priority = np.ones(num_agents)
+        self.env_steps = 0  # add() calls: one per env step
+
+    @property
+    def beta(self) -> float:
+        return self.beta_start + (1.0 - self.beta_start) * min(1.0, self.env_steps / self.beta_steps)
+
+    def add(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        slot = np.full((self.num_agents, 1), self.pos)
+        super().add(obs, action, reward, next_obs, terminated, truncated)
+        self.tree.update(slot, self.max_priority[:, None] ** self.alpha)
+        self.env_steps += 1
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        if self.size == 0:
+            raise RuntimeError("cannot sample from an empty replay memory")
+        u = np.stack([rng.random(batch_size) for rng in self.rngs])
+        prefix = (np.arange(batch_size) + u) / batch_size * self.tree.total()[:, None]
+        return np.minimum(self.tree.find(prefix), self.size - 1)  # float round-off at the very end
+
+    def importance_weights(self, indices: np.ndarray) -> np.ndarray:
+        """(N P(i))^-beta for the sampled slots ``[K, B]``, divided by each agent's largest in the batch."""
+        probs = self.tree.leaves(indices) / self.tree.total()[:, None]
+        weights = (self.size * probs) ** -self.beta
+        return weights / weights.max(axis=1, keepdims=True)
+
+    def sample(self, batch_size: int) -> Batch:
+        indices = self.sample_indices(batch_size)
+        weights = self.importance_weights(indices)
+        return self.gather(indices)._replace(
+            weights=torch.as_tensor(weights, dtype=torch.float32, device=self.device), indices=indices
+        )
+
+    def update_priorities(self, batch: Batch, td_error: torch.Tensor | None) -> None:
+        if batch.indices is None or td_error is None:
+            return
+        priority = td_error.detach().abs().cpu().double().numpy() + self.eps
+        self.tree.update(batch.indices, priority**self.alpha)
+        self.max_priority = np.maximum(self.max_priority, priority.max(axis=1))
+
+    def keep_agents(self, index: np.ndarray) -> None:
+        super().keep_agents(index)
+        self.tree.nodes, self.tree._rows = self.tree.nodes[index], np.arange(len(index))[:, None]
+        self.max_priority = self.max_priority[index]
+
+    def state_dict(self) -> dict:
+        return {
+            **super().state_dict(),
+            "priorities": torch.from_numpy(self.tree.nodes.copy()),
+            "max_priority": torch.from_numpy(self.max_priority.copy()),
+            "env_steps": self.env_steps,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.tree.nodes = state["priorities"].numpy().copy()
+        self.max_priority = state["max_priority"].numpy().copy()
+        self.env_steps = int(state["env_steps"])

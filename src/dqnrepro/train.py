@@ -413,7 +413,9 @@ def run_training(
                 and env_step % agent_cfg.train_every == 0
             ):
                 for _ in range(agent_cfg.gradient_steps):
-                    stats = learner.update(replay.sample(agent_cfg.batch_size))
+                    batch = replay.sample(agent_cfg.batch_size)
+                    stats = learner.update(batch)
+                    replay.update_priorities(batch, stats.td_error)  # prioritized replay only
                     loss_sum += stats.loss
                     q_sum += stats.q_mean
                     window_updates += 1
