@@ -21,21 +21,12 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from mlflow.tracking import MlflowClient  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
+from dqnrepro.config import COMPONENT_GROUPS  # noqa: E402
 from dqnrepro.train import TrainResult, run_training  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
-GROUPS = (
-    "network",
-    "replay",
-    "exploration",
-    "target_update",
-    "reward_clip",
-    "loss",
-    "optimizer",
-    "lr_schedule",
-    "env",
-)
+GROUPS = COMPONENT_GROUPS  # every component family under conf/
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 
 
