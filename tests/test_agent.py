@@ -1,14 +1,18 @@
 """The population axis: K agents in one update are exactly K independent single-agent updates."""
 
+import functools
+
 import numpy as np
+import pytest
 import torch
 
 from dqnrepro.agent import DQNLearner, clip_grad_norm_per_agent_
 from dqnrepro.losses import HuberLoss, MSELoss
-from dqnrepro.networks import MLP, DuelingMLP, flatten_parameters
+from dqnrepro.networks import MLP, ConvQNetwork, flatten_parameters
 from dqnrepro.replay import Batch
 
 K, B, OBS, A = 3, 8, 4, 2
+DuelingMLP = functools.partial(MLP, dueling=True)
 
 
 def _net(cls, seeds):
@@ -94,10 +98,42 @@ def test_gradient_norm_is_clipped_per_agent():
 def test_dueling_head_is_value_plus_centred_advantage():
     net = _net(DuelingMLP, [0])
     obs = torch.randn(1, 5, OBS)
-    x = net.features(obs)
-    value = net.value_out(torch.relu(net.value_hidden(x)))
+    value = net.head.value(net.features(obs))
     q = net(obs)
     torch.testing.assert_close(q.mean(-1, keepdim=True), value)
+    assert not net.has_manual_backward  # the streams go through autograd
+
+
+def _cnn(seeds, obs_shape=(4, 12, 12), **kwargs):
+    gens = [torch.Generator().manual_seed(s) for s in seeds]
+    return ConvQNetwork(obs_shape, A, len(seeds), gens, [[8, 4, 2], [8, 3, 1]], 16, **kwargs)
+
+
+def test_conv_agents_are_independent_and_match_a_plain_convolution():
+    for dueling in (False, True):
+        population, alone = _cnn([0, 1, 2], dueling=dueling), _cnn([1], dueling=dueling)
+        obs = torch.randint(0, 255, (3, B, 4, 12, 12), dtype=torch.uint8)
+        torch.testing.assert_close(population(obs)[1:2], alone(obs[1:2]))
+        # agent 1 through torch's own conv2d with its filters
+        conv = population.convs[0]
+        x = torch.nn.functional.conv2d(obs[1].float(), conv.weight[1], conv.bias[1], stride=2)
+        y = torch.relu(conv(obs.float().transpose(0, 1).reshape(B, -1, 12, 12)))[:, 8:16]
+        torch.testing.assert_close(torch.relu(x), y)
+    # a gradient through agent 0's Q-values reaches agent 0's parameters alone
+    net = _cnn([0, 1])
+    net(torch.rand(2, B, 4, 12, 12))[0].sum().backward()
+    for p in net.parameters():
+        assert p.grad[0].abs().sum() > 0 and not p.grad[1].any()
+
+
+def test_conv_network_reads_channels_last_and_scales_input():
+    first = _cnn([0], input_scale=0.5)
+    last = _cnn([0], (12, 12, 4), input_scale=0.5, channels_last=True)
+    obs = torch.rand(1, B, 4, 12, 12)
+    torch.testing.assert_close(first(obs), last(obs.permute(0, 1, 3, 4, 2)))
+    torch.testing.assert_close(first(obs), _cnn([0])(obs * 0.5))
+    with pytest.raises(ValueError, match="obs_shape"):
+        ConvQNetwork((4,), A, 1)
 
 
 def test_manual_backward_equals_autograd():

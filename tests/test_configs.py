@@ -22,28 +22,39 @@ RUNTIME = {
 }
 
 
+# observations each network option is made for
+OBS_SHAPES = {"nature_cnn": (4, 84, 84), "minatar_cnn": (10, 10, 4)}
+
+
 def test_every_group_has_its_required_options():
     required = {
-        "network": {"mlp", "dueling_mlp"},
-        "replay": {"uniform"},
+        "network": {"mlp", "dueling_mlp", "nature_cnn", "minatar_cnn"},
+        "replay": {"uniform", "prioritized"},
         "exploration": {"exponential", "linear", "constant"},
         "target_update": {"hard", "soft", "soft_and_hard"},
         "reward_clip": {"none", "clip", "sign"},
         "loss": {"huber", "mse"},
         "optimizer": {"adamw", "adam", "rmsprop"},
         "lr_schedule": {"constant", "linear"},
-        "env": {"cartpole", "acrobot", "mountaincar"},
+        "env": {"cartpole", "acrobot", "mountaincar", "atari_pong"}
+        | {f"minatar_{g}" for g in ("breakout", "space_invaders", "asterix", "freeway", "seaquest")},
     }
     for group in GROUPS:
         assert required[group] <= set(options(group)), group
-    assert {"cartpole", "cartpole_paper", "cartpole_tuned"} <= set(EXPERIMENTS)
+    presets = {"cartpole", "cartpole_paper", "cartpole_tuned", "minatar_dqn", "nature_dqn"}
+    assert presets | {"ablation_cartpole", "ablation_minatar"} <= set(EXPERIMENTS)
+    assert set(options("ablation")) == {"dqn", "double", "dueling", "per", "nstep3", "all"}
 
 
 @pytest.mark.parametrize("group,option", [(g, o) for g in GROUPS for o in options(g)])
 def test_option_composes_and_instantiates(group, option):
     cfg = compose_config([f"{group}={option}"])
     validate(cfg)
-    component = build(cfg, group, **RUNTIME.get(group, {}))
+    runtime = dict(RUNTIME.get(group, {}))
+    obs_shape = OBS_SHAPES.get(option, (4,))
+    if group == "network":
+        runtime["obs_shape"] = obs_shape
+    component = build(cfg, group, **runtime)
     if group == "optimizer":
         net = build(cfg, "network", **RUNTIME["network"])
         component = component(net.parameters())
@@ -59,7 +70,13 @@ def test_option_composes_and_instantiates(group, option):
             schedule.step()
         assert optimizer.param_groups[0]["lr"] == pytest.approx(schedule.end_factor)
     if group == "network":
-        assert component(torch.zeros(2, 5, 4)).shape == (2, 5, 2)
+        assert component(torch.zeros(2, 5, *obs_shape)).shape == (2, 5, 2)
+    if group == "env":
+        env = component.make()
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space.contains(obs) and env.observation_space.shape[:1] == (
+            component.frame_stack or env.observation_space.shape[0],
+        )
     assert component is not None
 
 

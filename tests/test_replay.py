@@ -82,7 +82,9 @@ def test_truncated_transition_stores_the_true_final_observation():
         replay.add(obs, actions, reward, final_observations(next_obs, done, info), terminated, truncated)
         obs = next_obs
     assert truncated.all() and not terminated.any()
-    np.testing.assert_allclose(replay.next_obs[0, 4].numpy(), ref_next)  # the final state, bootstrappable
+    np.testing.assert_allclose(
+        replay.observations.next_obs[0, 4].numpy(), ref_next
+    )  # the final state, bootstrappable
     assert not np.allclose(obs[0], ref_next)  # the env itself already moved on to a new episode
     assert replay.truncated[:, 4].all() and not replay.terminated[:, 4].any()
 
@@ -97,7 +99,7 @@ def test_dropping_agents_keeps_the_others_transitions_and_sampling_streams():
 
     population, alone = replay_of(3), replay_of(3)
     population.keep_agents(np.array([2, 0]))  # agent 1 finished; the order given is the new order
-    assert population.num_agents == 2 and population.obs.shape == (2, 8, 3)
+    assert population.num_agents == 2 and population.observations.obs.shape == (2, 8, 3)
     np.testing.assert_array_equal(population.reward[:, :5].numpy(), alone.reward[[2, 0], :5].numpy())
     _add(population, 7, num_agents=2)  # writes go on at the shared position
     assert population.reward[:, 5].tolist() == [7.0, 7.0] and len(population) == 6

@@ -1,5 +1,7 @@
-# Dueling Q-network (Wang et al. 2016): shared trunk, value and advantage streams, Q = V + A - mean(A).
-_target_: dqnrepro.networks.DuelingMLP
-hidden_sizes: [128]
-stream_size: 128
+# Dueling Q-network (Wang et al. 2016, "Dueling Network Architectures for Deep RL"): the MLP's last
+# hidden layer split into a value and an advantage stream (as wide as that layer), Q = V + A - mean(A).
+# Any network becomes dueling with network.dueling=true.
+_target_: dqnrepro.networks.MLP
+hidden_sizes: [128, 128]
 activation: relu
+dueling: true

@@ -256,6 +256,7 @@ RUNTIME_ARGS = (
     "device",
     "sample_generators",
     "gamma",
+    "frame_stack",
 )
 
 

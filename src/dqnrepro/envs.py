@@ -2,11 +2,17 @@
 
 Interface: ``EnvSpec.make_vector(num_envs)`` -> a Gymnasium vector env with same-step autoreset, so
 the true final observation of every episode reaches the replay (``info["final_obs"]``);
-``EnvSpec.make()`` -> one env, for evaluation.
+``EnvSpec.make()`` -> one env, for evaluation; ``frame_stack`` -> how many frames each observation
+stacks (0: none; the replay then keeps one frame per transition); ``learning_terminated(terminated,
+info)`` -> what the learner treats as terminal (Atari: also a lost life, in training only).
+
+Options: Gymnasium's classic control (``EnvSpec``), MinAtar (``MinAtarSpec``, optional extra
+``minatar``) and Atari through ale-py with Nature DQN's preprocessing (``AtariSpec``, extra ``atari``).
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,6 +59,132 @@ class EnvSpec:
             autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
         )
         return envs
+
+    @property
+    def frame_stack(self) -> int:
+        return 0
+
+    def learning_terminated(self, terminated: np.ndarray, info: dict) -> np.ndarray:
+        return terminated
+
+
+def _require_package(module: str, extra: str, env_id: str) -> Any:
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise EnvError(
+            f"env.id ({env_id!r}) needs the package {module.split('.')[0]!r}: install the optional extra, "
+            f"`pip install -e '.[{extra}]'` (make install includes it)"
+        ) from None
+
+
+class MinAtarSpec(EnvSpec):
+    """MinAtar (Young & Tian 2019): Breakout, SpaceInvaders, Asterix, Freeway, Seaquest on a 10x10 grid,
+    observations ``[10, 10, C]`` of 0/1 channels (channels last). The ``minatar`` package is GPL-3.0, so
+    it is an optional extra. ``kwargs`` reach MinAtar's ``Environment`` (``sticky_action_prob``: 0.1 by
+    default, as in the paper; ``difficulty_ramping``: True).
+    """
+
+    def __post_init__(self) -> None:
+        minatar_gym = _require_package("minatar.gym", "minatar", self.id)
+        if not any(k.startswith("MinAtar/") for k in gym.registry):
+            minatar_gym.register_envs()
+        if self.id not in gym.registry:
+            games = ", ".join(
+                sorted(k for k in gym.registry if k.startswith("MinAtar/") and k.endswith("v1"))
+            )
+            raise EnvError(f"env.id ({self.id!r}) is not a MinAtar game; choose one of {games}")
+        super().__post_init__()
+
+    def make(self) -> gym.Env:
+        return Seed32(super().make())
+
+
+class Seed32(gym.Wrapper):
+    """MinAtar seeds a legacy numpy RandomState, which takes 32-bit seeds only: fold larger ones."""
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        return self.env.reset(seed=None if seed is None else seed % 2**32, options=options)
+
+
+class AtariSpec(EnvSpec):
+    """An Atari 2600 game through ale-py (ROMs ship with it) with Nature DQN's preprocessing (Mnih et
+    al. 2015), built from Gymnasium's wrappers: up to ``noop_max`` no-op actions after a reset, action
+    repeat ``frame_skip`` with the max over the last two frames, 84x84 grey frames, a stack of
+    ``stack`` frames (zero frames before an episode's first, as DeepMind's replay pads). A lost life is
+    terminal for learning when ``terminal_on_life_loss`` (training only: the game goes on, and
+    evaluation plays whole games). Reward clipping is the ``reward_clip`` group's job (Nature: ``sign``).
+    ``max_episode_steps`` counts agent steps; ALE's own limit is ``max_num_frames_per_episode`` frames.
+    """
+
+    def __init__(
+        self,
+        id: str,
+        success_score: float,
+        solved_score: float,
+        max_episode_steps: int | None = None,
+        kwargs: dict[str, Any] | None = None,
+        noop_max: int = 30,
+        frame_skip: int = 4,
+        screen_size: int = 84,
+        stack: int = 4,
+        terminal_on_life_loss: bool = True,
+    ) -> None:
+        for key, value, least in (
+            ("noop_max", noop_max, 0),
+            ("frame_skip", frame_skip, 1),
+            ("screen_size", screen_size, 8),
+            ("stack", stack, 1),
+        ):
+            if int(value) < least:
+                raise EnvError(f"env.{key} ({value}) must be >= {least}")
+        self.noop_max, self.frame_skip, self.screen_size = int(noop_max), int(frame_skip), int(screen_size)
+        self.stack, self.terminal_on_life_loss = int(stack), bool(terminal_on_life_loss)
+        self.ale = _require_package("ale_py", "atari", id)
+        gym.register_envs(self.ale)
+        super().__init__(id, success_score, solved_score, max_episode_steps, dict(kwargs or {}))
+
+    def make(self) -> gym.Env:
+        # the wrapper repeats actions itself, so ALE must not (frameskip=1)
+        env = gym.make(self.id, max_episode_steps=self.max_episode_steps, frameskip=1, **self.kwargs)
+        env = gym.wrappers.AtariPreprocessing(
+            env,
+            noop_max=self.noop_max,
+            frame_skip=self.frame_skip,
+            screen_size=self.screen_size,
+            terminal_on_life_loss=False,  # a lost life must not reset the game: see LifeLossSignal
+            grayscale_obs=True,
+            scale_obs=False,  # uint8 frames; the network scales them
+        )
+        env = LifeLossSignal(env)
+        if self.stack > 1:
+            env = gym.wrappers.FrameStackObservation(env, self.stack, padding_type="zero")
+        check_spaces(self.id, env.observation_space, env.action_space)
+        return env
+
+    @property
+    def frame_stack(self) -> int:
+        return self.stack if self.stack > 1 else 0
+
+    def learning_terminated(self, terminated: np.ndarray, info: dict) -> np.ndarray:
+        if not self.terminal_on_life_loss or "life_lost" not in info:
+            return terminated
+        return terminated | (info["life_lost"] & info["_life_lost"])
+
+
+class LifeLossSignal(gym.Wrapper):
+    """Adds ``info["life_lost"]``: the game's life counter fell this step (the episode goes on)."""
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.lives = self.env.unwrapped.ale.lives()
+        return obs, {**info, "life_lost": False}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        lives = self.env.unwrapped.ale.lives()
+        lost, self.lives = lives < self.lives, lives
+        return obs, reward, terminated, truncated, {**info, "life_lost": lost}
 
 
 def check_spaces(env_id: str, observation_space: gym.Space, action_space: gym.Space) -> None:

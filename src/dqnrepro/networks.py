@@ -65,6 +65,31 @@ class StackedLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
+class StackedConv2d(nn.Module):
+    """K independent 2-D convolutions as one grouped convolution: agent k's input channels (block k of
+    ``[B, K * in_channels, H, W]``) meet agent k's filters alone (``groups=K``)."""
+
+    def __init__(
+        self, num_agents: int, in_channels: int, out_channels: int, kernel: int, stride: int
+    ) -> None:
+        super().__init__()
+        self.num_agents, self.stride = num_agents, stride
+        self.weight = nn.Parameter(torch.empty(num_agents, out_channels, in_channels, kernel, kernel))
+        self.bias = nn.Parameter(torch.empty(num_agents, out_channels))
+
+    @torch.no_grad()
+    def reset_parameters(self, generators: Sequence[torch.Generator]) -> None:
+        # nn.Conv2d's default init (bound 1/sqrt(fan_in) for weight and bias), per agent as above.
+        bound = 1.0 / math.sqrt(math.prod(self.weight.shape[2:]))
+        for k, gen in enumerate(generators):
+            self.weight[k].copy_(torch.empty(self.weight.shape[1:]).uniform_(-bound, bound, generator=gen))
+            self.bias[k].copy_(torch.empty(self.bias.shape[1:]).uniform_(-bound, bound, generator=gen))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight = self.weight.reshape(-1, *self.weight.shape[2:])
+        return nn.functional.conv2d(x, weight, self.bias.reshape(-1), self.stride, groups=self.num_agents)
+
+
 ROW_ALIGN = 64  # floats: a multiple of every CPU vector width and unroll factor torch uses
 
 
@@ -115,6 +140,14 @@ def select_agents_(module: nn.Module, flat: nn.Parameter, index: torch.Tensor) -
     _bind_views(module, flat)
 
 
+def _reset_all(module: nn.Module, init_generators: Sequence[torch.Generator] | None, num_agents: int) -> None:
+    """Initialise every stacked layer, in registration order, from each agent's own generator."""
+    gens = _generators(num_agents, init_generators)
+    for layer in module.modules():
+        if isinstance(layer, (StackedLinear, StackedConv2d)):
+            layer.reset_parameters(gens)
+
+
 def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | None) -> list[torch.Generator]:
     if init_generators is None:
         return [torch.default_generator] * num_agents
@@ -124,10 +157,42 @@ def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | No
     return gens
 
 
-class MLP(nn.Module):
-    """Fully connected Q-network: obs -> hidden_sizes (activation) -> n_actions."""
+class DuelingHead(nn.Module):
+    """Dueling streams (Wang et al. 2016, "Dueling Network Architectures for Deep RL"): a state-value
+    stream V(s) and an advantage stream A(s, a), one hidden layer of ``width`` each, combined as
+    Q = V + (A - mean_a A), the paper's identifiable form."""
 
-    head: StackedLinear
+    def __init__(
+        self,
+        num_agents: int,
+        in_features: int,
+        width: int,
+        n_actions: int,
+        activation: Callable[[torch.Tensor], torch.Tensor],
+    ) -> None:
+        super().__init__()
+        self.activation = activation
+        self.value_hidden = StackedLinear(num_agents, in_features, width)
+        self.value_out = StackedLinear(num_agents, width, 1)
+        self.advantage_hidden = StackedLinear(num_agents, in_features, width)
+        self.advantage_out = StackedLinear(num_agents, width, n_actions)
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.value_out(self.activation(self.value_hidden(x)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        advantage = self.advantage_out(self.activation(self.advantage_hidden(x)))
+        return self.value(x) + advantage - advantage.mean(dim=-1, keepdim=True)
+
+
+class MLP(nn.Module):
+    """Fully connected Q-network: obs -> hidden_sizes (activation) -> n_actions.
+
+    ``dueling=True`` splits the last hidden layer into the value and advantage streams of the dueling
+    architecture (Wang et al. 2016), each as wide as that layer.
+    """
+
+    head: StackedLinear | DuelingHead
 
     def __init__(
         self,
@@ -137,23 +202,24 @@ class MLP(nn.Module):
         init_generators: Sequence[torch.Generator] | None = None,
         hidden_sizes: Sequence[int] = (128, 128),
         activation: str = "relu",
+        dueling: bool = False,
     ) -> None:
         super().__init__()
         self.obs_dims = len(obs_shape)
         self.activation_name = activation
         self.activation = _activation(activation)
+        self.dueling = bool(dueling)
         widths = [math.prod(obs_shape), *_check_sizes(hidden_sizes)]
+        if self.dueling:  # the last hidden layer becomes the two streams
+            widths, stream_width = widths[:-1], widths[-1]
         trunk = [StackedLinear(num_agents, i, o) for i, o in zip(widths[:-1], widths[1:], strict=True)]
         self.hidden = nn.ModuleList(trunk)
         self.trunk = trunk  # the same layers, typed, for the hot loops below
-        self.build_head(num_agents, widths[-1], n_actions)
-        gens = _generators(num_agents, init_generators)
-        for layer in self.modules():  # registration order: trunk first, then the head(s)
-            if isinstance(layer, StackedLinear):
-                layer.reset_parameters(gens)
-
-    def build_head(self, num_agents: int, width: int, n_actions: int) -> None:
-        self.head = StackedLinear(num_agents, width, n_actions)
+        if self.dueling:
+            self.head = DuelingHead(num_agents, widths[-1], stream_width, n_actions, self.activation)
+        else:
+            self.head = StackedLinear(num_agents, widths[-1], n_actions)
+        _reset_all(self, init_generators, num_agents)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
@@ -162,6 +228,8 @@ class MLP(nn.Module):
         return x
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if isinstance(self.head, DuelingHead):
+            return self.head(self.features(obs))
         return torch.baddbmm(self.head.bias, self.features(obs), self.head.weight)
 
     # A hand-written backward pass: for networks this small, autograd's per-op bookkeeping costs more
@@ -169,7 +237,7 @@ class MLP(nn.Module):
     # with autograd.
     @property
     def has_manual_backward(self) -> bool:
-        return type(self) is MLP and self.activation_name in DERIVATIVES
+        return not self.dueling and self.activation_name in DERIVATIVES
 
     @torch.no_grad()
     def forward_with_activations(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -179,12 +247,14 @@ class MLP(nn.Module):
         for layer in self.trunk:
             x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))
             inputs.append(x)
+        assert isinstance(self.head, StackedLinear)
         return torch.baddbmm(self.head.bias, x, self.head.weight), inputs
 
     @torch.no_grad()
     def backward_into_grads(self, inputs: list[torch.Tensor], grad_q: torch.Tensor) -> None:
         """Write d loss / d parameter into each parameter's ``.grad`` (allocated by flatten_parameters)."""
         derivative = DERIVATIVES[self.activation_name]
+        assert isinstance(self.head, StackedLinear)
         layers = [*self.trunk, self.head]
         grad = grad_q
         for j in reversed(range(len(layers))):
@@ -196,11 +266,13 @@ class MLP(nn.Module):
                 grad = derivative(torch.bmm(grad, layer.weight.transpose(1, 2)), inputs[j])
 
 
-class DuelingMLP(MLP):
-    """Dueling architecture (Wang et al. 2016, "Dueling Network Architectures for Deep RL").
-
-    A shared trunk feeds a state-value stream V(s) and an advantage stream A(s, a), each with one
-    hidden layer of ``stream_size``; Q = V + (A - mean_a A), the paper's identifiable form.
+class ConvQNetwork(nn.Module):
+    """Convolutional Q-network for image observations: conv layers, one fully connected hidden layer,
+    then the Q head (or, with ``dueling=True``, value and advantage streams that replace that hidden
+    layer, as in Wang et al. 2016). ``conv_layers`` lists ``[out_channels, kernel, stride]`` per layer
+    (no padding). ``input_scale`` multiplies the observations (1/255 for uint8 frames);
+    ``channels_last`` reads ``[H, W, C]`` observations (MinAtar's layout) instead of ``[C, H, W]``.
+    The options ``nature_cnn`` and ``minatar_cnn`` set the papers' layers.
     """
 
     def __init__(
@@ -209,23 +281,60 @@ class DuelingMLP(MLP):
         n_actions: int,
         num_agents: int = 1,
         init_generators: Sequence[torch.Generator] | None = None,
-        hidden_sizes: Sequence[int] = (128,),
-        stream_size: int = 128,
+        conv_layers: Sequence[Sequence[int]] = ((32, 8, 4), (64, 4, 2), (64, 3, 1)),
+        hidden_size: int = 512,
         activation: str = "relu",
+        input_scale: float = 1.0,
+        channels_last: bool = False,
+        dueling: bool = False,
     ) -> None:
-        if stream_size < 1:
-            raise ValueError(f"stream_size ({stream_size}) must be a positive layer width")
-        self._stream_size = int(stream_size)
-        super().__init__(obs_shape, n_actions, num_agents, init_generators, hidden_sizes, activation)
-
-    def build_head(self, num_agents: int, width: int, n_actions: int) -> None:
-        self.value_hidden = StackedLinear(num_agents, width, self._stream_size)
-        self.value_out = StackedLinear(num_agents, self._stream_size, 1)
-        self.advantage_hidden = StackedLinear(num_agents, width, self._stream_size)
-        self.advantage_out = StackedLinear(num_agents, self._stream_size, n_actions)
+        super().__init__()
+        if len(obs_shape) != 3:
+            raise ValueError(
+                f"obs_shape ({tuple(obs_shape)}) is not an image; a ConvQNetwork needs [C, H, W] "
+                "(or [H, W, C] with channels_last) observations, e.g. an Atari or MinAtar env"
+            )
+        if not conv_layers or any(len(layer) != 3 or min(layer) < 1 for layer in conv_layers):
+            raise ValueError(f"conv_layers ({conv_layers}) must list [out_channels, kernel, stride] >= 1")
+        _check_sizes([hidden_size], "hidden_size")
+        self.activation = _activation(activation)
+        self.num_agents, self.input_scale, self.channels_last = num_agents, float(input_scale), channels_last
+        channels, height, width = (obs_shape[2], *obs_shape[:2]) if channels_last else obs_shape
+        convs = []
+        for out_channels, kernel, stride in conv_layers:
+            convs.append(StackedConv2d(num_agents, channels, out_channels, kernel, stride))
+            channels, height, width = (
+                out_channels,
+                (height - kernel) // stride + 1,
+                (width - kernel) // stride + 1,
+            )
+            if height < 1 or width < 1:
+                raise ValueError(
+                    f"conv_layers ({conv_layers}) shrink obs_shape {tuple(obs_shape)} to nothing"
+                )
+        self.convs = nn.ModuleList(convs)
+        features = channels * height * width
+        self.dueling = bool(dueling)
+        self.head: StackedLinear | DuelingHead
+        if self.dueling:
+            self.head = DuelingHead(num_agents, features, hidden_size, n_actions, self.activation)
+        else:
+            self.hidden = StackedLinear(num_agents, features, hidden_size)
+            self.head = StackedLinear(num_agents, hidden_size, n_actions)
+        _reset_all(self, init_generators, num_agents)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        x = self.features(obs)
-        value = self.value_out(self.activation(self.value_hidden(x)))
-        advantage = self.advantage_out(self.activation(self.advantage_hidden(x)))
-        return value + advantage - advantage.mean(dim=-1, keepdim=True)
+        k, lead = obs.shape[0], obs.shape[1:-3]  # [K, B..., *obs_shape]
+        x = obs.reshape(k, -1, *obs.shape[-3:]).float()
+        if self.input_scale != 1.0:
+            x = x * self.input_scale
+        if self.channels_last:
+            x = x.permute(0, 1, 4, 2, 3)
+        b = x.shape[1]
+        x = x.transpose(0, 1).reshape(b, -1, *x.shape[-2:])  # [B, K * C, H, W]: the agents as groups
+        for conv in self.convs:
+            x = self.activation(conv(x))
+        x = x.reshape(b, k, -1).transpose(0, 1)  # [K, B, features]
+        if not self.dueling:
+            x = self.activation(self.hidden(x))
+        return self.head(x).reshape(k, *lead, -1)

@@ -5,7 +5,12 @@ agent (numpy arrays with a leading agent axis); ``sample(batch_size)`` returns a
 ``[K, B, ...]`` on the replay's device; ``state_dict()`` / ``load_state_dict()`` for checkpoints.
 
 ``terminated`` and ``truncated`` are stored apart: the learner decides whether a time-limit cut ends
-bootstrapping (it should not, except in the paper's faithful preset).
+bootstrapping (it should not, except in the paper's faithful preset). ``episode_end`` (default:
+terminated or truncated) is where the environment's own episode ended; it differs from ``terminated``
+when a lost life counts as terminal for learning while the game goes on (Atari).
+
+Observations are kept by an observation store: whole (``obs`` and ``next_obs`` per slot), or, for
+stacked frames (Atari), one frame per slot from which the stacks are rebuilt (``StackedFrames``).
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class ReplayMemory(Protocol):
         next_obs: np.ndarray,
         terminated: np.ndarray,
         truncated: np.ndarray,
+        episode_end: np.ndarray | None = None,
     ) -> None: ...
 
     def sample(self, batch_size: int) -> Batch: ...
@@ -59,11 +65,158 @@ class ReplayMemory(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
+def _flat_index(indices: np.ndarray, capacity: int, device: torch.device) -> torch.Tensor:
+    """Indices ``[K, ...]`` into each agent's ring as one index into the flattened ``[K * capacity]`` axis."""
+    rows = np.arange(indices.shape[0], dtype=np.int64).reshape(-1, *[1] * (indices.ndim - 1)) * capacity
+    return torch.from_numpy((indices + rows).reshape(-1)).to(device)
+
+
+def _gather(buffer: torch.Tensor, indices: np.ndarray, flat: torch.Tensor | None = None) -> torch.Tensor:
+    """``buffer[k, indices[k, ...]]`` for a buffer ``[K, capacity, ...]``; ``flat`` if already computed."""
+    if flat is None:
+        flat = _flat_index(indices, buffer.shape[1], buffer.device)
+    return buffer.flatten(0, 1).index_select(0, flat).view(*indices.shape, *buffer.shape[2:])
+
+
+class WholeObservations:
+    """Each slot keeps its observation and next observation as they are."""
+
+    history = 0  # slots at the old end of a full ring that cannot be sampled
+
+    def __init__(self, num_agents: int, capacity: int, obs_shape, dtype, device) -> None:
+        self.obs = torch.zeros((num_agents, capacity, *obs_shape), dtype=dtype, device=device)
+        self.next_obs = torch.zeros_like(self.obs)
+
+    def fields(self) -> dict[str, torch.Tensor]:
+        return {"obs": self.obs, "next_obs": self.next_obs}
+
+    def write(self, pos: int, obs, next_obs, episode_end, views=None) -> None:
+        if views is not None:
+            views["obs"][:, pos], views["next_obs"][:, pos] = obs, next_obs
+        else:
+            self.obs[:, pos] = torch.as_tensor(obs, device=self.obs.device)
+            self.next_obs[:, pos] = torch.as_tensor(next_obs, device=self.obs.device)
+
+    def observations(self, indices: np.ndarray, flat: torch.Tensor | None = None) -> torch.Tensor:
+        return _gather(self.obs, indices, flat)
+
+    def next_observations(
+        self, indices: np.ndarray, newest: int, flat: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        return _gather(self.next_obs, indices, flat)
+
+    def keep_agents(self, index: np.ndarray) -> None:
+        pass
+
+    def extra_state(self) -> dict:
+        return {}
+
+    def load_extra_state(self, state: dict) -> None:
+        pass
+
+
+class StackedFrames:
+    """Stacked-frame observations ``[S, *frame]`` (Atari's 4 x 84 x 84) kept as one frame per slot: the
+    newest frame of the slot's observation. A stack is rebuilt from the slot and the S - 1 before it,
+    with zero frames before the episode's first observation (Gymnasium's ``FrameStackObservation`` with
+    ``padding_type="zero"``, which the env must use; DeepMind's replay pads the same way). The next
+    observation is the next slot's stack, except where an episode ended (its final frame is kept aside,
+    one per episode end) and at the newest slot (its next frame is kept until the next write). So 1M
+    uint8 Atari transitions take ~7 GB instead of 56 GB for obs and next_obs stacks. The S - 1 oldest
+    slots of a full ring lost a frame of their history and are not sampled.
+    """
+
+    def __init__(self, num_agents: int, capacity: int, obs_shape, dtype, device) -> None:
+        self.stack = int(obs_shape[0])
+        self.history = self.stack - 1
+        self.device = torch.device(device)
+        self.frames = torch.zeros((num_agents, capacity, *obs_shape[1:]), dtype=dtype, device=device)
+        self.first = torch.zeros((num_agents, capacity), dtype=torch.bool, device=device)  # starts an episode
+        self.ended = torch.zeros((num_agents, capacity), dtype=torch.bool, device=device)  # ends one
+        self.latest_next = torch.zeros((num_agents, *obs_shape[1:]), dtype=dtype, device=device)
+        self.next_is_first = np.ones(num_agents, dtype=bool)
+        self.final_frames: list[dict[int, torch.Tensor]] = [{} for _ in range(num_agents)]
+
+    def fields(self) -> dict[str, torch.Tensor]:
+        return {"frames": self.frames, "first": self.first, "ended": self.ended}
+
+    def write(self, pos: int, obs, next_obs, episode_end, views=None) -> None:
+        obs, next_obs = np.asarray(obs), np.asarray(next_obs)
+        episode_end = np.asarray(episode_end, dtype=bool)
+        newest_next = torch.as_tensor(next_obs[:, -1], device=self.device)
+        self.frames[:, pos] = torch.as_tensor(obs[:, -1], device=self.device)
+        self.first[:, pos] = torch.as_tensor(self.next_is_first, device=self.device)
+        self.ended[:, pos] = torch.as_tensor(episode_end, device=self.device)
+        for k, finals in enumerate(self.final_frames):
+            finals.pop(pos, None)
+            if episode_end[k]:
+                finals[pos] = newest_next[k].clone()
+        self.latest_next.copy_(newest_next)
+        self.next_is_first = episode_end.copy()
+
+    def observations(self, indices: np.ndarray, flat: torch.Tensor | None = None) -> torch.Tensor:
+        capacity = self.frames.shape[1]
+        back = np.arange(self.stack - 1, -1, -1)  # frame j of a stack is `back[j]` slots before
+        frames = _gather(self.frames, (indices[..., None] - back) % capacity)  # [K, B, S, *frame]
+        # the frame d slots back belongs to the episode if none of the d newer slots starts one
+        starts = _gather(self.first, (indices[..., None] - np.arange(self.history)) % capacity)
+        blocked = torch.cat([torch.zeros_like(starts[..., :1]), starts.cumsum(-1) > 0], -1)  # by d
+        keep = ~blocked.flip(-1)  # in stack order (oldest first)
+        return frames * keep.view(*keep.shape, *[1] * (frames.dim() - keep.dim())).to(frames.dtype)
+
+    def next_observations(
+        self, indices: np.ndarray, newest: int, flat: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        capacity = self.frames.shape[1]
+        stacks = self.observations(indices)
+        following = _gather(self.frames, (indices + 1) % capacity)  # the next slot's frame
+        is_newest = torch.from_numpy(indices == newest).to(self.device)
+        if is_newest.any():
+            latest = self.latest_next.unsqueeze(1).expand_as(following)
+            following = torch.where(
+                is_newest.view(*is_newest.shape, *[1] * (following.dim() - 2)), latest, following
+            )
+        ended = _gather(self.ended, indices).cpu().numpy()
+        for k, b in zip(*np.nonzero(ended), strict=True):
+            following[k, b] = self.final_frames[k][int(indices[k, b])]
+        return torch.cat([stacks[:, :, 1:], following.unsqueeze(2)], 2)
+
+    def keep_agents(self, index: np.ndarray) -> None:
+        rows = torch.as_tensor(index, dtype=torch.long, device=self.device)
+        self.latest_next = self.latest_next.index_select(0, rows)
+        self.next_is_first = self.next_is_first[index]
+        self.final_frames = [self.final_frames[i] for i in index]
+
+    def extra_state(self) -> dict:
+        # final frames as [K, M, *frame] padded tensors, slots -1 where unused: tensors with an agent axis
+        most = max(1, *(len(f) for f in self.final_frames))
+        slots = torch.full((len(self.final_frames), most), -1, dtype=torch.long)
+        frames = torch.zeros((len(self.final_frames), most, *self.frames.shape[2:]), dtype=self.frames.dtype)
+        for k, finals in enumerate(self.final_frames):
+            for j, (slot, frame) in enumerate(sorted(finals.items())):
+                slots[k, j], frames[k, j] = slot, frame.cpu()
+        return {
+            "latest_next": self.latest_next.cpu(),
+            "next_is_first": torch.from_numpy(self.next_is_first.copy()),
+            "final_slots": slots,
+            "final_frames": frames,
+        }
+
+    def load_extra_state(self, state: dict) -> None:
+        self.latest_next.copy_(state["latest_next"].to(self.device))
+        self.next_is_first = state["next_is_first"].numpy().copy()
+        self.final_frames = [
+            {int(slot): frame.to(self.device) for slot, frame in zip(slots, frames, strict=True) if slot >= 0}
+            for slots, frames in zip(state["final_slots"], state["final_frames"], strict=True)
+        ]
+
+
 class UniformReplay:
     """FIFO ring buffer of the last ``capacity`` transitions per agent, sampled uniformly with replacement.
 
     Storage is preallocated once as ``[K, capacity, ...]`` tensors. All agents step in lockstep, so
     one write pointer serves them all. Each agent samples its own indices from its own generator.
+    ``frame_stack`` (from the env: its observations stack that many frames) keeps one frame per slot.
 
     ``n_step > 1`` returns n-step transitions (Sutton 1988; as in Rainbow, Hessel et al. 2018): from a
     sampled step t, the rewards r_t + gamma r_t+1 + ... of up to n steps, stopping after the step that
@@ -81,6 +234,7 @@ class UniformReplay:
         sample_generators: Sequence[np.random.Generator] | None = None,
         n_step: int = 1,
         gamma: float = 0.99,
+        frame_stack: int = 0,
     ) -> None:
         if int(capacity) < 1:
             raise ValueError(f"capacity ({capacity}) must be a positive number of transitions")
@@ -97,8 +251,18 @@ class UniformReplay:
             else [np.random.default_rng() for _ in range(num_agents)]
         )
         shape = (num_agents, self.capacity)
-        self.obs = torch.zeros((*shape, *obs_shape), dtype=obs_dtype, device=self.device)
-        self.next_obs = torch.zeros_like(self.obs)
+        if int(frame_stack) > 1:
+            if tuple(obs_shape)[:1] != (int(frame_stack),):
+                raise ValueError(
+                    f"obs_shape {tuple(obs_shape)} does not start with frame_stack ({frame_stack})"
+                )
+            self.observations: WholeObservations | StackedFrames = StackedFrames(
+                num_agents, self.capacity, obs_shape, obs_dtype, self.device
+            )
+        else:
+            self.observations = WholeObservations(
+                num_agents, self.capacity, obs_shape, obs_dtype, self.device
+            )
         self.action = torch.zeros(shape, dtype=torch.int64, device=self.device)
         self.reward = torch.zeros(shape, dtype=torch.float32, device=self.device)
         self.terminated = torch.zeros(shape, dtype=torch.bool, device=self.device)
@@ -108,17 +272,19 @@ class UniformReplay:
         self.size = 0
 
     def _index_agents(self) -> None:
-        # Row offsets turn (agent, index) into one flat index: one index_select per field.
-        self._row_offset = np.arange(self.num_agents, dtype=np.int64)[:, None] * self.capacity
         # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
         # field instead of ~10 us through torch.as_tensor and tensor indexing).
-        self._views = [t.numpy() for t in self._fields().values()] if self.device.type == "cpu" else None
+        self._views = (
+            {name: t.numpy() for name, t in self._fields().items()} if self.device.type == "cpu" else None
+        )
 
     def keep_agents(self, index: np.ndarray) -> None:
         """Keep the agents at positions ``index`` (in that order): their transitions and generators."""
         rows = torch.as_tensor(index, dtype=torch.long, device=self.device)
         for name, buffer in self._fields().items():
-            setattr(self, name, buffer.index_select(0, rows))
+            owner = self.observations if name in self.observations.fields() else self
+            setattr(owner, name, buffer.index_select(0, rows))
+        self.observations.keep_agents(index)
         self.rngs = [self.rngs[i] for i in index]
         self.num_agents = len(index)
         self._index_agents()
@@ -128,58 +294,65 @@ class UniformReplay:
 
     def _fields(self) -> dict[str, torch.Tensor]:
         return {
-            "obs": self.obs,
+            **self.observations.fields(),
             "action": self.action,
             "reward": self.reward,
-            "next_obs": self.next_obs,
             "terminated": self.terminated,
             "truncated": self.truncated,
         }
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        values = (obs, action, reward, next_obs, terminated, truncated)
-        if self._views is not None:
-            for view, value in zip(self._views, values, strict=True):
-                view[:, self.pos] = value
-        else:
-            for buffer, value in zip(self._fields().values(), values, strict=True):
-                buffer[:, self.pos] = torch.as_tensor(value, device=self.device)
+    def add(self, obs, action, reward, next_obs, terminated, truncated, episode_end=None) -> None:
+        if episode_end is None:
+            episode_end = np.logical_or(terminated, truncated)
+        views = self._views
+        self.observations.write(self.pos, obs, next_obs, episode_end, views)
+        for name, value in (
+            ("action", action),
+            ("reward", reward),
+            ("terminated", terminated),
+            ("truncated", truncated),
+        ):
+            if views is not None:
+                views[name][:, self.pos] = value
+            else:
+                getattr(self, name)[:, self.pos] = torch.as_tensor(value, device=self.device)
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
+    @property
+    def sampleable(self) -> int:
+        """Slots that can be sampled: all stored ones, less the observation store's history in a full ring."""
+        return self.size - (self.observations.history if self.size == self.capacity else 0)
+
     def sample_indices(self, batch_size: int) -> np.ndarray:
         """Per-agent uniform indices ``[K, B]`` into the filled part of the ring."""
-        if self.size == 0:
+        if self.sampleable <= 0:
             raise RuntimeError("cannot sample from an empty replay memory")
-        return np.stack([rng.integers(0, self.size, batch_size) for rng in self.rngs])
-
-    def _rows(self, buffer: torch.Tensor, indices: np.ndarray) -> torch.Tensor:
-        flat = torch.from_numpy(
-            (indices + self._row_offset.reshape(-1, *[1] * (indices.ndim - 1))).reshape(-1)
-        )
-        return (
-            buffer.flatten(0, 1).index_select(0, flat.to(self.device)).view(*indices.shape, *buffer.shape[2:])
-        )
+        draws = np.stack([rng.integers(0, self.sampleable, batch_size) for rng in self.rngs])
+        if self.sampleable < self.size:  # skip the oldest slots, which follow the write pointer
+            return (draws + self.pos + self.observations.history) % self.capacity
+        return draws
 
     def gather(self, indices: np.ndarray) -> Batch:
         if self.n_step > 1:
             return self._gather_n_step(indices)
-        flat = torch.from_numpy((indices + self._row_offset).reshape(-1)).to(self.device)
-        k, b = indices.shape
-        out: dict[str, torch.Tensor] = {}
-        for name, buffer in self._fields().items():
-            rows = buffer.flatten(0, 1).index_select(0, flat)
-            out[name] = rows.view(k, b, *buffer.shape[2:])
+        newest = (self.pos - 1) % self.capacity
+        flat = _flat_index(indices, self.capacity, self.device)  # one index for every field
         return Batch(
-            out["obs"], out["action"], out["reward"], out["next_obs"], out["terminated"], out["truncated"]
+            self.observations.observations(indices, flat),
+            _gather(self.action, indices, flat),
+            _gather(self.reward, indices, flat),
+            self.observations.next_observations(indices, newest, flat),
+            _gather(self.terminated, indices, flat),
+            _gather(self.truncated, indices, flat),
         )
 
     def _gather_n_step(self, indices: np.ndarray) -> Batch:
         n = self.n_step
         ahead = (indices[..., None] + np.arange(n)) % self.capacity  # [K, B, n]: t, t+1, ..., t+n-1
         stored = (self.pos - 1 - indices) % self.capacity + 1  # steps from t to the newest, t included
-        reward = self._rows(self.reward, ahead)
-        ends = self._rows(self.terminated, ahead) | self._rows(self.truncated, ahead)
+        reward = _gather(self.reward, ahead)
+        ends = _gather(self.terminated, ahead) | _gather(self.truncated, ahead)
         offsets = torch.arange(n, device=self.device)
         # step t+j counts if it is stored and no earlier step of the window ended the episode
         ended_before = (ends.long().cumsum(-1) - ends.long()) > 0
@@ -188,12 +361,12 @@ class UniformReplay:
         discounts = self.gamma ** offsets.to(torch.float32)
         last = np.take_along_axis(ahead, (n_steps - 1).cpu().numpy()[..., None], -1)[..., 0]
         return Batch(
-            obs=self._rows(self.obs, indices),
-            action=self._rows(self.action, indices),
+            obs=self.observations.observations(indices),
+            action=_gather(self.action, indices),
             reward=(reward * counted * discounts).sum(-1),
-            next_obs=self._rows(self.next_obs, last),
-            terminated=self._rows(self.terminated, last),
-            truncated=self._rows(self.truncated, last),
+            next_obs=self.observations.next_observations(last, (self.pos - 1) % self.capacity),
+            terminated=_gather(self.terminated, last),
+            truncated=_gather(self.truncated, last),
             n_steps=n_steps,
         )
 
@@ -206,6 +379,7 @@ class UniformReplay:
     def state_dict(self) -> dict:
         return {
             **{name: t.cpu() for name, t in self._fields().items()},
+            **self.observations.extra_state(),
             "pos": self.pos,
             "size": self.size,
             "rng_states": [rng.bit_generator.state for rng in self.rngs],
@@ -214,6 +388,7 @@ class UniformReplay:
     def load_state_dict(self, state: dict) -> None:
         for name, buffer in self._fields().items():
             buffer.copy_(state[name].to(self.device))
+        self.observations.load_extra_state(state)
         self.pos, self.size = int(state["pos"]), int(state["size"])
         for rng, rng_state in zip(self.rngs, state["rng_states"], strict=True):
             rng.bit_generator.state = rng_state
@@ -276,12 +451,15 @@ class PrioritizedReplay(UniformReplay):
         sample_generators: Sequence[np.random.Generator] | None = None,
         n_step: int = 1,
         gamma: float = 0.99,
+        frame_stack: int = 0,
         alpha: float = 0.6,
         beta_start: float = 0.4,
         beta_steps: int = 100_000,
         eps: float = 1e-6,
     ) -> None:
-        super().__init__(capacity, num_agents, obs_shape, obs_dtype, device, sample_generators, n_step, gamma)
+        super().__init__(
+            capacity, num_agents, obs_shape, obs_dtype, device, sample_generators, n_step, gamma, frame_stack
+        )
         if alpha < 0:
             raise ValueError(f"alpha ({alpha}) must be >= 0 (0: uniform sampling)")
         if not 0.0 <= beta_start <= 1.0:
@@ -299,10 +477,16 @@ class PrioritizedReplay(UniformReplay):
     def beta(self) -> float:
         return self.beta_start + (1.0 - self.beta_start) * min(1.0, self.env_steps / self.beta_steps)
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+    def add(self, obs, action, reward, next_obs, terminated, truncated, episode_end=None) -> None:
         slot = np.full((self.num_agents, 1), self.pos)
-        super().add(obs, action, reward, next_obs, terminated, truncated)
+        super().add(obs, action, reward, next_obs, terminated, truncated, episode_end)
         self.tree.update(slot, self.max_priority[:, None] ** self.alpha)
+        history = self.observations.history
+        if history and self.size == self.capacity:  # the oldest slots lost part of their frame stack
+            oldest = (self.pos + np.arange(history)) % self.capacity
+            self.tree.update(
+                np.broadcast_to(oldest, (self.num_agents, history)), np.zeros((self.num_agents, history))
+            )
         self.env_steps += 1
 
     def sample_indices(self, batch_size: int) -> np.ndarray:

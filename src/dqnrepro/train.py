@@ -163,6 +163,7 @@ def build_components(
         device=device,
         sample_generators=numpy_generators(seeds, "replay"),
         gamma=agent.gamma,
+        frame_stack=spec.frame_stack,
     )
     evaluator = Evaluator(
         [spec.make() for _ in range(K)],
@@ -373,14 +374,16 @@ def run_training(
             next_obs, reward, terminated, truncated, info = c.envs.step(actions)
             env_step += 1
             done = terminated | truncated
-            # store: the true last observation of a finished episode, not the next episode's first
+            # store: the true last observation of a finished episode, not the next episode's first;
+            # terminal for learning may say more than the env (Atari: a lost life, the game goes on)
             transition = (
                 obs,
                 actions,
                 c.reward_clip.transform(reward),
                 final_observations(next_obs, done, info),
-                terminated,
+                c.spec.learning_terminated(terminated, info),
                 truncated,
+                done,
             )
             replay.add(*(transition if all_live else (x[live] for x in transition)))
             episode_return += reward

@@ -1,0 +1,4 @@
+# @package _global_
+# Ablation variant: + Double DQN target (van Hasselt, Guez & Silver 2016).
+agent:
+  double_dqn: true

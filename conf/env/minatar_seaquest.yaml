@@ -1,0 +1,12 @@
+# MinAtar Seaquest (Young & Tian 2019): 10x10 grid, 0/1 channels last; sticky actions (p 0.1) and
+# difficulty ramping as in the paper. Needs the optional, GPL-3.0 `minatar` extra.
+# MinAtar defines no success threshold: the two scores below are dqnrepro's reference levels, well
+# above a uniform random policy (measured here, 50 episodes: mean 0.1, max 2).
+_target_: dqnrepro.envs.MinAtarSpec
+id: MinAtar/Seaquest-v1      # v1: the game's minimal action set, as the paper's agents use
+success_score: 5
+solved_score: 10
+max_episode_steps: null   # MinAtar's own episode ends
+kwargs:
+  sticky_action_prob: 0.1
+  difficulty_ramping: true

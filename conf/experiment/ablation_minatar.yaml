@@ -1,0 +1,19 @@
+# @package _global_
+# The ablation study on MinAtar Breakout: the `minatar_dqn` preset as DQN, + Double, + Dueling,
+# + prioritized replay, + 3-step returns, and all four, 5 seeds each (one job of 5 agents per variant):
+#   python -m dqnrepro.train -m +experiment=ablation_minatar
+# 1M frames per agent instead of the paper's 5M, to keep it to about a day on a 2-core CPU (30 agents
+# at ~400 frames/s per core, measured here); budget.env_steps=5_000_000 for the paper's length.
+defaults:
+  - minatar_dqn
+
+experiment_name: ablation_minatar
+num_seeds: 5
+
+budget:
+  env_steps: 1_000_000
+
+hydra:
+  sweeper:
+    params:
+      +ablation: dqn,double,dueling,per,nstep3,all
