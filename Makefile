@@ -6,6 +6,8 @@ TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 EXPERIMENT ?= cartpole
 ARGS ?=
+# optional extras installed with the project (minatar and atari are GPL: see pyproject.toml)
+EXTRAS ?= dev,ray,submitit,optuna,minatar,atari
 PORT ?= 5000
 STORE ?= sqlite:///$(CURDIR)/mlflow.db
 ARTIFACTS ?= $(CURDIR)/mlartifacts
@@ -18,7 +20,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint report study bench ui server screenshot clean
+.PHONY: help install train test lint report study bench bench-atari ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -27,10 +29,10 @@ $(BIN)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,ray,submitit,optuna]"
+	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
 	touch $@
 
-install: $(BIN)/.installed ## create .venv, install the project with its dev, ray, submitit and optuna extras (torch CPU wheel first)
+install: $(BIN)/.installed ## create .venv, install the project with the extras in EXTRAS (torch CPU wheel first)
 
 train: install ## train DQN on CartPole (EXPERIMENT=cartpole, ARGS="key=value ...")
 	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) $(ARGS)
@@ -67,6 +69,10 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmarks/results/ (~17 min; ARGS=--quick)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python benchmarks/bench.py $(ARGS)
+
+bench-atari: install ## what Atari costs here: nature_dqn vs SB3's DQN on Pong, minutes per 1M frames (~6 min)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	$(BIN)/python benchmarks/atari.py $(ARGS)
 
 lint: install ## ruff and mypy
 	$(BIN)/ruff check src tests analysis benchmarks
