@@ -81,7 +81,8 @@ def test_nature_dqn_trains_a_few_thousand_steps_on_pong(train, client):
 
 
 def test_minatar_games_have_their_shapes():
-    for game, channels in (("breakout", 4), ("space_invaders", 6), ("asterix", 4), ("freeway", 7), ("seaquest", 10)):
+    channels_of = {"breakout": 4, "space_invaders": 6, "asterix": 4, "freeway": 7, "seaquest": 10}
+    for game, channels in channels_of.items():
         spec = _spec(f"minatar_{game}")
         env = spec.make()
         obs, _ = env.reset(seed=2**40)  # larger than MinAtar's 32-bit seeds: folded
