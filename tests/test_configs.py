@@ -110,3 +110,35 @@ def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults()
     assert cfg.agent.bootstrap_on_truncation is False  # the rest of the preset still applies
     assert cfg.replay.capacity == 1000  # groups not chosen on the command line keep the preset's settings
     validate(cfg)
+
+
+@pytest.mark.parametrize("experiment", ["ablation_cartpole", "ablation_minatar"])
+def test_ablation_variants_switch_on_one_ingredient_each(experiment):
+    expected = {  # variant -> (replay, n_step, dueling, double)
+        "dqn": ("UniformReplay", 1, False, False),
+        "double": ("UniformReplay", 1, False, True),
+        "dueling": ("UniformReplay", 1, True, False),
+        "per": ("PrioritizedReplay", 1, False, False),
+        "nstep3": ("UniformReplay", 3, False, False),
+        "all": ("PrioritizedReplay", 3, True, True),
+    }
+    base = compose_config([f"+experiment={experiment}"])
+    for variant, (replay, n_step, dueling, double) in expected.items():
+        for overrides in (
+            [f"ablation={variant}", f"+experiment={experiment}"],
+            [f"+experiment={experiment}", f"ablation={variant}"],
+        ):
+            cfg = compose_config(overrides)
+            validate(cfg)
+            got = (
+                cfg.replay._target_.rsplit(".", 1)[1],
+                cfg.replay.n_step,
+                cfg.network.dueling,
+                cfg.agent.double_dqn,
+            )
+            assert got == (replay, n_step, dueling, double), (overrides, got)
+            assert (
+                cfg.replay.capacity == base.replay.capacity and cfg.budget == base.budget
+            )  # the preset's own
+            if replay == "PrioritizedReplay":
+                assert cfg.replay.beta_steps == cfg.budget.env_steps  # beta reaches 1 at the budget's end

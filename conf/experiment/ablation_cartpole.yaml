@@ -3,9 +3,11 @@
 # replay, + 3-step returns, and all four, 5 seeds each (one job of 5 agents per variant):
 #   python -m dqnrepro.train -m +experiment=ablation_cartpole      # 6 jobs, then:
 #   python -m analysis.report --study <the study it printed>        # IQM with CIs, performance profile
-# The variants are the options of conf/ablation/; any one runs alone as +ablation=<name>.
+# The variants are the options of conf/ablation/; any one runs alone as ablation=<name>.
 defaults:
   - cartpole
+  - /ablation: dqn     # after the preset, so a variant's group overrides (replay=prioritized) win
+  - _self_
 
 experiment_name: ablation_cartpole
 num_seeds: 5
@@ -13,4 +15,4 @@ num_seeds: 5
 hydra:
   sweeper:
     params:
-      +ablation: dqn,double,dueling,per,nstep3,all
+      ablation: dqn,double,dueling,per,nstep3,all

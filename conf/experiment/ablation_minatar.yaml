@@ -6,6 +6,8 @@
 # at ~400 frames/s per core, measured here); budget.env_steps=5_000_000 for the paper's length.
 defaults:
   - minatar_dqn
+  - /ablation: dqn     # after the preset, so a variant's group overrides (replay=prioritized) win
+  - _self_
 
 experiment_name: ablation_minatar
 num_seeds: 5
@@ -16,4 +18,4 @@ budget:
 hydra:
   sweeper:
     params:
-      +ablation: dqn,double,dueling,per,nstep3,all
+      ablation: dqn,double,dueling,per,nstep3,all
