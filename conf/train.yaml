@@ -27,6 +27,11 @@ flush_denormal: true       # CPU: treat floats below 1e-38 as 0; Adam's tiny sec
 tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
 output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
 objective: iqm             # what a job returns to a sweeper: iqm | mean of its seeds' final greedy evals
+resume: null               # continue a stopped job: a checkpoint.pt path, an MLflow run id of it, or auto
+                           # (the newest unfinished checkpoint of this same config under outputs/ or multirun/)
+
+checkpoint:                # <output_dir>/checkpoint.pt: the whole population, enough to continue exactly;
+  every_env_steps: 10_000  # also written on SIGTERM, SIGINT and SIGUSR2 (null: only then)
 
 budget:                    # per agent; whichever is reached first ends that agent
   env_steps: 50_000
@@ -48,9 +53,14 @@ eval:
   epsilon: 0.0
   every_env_steps: null         # also evaluate periodically (env steps); null: only at the end
 
+debug:                          # fault injection, for tests of what happens when an agent diverges
+  nan_weights_at_env_step: null # at this env step, agent `nan_agent`'s weights become NaN
+  nan_agent: 0
+
 logging:
   train_every_env_steps: 1_000  # interval of train/* metrics (env steps)
   flush_every_s: 10             # seconds between batched MLflow writes
+  server_wait_s: 60             # a tracking server down at the end: retry this long, then save to unsent.json
   progress: true                # progress bar
   mlflow: true                  # false: no MLflow runs at all (what benchmarks compare tracking against)
 

@@ -100,6 +100,25 @@ class DQNLearner:
                     state[key] = value.index_select(0, index)
         self.grads = self._grad_views()
 
+    def state_dict(self) -> dict:
+        """Everything an update depends on, for the population's checkpoint (its live agents' rows)."""
+        return {
+            "online": self.flat_online.detach().cpu().clone(),
+            "target": self.flat_target.detach().cpu().clone(),
+            "optimizer": self.optimizer.state_dict(),
+            "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule is not None else None,
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        with torch.no_grad():
+            self.flat_online.copy_(state["online"])
+            self.flat_target.copy_(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.lr_schedule is not None and state["lr_schedule"] is not None:
+            self.lr_schedule.load_state_dict(state["lr_schedule"])
+        self.updates = int(state["updates"])
+
     def _grad_views(self) -> list[torch.Tensor]:
         """Each parameter's gradient: a view of flat_online.grad."""
         grads = [p.grad for p in self.params]

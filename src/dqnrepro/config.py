@@ -102,8 +102,20 @@ class EvalSettings:
 class LoggingSettings:
     train_every_env_steps: int = 1000
     flush_every_s: float = 10.0
+    server_wait_s: float = 60.0  # at the end, how long to keep retrying an unreachable tracking server
     progress: bool = True
     mlflow: bool = True
+
+
+@dataclass
+class CheckpointSettings:
+    every_env_steps: int | None = 10_000  # population checkpoints (null: only on a stop signal)
+
+
+@dataclass
+class DebugSettings:
+    nan_weights_at_env_step: int | None = None  # fault injection: set one agent's weights to NaN then
+    nan_agent: int = 0  # (agent index); what a diverging agent looks like, for tests
 
 
 @dataclass
@@ -118,10 +130,13 @@ class TopLevel:
     tracking_uri: str | None = None
     output_dir: str | None = None
     objective: str = "iqm"
+    resume: str | None = None
     budget: Budget = field(default_factory=Budget)
     agent: AgentSettings = field(default_factory=AgentSettings)
     eval: EvalSettings = field(default_factory=EvalSettings)
     logging: LoggingSettings = field(default_factory=LoggingSettings)
+    checkpoint: CheckpointSettings = field(default_factory=CheckpointSettings)
+    debug: DebugSettings = field(default_factory=DebugSettings)
 
 
 def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
@@ -210,7 +225,15 @@ def validate(cfg: DictConfig) -> TopLevel:
         "must be >= 1",
     )
     _require(lg.flush_every_s >= 0, "logging.flush_every_s", lg.flush_every_s, "must be >= 0")
+    _require(lg.server_wait_s >= 0, "logging.server_wait_s", lg.server_wait_s, "must be >= 0 seconds")
     check_device(top.device)
+    _require(
+        0 <= top.debug.nan_agent < top.num_seeds, "debug.nan_agent", top.debug.nan_agent, "must be an agent index"
+    )
+    every = top.checkpoint.every_env_steps
+    _require(
+        every is None or every >= 1, "checkpoint.every_env_steps", every, "must be >= 1 env steps or null"
+    )
 
     for group in COMPONENT_GROUPS:
         _check_component_keys(cfg, group)

@@ -13,11 +13,13 @@ Options: Gymnasium's classic control (``EnvSpec``), MinAtar (``MinAtarSpec``, op
 from __future__ import annotations
 
 import importlib
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from dqnrepro.config import ConfigError
 
@@ -209,3 +211,134 @@ def final_observations(next_obs: np.ndarray, done: np.ndarray, info: dict) -> np
     for k in np.flatnonzero(info["_final_obs"]):
         real[k] = info["final_obs"][k]
     return real
+
+
+# --- env state for checkpoints: what a resumed run needs to continue the very same episodes.
+# Captured as tensors, numbers, strings and lists/dicts of them, so a checkpoint still loads with
+# torch.load(weights_only=True): the plain attributes of every wrapper and of the env (arrays, numpy
+# generators, counters), MinAtar's game objects, and ALE's emulator state (with its RNG).
+_SKIP = object()
+_NOT_STATE = {
+    "env",
+    "spec",
+    "metadata",
+    "observation_space",
+    "action_space",
+    "single_observation_space",
+    "single_action_space",
+    "_action_space",
+    "_observation_space",
+    "_metadata",
+    "_cached_spec",
+}
+_OBJECT_MODULES = ("minatar",)  # third-party objects whose attributes are the game's state
+
+
+def _plain(value: Any, depth: int) -> Any:
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return _SKIP if value.dtype == object else {"__ndarray__": torch.from_numpy(value.copy())}
+    if isinstance(value, np.random.Generator):
+        return {"__generator__": value.bit_generator.state}
+    if isinstance(value, np.random.RandomState):
+        name, key, pos, has_gauss, gauss = cast(tuple, value.get_state(legacy=True))
+        return {"__random_state__": [name, torch.from_numpy(key.astype(np.int64)), pos, has_gauss, gauss]}
+    if isinstance(value, (list, tuple, deque)):
+        items = [_plain(v, depth) for v in value]
+        if any(i is _SKIP for i in items):
+            return _SKIP
+        kind = (
+            "__deque__"
+            if isinstance(value, deque)
+            else "__tuple__"
+            if isinstance(value, tuple)
+            else "__list__"
+        )
+        return {kind: items, "maxlen": getattr(value, "maxlen", None)}
+    if isinstance(value, dict) and all(isinstance(k, str) for k in value):
+        entries = {k: _plain(v, depth) for k, v in value.items()}
+        return _SKIP if any(v is _SKIP for v in entries.values()) else {"__dict__": entries}
+    if depth < 4 and type(value).__module__.startswith(_OBJECT_MODULES) and hasattr(value, "__dict__"):
+        return {"__object__": _attributes(value, depth + 1)}
+    return _SKIP
+
+
+def _attributes(obj: Any, depth: int = 0) -> dict[str, Any]:
+    state = {}
+    for name, value in vars(obj).items():
+        if name in _NOT_STATE and isinstance(obj, gym.Env):
+            continue
+        plain = _plain(value, depth)
+        if plain is not _SKIP:
+            state[name] = plain
+    return state
+
+
+def _unplain(value: Any, current: Any) -> Any:
+    if not isinstance(value, dict):
+        return value
+    if "__ndarray__" in value:
+        return value["__ndarray__"].numpy().copy()
+    if "__generator__" in value:
+        current.bit_generator.state = value["__generator__"]  # in place: wrappers may share it
+        return current
+    if "__random_state__" in value:
+        name, key, pos, has_gauss, gauss = value["__random_state__"]
+        current.set_state((name, key.numpy().astype(np.uint32), pos, has_gauss, gauss))
+        return current
+    for kind, make in (("__list__", list), ("__tuple__", tuple)):
+        if kind in value:
+            old = list(current) if isinstance(current, (list, tuple)) else []
+            return make(_unplain(v, old[i] if i < len(old) else None) for i, v in enumerate(value[kind]))
+    if "__deque__" in value:
+        return deque((_unplain(v, None) for v in value["__deque__"]), maxlen=value["maxlen"])
+    if "__dict__" in value:
+        mapping = current if isinstance(current, dict) else {}
+        return {k: _unplain(v, mapping.get(k)) for k, v in value["__dict__"].items()}
+    if "__object__" in value:
+        _restore_attributes(current, value["__object__"])
+        return current
+    return value
+
+
+def _restore_attributes(obj: Any, state: dict[str, Any]) -> None:
+    for name, value in state.items():
+        setattr(obj, name, _unplain(value, getattr(obj, name, None)))
+
+
+def _layers(env: gym.Env) -> list[Any]:
+    layers = [env]
+    while isinstance(layers[-1], gym.Wrapper):
+        layers.append(layers[-1].env)
+    return layers
+
+
+def env_state(env: gym.Env) -> list[dict[str, Any]]:
+    """The state of ``env`` and its wrappers, outermost first."""
+    states = []
+    for layer in _layers(env):
+        state = _attributes(layer)
+        ale = getattr(layer, "ale", None)
+        if ale is not None and hasattr(ale, "cloneState"):
+            raw = ale.cloneState(include_rng=True).serialize()  # bytes
+            state["__ale__"] = torch.frombuffer(bytearray(raw), dtype=torch.uint8)
+        states.append(state)
+    return states
+
+
+def set_env_state(env: gym.Env, states: list[dict[str, Any]]) -> None:
+    """Put a state from ``env_state`` back into an env built from the same spec."""
+    layers = _layers(env)
+    if len(layers) != len(states):
+        raise EnvError(f"the checkpoint's env has {len(states)} wrapper layers, this one {len(layers)}")
+    for layer, state in zip(layers, states, strict=True):
+        state = dict(state)
+        raw = state.pop("__ale__", None)
+        _restore_attributes(layer, state)
+        if raw is not None:
+            import ale_py
+
+            layer.ale.restoreState(ale_py.ALEState(bytes(raw.numpy())))

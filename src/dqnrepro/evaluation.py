@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from dqnrepro.agent import DQNLearner
+from dqnrepro.envs import env_state, set_env_state
 from dqnrepro.exploration import epsilon_greedy
 
 
@@ -30,6 +31,20 @@ class Evaluator:
         self.obs_shape = tuple(obs_shape)
         self.obs_dtype = obs_dtype
         self.device = device
+
+    def state_dict(self) -> dict:
+        return {
+            "envs": [env_state(env) for env in self.envs],
+            "rngs": [rng.bit_generator.state for rng in self.rngs],
+            "next_seed": list(self._next_seed),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for env, saved in zip(self.envs, state["envs"], strict=True):
+            set_env_state(env, saved)
+        for rng, saved in zip(self.rngs, state["rngs"], strict=True):
+            rng.bit_generator.state = saved
+        self._next_seed = list(state["next_seed"])
 
     def _reset(self, k: int) -> np.ndarray:
         obs, _ = self.envs[k].reset(seed=self._next_seed[k])

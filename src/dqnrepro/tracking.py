@@ -7,8 +7,10 @@ command runs from, given as an absolute URI so a plain ``mlflow ui`` there shows
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -17,6 +19,8 @@ from typing import Any, TypeVar
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.tracking import MlflowClient
+
+from dqnrepro.config import ConfigError
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
@@ -106,16 +110,59 @@ def _chunks(items: list, size: int) -> Iterable[list]:
         yield items[i : i + size]
 
 
-class Tracker:
-    """Runs of one population: ``runs[k]`` is agent k's MLflow run id."""
+def is_outage(err: Exception) -> bool:
+    """An error a tracking server's absence causes (connection refused, timeouts, 5xx), not a bad request."""
+    text = f"{type(err).__name__}: {err}"
+    bad_request = (
+        "INVALID_PARAMETER_VALUE",
+        "RESOURCE_DOES_NOT_EXIST",
+        "RESOURCE_ALREADY_EXISTS",
+        "BAD_REQUEST",
+    )
+    return not any(code in text for code in bad_request)
 
-    def __init__(self, tracking_uri: str, experiment_name: str, flush_every_s: float = 10.0) -> None:
+
+class Tracker:
+    """Runs of one population: ``runs[k]`` is agent k's MLflow run id.
+
+    Writes are batched. When a tracking server stops answering mid-run, training goes on: metrics,
+    tags, artifacts and run ends wait in memory and are retried at every flush, in order, until the
+    server is back. Whatever is still unsent when training ends (after ``give_up_after_s`` more
+    seconds of retrying) is written to ``unsent.json`` in the output folder, with the command that
+    imports it (``python -m dqnrepro.tracking import <file>``).
+    """
+
+    def __init__(
+        self,
+        tracking_uri: str,
+        experiment_name: str,
+        flush_every_s: float = 10.0,
+        give_up_after_s: float = 60.0,
+    ) -> None:
         self.tracking_uri = tracking_uri
+        if tracking_uri.startswith("http"):
+            # MLflow's own retries would block the loop for minutes per call during an outage;
+            # the tracker retries at every flush instead.
+            os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+            os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
         self.client = MlflowClient(tracking_uri=tracking_uri)
-        self.experiment_id = self._get_or_create_experiment(experiment_name)
+        try:
+            self.experiment_id = self._get_or_create_experiment(experiment_name)
+        except Exception as err:
+            if not is_outage(err):
+                raise
+            raise ConfigError(
+                f"tracking_uri ({tracking_uri!r}) cannot be reached ({type(err).__name__}: "
+                f"{str(err)[:160]}): start the server, fix the URI, or leave tracking_uri unset for the "
+                "local mlflow.db"
+            ) from None
         self.flush_every_s = flush_every_s
+        self.give_up_after_s = give_up_after_s
         self.runs: list[str] = []
         self._pending: dict[str, list[Metric]] = {}
+        self._deferred: list[tuple[Callable[..., Any], tuple]] = []  # tags, artifacts, run ends, in order
+        self._floor: dict[tuple[str, str], int] = {}  # (run, key) -> last step already stored (resume)
+        self.outage_since: float | None = None
         self._last_flush = time.monotonic()
 
     def _get_or_create_experiment(self, name: str) -> str:
@@ -144,42 +191,148 @@ class Tracker:
                 with_retry(self.client.log_batch, run.info.run_id, params=chunk)
         return self.runs
 
+    def attach(self, run_ids: list[str], reopen: list[int]) -> None:
+        """Continue existing runs (a resumed population): agents ``reopen`` go back to RUNNING, and for
+        each of their metrics the steps already stored are not logged again."""
+        self.runs = list(run_ids)
+        self._pending = {run_id: [] for run_id in self.runs}
+        for k in reopen:
+            run_id = self.runs[k]
+            try:
+                run = self.client.get_run(run_id)
+            except MlflowException as err:
+                raise ConfigError(
+                    f"resume: run {run_id} of the checkpoint is not in {self.tracking_uri} "
+                    f"({str(err)[:120]}); resume with the tracking_uri the run was logged to"
+                ) from None
+            for key in run.data.metrics:
+                steps = [m.step for m in self.client.get_metric_history(run_id, key)]
+                if steps:
+                    self._floor[(run_id, key)] = max(steps)
+            with_retry(self.client.update_run, run_id, "RUNNING")
+
     def log_metrics(self, agent: int, metrics: Mapping[str, float], step: int) -> None:
         now = int(time.time() * 1000)
-        pending = self._pending[self.runs[agent]]
+        run_id = self.runs[agent]
+        pending = self._pending[run_id]
+        if self._floor:  # resumed: what the killed process had already stored is not logged twice
+            metrics = {k: v for k, v in metrics.items() if step > self._floor.get((run_id, k), -1)}
         pending.extend(Metric(k, float(v), now, int(step)) for k, v in metrics.items())
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= self.flush_every_s:
             self.flush()
 
-    def flush(self) -> None:
-        for run_id, pending in self._pending.items():
-            for chunk in _chunks(pending, METRICS_PER_BATCH):
-                with_retry(self.client.log_batch, run_id, metrics=chunk)
-            pending.clear()
+    def flush(self) -> bool:
+        """Send what is pending; True if everything went. During an outage, keep it for the next try."""
         self._last_flush = time.monotonic()
+        try:
+            for run_id, pending in self._pending.items():
+                while pending:
+                    chunk = pending[:METRICS_PER_BATCH]
+                    with_retry(self.client.log_batch, run_id, metrics=chunk)
+                    del pending[: len(chunk)]
+            while self._deferred:
+                fn, args = self._deferred[0]
+                fn(*args)
+                self._deferred.pop(0)
+        except Exception as err:
+            if not is_outage(err):
+                raise
+            if self.outage_since is None:
+                self.outage_since = time.monotonic()
+                print(
+                    f"dqnrepro: tracking server unreachable ({str(err)[:120]}); training goes on, "
+                    "metrics are kept and retried",
+                    file=sys.stderr,
+                )
+            return False
+        if self.outage_since is not None:
+            print(
+                f"dqnrepro: tracking server back after {time.monotonic() - self.outage_since:.0f} s; "
+                "the buffered metrics were sent",
+                file=sys.stderr,
+            )
+            self.outage_since = None
+        return True
+
+    def _write(self, fn: Callable[..., Any], *args: Any) -> None:
+        """Run an MLflow write now, or after the pending metrics and writes if any are waiting."""
+        self._deferred.append((fn, args))
+        if self.outage_since is None:
+            self.flush()
 
     def set_tags(self, agent: int, tags: Mapping[str, str]) -> None:
-        with_retry(self.client.log_batch, self.runs[agent], tags=[RunTag(k, str(v)) for k, v in tags.items()])
+        self._write(self._log_tags, self.runs[agent], {k: str(v) for k, v in tags.items()})
+
+    def _log_tags(self, run_id: str, tags: dict[str, str]) -> None:
+        with_retry(self.client.log_batch, run_id, tags=[RunTag(k, v) for k, v in tags.items()])
 
     def log_artifact(self, agent: int, path: Path, artifact_path: str | None = None) -> None:
-        self.client.log_artifact(self.runs[agent], str(path), artifact_path)
+        self._write(self.client.log_artifact, self.runs[agent], str(path), artifact_path)
 
     def end_run(self, agent: int, status: str = "FINISHED", reason: str | None = None) -> None:
         run_id = self.runs[agent]
-        for chunk in _chunks(self._pending[run_id], METRICS_PER_BATCH):
-            with_retry(self.client.log_batch, run_id, metrics=chunk)
-        self._pending[run_id].clear()
         if reason:
-            with_retry(self.client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
-        with_retry(self.client.set_terminated, run_id, status)
+            self._write(with_retry, self.client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
+        self._write(with_retry, self.client.set_terminated, run_id, status)
+
+    def close(self, unsent_path: Path) -> Path | None:
+        """Training is over: retry for up to ``give_up_after_s`` seconds, then save what is left."""
+        deadline = time.monotonic() + self.give_up_after_s
+        while not self.flush():
+            if time.monotonic() > deadline:
+                return self._save_unsent(unsent_path)
+            time.sleep(min(2.0, self.give_up_after_s / 10 or 0.1))
+        return None
+
+    def _save_unsent(self, path: Path) -> Path:
+        record: dict[str, Any] = {"tracking_uri": self.tracking_uri, "runs": {}}
+        for run_id, pending in self._pending.items():
+            record["runs"][run_id] = {"metrics": [[m.key, m.value, m.timestamp, m.step] for m in pending]}
+        for fn, args in self._deferred:
+            name = getattr(fn, "__name__", "")
+            if fn is self._log_tags:
+                record["runs"].setdefault(args[0], {}).setdefault("tags", {}).update(args[1])
+            elif fn is with_retry and getattr(args[0], "__name__", "") == "set_tag":
+                record["runs"].setdefault(args[1], {}).setdefault("tags", {})[args[2]] = args[3]
+            elif fn is with_retry and getattr(args[0], "__name__", "") == "set_terminated":
+                record["runs"].setdefault(args[1], {})["status"] = args[2]
+            elif name == "log_artifact":
+                record["runs"].setdefault(args[0], {}).setdefault("artifacts", []).append([args[1], args[2]])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record))
+        print(
+            f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "
+            f"is in {path}. Import it once the server is up:\n  python -m dqnrepro.tracking import {path}",
+            file=sys.stderr,
+        )
+        return path
 
     def run_url(self, agent: int) -> str:
         run_id = self.runs[agent]
         if self.tracking_uri.startswith("http"):
             return f"{self.tracking_uri.rstrip('/')}/#/experiments/{self.experiment_id}/runs/{run_id}"
         return f"run {run_id} (experiment {self.experiment_id})"
+
+
+def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
+    """Send a file written by ``Tracker`` during an outage to the tracking server; returns points sent."""
+    record = json.loads(Path(path).read_text())
+    client = MlflowClient(tracking_uri=tracking_uri or record["tracking_uri"])
+    sent = 0
+    for run_id, run in record["runs"].items():
+        metrics = [Metric(k, float(v), int(t), int(s)) for k, v, t, s in run.get("metrics", [])]
+        for chunk in _chunks(metrics, METRICS_PER_BATCH):
+            client.log_batch(run_id, metrics=chunk)
+            sent += len(chunk)
+        if run.get("tags"):
+            client.log_batch(run_id, tags=[RunTag(k, str(v)) for k, v in run["tags"].items()])
+        for local, artifact_path in run.get("artifacts", []):
+            client.log_artifact(run_id, local, artifact_path)
+        if run.get("status"):
+            client.set_terminated(run_id, run["status"])
+    return sent
 
 
 class NullTracker(Tracker):
@@ -203,9 +356,6 @@ class NullTracker(Tracker):
     def maybe_flush(self) -> None:
         pass
 
-    def flush(self) -> None:
-        pass
-
     def set_tags(self, agent, tags) -> None:
         pass
 
@@ -214,3 +364,28 @@ class NullTracker(Tracker):
 
     def end_run(self, agent, status="FINISHED", reason=None) -> None:
         pass
+
+    def attach(self, run_ids, reopen) -> None:
+        self.runs = list(run_ids)
+
+    def flush(self) -> bool:
+        return True
+
+    def close(self, unsent_path) -> None:
+        return None
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m dqnrepro.tracking")
+    sub = parser.add_subparsers(dest="command", required=True)
+    imp = sub.add_parser("import", help="send a file of unsent metrics (written during an outage) to MLflow")
+    imp.add_argument("file", type=Path)
+    imp.add_argument("--tracking-uri", default=None, help="default: the URI the file was meant for")
+    args = parser.parse_args(argv)
+    print(f"sent {import_unsent(args.file, args.tracking_uri)} metric points")
+
+
+if __name__ == "__main__":
+    main()

@@ -11,12 +11,18 @@ agent axis.
 from __future__ import annotations
 
 import copy
+import os
+import random
+import shutil
+import signal
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+from typing import cast
 
 import gymnasium as gym
 import hydra
@@ -30,9 +36,18 @@ from tqdm import tqdm
 
 from dqnrepro import __version__
 from dqnrepro.agent import DQNLearner
-from dqnrepro.checkpoint import agent_slice, save_checkpoint
+from dqnrepro.checkpoint import (
+    POPULATION_CHECKPOINT,
+    CheckpointError,
+    agent_slice,
+    config_differences,
+    find_auto_checkpoint,
+    read_population_checkpoint,
+    save_checkpoint,
+    write_population_metadata,
+)
 from dqnrepro.config import ConfigError, TopLevel, apply_command_line_choices, build, validate
-from dqnrepro.envs import EnvSpec, final_observations
+from dqnrepro.envs import EnvSpec, env_state, final_observations, set_env_state
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ExplorationSchedule, epsilon_greedy
 from dqnrepro.replay import ReplayMemory
@@ -55,7 +70,30 @@ NON_VARIANT_KEYS = (
     "flush_denormal",
     "objective",
     "logging",
+    "resume",
+    "checkpoint",
 )
+# What a resumed run may change: where it runs and how it reports, never what it learns.
+RESUME_MAY_DIFFER = (
+    "study",
+    "tracking_uri",
+    "output_dir",
+    "device",
+    "torch_threads",
+    "objective",
+    "logging",
+    "resume",
+    "checkpoint",
+    "hydra",
+)
+
+
+class TrainingInterrupted(Exception):
+    """SIGTERM / SIGINT / SIGUSR2 arrived: a checkpoint was written and the runs marked KILLED."""
+
+    def __init__(self, signal_name: str, checkpoint: Path) -> None:
+        super().__init__(f"{signal_name}: stopped; resume with resume={checkpoint}")
+        self.signal_name, self.checkpoint = signal_name, checkpoint
 
 
 @dataclass
@@ -88,6 +126,99 @@ class TrainResult:
         """What a sweeper optimises: the IQM (or mean) over seeds of the final evaluation."""
         evals = np.array([a.final_eval_mean for a in self.agents])
         return float(evals.mean()) if self.objective_name == "mean" else iqm(evals)
+
+
+def _result_state(result: AgentResult) -> dict:
+    return {
+        "seed": result.seed,
+        "run_id": result.run_id,
+        "final_eval_mean": result.final_eval_mean,
+        "final_eval_std": result.final_eval_std,
+        "summary": dict(result.summary),
+        "checkpoint": str(result.checkpoint),
+        "episode_returns": torch.from_numpy(np.asarray(result.episode_returns, dtype=np.float64)),
+    }
+
+
+def _result_from_state(state: dict) -> AgentResult:
+    return AgentResult(
+        int(state["seed"]),
+        str(state["run_id"]),
+        float(state["final_eval_mean"]),
+        float(state["final_eval_std"]),
+        {k: float(v) for k, v in state["summary"].items()},
+        Path(state["checkpoint"]),
+        state["episode_returns"].numpy(),
+    )
+
+
+def _tuples(value):
+    """random.getstate() comes back from a checkpoint with its tuples intact, or as lists: make tuples."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value
+
+
+def _check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise ConfigError(
+            f"output_dir ({str(folder)!r}) is not writable ({err.strerror or err}): choose "
+            "output_dir=<a folder you can write>"
+        ) from None
+
+
+def _load_resume(resume: str | None, resolved: dict, tracking_uri: str | None, name: str) -> dict | None:
+    """The population checkpoint ``resume`` names (a path, an MLflow run id or ``auto``), checked against
+    this config; None to start afresh."""
+    if not resume:
+        return None
+    if resume == "auto":
+        roots = [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
+        path = find_auto_checkpoint(roots, resolved, RESUME_MAY_DIFFER)
+        if path is None:
+            print(
+                f"dqnrepro: resume=auto found no unfinished checkpoint of this config under {roots[0]} or "
+                f"{roots[1]}; starting afresh",
+                file=sys.stderr,
+            )
+            return None
+    elif Path(resume).suffix == ".pt" or "/" in resume or Path(resume).exists():
+        path = Path(resume).expanduser().resolve()
+    else:  # an MLflow run id: its job's checkpoint is in the run's tags
+        if tracking_uri is None:
+            raise ConfigError(
+                f"resume ({resume!r}) looks like a run id, but logging.mlflow=false; give a path"
+            )
+        from mlflow.tracking import MlflowClient
+
+        try:
+            tags = MlflowClient(tracking_uri).get_run(resume).data.tags
+        except Exception as err:
+            raise ConfigError(
+                f"resume ({resume!r}) is neither a checkpoint file nor a run in {tracking_uri} "
+                f"({str(err)[:120]}); give a checkpoint.pt path, a run id, or resume=auto"
+            ) from None
+        if "resume_checkpoint" not in tags:
+            raise ConfigError(
+                f"resume: run {resume} has no resume_checkpoint tag; give the checkpoint's path"
+            )
+        path = Path(tags["resume_checkpoint"])
+    payload = read_population_checkpoint(path, __version__)
+    meta = path.with_suffix(".json")
+    if payload.get("finished") or (meta.is_file() and '"finished": true' in meta.read_text()):
+        raise CheckpointError(f"resume: the job of {str(path)!r} already finished; nothing to resume")
+    differences = config_differences(payload["config"], resolved, RESUME_MAY_DIFFER)
+    if differences:
+        raise CheckpointError(
+            f"resume: {str(path)!r} was written with a different config: "
+            + "; ".join(differences[:20])
+            + ". Resume with the checkpoint's settings (its config.yaml), or start afresh without resume"
+        )
+    payload["path"] = path
+    return payload
 
 
 def variant_of(overrides: list[str]) -> str:
@@ -246,23 +377,34 @@ def run_training(
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     name = settings.experiment_name
     study = sweep.study if sweep else settings.study or f"{name}-{stamp}"
-    out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
-    out.mkdir(parents=True, exist_ok=True)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
     resolved.pop("hydra", None)
-    (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
-    (out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
-    variant = variant_of(overrides)
+    tracking_uri = resolve_tracking_uri(settings.tracking_uri)
+    resumed = _load_resume(settings.resume, resolved, tracking_uri if log_cfg.mlflow else None, name)
+    if resumed is not None:  # the resumed job's own folder, runs and study
+        out, study = resumed["path"].parent, resumed["study"]
+    else:
+        out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
+    _check_writable(out)
+    variant = variant_of([o for o in overrides if not o.startswith("resume=")])
     tracker = (
-        Tracker(resolve_tracking_uri(settings.tracking_uri), name, log_cfg.flush_every_s)
+        Tracker(tracking_uri, name, log_cfg.flush_every_s, log_cfg.server_wait_s)
         if log_cfg.mlflow
         else NullTracker()
     )
-    sweep_tags = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
-    if job_num is not None:
-        sweep_tags["hydra.job.num"] = str(job_num)
-    _start_runs(tracker, name, study, variant, seeds, overrides, resolved, out, sweep_tags)
+    checkpoint_path = out / POPULATION_CHECKPOINT
+    if resumed is None:
+        (out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+        (out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
+        sweep_tags = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
+        if job_num is not None:
+            sweep_tags["hydra.job.num"] = str(job_num)
+        sweep_tags["resume_checkpoint"] = str(checkpoint_path)
+        _start_runs(tracker, name, study, variant, seeds, overrides, resolved, out, sweep_tags)
+    else:
+        finished_before = set(resumed["results"]) | set(resumed["failed_agents"])
+        tracker.attach(resumed["run_ids"], reopen=[k for k in range(K) if k not in finished_before])
 
     # --- per-agent state of the loop
     max_env_steps = budget.env_steps or sys.maxsize
@@ -287,6 +429,8 @@ def run_training(
     live = np.arange(K)
     row_of = {k: k for k in range(K)}
     live_rngs = c.explore_rngs
+    checkpoint_every = settings.checkpoint.every_env_steps
+    stop: list[str] = []  # the name of a signal asking the job to stop (checked once per env step)
     bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
     bar = tqdm(
         total=K * max_episodes if bar_counts_episodes else max_env_steps,
@@ -352,15 +496,125 @@ def run_training(
         results[k] = AgentResult(seeds[k], tracker.runs[k], eval_mean, eval_std, summary, ckpt, returns)
         active[k] = False
 
+    def save_population(finished: bool = False) -> Path:
+        """Everything needed to continue exactly, written atomically; metrics flushed first, so the
+        store holds every point up to this step."""
+        tracker.flush()
+        np_state = cast(tuple, np.random.get_state(legacy=True))
+        payload = {
+            "kind": "population",
+            "dqnrepro_version": __version__,
+            "config": resolved,
+            "study": study,
+            "run_ids": list(tracker.runs),
+            "finished": finished,
+            "env_step": env_step,
+            "elapsed_s": time.perf_counter() - start,
+            "active": torch.from_numpy(active.copy()),
+            "episodes_done": torch.from_numpy(episodes_done.copy()),
+            "episode_return": torch.from_numpy(episode_return.copy()),
+            "episode_length": torch.from_numpy(episode_length.copy()),
+            "history": [torch.tensor(h, dtype=torch.float64).reshape(-1, 4) for h in history],
+            "loss_sum": loss_sum.cpu(),
+            "q_sum": q_sum.cpu(),
+            "window_updates": window_updates,
+            "window_step": window_step,
+            "results": {k: _result_state(r) for k, r in results.items()},
+            "failures": dict(failures),
+            "failed_agents": [k for k in range(K) if seeds[k] in failures],
+            "live": torch.from_numpy(live.copy()),
+            "obs": torch.from_numpy(np.array(obs)),
+            "learner": learner.state_dict(),
+            "replay": replay.state_dict(),
+            "exploration_rngs": [g.bit_generator.state for g in c.explore_rngs],
+            "envs": [env_state(e) for e in c.envs.envs],  # type: ignore[attr-defined]
+            "evaluator": c.evaluator.state_dict(),
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
+                "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *np_state[2:]],
+                "python": random.getstate(),
+            },
+        }
+        save_checkpoint(checkpoint_path, payload)
+        _write_metadata(finished)
+        return checkpoint_path
+
+    def _write_metadata(finished: bool) -> None:
+        write_population_metadata(
+            checkpoint_path,
+            {"config": resolved, "finished": finished, "env_step": env_step, "run_ids": list(tracker.runs)},
+        )
+
     def fail(k: int, reason: str) -> None:
-        """Agent k diverged: its run is FAILED with the reason; the other agents go on."""
-        tracker.set_tags(k, {"failed_at_env_step": str(env_step)})
+        """Agent k diverged: its run is FAILED with the reason; the other agents go on. The last
+        population checkpoint, written while its weights were still finite, is kept for it."""
+        tags = {"failed_at_env_step": str(env_step)}
+        if checkpoint_path.is_file():
+            last_good = out / f"seed{seeds[k]}" / "last_good_checkpoint.pt"
+            last_good.parent.mkdir(parents=True, exist_ok=True)
+            last_good.unlink(missing_ok=True)
+            try:
+                os.link(checkpoint_path, last_good)  # the next checkpoint replaces the name, not this file
+            except OSError:
+                shutil.copyfile(checkpoint_path, last_good)
+            tags["last_good_checkpoint"] = str(last_good)
+        tracker.set_tags(k, tags)
         tracker.end_run(k, "FAILED", reason)
         failures[seeds[k]] = reason
         active[k] = False
 
+    def request_stop(signum: int, frame: object) -> None:
+        stop.append(signal.Signals(signum).name)
+
+    handled = [signal.SIGTERM, signal.SIGINT, *([signal.SIGUSR2] if hasattr(signal, "SIGUSR2") else [])]
+    previous_handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        previous_handlers = {sig: signal.signal(sig, request_stop) for sig in handled}
+
     try:
         obs, _ = c.envs.reset(seed=[stream_seed(s, "env") for s in seeds])  # type: ignore[arg-type]
+        if resumed is not None:  # put every piece of state back where the checkpoint left it
+            env_step, window_updates, window_step = (
+                int(resumed["env_step"]),
+                int(resumed["window_updates"]),
+                int(resumed["window_step"]),
+            )
+            start = time.perf_counter() - float(resumed["elapsed_s"])
+            active[:] = resumed["active"].numpy()
+            episodes_done[:] = resumed["episodes_done"].numpy()
+            episode_return[:] = resumed["episode_return"].numpy()
+            episode_length[:] = resumed["episode_length"].numpy()
+            history = [
+                [(int(e), float(r), int(n), int(t)) for e, r, n, t in h.tolist()] for h in resumed["history"]
+            ]
+            results = {int(k): _result_from_state(v) for k, v in resumed["results"].items()}
+            failures = {int(k): str(v) for k, v in resumed["failures"].items()}
+            live = resumed["live"].numpy().copy()
+            if live.size < K:
+                learner.keep_agents(torch.as_tensor(live))
+                replay.keep_agents(live)
+            row_of = {int(k): j for j, k in enumerate(live)}
+            live_rngs = [c.explore_rngs[k] for k in live]
+            loss_sum, q_sum = resumed["loss_sum"].to(device), resumed["q_sum"].to(device)
+            learner.load_state_dict(resumed["learner"])
+            replay.load_state_dict(resumed["replay"])
+            for g, saved in zip(c.explore_rngs, resumed["exploration_rngs"], strict=True):
+                g.bit_generator.state = saved
+            for env, saved in zip(c.envs.envs, resumed["envs"], strict=True):  # type: ignore[attr-defined]
+                set_env_state(env, saved)
+            c.evaluator.load_state_dict(resumed["evaluator"])
+            obs = resumed["obs"].numpy().copy()
+            rng_state = resumed["rng"]
+            torch.set_rng_state(rng_state["torch"])
+            if rng_state["cuda"]:
+                torch.cuda.set_rng_state_all(rng_state["cuda"])
+            name_, key, *rest = rng_state["numpy"]
+            np.random.set_state((name_, key.numpy().astype(np.uint32), *rest))
+            random.setstate(_tuples(rng_state["python"]))
+            for k in np.flatnonzero(active).tolist():
+                tracker.set_tags(k, {"resumed_at_env_step": str(env_step)})
+            print(f"dqnrepro: resumed {resumed['path']} at env step {env_step}", file=sys.stderr)
         while active.any():
             # act: epsilon-greedy on the online network, each agent with its own random stream
             epsilon = c.exploration.epsilon(env_step)
@@ -425,6 +679,9 @@ def run_training(
             c.target_update.maybe_update(
                 env_step, episode_ends if all_live else episode_ends[live], learner.online, learner.target
             )
+            if env_step == settings.debug.nan_weights_at_env_step and active[settings.debug.nan_agent]:
+                with torch.no_grad():  # fault injection for tests: this agent's weights become NaN
+                    learner.flat_online[row_of[settings.debug.nan_agent]] = float("nan")
 
             # log: one host sync per logging window, not per step
             if env_step % log_cfg.train_every_env_steps == 0:
@@ -474,6 +731,19 @@ def run_training(
                 row_of = {int(k): j for j, k in enumerate(live)}
                 live_rngs = [c.explore_rngs[k] for k in live]
             tracker.maybe_flush()
+            if stop and active.any():  # a signal asked to stop: checkpoint, mark the runs KILLED, leave
+                path = save_population()
+                reason = f"stopped by {stop[0]} at env step {env_step}; resume with resume={path}"
+                for k in np.flatnonzero(active).tolist():
+                    tracker.end_run(k, "KILLED", reason)
+                tracker.flush()
+                raise TrainingInterrupted(stop[0], path)
+            if checkpoint_every and env_step % checkpoint_every == 0 and active.any():
+                finite = torch.isfinite(learner.flat_online).all(dim=1).tolist()
+                for k in np.flatnonzero(active).tolist():
+                    if not finite[row_of[k]]:  # never checkpoint a diverged agent as if it were good
+                        fail(k, f"non-finite weights by env step {env_step}")
+                save_population()
             now = time.perf_counter()
             if log_cfg.progress and (now - last_bar > 0.5 or not active.any()):
                 last_bar = now
@@ -490,15 +760,23 @@ def run_training(
                     refresh=False,
                 )
                 bar.refresh()
+    except TrainingInterrupted:
+        raise
     except BaseException as err:
         status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
         reason = "interrupted by the user" if status == "KILLED" else f"{type(err).__name__}: {err}"
         for k in np.flatnonzero(active).tolist():
             tracker.end_run(k, status, reason)
+        tracker.close(out / "unsent.json")
         raise
     finally:
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
         bar.close()
         c.envs.close()
+    if checkpoint_path.is_file():
+        _write_metadata(finished=True)  # resume=auto never picks a finished job
+    tracker.close(out / "unsent.json")
 
     if not results:
         raise FloatingPointError(
@@ -553,6 +831,9 @@ def main(cfg: DictConfig) -> float:
         except ConfigError as err:
             print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
             sys.exit(2)
+        except TrainingInterrupted as stopped:
+            print(f"dqnrepro: {stopped}", file=sys.stderr)
+            sys.exit(128 + signal.Signals[stopped.signal_name].value)
         print(report(result))
         return result.objective
     # One job of a sweep: a failure is recorded for the sweep's summary instead of ending the sweep
@@ -565,6 +846,13 @@ def main(cfg: DictConfig) -> float:
         record.run_ids = [a.run_id for a in result.agents]
         record.wall_time_s = result.wall_time_s
         print(report(result))
+    except TrainingInterrupted as stopped:
+        # Pre-empted (SLURM sends SIGTERM or SIGUSR2): checkpointed; hand the signal on to whatever
+        # handled it before (submitit's requeues the job, which then resumes with resume=auto).
+        record.reason = str(stopped)
+        record.write(sweep.records_dir)
+        os.kill(os.getpid(), signal.Signals[stopped.signal_name].value)
+        raise
     except Exception as err:
         record.reason = f"{type(err).__name__}: {err}"
         if isinstance(err, ConfigError):
