@@ -1,0 +1,99 @@
+"""A tracking server that goes away mid-run: training goes on and no metric point is lost.
+
+A real ``mlflow server`` on 127.0.0.1 is stopped while a real training logs to it, then started again
+on the same port and store (or never again: the points then wait in a file that imports them).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+from mlflow.tracking import MlflowClient
+
+from conftest import MlflowServer, subprocess_env
+
+BUDGET = 16_000
+COMMON = [
+    "+experiment=cartpole",
+    f"budget.env_steps={BUDGET}",
+    "logging.train_every_env_steps=200",
+    "logging.flush_every_s=0.5",
+    "logging.progress=false",
+    "checkpoint.every_env_steps=null",
+    "eval.episodes=2",
+]
+
+
+def _start_training(server: MlflowServer, tmp_path, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "dqnrepro.train", *COMMON, f"tracking_uri={server.url}",
+         f"output_dir={tmp_path / 'out'}", *args],
+        cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+
+
+def _wait_for_metrics(client: MlflowClient, proc: subprocess.Popen) -> str:
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        assert proc.poll() is None, proc.communicate()[0][-3000:]
+        experiment = client.get_experiment_by_name("cartpole")
+        runs = client.search_runs([experiment.experiment_id]) if experiment else []
+        if runs and client.get_metric_history(runs[0].info.run_id, "episode/return"):
+            return runs[0].info.run_id
+        time.sleep(0.2)
+    raise AssertionError("the run never logged")
+
+
+def _assert_complete(client: MlflowClient, run_id: str) -> int:
+    run = client.get_run(run_id)
+    assert run.info.status == "FINISHED"
+    assert run.data.metrics["summary/env_steps"] == BUDGET
+    loss_steps = [m.step for m in client.get_metric_history(run_id, "train/loss")]
+    assert sorted(loss_steps) == list(range(1000, BUDGET + 1, 200))  # every window once (updates from 1000)
+    episodes = sorted(m.step for m in client.get_metric_history(run_id, "episode/return"))
+    assert episodes == list(range(int(run.data.metrics["summary/episodes"])))
+    return len(loss_steps) + len(episodes)
+
+
+def test_metrics_survive_a_server_that_stops_and_comes_back(tmp_path):
+    server = MlflowServer(tmp_path).start()
+    try:
+        proc = _start_training(server, tmp_path)
+        client = MlflowClient(server.url)
+        run_id = _wait_for_metrics(client, proc)
+        server.stop()
+        time.sleep(6)  # training goes on without it
+        assert proc.poll() is None
+        server.start()
+        out, _ = proc.communicate(timeout=600)
+        assert proc.returncode == 0, out[-3000:]
+        assert "tracking server unreachable" in out and "tracking server back after" in out
+        points = _assert_complete(client, run_id)
+        print(f"{points} train/loss and episode/return points, none lost")
+    finally:
+        server.stop()
+
+
+def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
+    server = MlflowServer(tmp_path).start()
+    try:
+        proc = _start_training(server, tmp_path, "logging.server_wait_s=2")
+        client = MlflowClient(server.url)
+        run_id = _wait_for_metrics(client, proc)
+        server.stop()
+        out, _ = proc.communicate(timeout=600)
+        assert proc.returncode == 0, out[-3000:]
+        unsent = tmp_path / "out" / "unsent.json"
+        assert "did not come back" in out and f"python -m dqnrepro.tracking import {unsent}" in out
+        server.start()
+        imported = subprocess.run(
+            [sys.executable, "-m", "dqnrepro.tracking", "import", str(unsent)],
+            env=subprocess_env(), capture_output=True, text=True,
+        )  # fmt: skip
+        assert imported.returncode == 0, imported.stderr[-2000:]
+        _assert_complete(client, run_id)
+        assert client.list_artifacts(run_id, "")  # the artifacts that waited went too
+    finally:
+        server.stop()
