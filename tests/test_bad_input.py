@@ -10,6 +10,7 @@ from hydra.errors import ConfigCompositionException, HydraException
 from mlflow.tracking import MlflowClient
 
 from conftest import compose_config, subprocess_env
+from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.config import ConfigError
 from dqnrepro.train import run_training
 
@@ -41,6 +42,24 @@ BAD = [
     (["network.activation=sigmoidish"], r"network\.activation \('sigmoidish'\) is not one of"),
     (["device=tpu"], r"device \('tpu'\)"),
     (["eval.epsilon=1.2"], r"eval\.epsilon \(1\.2\)"),
+    (["objective=median"], r"objective \('median'\) must be 'iqm' or 'mean'"),
+    (["num_seeds=two"], r"num_seeds"),
+    (  # contradictory: learning would never start
+        ["budget.env_steps=500", "agent.learning_starts=1000"],
+        r"agent\.learning_starts \(1000\) is beyond budget\.env_steps \(500\): the agents would never learn",
+    ),
+    (["network=nature_cnn"], r"network\.obs_shape \(\(4,\)\) is not an image"),  # a CNN on CartPole's vector
+    (["checkpoint.every_env_steps=0"], r"checkpoint\.every_env_steps \(0\) must be >= 1"),
+    (["logging.server_wait_s=-1"], r"logging\.server_wait_s \(-1\.0\) must be >= 0"),
+    (["debug.nan_agent=3"], r"debug\.nan_agent \(3\) must be an agent index"),
+    (
+        ["env=minatar_breakout", "env.id=MinAtar/Pong-v1"],
+        r"env\.id \('MinAtar/Pong-v1'\) is not a MinAtar game",
+    ),
+    (["env=atari_pong", "env.frame_skip=0"], r"env\.frame_skip \(0\) must be >= 1"),
+    (["output_dir=/proc/dqnrepro-out"], r"output_dir \('/proc/dqnrepro-out'\) is not writable"),
+    (["tracking_uri=http://127.0.0.1:9"], r"tracking_uri \('http://127\.0\.0\.1:9'\) cannot be reached"),
+    (["resume=/no/such/checkpoint.pt"], r"resume: checkpoint '/no/such/checkpoint\.pt' does not exist"),
 ]
 
 
@@ -63,6 +82,55 @@ def test_bad_value_is_refused_before_any_run(overrides, message, tmp_path):
         run_training(cfg, overrides)
     # Nothing was logged: no store was even created, so no run can be left RUNNING.
     assert not (tmp_path / "mlflow.db").exists()
+
+
+def _corrupt(tmp_path):
+    path = tmp_path / "corrupt" / "checkpoint.pt"
+    path.parent.mkdir()
+    path.write_bytes(b"PK\x03\x04 half a file")
+    return path
+
+
+def _other_version(tmp_path):
+    return save_checkpoint(
+        tmp_path / "old" / "checkpoint.pt", {"kind": "population", "dqnrepro_version": "0.0.1", "config": {}}
+    )
+
+
+def _per_agent(tmp_path):
+    return save_checkpoint(
+        tmp_path / "job" / "seed0" / "checkpoint.pt", {"dqnrepro_version": "0.1.0", "seed": 0}
+    )
+
+
+BAD_FILES = [
+    (
+        _corrupt,
+        r"checkpoint '.*corrupt/checkpoint\.pt' cannot be read .*it is corrupt or not a dqnrepro checkpoint",
+    ),
+    (_other_version, r"was written by dqnrepro 0\.0\.1 .*resume it with that version, or start afresh"),
+    (_per_agent, r"is not a population checkpoint .*resume from the job folder's checkpoint\.pt"),
+]
+
+
+@pytest.mark.parametrize("make_file,message", BAD_FILES, ids=["corrupt", "other-version", "per-agent"])
+def test_bad_checkpoint_is_refused_before_any_run(make_file, message, tmp_path):
+    overrides = [f"resume={make_file(tmp_path)}"]
+    cfg, _ = _config_in(tmp_path, overrides)
+    with pytest.raises(ConfigError, match=message):
+        run_training(cfg, overrides)
+    assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_resume_from_an_unknown_run_id_is_refused_and_starts_no_run(tmp_path):
+    overrides = ["resume=0123456789abcdef0123456789abcdef"]
+    cfg, uri = _config_in(tmp_path, overrides)
+    with pytest.raises(
+        ConfigError, match=r"resume \('0123456789abcdef0123456789abcdef'\) is neither a checkpoint"
+    ):
+        run_training(cfg, overrides)
+    client = MlflowClient(uri)
+    assert not client.search_runs([e.experiment_id for e in client.search_experiments()])
 
 
 def test_unknown_option_is_refused_by_composition():

@@ -203,6 +203,11 @@ def validate(cfg: DictConfig) -> TopLevel:
     _require(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "must be in [0, 1]")
     _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "must be >= 1")
     _require(a.learning_starts >= 0, "agent.learning_starts", a.learning_starts, "must be >= 0 env steps")
+    if b.env_steps is not None and b.episodes is None and a.learning_starts > b.env_steps:
+        raise ConfigError(
+            f"agent.learning_starts ({a.learning_starts}) is beyond budget.env_steps ({b.env_steps}): the "
+            "agents would never learn; lower agent.learning_starts or raise budget.env_steps"
+        )
     _require(a.train_every >= 1, "agent.train_every", a.train_every, "must be >= 1 env steps")
     _require(a.gradient_steps >= 1, "agent.gradient_steps", a.gradient_steps, "must be >= 1")
     for key in ("grad_clip_value", "grad_clip_norm"):
@@ -228,7 +233,10 @@ def validate(cfg: DictConfig) -> TopLevel:
     _require(lg.server_wait_s >= 0, "logging.server_wait_s", lg.server_wait_s, "must be >= 0 seconds")
     check_device(top.device)
     _require(
-        0 <= top.debug.nan_agent < top.num_seeds, "debug.nan_agent", top.debug.nan_agent, "must be an agent index"
+        0 <= top.debug.nan_agent < top.num_seeds,
+        "debug.nan_agent",
+        top.debug.nan_agent,
+        "must be an agent index",
     )
     every = top.checkpoint.every_env_steps
     _require(

@@ -536,14 +536,26 @@ def run_training(
                 "python": random.getstate(),
             },
         }
+        began = time.perf_counter()
         save_checkpoint(checkpoint_path, payload)
+        write_stats.update(
+            bytes=checkpoint_path.stat().st_size, write_s=round(time.perf_counter() - began, 3)
+        )
         _write_metadata(finished)
         return checkpoint_path
+
+    write_stats: dict[str, float] = {}
 
     def _write_metadata(finished: bool) -> None:
         write_population_metadata(
             checkpoint_path,
-            {"config": resolved, "finished": finished, "env_step": env_step, "run_ids": list(tracker.runs)},
+            {
+                "config": resolved,
+                "finished": finished,
+                "env_step": env_step,
+                "run_ids": list(tracker.runs),
+                **write_stats,  # the last checkpoint's size and write time
+            },
         )
 
     def fail(k: int, reason: str) -> None:
