@@ -85,7 +85,6 @@ SMOKE = [
     "agent.gradient_steps=1",
     "eval.episodes=1",
     "logging.train_every_env_steps=50",
-    "replay.capacity=2000",  # Nature's 1M frames would take 7 GB per agent
 ]
 
 

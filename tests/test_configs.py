@@ -82,7 +82,8 @@ def test_option_composes_and_instantiates(group, option):
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
-    result = train([f"+experiment={experiment}", "num_seeds=2", *SMOKE])
+    # a small replay: Nature's 1M frames would take 7 GB per agent
+    result = train([f"+experiment={experiment}", "num_seeds=2", *SMOKE, "replay.capacity=2000"])
     assert len(result.agents) == 2 and result.env_steps == 300
     for agent in result.agents:
         run = client.get_run(agent.run_id)
