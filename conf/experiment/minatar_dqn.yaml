@@ -56,5 +56,8 @@ eval:
   episodes: 30
   epsilon: 0.0
 
+checkpoint:
+  every_env_steps: 100_000   # the 100k replay makes a checkpoint of ~0.1-0.2 GB
+
 logging:
   train_every_env_steps: 5_000

@@ -59,5 +59,8 @@ eval:
   episodes: 30                # the paper's 30 evaluation episodes, epsilon 0.05, random no-op starts
   epsilon: 0.05
 
+checkpoint:
+  every_env_steps: 500_000   # a 1M-transition replay makes a 7.1 GB checkpoint (27 s to write here)
+
 logging:
   train_every_env_steps: 10_000
