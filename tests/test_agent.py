@@ -114,11 +114,13 @@ def test_conv_agents_are_independent_and_match_a_plain_convolution():
         population, alone = _cnn([0, 1, 2], dueling=dueling), _cnn([1], dueling=dueling)
         obs = torch.randint(0, 255, (3, B, 4, 12, 12), dtype=torch.uint8)
         torch.testing.assert_close(population(obs)[1:2], alone(obs[1:2]))
-        # agent 1 through torch's own conv2d with its filters
-        conv = population.convs[0]
-        x = torch.nn.functional.conv2d(obs[1].float(), conv.weight[1], conv.bias[1], stride=2)
-        y = torch.relu(conv(obs.float().transpose(0, 1).reshape(B, -1, 12, 12)))[:, 8:16]
-        torch.testing.assert_close(torch.relu(x), y)
+        if not dueling:  # agent 1 through torch's own layers with its weights
+            h = obs[1].float()
+            for conv in population.convs:
+                h = torch.relu(torch.nn.functional.conv2d(h, conv.weight[1], conv.bias[1], conv.stride))
+            h = torch.relu(h.flatten(1) @ population.hidden.weight[1] + population.hidden.bias[1])
+            q = h @ population.head.weight[1] + population.head.bias[1]
+            torch.testing.assert_close(population(obs)[1], q, rtol=1e-4, atol=1e-5)
     # a gradient through agent 0's Q-values reaches agent 0's parameters alone
     net = _cnn([0, 1])
     net(torch.rand(2, B, 4, 12, 12))[0].sum().backward()

@@ -66,14 +66,13 @@ class StackedLinear(nn.Module):
 
 
 class StackedConv2d(nn.Module):
-    """K independent 2-D convolutions as one grouped convolution: agent k's input channels (block k of
-    ``[B, K * in_channels, H, W]``) meet agent k's filters alone (``groups=K``)."""
+    """K independent 2-D convolutions: agent k's filters ``weight[k]`` see agent k's images alone."""
 
     def __init__(
         self, num_agents: int, in_channels: int, out_channels: int, kernel: int, stride: int
     ) -> None:
         super().__init__()
-        self.num_agents, self.stride = num_agents, stride
+        self.stride = stride
         self.weight = nn.Parameter(torch.empty(num_agents, out_channels, in_channels, kernel, kernel))
         self.bias = nn.Parameter(torch.empty(num_agents, out_channels))
 
@@ -85,9 +84,12 @@ class StackedConv2d(nn.Module):
             self.weight[k].copy_(torch.empty(self.weight.shape[1:]).uniform_(-bound, bound, generator=gen))
             self.bias[k].copy_(torch.empty(self.bias.shape[1:]).uniform_(-bound, bound, generator=gen))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        weight = self.weight.reshape(-1, *self.weight.shape[2:])
-        return nn.functional.conv2d(x, weight, self.bias.reshape(-1), self.stride, groups=self.num_agents)
+    def forward(self, x: torch.Tensor, agent: int) -> torch.Tensor:
+        """Agent ``agent``'s convolution of ``x`` ``[B, C, H, W]``. Channels-last (NHWC) tensors take
+        oneDNN's faster kernels on the CPU (Nature's network: forward and backward 25 -> 17 ms for a
+        batch of 32 here); one call per agent beats a grouped convolution over all K (52 vs 60 ms, K=4)."""
+        weight = self.weight[agent].contiguous(memory_format=torch.channels_last)
+        return nn.functional.conv2d(x, weight, self.bias[agent], self.stride)
 
 
 ROW_ALIGN = 64  # floats: a multiple of every CPU vector width and unroll factor torch uses
@@ -298,7 +300,7 @@ class ConvQNetwork(nn.Module):
             raise ValueError(f"conv_layers ({conv_layers}) must list [out_channels, kernel, stride] >= 1")
         _check_sizes([hidden_size], "hidden_size")
         self.activation = _activation(activation)
-        self.num_agents, self.input_scale, self.channels_last = num_agents, float(input_scale), channels_last
+        self.input_scale, self.channels_last = float(input_scale), channels_last
         channels, height, width = (obs_shape[2], *obs_shape[:2]) if channels_last else obs_shape
         convs = []
         for out_channels, kernel, stride in conv_layers:
@@ -330,11 +332,13 @@ class ConvQNetwork(nn.Module):
             x = x * self.input_scale
         if self.channels_last:
             x = x.permute(0, 1, 4, 2, 3)
-        b = x.shape[1]
-        x = x.transpose(0, 1).reshape(b, -1, *x.shape[-2:])  # [B, K * C, H, W]: the agents as groups
-        for conv in self.convs:
-            x = self.activation(conv(x))
-        x = x.reshape(b, k, -1).transpose(0, 1)  # [K, B, features]
+        features = []
+        for agent in range(k):
+            h = x[agent].contiguous(memory_format=torch.channels_last)
+            for conv in self.convs:
+                h = self.activation(conv(h, agent))
+            features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order, whatever the memory layout
+        x = torch.stack(features)  # [K, B, features]
         if not self.dueling:
             x = self.activation(self.hidden(x))
         return self.head(x).reshape(k, *lead, -1)
