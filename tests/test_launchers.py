@@ -1,10 +1,14 @@
 """Sweeps on the cluster launchers, run locally: Submitit's local executor and a local Ray instance."""
 
 import importlib.util
+import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
+from pathlib import Path
 
 import pytest
 from mlflow.tracking import MlflowClient
@@ -46,6 +50,53 @@ def test_submitit_local_launcher_runs_two_jobs(tmp_path):
     cmd = _two_seed_sweep("hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10")
     out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=subprocess_env())
     _sweep_ok(tmp_path, out)
+
+
+def _job_process(folder) -> int | None:
+    """The pid of the process that runs a submitit job launched from ``folder``."""
+    for proc in Path("/proc").iterdir():
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (OSError, ValueError):
+            continue
+        if "submitit.core._submit" in cmdline and str(folder) in cmdline:
+            return int(proc.name)
+    return None
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None,
+    reason="the submitit extra is not installed",
+)
+def test_a_preempted_submitit_job_requeues_and_resumes(tmp_path):
+    """SIGUSR2, the signal SLURM (and submitit's local executor) sends before pre-empting a job: the job
+    checkpoints, hands the signal to submitit, which requeues it; the requeued job resumes (resume=auto)."""
+    cmd = [
+        sys.executable, "-m", "dqnrepro.train", "-m", "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=10", "+experiment=cartpole", "seed=0", "budget.env_steps=12000",
+        "checkpoint.every_env_steps=2000", "logging.progress=false", "eval.episodes=2", "resume=auto",
+    ]  # fmt: skip
+    sweep = subprocess.Popen(
+        cmd, cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    deadline = time.time() + 300
+    while not list(tmp_path.glob("multirun/cartpole/*/0/checkpoint.json")):
+        assert time.time() < deadline and sweep.poll() is None, sweep.communicate()[0][-3000:]
+        time.sleep(0.1)
+    pid = _job_process(tmp_path)
+    assert pid is not None
+    os.kill(pid, signal.SIGUSR2)
+    out, _ = sweep.communicate(timeout=600)
+    assert sweep.returncode == 0, out[-3000:]
+    logs = "".join(p.read_text() for p in tmp_path.glob("multirun/cartpole/*/.submitit/*/*_log.err"))
+    assert "Caught signal SIGUSR2" in logs and "resumed " in logs
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id], "tags.seed = '0'")
+    [run] = runs
+    assert run.info.status == "FINISHED" and int(run.data.tags["resumed_at_env_step"]) >= 2000
+    assert "status_reason" not in run.data.tags  # the stop's reason went with the resume
+    steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")]
+    assert steps == list(range(1000, 12001, 1000))  # every logging window once across the requeue
 
 
 def _loopback_namespace_allowed() -> bool:

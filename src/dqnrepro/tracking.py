@@ -210,6 +210,8 @@ class Tracker:
                 if steps:
                     self._floor[(run_id, key)] = max(steps)
             with_retry(self.client.update_run, run_id, "RUNNING")
+            if "status_reason" in run.data.tags:  # why it stopped no longer holds
+                with_retry(self.client.delete_tag, run_id, "status_reason")
 
     def log_metrics(self, agent: int, metrics: Mapping[str, float], step: int) -> None:
         now = int(time.time() * 1000)
