@@ -7,12 +7,14 @@ command runs from, given as an absolute URI so a plain ``mlflow ui`` there shows
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -39,6 +41,28 @@ def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str
         path = Path(uri[len("sqlite:///") :])
         return f"sqlite:///{path if path.is_absolute() else (base / path).resolve()}"
     return uri
+
+
+@contextlib.contextmanager
+def store_creation_lock(tracking_uri: str) -> Iterator[None]:
+    """Hold an exclusive lock beside a local SQLite store while it may be created.
+
+    MLflow builds a fresh database's schema on first use, and several processes doing so at once
+    break it in assorted ways ("table ... already exists", alembic row mismatches, "duplicate column
+    name"), as parallel jobs on a new store do. The lock (``<db>.lock``, flock) lets one process build
+    it while the others wait; other URIs need none.
+    """
+    if not tracking_uri.startswith("sqlite:///"):
+        yield
+        return
+    db = Path(tracking_uri[len("sqlite:///") :])
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(db.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def local_artifact_root(tracking_uri: str) -> str | None:
@@ -145,9 +169,10 @@ class Tracker:
             # the tracker retries at every flush instead.
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
-        self.client = MlflowClient(tracking_uri=tracking_uri)
         try:
-            self.experiment_id = self._get_or_create_experiment(experiment_name)
+            with store_creation_lock(tracking_uri):  # the first use builds a fresh store's schema
+                self.client = MlflowClient(tracking_uri=tracking_uri)
+                self.experiment_id = self._get_or_create_experiment(experiment_name)
         except Exception as err:
             if not is_outage(err):
                 raise
