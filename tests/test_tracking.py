@@ -166,7 +166,7 @@ def test_logging_mlflow_false_trains_the_same_agent_without_touching_any_store(t
 
 
 def test_processes_creating_one_fresh_store_at_once_all_succeed(tmp_path):
-    """Without the creation lock, 4 processes on a fresh SQLite store failed here in 8 of 12 tries
+    """Without the creation lock, 4 processes at once on a fresh SQLite store: 9 of 12 failed here
     ("table ... already exists", alembic row mismatches); with it, every one gets its run."""
     uri = f"sqlite:///{tmp_path / 'fresh.db'}"
     script = (
