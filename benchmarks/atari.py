@@ -18,7 +18,6 @@ import json
 import os
 import resource
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,6 +26,9 @@ from pathlib import Path
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench import run_case  # noqa: E402  (the same fresh-process runner as make bench)
+
 BUFFER = 20_000  # transitions on both sides (the replay's size does not change the step cost)
 
 
@@ -116,32 +118,18 @@ def sb3_side(steps: int, starts: int) -> dict:
 SIDES = {"dqnrepro": dqnrepro_side, "sb3": sb3_side}
 
 
-def run_side(side: str, steps: int, starts: int) -> dict:
-    done = subprocess.run(
-        [sys.executable, __file__, "--side", side, "--steps", str(steps), "--starts", str(starts)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT / "src")},
-    )
-    if done.returncode != 0:
-        raise RuntimeError(f"{side} {steps} failed:\n{done.stderr[-3000:]}")
-    result = json.loads(done.stdout.strip().splitlines()[-1])
-    print(f"  {side} {steps} steps: {result['wall_s']:.1f} s", flush=True)
-    return result
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--side", choices=sorted(SIDES))
+    parser.add_argument("--case", choices=sorted(SIDES), help="one side, inside its own process")
     parser.add_argument("--steps", type=int, default=4_000, help="agent steps of the long run")
     parser.add_argument("--starts", type=int, default=1_000, help="agent steps of random play first")
     parser.add_argument("--reps", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args()
-    if args.side:  # inside the subprocess
-        result = SIDES[args.side](args.steps, args.starts)
+    if args.case:  # inside the subprocess
+        result = SIDES[args.case](args.steps, args.starts)
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(json.dumps({**result, "peak_rss_mib": rss}))
         return
@@ -151,8 +139,8 @@ def main() -> None:
     memory: dict[str, int] = {}
     for _ in range(args.reps):
         for side in SIDES:  # A B A B
-            short = run_side(side, args.starts, args.starts)
-            long = run_side(side, args.steps, args.starts)
+            short = run_case(side, __file__, steps=args.starts, starts=args.starts)
+            long = run_case(side, __file__, steps=args.steps, starts=args.starts)
             rates[side].append(learn_steps / max(long["wall_s"] - short["wall_s"], 1e-9))
             memory[side] = long["bytes_per_transition"]
     ours, peer = statistics.median(rates["dqnrepro"]), statistics.median(rates["sb3"])

@@ -215,9 +215,10 @@ CASES = {
 }
 
 
-def run_case(case: str, **kwargs) -> dict:
-    """One measurement in a fresh Python process; returns its JSON result with peak RSS."""
-    args = [sys.executable, __file__, "--case", case]
+def run_case(case: str, script: str = __file__, **kwargs) -> dict:
+    """One measurement in a fresh Python process (``script --case <case> --<key> <value> ...``);
+    returns the JSON result it prints last, with its peak RSS."""
+    args = [sys.executable, script, "--case", case]
     for k, v in kwargs.items():
         args += [f"--{k}", str(v)]
     done = subprocess.run(

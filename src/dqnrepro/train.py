@@ -11,6 +11,7 @@ agent axis.
 from __future__ import annotations
 
 import copy
+import json
 import os
 import random
 import shutil
@@ -208,7 +209,7 @@ def _load_resume(resume: str | None, resolved: dict, tracking_uri: str | None, n
         path = Path(tags["resume_checkpoint"])
     payload = read_population_checkpoint(path, __version__)
     meta = path.with_suffix(".json")
-    if payload.get("finished") or (meta.is_file() and '"finished": true' in meta.read_text()):
+    if payload.get("finished") or (meta.is_file() and json.loads(meta.read_text()).get("finished")):
         raise CheckpointError(f"resume: the job of {str(path)!r} already finished; nothing to resume")
     differences = config_differences(payload["config"], resolved, RESUME_MAY_DIFFER)
     if differences:
