@@ -283,6 +283,8 @@ def _unplain(value: Any, current: Any) -> Any:
     if "__ndarray__" in value:
         return value["__ndarray__"].numpy().copy()
     if "__generator__" in value:
+        if current is None:  # an env never reset here yet (an evaluation env after a resume) has none
+            current = np.random.Generator(getattr(np.random, value["__generator__"]["bit_generator"])())
         current.bit_generator.state = value["__generator__"]  # in place: wrappers may share it
         return current
     if "__random_state__" in value:

@@ -1,0 +1,269 @@
+"""Characterisation: existing presets train bit-identically across a change that is not about numerics.
+
+A fingerprint holds, per agent, hashes of its final weights (online and target), optimiser state,
+replay contents, exploration stream and per-episode returns, plus the population checkpoint's keys,
+and, for the configs marked ``mlflow``, every metric key with its steps and values (timing metrics:
+steps only) and the tag keys of the runs. They were recorded with the code as it stood before the loop
+redesign; every later change that an issue does not name as a change of numerics must reproduce them.
+
+Fingerprints depend on the CPU's kernels and the library versions, so they are kept per machine key
+(CPU model and flags, torch, numpy and gymnasium versions); on a machine without an entry the
+comparisons skip and say so. To record this machine's entry (a new machine, or an issue that names a
+change of numerics, said in the commit):
+
+    DQNREPRO_RECORD_FINGERPRINTS=1 .venv/bin/python -m pytest tests/test_characterisation.py
+
+``fingerprints/old_checkpoint.pt`` is a population checkpoint written by the code before the redesign
+(the ``resumed`` config at env step 1500): it must resume with today's code and finish exactly as the
+uninterrupted job does. ``fingerprints/old_unsent.json`` is an ``unsent.json`` of that code: it must
+still import. Neither is ever re-recorded.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import shutil
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from dqnrepro.checkpoint import load_checkpoint
+from dqnrepro.train import TrainResult
+
+HERE = Path(__file__).resolve().parent / "fingerprints"
+FINGERPRINTS = HERE / "characterisation.json"
+OLD_CHECKPOINT = HERE / "old_checkpoint.pt"
+OLD_UNSENT = HERE / "old_unsent.json"
+RECORD = os.environ.get("DQNREPRO_RECORD_FINGERPRINTS") == "1"
+TIMING = ("train/sps", "summary/wall_time_s", "summary/env_steps_per_s")  # the clock's, not the agent's
+
+RESUMED = [
+    "+experiment=cartpole",
+    "num_seeds=2",
+    "budget.env_steps=3000",
+    "replay.capacity=1000",  # the ring has wrapped by the checkpoint
+    "network.hidden_sizes=[32,32]",  # a small fixture
+    "checkpoint.every_env_steps=1500",
+    "eval.every_env_steps=1000",
+    "eval.episodes=3",
+    "logging.train_every_env_steps=500",
+]
+CONFIGS: dict[str, tuple[list[str], bool]] = {  # name -> (overrides, fingerprint the MLflow runs too)
+    "cartpole": (["+experiment=cartpole", "num_seeds=3", "budget.env_steps=4000"], True),
+    "cartpole_paper": (["+experiment=cartpole_paper", "num_seeds=2", "budget.episodes=40"], False),
+    "ablation_all": (["+experiment=cartpole", "+ablation=all", "num_seeds=2", "budget.env_steps=3000"], False),
+    "minatar_dqn": (["+experiment=minatar_dqn", "budget.env_steps=3000", "agent.learning_starts=1000"], False),
+    # the side jobs: periodic evaluation, a diverging agent, periodic checkpoints, an lr schedule
+    "side_jobs": (
+        [
+            "+experiment=cartpole_tuned",
+            "num_seeds=3",
+            "budget.env_steps=3000",
+            "eval.every_env_steps=1000",
+            "eval.episodes=2",
+            "debug.nan_weights_at_env_step=1700",
+            "debug.nan_agent=1",
+            "checkpoint.every_env_steps=1000",
+            "logging.train_every_env_steps=500",
+            "lr_schedule=linear",
+            "lr_schedule.total_iters=1000",
+        ],
+        True,
+    ),
+    "resumed": (RESUMED, True),
+}
+# Keys of a population checkpoint that say where and when it was written, not what was learned (rng:
+# the process-wide generators, which whatever ran before in the process moved; no job draws from them).
+VOLATILE = ("config", "run_ids", "elapsed_s", "study", "rng")
+
+
+def machine_key() -> str:
+    cpu, flags = platform.processor() or platform.machine(), ""
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            name, _, value = line.partition(":")
+            if name.strip() == "model name" and cpu in ("", platform.machine(), platform.processor()):
+                cpu = value.strip()
+            if name.strip() == "flags" and not flags:
+                flags = " ".join(sorted(value.split()))
+    flags_hash = hashlib.sha256(flags.encode()).hexdigest()[:12]
+    return (
+        f"{cpu} | flags {flags_hash} | torch {torch.__version__} | numpy {np.__version__} "
+        f"| gymnasium {gym.__version__}"
+    )
+
+
+def digest(value: Any) -> str:
+    """A hash of a nested state: tensors and arrays by dtype, shape and bytes; other values by repr."""
+    h = hashlib.sha256()
+
+    def feed(v: Any) -> None:
+        if isinstance(v, torch.Tensor):
+            shape = v.shape
+            v = v.detach().cpu().contiguous().reshape(-1)
+            h.update(f"T{v.dtype}{tuple(shape)}".encode())
+            h.update(v.view(torch.uint8).numpy().tobytes() if v.numel() else b"")
+        elif isinstance(v, np.ndarray):
+            h.update(f"A{v.dtype}{v.shape}".encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        elif isinstance(v, dict):
+            for k in sorted(v, key=str):
+                h.update(f"K{k!r}".encode())
+                feed(v[k])
+        elif isinstance(v, (list, tuple)):
+            h.update(f"L{len(v)}".encode())
+            for x in v:
+                feed(x)
+        else:
+            h.update(f"V{v!r}".encode())
+
+    feed(value)
+    return h.hexdigest()[:20]
+
+
+AGENT_STATE = ("online", "target", "optimizer", "lr_schedule", "replay", "exploration_rng")
+
+
+def fingerprint(result: TrainResult, client=None) -> dict[str, Any]:
+    agents = {}
+    for a in result.agents:
+        saved = load_checkpoint(a.checkpoint)
+        returns = np.asarray(a.episode_returns, dtype=np.float64)
+        agents[str(a.seed)] = {
+            **{key: digest(saved[key]) for key in AGENT_STATE},
+            "counters": [int(saved["env_step"]), int(saved["episodes"]), int(saved["updates"])],
+            "checkpoint_keys": sorted(saved),
+            "returns": digest(returns),
+            "episodes": len(returns),
+            "return_sum": float(returns.sum()),
+            "final_eval_mean": a.final_eval_mean,
+        }
+    print_ = {"agents": agents, "failed": {str(s): r for s, r in result.failed.items()}}
+    population = result.output_dir / "checkpoint.pt"
+    if population.is_file():
+        payload = load_checkpoint(population)
+        print_["population_keys"] = sorted(payload)
+    if client is not None:
+        print_["mlflow"] = {str(a.seed): mlflow_fingerprint(client, a.run_id) for a in result.agents}
+    return print_
+
+
+def mlflow_fingerprint(client, run_id: str) -> dict[str, Any]:
+    run = client.get_run(run_id)
+    metrics = {}
+    for key in sorted(run.data.metrics):
+        points = sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
+        metrics[key] = digest([s for s, _ in points] if key in TIMING else points)
+    tags = sorted(k for k in run.data.tags if not k.startswith("mlflow.") or k == "mlflow.runName")
+    return {"metrics": metrics, "tags": tags, "status": run.info.status}
+
+
+def _stored() -> dict[str, Any]:
+    return json.loads(FINGERPRINTS.read_text()) if FINGERPRINTS.is_file() else {}
+
+
+def _record_or_compare(name: str, found: dict[str, Any]) -> None:
+    key = machine_key()
+    everything = _stored()
+    if RECORD:
+        everything.setdefault(key, {})[name] = found
+        FINGERPRINTS.parent.mkdir(parents=True, exist_ok=True)
+        FINGERPRINTS.write_text(json.dumps(everything, indent=1, sort_keys=True) + "\n")
+        return
+    expected = everything.get(key, {}).get(name)
+    if expected is None:
+        pytest.skip(
+            f"no fingerprint of {name!r} for this machine ({key}); fingerprints hold only for the machine "
+            "and library versions that recorded them (see this file's docstring to record them)"
+        )
+    assert found == expected
+
+
+@pytest.mark.parametrize("name", [n for n in CONFIGS if n != "resumed"])
+def test_presets_train_as_the_recorded_fingerprints(name, train, client):
+    overrides, with_mlflow = CONFIGS[name]
+    result = train(overrides)
+    _record_or_compare(name, fingerprint(result, client if with_mlflow else None))
+
+
+def _population_state(path: Path) -> dict[str, str]:
+    payload = load_checkpoint(path)
+    return {k: digest(v) for k, v in payload.items() if k not in VOLATILE}
+
+
+def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_job(train, client, tmp_path):
+    uninterrupted = train(RESUMED, study="uninterrupted")
+    found = fingerprint(uninterrupted, client)
+    # the job's last population checkpoint is the one of env step 1500: the same state, key for key
+    new_checkpoint = uninterrupted.output_dir / "checkpoint.pt"
+    if RECORD and not OLD_CHECKPOINT.is_file():
+        shutil.copyfile(new_checkpoint, OLD_CHECKPOINT)
+    old = load_checkpoint(OLD_CHECKPOINT)
+    assert sorted(load_checkpoint(new_checkpoint)) == sorted(old)
+    assert old["env_step"] == 1500 and old["format_version"] == 1
+    _record_or_compare("resumed", found)  # skips (after the checks above) on a machine without an entry
+    assert _population_state(new_checkpoint) == _population_state(OLD_CHECKPOINT)
+
+    job = tmp_path / "old-job"
+    job.mkdir()
+    shutil.copyfile(OLD_CHECKPOINT, job / "checkpoint.pt")
+    # its MLflow runs live in the store that recorded it: resume without tracking
+    resumed = train([*RESUMED, f"resume={job / 'checkpoint.pt'}", "logging.mlflow=false"], study="old")
+    assert resumed.output_dir == job
+    assert fingerprint(resumed)["agents"] == found["agents"]
+
+
+def _write_old_unsent(path: Path, tmp_path: Path) -> None:
+    """What the code before the redesign wrote when a tracking server never came back (recorded once)."""
+    import time
+
+    from dqnrepro.tracking import Tracker
+
+    tracker = Tracker(f"sqlite:///{tmp_path / 'recording.db'}", "unsent", flush_every_s=0)
+    tracker.start_runs(["unsent/seed0"], [{"seed": "0"}], {"agent.gamma": "0.99"})
+    tracker.outage_since = time.monotonic()  # as after a failed flush: every write waits
+    for step in range(3):
+        tracker.log_metrics(0, {"episode/return": 10.0 + step, "episode/length": 10 + step}, step)
+    tracker.log_metrics(0, {"train/loss": 0.5}, step=1000)
+    tracker.set_tags(0, {"checkpoint": "/some/where/seed0/checkpoint.pt"})
+    artifact = tmp_path / "episodes.csv"
+    artifact.write_text("episode,return\n0,10.0\n")
+    tracker.log_artifact(0, artifact)
+    tracker.end_run(0, "FAILED", "non-finite loss")
+    tracker._save_unsent(path)
+
+
+def test_an_unsent_file_of_the_old_code_still_imports(client, store_uri, tmp_path):
+    if RECORD and not OLD_UNSENT.is_file():
+        _write_old_unsent(OLD_UNSENT, tmp_path)
+    record = json.loads(OLD_UNSENT.read_text())
+    [(old_run, old)] = record["runs"].items()
+    # the recording's run lives in another store: point the file at a fresh run and a local artifact
+    experiment = client.create_experiment(f"unsent-{os.getpid()}-{tmp_path.name}")
+    run_id = client.create_run(experiment).info.run_id
+    artifact = tmp_path / "episodes.csv"
+    artifact.write_text("episode,return\n0,10.0\n")
+    old["artifacts"] = [[str(artifact), path] for _, path in old["artifacts"]]
+    record["runs"] = {run_id: old}
+    moved = tmp_path / "unsent.json"
+    moved.write_text(json.dumps(record))
+
+    from dqnrepro.tracking import import_unsent
+
+    assert import_unsent(moved, store_uri) == 7
+    run = client.get_run(run_id)
+    assert [m.value for m in client.get_metric_history(run_id, "episode/return")] == [10.0, 11.0, 12.0]
+    assert run.data.metrics["train/loss"] == 0.5
+    # that code dropped set_tags writes from the file (it matched them by a bound method's identity)
+    assert "checkpoint" not in old["tags"]
+    assert run.data.tags["status_reason"] == "non-finite loss"
+    assert run.info.status == "FAILED"
+    assert [f.path for f in client.list_artifacts(run_id)] == ["episodes.csv"]
