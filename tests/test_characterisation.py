@@ -58,8 +58,14 @@ RESUMED = [
 CONFIGS: dict[str, tuple[list[str], bool]] = {  # name -> (overrides, fingerprint the MLflow runs too)
     "cartpole": (["+experiment=cartpole", "num_seeds=3", "budget.env_steps=4000"], True),
     "cartpole_paper": (["+experiment=cartpole_paper", "num_seeds=2", "budget.episodes=40"], False),
-    "ablation_all": (["+experiment=cartpole", "+ablation=all", "num_seeds=2", "budget.env_steps=3000"], False),
-    "minatar_dqn": (["+experiment=minatar_dqn", "budget.env_steps=3000", "agent.learning_starts=1000"], False),
+    "ablation_all": (
+        ["+experiment=cartpole", "+ablation=all", "num_seeds=2", "budget.env_steps=3000"],
+        False,
+    ),
+    "minatar_dqn": (
+        ["+experiment=minatar_dqn", "budget.env_steps=3000", "agent.learning_starts=1000"],
+        False,
+    ),
     # the side jobs: periodic evaluation, a diverging agent, periodic checkpoints, an lr schedule
     "side_jobs": (
         [
@@ -146,14 +152,14 @@ def fingerprint(result: TrainResult, client=None) -> dict[str, Any]:
             "return_sum": float(returns.sum()),
             "final_eval_mean": a.final_eval_mean,
         }
-    print_ = {"agents": agents, "failed": {str(s): r for s, r in result.failed.items()}}
+    found = {"agents": agents, "failed": {str(s): r for s, r in result.failed.items()}}
     population = result.output_dir / "checkpoint.pt"
     if population.is_file():
         payload = load_checkpoint(population)
-        print_["population_keys"] = sorted(payload)
+        found["population_keys"] = sorted(payload)
     if client is not None:
-        print_["mlflow"] = {str(a.seed): mlflow_fingerprint(client, a.run_id) for a in result.agents}
-    return print_
+        found["mlflow"] = {str(a.seed): mlflow_fingerprint(client, a.run_id) for a in result.agents}
+    return found
 
 
 def mlflow_fingerprint(client, run_id: str) -> dict[str, Any]:
