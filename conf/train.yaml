@@ -12,6 +12,7 @@ defaults:
   - loss: huber
   - optimizer: adam
   - lr_schedule: constant
+  - learner: dqn
   - env: cartpole
   - override hydra/launcher: joblib   # multirun (-m): parallel processes, as many as the machine's cores
   - _self_
@@ -52,6 +53,10 @@ eval:
   episodes: 10                  # greedy episodes at the end of each agent's budget
   epsilon: 0.0
   every_env_steps: null         # also evaluate periodically (env steps); null: only at the end
+
+divergence:                     # an agent whose numbers stop being finite is FAILED alone; the others go on
+  check_every_env_steps: null   # check its weights every N env steps; null: its loss and Q-value at every
+                                # logging window (so logging.train_every_env_steps decides when)
 
 debug:                          # fault injection, for tests of what happens when an agent diverges
   nan_weights_at_env_step: null # at this env step, agent `nan_agent`'s weights become NaN

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from dqnrepro.agent import DQNLearner, clip_grad_norm_per_agent_
+from dqnrepro.learners import clip_grad_norm_per_agent_
+from dqnrepro.learners.dqn import DQNLearner
 from dqnrepro.losses import HuberLoss, MSELoss
 from dqnrepro.networks import MLP, ConvQNetwork, flatten_parameters
 from dqnrepro.replay import Batch
@@ -22,13 +23,20 @@ def _net(cls, seeds):
 
 
 def _learner(cls, seeds, double=False):
-    online = _net(cls, seeds)
-    target = _net(cls, [s + 100 for s in seeds]).requires_grad_(False)
-
     def adamw(params):
         return torch.optim.AdamW(params, lr=1e-2, amsgrad=True)
 
-    return DQNLearner(online, target, adamw, HuberLoss(), 0.99, double_dqn=double, grad_clip_norm=0.5)
+    learner = DQNLearner(
+        network=_net(cls, seeds),
+        make_optimizer=adamw,
+        loss=HuberLoss(),
+        gamma=0.99,
+        double_dqn=double,
+        grad_clip_norm=0.5,
+    )
+    with torch.no_grad():  # a target unlike the online network, so that the target's role shows
+        learner.flat_target.copy_(flatten_parameters(_net(cls, [s + 100 for s in seeds])))
+    return learner
 
 
 def _batch(seed=0):

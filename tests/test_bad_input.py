@@ -6,6 +6,7 @@ import sys
 import gymnasium as gym
 import mlflow
 import pytest
+import torch
 from hydra.errors import ConfigCompositionException, HydraException
 from mlflow.tracking import MlflowClient
 
@@ -60,6 +61,19 @@ BAD = [
     (["output_dir=/proc/dqnrepro-out"], r"output_dir \('/proc/dqnrepro-out'\) is not writable"),
     (["tracking_uri=http://127.0.0.1:9"], r"tracking_uri \('http://127\.0\.0\.1:9'\) cannot be reached"),
     (["resume=/no/such/checkpoint.pt"], r"resume: checkpoint '/no/such/checkpoint\.pt' does not exist"),
+    # component keys of the wrong type, refused from the constructor's annotations
+    (
+        ["optimizer.lr=abc"],
+        r"optimizer\.lr \('abc'\) must be float or Tensor \(the type of torch\.optim\.AdamW",
+    ),
+    (["replay.capacity=abc"], r"replay\.capacity \('abc'\) must be int \(the type of .*UniformReplay's"),
+    (["replay.capacity=1e5"], r"replay\.capacity \(100000\.0\) must be int"),
+    (["target_update.tau=abc"], r"target_update\.tau \('abc'\) must be float \(the type of .*SoftUpdate's"),
+    (["network.hidden_sizes=[64,x]"], r"network\.hidden_sizes \(\[64, 'x'\]\) must be a list of int"),
+    (["optimizer.amsgrad=1"], r"optimizer\.amsgrad \(1\) must be bool"),
+    (["+learner.gamma=0.5"], r"learner\.gamma is set by the loop at build time \(from agent\.\*"),
+    (["+learner.atoms=51"], r"learner\.atoms is not a setting of .*DQNLearner; allowed: none"),
+    (["divergence.check_every_env_steps=0"], r"divergence\.check_every_env_steps \(0\) must be >= 1"),
 ]
 
 
@@ -91,10 +105,12 @@ def _corrupt(tmp_path):
     return path
 
 
-def _other_version(tmp_path):
-    return save_checkpoint(
-        tmp_path / "old" / "checkpoint.pt", {"kind": "population", "dqnrepro_version": "0.0.1", "config": {}}
-    )
+def _other_format(tmp_path):
+    path = tmp_path / "old" / "checkpoint.pt"
+    path.parent.mkdir()
+    payload = {"format_version": 2, "kind": "population", "dqnrepro_version": "9.0.0", "config": {}}
+    torch.save(payload, path)
+    return path
 
 
 def _per_agent(tmp_path):
@@ -108,12 +124,12 @@ BAD_FILES = [
         _corrupt,
         r"checkpoint '.*corrupt/checkpoint\.pt' cannot be read .*it is corrupt or not a dqnrepro checkpoint",
     ),
-    (_other_version, r"was written by dqnrepro 0\.0\.1 .*resume it with that version, or start afresh"),
+    (_other_format, r"is in checkpoint format 2 \(written by dqnrepro 9\.0\.0\).*reads format 1"),
     (_per_agent, r"is not a population checkpoint .*resume from the job folder's checkpoint\.pt"),
 ]
 
 
-@pytest.mark.parametrize("make_file,message", BAD_FILES, ids=["corrupt", "other-version", "per-agent"])
+@pytest.mark.parametrize("make_file,message", BAD_FILES, ids=["corrupt", "other-format", "per-agent"])
 def test_bad_checkpoint_is_refused_before_any_run(make_file, message, tmp_path):
     overrides = [f"resume={make_file(tmp_path)}"]
     cfg, _ = _config_in(tmp_path, overrides)
@@ -143,9 +159,16 @@ def test_unknown_key_without_plus_is_refused_by_composition():
         compose_config(["no_such_key=1"])
 
 
-def test_cli_prints_a_clear_error_and_starts_no_run(tmp_path):
+CLI_BAD = [
+    ("agent.gamma=2", "agent.gamma (2.0) must be in [0, 1]"),
+    ("optimizer.lr=abc", "optimizer.lr ('abc') must be float or Tensor"),  # a component key
+]
+
+
+@pytest.mark.parametrize("override,message", CLI_BAD, ids=[o for o, _ in CLI_BAD])
+def test_cli_prints_a_clear_error_and_starts_no_run(override, message, tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "agent.gamma=2"],
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", override],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -153,7 +176,8 @@ def test_cli_prints_a_clear_error_and_starts_no_run(tmp_path):
         env=subprocess_env(),
     )
     assert out.returncode == 2
-    assert "agent.gamma (2.0) must be in [0, 1]" in out.stderr
+    assert f"dqnrepro: configuration error: {message}" in out.stderr
+    assert "Traceback" not in out.stderr
     assert not (tmp_path / "mlflow.db").exists()
 
 

@@ -14,9 +14,10 @@ change of numerics, said in the commit):
     DQNREPRO_RECORD_FINGERPRINTS=1 .venv/bin/python -m pytest tests/test_characterisation.py
 
 ``fingerprints/old_checkpoint.pt`` is a population checkpoint written by the code before the redesign
-(the ``resumed`` config at env step 1500): it must resume with today's code and finish exactly as the
-uninterrupted job does. ``fingerprints/old_unsent.json`` is an ``unsent.json`` of that code: it must
-still import. Neither is ever re-recorded.
+(commit c35766e: the ``resumed`` config's checkpoint at env step 1500): it must resume with today's
+code and finish exactly as the uninterrupted job does. ``fingerprints/old_unsent.json`` is an
+``unsent.json`` of that code (its Tracker with every write held back, as during an outage, then
+``_save_unsent``): it must still import. Neither is ever re-recorded.
 """
 
 from __future__ import annotations
@@ -210,8 +211,6 @@ def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_
     found = fingerprint(uninterrupted, client)
     # the job's last population checkpoint is the one of env step 1500: the same state, key for key
     new_checkpoint = uninterrupted.output_dir / "checkpoint.pt"
-    if RECORD and not OLD_CHECKPOINT.is_file():
-        shutil.copyfile(new_checkpoint, OLD_CHECKPOINT)
     old = load_checkpoint(OLD_CHECKPOINT)
     assert sorted(load_checkpoint(new_checkpoint)) == sorted(old)
     assert old["env_step"] == 1500 and old["format_version"] == 1
@@ -227,29 +226,7 @@ def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_
     assert fingerprint(resumed)["agents"] == found["agents"]
 
 
-def _write_old_unsent(path: Path, tmp_path: Path) -> None:
-    """What the code before the redesign wrote when a tracking server never came back (recorded once)."""
-    import time
-
-    from dqnrepro.tracking import Tracker
-
-    tracker = Tracker(f"sqlite:///{tmp_path / 'recording.db'}", "unsent", flush_every_s=0)
-    tracker.start_runs(["unsent/seed0"], [{"seed": "0"}], {"agent.gamma": "0.99"})
-    tracker.outage_since = time.monotonic()  # as after a failed flush: every write waits
-    for step in range(3):
-        tracker.log_metrics(0, {"episode/return": 10.0 + step, "episode/length": 10 + step}, step)
-    tracker.log_metrics(0, {"train/loss": 0.5}, step=1000)
-    tracker.set_tags(0, {"checkpoint": "/some/where/seed0/checkpoint.pt"})
-    artifact = tmp_path / "episodes.csv"
-    artifact.write_text("episode,return\n0,10.0\n")
-    tracker.log_artifact(0, artifact)
-    tracker.end_run(0, "FAILED", "non-finite loss")
-    tracker._save_unsent(path)
-
-
 def test_an_unsent_file_of_the_old_code_still_imports(client, store_uri, tmp_path):
-    if RECORD and not OLD_UNSENT.is_file():
-        _write_old_unsent(OLD_UNSENT, tmp_path)
     record = json.loads(OLD_UNSENT.read_text())
     [(old_run, old)] = record["runs"].items()
     # the recording's run lives in another store: point the file at a fresh run and a local artifact

@@ -36,6 +36,7 @@ def test_every_group_has_its_required_options():
         "loss": {"huber", "mse"},
         "optimizer": {"adamw", "adam", "rmsprop"},
         "lr_schedule": {"constant", "linear"},
+        "learner": {"dqn"},
         "env": {"cartpole", "acrobot", "mountaincar", "atari_pong"}
         | {f"minatar_{g}" for g in ("breakout", "space_invaders", "asterix", "freeway", "seaquest")},
     }
@@ -54,7 +55,17 @@ def test_option_composes_and_instantiates(group, option):
     obs_shape = OBS_SHAPES.get(option, (4,))
     if group == "network":
         runtime["obs_shape"] = obs_shape
+    if group == "learner":  # built from the other groups and agent.*, as the loop builds it
+        runtime = dict(
+            network=build(cfg, "network", **RUNTIME["network"]),
+            make_optimizer=build(cfg, "optimizer"),
+            loss=build(cfg, "loss"),
+            gamma=0.99,
+        )
     component = build(cfg, group, **runtime)
+    if group == "learner":
+        assert component.num_agents == 2
+        assert component.greedy_actions(torch.zeros(2, 4)).shape == (2,)
     if group == "optimizer":
         net = build(cfg, "network", **RUNTIME["network"])
         component = component(net.parameters())

@@ -95,5 +95,6 @@ def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
         assert imported.returncode == 0, imported.stderr[-2000:]
         _assert_complete(client, run_id)
         assert client.list_artifacts(run_id, "")  # the artifacts that waited went too
+        assert client.get_run(run_id).data.tags["checkpoint"].endswith("seed0/checkpoint.pt")  # and tags
     finally:
         server.stop()

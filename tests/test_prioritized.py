@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from conftest import SMOKE
-from dqnrepro.agent import DQNLearner
+from dqnrepro.learners.dqn import DQNLearner
 from dqnrepro.losses import HuberLoss
 from dqnrepro.networks import MLP
 from dqnrepro.replay import PrioritizedReplay, SumTree
@@ -94,9 +94,7 @@ def test_importance_sampling_weights_on_a_hand_worked_example():
 
 def test_weights_scale_each_transitions_gradient():
     net = MLP((1,), 2, 1, [torch.Generator().manual_seed(0)], [8])
-    learner = DQNLearner(
-        net, MLP((1,), 2, 1, [torch.Generator().manual_seed(1)], [8]), torch.optim.SGD, HuberLoss(), 0.9
-    )
+    learner = DQNLearner(network=net, make_optimizer=torch.optim.SGD, loss=HuberLoss(), gamma=0.9)
     replay = _filled()
     batch = replay.sample(4)
     ones = batch._replace(weights=torch.ones(1, 4))

@@ -152,14 +152,16 @@ def test_n_step_windows_wrap_around_the_ring_and_one_step_is_unchanged():
 
 
 def test_the_learner_discounts_an_n_step_bootstrap_by_gamma_to_the_n():
-    from dqnrepro.agent import DQNLearner
+    from dqnrepro.learners.dqn import DQNLearner
     from dqnrepro.losses import HuberLoss
-    from dqnrepro.networks import MLP
+    from dqnrepro.networks import MLP, flatten_parameters
 
     net = MLP((1,), 2, 1, [torch.Generator().manual_seed(0)], [8])
-    learner = DQNLearner(
-        net, MLP((1,), 2, 1, [torch.Generator().manual_seed(1)], [8]), torch.optim.Adam, HuberLoss(), 0.5
-    )
+    learner = DQNLearner(network=net, make_optimizer=torch.optim.Adam, loss=HuberLoss(), gamma=0.5)
+    with torch.no_grad():  # a target unlike the online network
+        learner.flat_target.copy_(
+            flatten_parameters(MLP((1,), 2, 1, [torch.Generator().manual_seed(1)], [8]))
+        )
     batch = _trajectory(capacity=16, n_step=3, gamma=0.5).gather(np.array([[0, 3, 5]]))
     q_next = learner.target(batch.next_obs).max(-1).values[0]
     target = learner.td_target(batch)[0]

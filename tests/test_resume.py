@@ -15,10 +15,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from mlflow.tracking import MlflowClient
 
-from conftest import subprocess_env
+from conftest import SMOKE, subprocess_env
 from dqnrepro.checkpoint import load_checkpoint
 
 BUDGET = 8000
@@ -204,3 +205,26 @@ def test_a_diverging_agent_fails_alone_and_keeps_its_last_good_checkpoint(train,
     assert last_good["env_step"] == 1000
     row = last_good["live"].tolist().index(1)
     assert torch.isfinite(last_good["learner"]["online"][row]).all()  # agent 1 before it diverged
+
+
+def test_divergence_on_its_own_cadence_does_not_depend_on_the_logging_window(train, client):
+    common = [
+        "+experiment=cartpole",
+        *SMOKE,
+        "budget.env_steps=600",
+        "num_seeds=2",
+        "debug.nan_weights_at_env_step=350",
+        "debug.nan_agent=0",
+        "divergence.check_every_env_steps=100",
+    ]
+    survivors = []
+    for window in (50, 300):
+        result = train([*common, f"logging.train_every_env_steps={window}"], study=f"cadence-{window}")
+        assert list(result.failed) == [0] and [a.seed for a in result.agents] == [1]
+        assert result.failed[0] == "non-finite weights by env step 400"  # the first check after the NaN
+        [failed] = client.search_runs(
+            [result.experiment_id], f"tags.study = 'cadence-{window}' and tags.seed = '0'"
+        )
+        assert failed.info.status == "FAILED" and failed.data.tags["failed_at_env_step"] == "400"
+        survivors.append(result.agents[0].episode_returns)
+    np.testing.assert_array_equal(*survivors)  # the other agent never noticed

@@ -138,7 +138,7 @@ def test_a_write_blocked_longer_than_sqlites_busy_timeout_is_retried_not_lost(tm
 
     db = tmp_path / "mlflow.db"
     tracker = Tracker(f"sqlite:///{db}", "locked")
-    tracker.start_runs(["locked/seed0"], [{"seed": "0"}], {"a": "1"})
+    tracker.start_runs([0], ["locked/seed0"], [{"seed": "0"}], {"a": "1"})
     holder = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
     holder.execute("BEGIN EXCLUSIVE")
     release = threading.Timer(23.0, lambda: holder.execute("COMMIT"))
@@ -171,7 +171,7 @@ def test_processes_creating_one_fresh_store_at_once_all_succeed(tmp_path):
     uri = f"sqlite:///{tmp_path / 'fresh.db'}"
     script = (
         "import sys; from dqnrepro.tracking import Tracker; "
-        "t = Tracker(sys.argv[1], 'race'); t.start_runs(['r'], [{}], {}); t.end_run(0)"
+        "t = Tracker(sys.argv[1], 'race'); t.start_runs([0], ['r'], [{}], {}); t.end_run(0)"
     )
     procs = [
         subprocess.Popen(
@@ -184,3 +184,43 @@ def test_processes_creating_one_fresh_store_at_once_all_succeed(tmp_path):
     client = MlflowClient(uri)
     runs = client.search_runs([client.get_experiment_by_name("race").experiment_id])
     assert len(runs) == 6 and {r.info.status for r in runs} == {"FINISHED"}
+
+
+def test_the_null_tracker_has_every_method_of_the_tracker_interface():
+    import inspect
+
+    from dqnrepro.tracking import NullTracker, RunTracker, Tracker
+
+    methods = [n for n, v in vars(RunTracker).items() if callable(v) and not n.startswith("_")]
+    assert {"log_metrics", "end_run", "close", "attach"} <= set(methods)
+    for name in methods:
+        interface = list(inspect.signature(getattr(RunTracker, name)).parameters)
+        for cls in (Tracker, NullTracker):
+            assert list(inspect.signature(getattr(cls, name)).parameters) == interface, (cls, name)
+    null = NullTracker()
+    null.start_runs([7, 8], ["a/seed7", "a/seed8"], [{}, {}], {})
+    null.log_metrics(8, {"x": 1.0}, step=0)
+    null.end_run(7, "FAILED", "why")
+    assert null.runs == {7: "offline-0", 8: "offline-1"} and null.flush() and null.close(Path("x")) is None
+
+
+def test_every_kind_of_deferred_write_has_a_place_in_unsent_json():
+    from dqnrepro.tracking import ArtifactWrite, RunEnd, TagsWrite, send, unsent_entry
+
+    runs: dict = {}
+    unsent_entry(runs, TagsWrite("r1", {"checkpoint": "c.pt"}))
+    unsent_entry(runs, ArtifactWrite("r1", "/x/episodes.csv", None))
+    unsent_entry(runs, RunEnd("r1", "FAILED", "non-finite loss"))
+    unsent_entry(runs, RunEnd("r2", "FINISHED", None))
+    assert runs == {
+        "r1": {
+            "tags": {"checkpoint": "c.pt", "status_reason": "non-finite loss"},
+            "artifacts": [["/x/episodes.csv", None]],
+            "status": "FAILED",
+        },
+        "r2": {"status": "FINISHED"},
+    }
+    with pytest.raises(TypeError, match="unsent.json has no place for a dict"):
+        unsent_entry(runs, {"run_id": "r1"})  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="no way to send a str"):
+        send(None, "set_tag")  # type: ignore[arg-type]

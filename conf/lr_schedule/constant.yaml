@@ -1,3 +1,3 @@
 # The optimiser's lr throughout (DQN, Mnih et al. 2015): no scheduler at all, so nothing runs per update.
-_target_: dqnrepro.agent.constant_lr
+_target_: dqnrepro.learners.constant_lr
 _partial_: true

@@ -9,13 +9,20 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
+import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
+from dqnrepro import __version__
 from dqnrepro.config import ConfigError
+
+if TYPE_CHECKING:
+    from dqnrepro.job import Job
+    from dqnrepro.state import LoopState
 
 FORMAT_VERSION = 1
 
@@ -69,15 +76,32 @@ def flat_config(config: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def config_differences(saved: dict, current: dict, ignored: tuple[str, ...]) -> list[str]:
-    """Keys whose values differ between two resolved configs (top-level sections in ``ignored`` skipped)."""
+# Components moved since format 1: a checkpoint's config naming the old place means the new one.
+MOVED_TARGETS = {"dqnrepro.agent.constant_lr": "dqnrepro.learners.constant_lr"}
+ABSENT = "<absent>"
+
+
+def config_differences(
+    saved: dict, current: dict, ignored: tuple[str, ...], defaults: dict | None = None
+) -> list[str]:
+    """Keys whose values differ between two resolved configs (top-level sections in ``ignored`` skipped).
+
+    A key the saved config lacks (added to the project after it was written) counts as its default
+    from ``defaults``, so a new key left at its default never makes an older checkpoint incompatible.
+    """
     a, b = flat_config(saved), flat_config(current)
+    for key, value in a.items():
+        if key.endswith("_target_") and value in MOVED_TARGETS:
+            a[key] = MOVED_TARGETS[value]
+    fill = flat_config(defaults or {})
     keys = sorted(k for k in set(a) | set(b) if k.split(".")[0] not in ignored)
-    return [
-        f"{k}: checkpoint {a.get(k, '<absent>')!r}, now {b.get(k, '<absent>')!r}"
-        for k in keys
-        if a.get(k) != b.get(k)
-    ]
+    differences = []
+    for k in keys:
+        was = a[k] if k in a else fill.get(k, ABSENT)
+        if was != b.get(k, ABSENT):
+            shown = repr(was) if k in a or was == ABSENT else f"<absent: default {was!r}>"
+            differences.append(f"{k}: checkpoint {shown}, now {b.get(k, ABSENT)!r}")
+    return differences
 
 
 def read_population_checkpoint(path: Path, version: str) -> dict[str, Any]:
@@ -99,11 +123,11 @@ def read_population_checkpoint(path: Path, version: str) -> dict[str, Any]:
             f"resume: {str(path)!r} is not a population checkpoint (per-agent checkpoints in seed<N>/ hold "
             f"one finished agent); resume from the job folder's {POPULATION_CHECKPOINT}"
         )
-    if payload.get("format_version") != FORMAT_VERSION or payload.get("dqnrepro_version") != version:
+    if payload.get("format_version") != FORMAT_VERSION:  # the format decides, not the package version
         raise CheckpointError(
-            f"resume: {str(path)!r} was written by dqnrepro {payload.get('dqnrepro_version')} (checkpoint "
-            f"format {payload.get('format_version')}); this is dqnrepro {version} (format {FORMAT_VERSION}): "
-            "resume it with that version, or start afresh"
+            f"resume: {str(path)!r} is in checkpoint format {payload.get('format_version')} (written by "
+            f"dqnrepro {payload.get('dqnrepro_version')}); this dqnrepro {version} reads format "
+            f"{FORMAT_VERSION}: resume it with the version that wrote it, or start afresh"
         )
     return payload
 
@@ -117,7 +141,9 @@ def write_population_metadata(path: Path, metadata: dict[str, Any]) -> None:
     os.replace(tmp, meta)
 
 
-def find_auto_checkpoint(search_roots: list[Path], current: dict, ignored: tuple[str, ...]) -> Path | None:
+def find_auto_checkpoint(
+    search_roots: list[Path], current: dict, ignored: tuple[str, ...], defaults: dict | None = None
+) -> Path | None:
     """The newest unfinished population checkpoint under ``search_roots`` whose config matches ``current``."""
     candidates = []
     for root in search_roots:
@@ -128,6 +154,73 @@ def find_auto_checkpoint(search_roots: list[Path], current: dict, ignored: tuple
             meta = json.loads(path.with_suffix(".json").read_text())
         except (OSError, ValueError):
             continue
-        if not meta.get("finished") and not config_differences(meta["config"], current, ignored):
+        if not meta.get("finished") and not config_differences(meta["config"], current, ignored, defaults):
             return path
     return None
+
+
+class PopulationCheckpointer:
+    """The job's population checkpoint, ``<output_dir>/checkpoint.pt`` with ``checkpoint.json`` beside
+    it: when one is due, writing it (the job's identity plus ``LoopState.state_dict()``), and keeping an
+    agent's last good one when it diverges."""
+
+    def __init__(self, job: Job, every_env_steps: int | None) -> None:
+        self.job = job
+        self.path = job.out / POPULATION_CHECKPOINT
+        self.every = every_env_steps
+        self.write_stats: dict[str, float] = {}  # the last checkpoint's size and write time
+
+    def due(self, env_step: int) -> bool:
+        return self.every is not None and env_step % self.every == 0
+
+    def save(self, state: LoopState) -> Path:
+        """Everything needed to continue exactly, written atomically; metrics flushed first, so the
+        store holds every point up to this step."""
+        job = self.job
+        job.tracker.flush()
+        payload = {
+            "kind": "population",
+            "dqnrepro_version": __version__,
+            "config": job.resolved,
+            "study": job.study,
+            "run_ids": self.run_ids(),
+            "finished": False,
+            **state.state_dict(),
+        }
+        began = time.perf_counter()
+        save_checkpoint(self.path, payload)
+        self.write_stats = {
+            "bytes": self.path.stat().st_size,
+            "write_s": round(time.perf_counter() - began, 3),
+        }
+        self.write_metadata(False, state.env_step)
+        return self.path
+
+    def run_ids(self) -> list[str]:
+        return [self.job.tracker.runs[s] for s in self.job.seeds]
+
+    def write_metadata(self, finished: bool, env_step: int) -> None:
+        write_population_metadata(
+            self.path,
+            {
+                "config": self.job.resolved,
+                "finished": finished,
+                "env_step": env_step,
+                "run_ids": self.run_ids(),
+                **self.write_stats,
+            },
+        )
+
+    def keep_last_good(self, seed: int) -> Path | None:
+        """The newest population checkpoint, written while every agent's weights were still finite,
+        kept as ``seed<N>/last_good_checkpoint.pt`` (None if none was written yet)."""
+        if not self.path.is_file():
+            return None
+        last_good = self.job.out / f"seed{seed}" / "last_good_checkpoint.pt"
+        last_good.parent.mkdir(parents=True, exist_ok=True)
+        last_good.unlink(missing_ok=True)
+        try:
+            os.link(self.path, last_good)  # the next checkpoint replaces the name, not this file
+        except OSError:
+            shutil.copyfile(self.path, last_good)
+        return last_good

@@ -2,14 +2,19 @@
 
 Two layers: the plain sections (``budget``, ``agent``, ``eval``, ``logging`` and the top-level keys)
 are checked against typed dataclasses (unknown keys and wrong types) and then against their allowed
-ranges; component groups (``network``, ``replay``, ...) are checked against their constructor's
-parameters, and their own constructors check ranges when they are built (see ``build``).
+ranges; component groups (``network``, ``replay``, ``learner``, ...) are checked against their
+constructor's parameters (unknown keys, and each value against the parameter's annotation with
+pydantic, strictly but for two stated coercions: an int where a float is expected, a list where a tuple
+is), and their own constructors check ranges when they are built (see ``build``).
 Every message names the key, the value and what is allowed.
 """
 
 from __future__ import annotations
 
+import functools
 import inspect
+import types
+import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -20,6 +25,7 @@ from hydra.errors import InstantiationException
 from hydra.utils import get_method, instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
+from pydantic import ConfigDict, TypeAdapter, ValidationError
 
 COMPONENT_GROUPS = (
     "network",
@@ -30,6 +36,7 @@ COMPONENT_GROUPS = (
     "loss",
     "optimizer",
     "lr_schedule",
+    "learner",
     "env",
 )
 
@@ -113,6 +120,13 @@ class CheckpointSettings:
 
 
 @dataclass
+class DivergenceSettings:
+    # env steps between checks that every agent's weights are finite (an agent that fails it is FAILED,
+    # the others go on); null: at every logging window, on the window's mean loss and Q-value
+    check_every_env_steps: int | None = None
+
+
+@dataclass
 class DebugSettings:
     nan_weights_at_env_step: int | None = None  # fault injection: set one agent's weights to NaN then
     nan_agent: int = 0  # (agent index); what a diverging agent looks like, for tests
@@ -136,6 +150,7 @@ class TopLevel:
     eval: EvalSettings = field(default_factory=EvalSettings)
     logging: LoggingSettings = field(default_factory=LoggingSettings)
     checkpoint: CheckpointSettings = field(default_factory=CheckpointSettings)
+    divergence: DivergenceSettings = field(default_factory=DivergenceSettings)
     debug: DebugSettings = field(default_factory=DebugSettings)
 
 
@@ -242,6 +257,13 @@ def validate(cfg: DictConfig) -> TopLevel:
     _require(
         every is None or every >= 1, "checkpoint.every_env_steps", every, "must be >= 1 env steps or null"
     )
+    every = top.divergence.check_every_env_steps
+    _require(
+        every is None or every >= 1,
+        "divergence.check_every_env_steps",
+        every,
+        "must be >= 1 env steps or null (at every logging window)",
+    )
 
     for group in COMPONENT_GROUPS:
         _check_component_keys(cfg, group)
@@ -271,10 +293,72 @@ def _check_component_keys(cfg: DictConfig, group: str) -> None:
     params = inspect.signature(fn).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return
-    for key in node:
-        if not str(key).startswith("_") and key not in params:
-            allowed = sorted(k for k in params if k not in RUNTIME_ARGS and k not in ("self", "params"))
+    settings = {str(k): v for k, v in node.items() if not str(k).startswith("_")}
+    allowed: Any = sorted(k for k in params if k not in RUNTIME_ARGS and k not in ("self", "params"))
+    allowed = allowed or "none (its settings come from agent.* and the other groups)"
+    for key in settings:
+        if key not in params:
             raise ConfigError(f"{group}.{key} is not a setting of {target}; allowed: {allowed}")
+        if key in RUNTIME_ARGS:
+            raise ConfigError(
+                f"{group}.{key} is set by the loop at build time (from agent.* or the other groups), "
+                f"not in {group}; allowed here: {allowed}"
+            )
+    values = OmegaConf.to_container(node, resolve=True)
+    assert isinstance(values, dict)
+    hints = _annotations(fn)
+    for key in settings:
+        if key in hints and not _conforms(hints[key], values[key]):
+            raise ConfigError(
+                f"{group}.{key} ({values[key]!r}) must be {_describe(hints[key])} "
+                f"(the type of {target}'s {key})"
+            )
+
+
+def _annotations(fn: Any) -> dict[str, Any]:
+    """The constructor's (or function's) resolved parameter annotations; none where they cannot be
+    resolved (such a component is then checked by its constructor alone)."""
+    try:
+        return typing.get_type_hints(fn.__init__ if inspect.isclass(fn) else fn)
+    except Exception:
+        return {}
+
+
+@functools.cache
+def _adapter(hint: Any) -> TypeAdapter:
+    return TypeAdapter(hint, config=ConfigDict(arbitrary_types_allowed=True))
+
+
+def _conforms(hint: Any, value: Any) -> bool:
+    """Strict pydantic validation, with the two stated coercions: pydantic's strict mode already takes
+    an int for a float; a YAML list stands for a tuple."""
+    try:
+        adapter = _adapter(hint)
+    except Exception:  # an annotation pydantic cannot express: the constructor checks it
+        return True
+    candidates = [value, tuple(value)] if isinstance(value, list) else [value]
+    for candidate in candidates:
+        try:
+            adapter.validate_python(candidate, strict=True)
+            return True
+        except ValidationError:
+            continue
+    return False
+
+
+def _describe(hint: Any) -> str:
+    """``float | None`` -> 'float or null'; ``Sequence[int]`` -> 'a list of int'."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_describe(a) for a in args)
+    if hint is type(None):
+        return "null"
+    if origin is typing.Literal:
+        return f"one of {list(args)}"
+    if origin is not None and args:
+        inner = ", ".join(_describe(a) for a in args if a is not Ellipsis)
+        return f"a list of {inner}" if origin is not dict else f"a mapping of {inner}"
+    return getattr(hint, "__name__", str(hint))
 
 
 # Facts known only at run time, passed by the loop as keyword arguments (never set in YAML).
@@ -288,6 +372,15 @@ RUNTIME_ARGS = (
     "sample_generators",
     "gamma",
     "frame_stack",
+    # the learner's: built networks and optimiser factories, and the shared agent.* settings
+    "network",
+    "make_optimizer",
+    "make_lr_schedule",
+    "loss",
+    "double_dqn",
+    "bootstrap_on_truncation",
+    "grad_clip_value",
+    "grad_clip_norm",
 )
 
 
@@ -302,3 +395,17 @@ def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:
         if isinstance(cause, (ValueError, TypeError)):
             raise ConfigError(f"{group}.{cause}") from None
         raise
+
+
+def default_config(conf_dir: Path = CONF_DIR) -> dict[str, Any]:
+    """The config with no preset and no override (``conf/train.yaml`` and the options its defaults list
+    picks), unresolved: what a key absent from an older checkpoint's config meant."""
+    root = OmegaConf.to_container(OmegaConf.load(conf_dir / "train.yaml"), resolve=False)
+    assert isinstance(root, dict)
+    root.pop("hydra", None)
+    for entry in root.pop("defaults", []):
+        if isinstance(entry, dict):
+            for group, option in entry.items():
+                if group in COMPONENT_GROUPS:
+                    root[group] = OmegaConf.to_container(OmegaConf.load(conf_dir / group / f"{option}.yaml"))
+    return {str(k): v for k, v in root.items()}

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from dqnrepro.agent import DQNLearner
 from dqnrepro.envs import env_state, set_env_state
 from dqnrepro.exploration import epsilon_greedy
+from dqnrepro.learners import PopulationLearner
 
 
 class Evaluator:
@@ -53,20 +53,18 @@ class Evaluator:
 
     def run(
         self,
-        learner: DQNLearner,
+        learner: PopulationLearner,
         agents: Sequence[int],
+        rows: Sequence[int],
         episodes: int,
         epsilon: float,
-        row_of: Mapping[int, int] | None = None,
     ) -> dict[int, np.ndarray]:
-        """Play ``episodes`` episodes with each agent in ``agents``; returns their episode returns.
-
-        ``row_of[k]`` is agent k's position in the learner once finished agents were dropped.
-        """
+        """Play ``episodes`` episodes with each agent in ``agents`` (agent ``agents[i]`` is row ``rows[i]``
+        of the learner); returns their episode returns by agent."""
         returns: dict[int, list[float]] = {k: [] for k in agents}
         if episodes == 0:
             return {k: np.zeros(0) for k in agents}
-        row = {k: (row_of[k] if row_of is not None else k) for k in agents}
+        row = dict(zip(agents, rows, strict=True))
         net_obs = np.zeros((learner.num_agents, *self.obs_shape), dtype=self.obs_dtype)  # one row per agent
         episode_return = np.zeros(len(self.envs))
         playing = list(agents)

@@ -7,6 +7,9 @@ same way alone as inside a population of ten.
 
 from __future__ import annotations
 
+import random
+from typing import Any, cast
+
 import numpy as np
 import torch
 
@@ -26,3 +29,30 @@ def numpy_generators(root_seeds: list[int], stream: str) -> list[np.random.Gener
 
 def torch_generators(root_seeds: list[int], stream: str) -> list[torch.Generator]:
     return [torch.Generator().manual_seed(stream_seed(s, stream)) for s in root_seeds]
+
+
+# --- the process-wide generators (torch, CUDA, numpy's legacy one, Python's): nothing of a job draws
+# from them, but a checkpoint keeps them so that code which does (a third-party env, say) resumes exactly.
+def global_rng_state(device: torch.device) -> dict[str, Any]:
+    """The process-wide RNG states as tensors, numbers and lists (``torch.load(weights_only=True)``)."""
+    np_state = cast(tuple, np.random.get_state(legacy=True))
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if device.type == "cuda" else [],
+        "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *np_state[2:]],
+        "python": random.getstate(),
+    }
+
+
+def set_global_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if state["cuda"]:
+        torch.cuda.set_rng_state_all(state["cuda"])
+    name, key, *rest = state["numpy"]
+    np.random.set_state((name, key.numpy().astype(np.uint32), *rest))
+    random.setstate(_tuples(state["python"]))
+
+
+def _tuples(value: Any) -> Any:
+    """random.getstate() comes back from a checkpoint with its tuples intact, or as lists: make tuples."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value

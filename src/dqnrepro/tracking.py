@@ -15,8 +15,9 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Protocol, TypeVar
 
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
@@ -31,15 +32,27 @@ PARAMS_PER_BATCH = 100
 T = TypeVar("T")
 
 
+SQLITE_PREFIX = "sqlite:///"
+
+
+def sqlite_path(uri: str) -> Path | None:
+    """The database file of a ``sqlite:///`` URI (as written: relative stays relative); None otherwise."""
+    return Path(uri[len(SQLITE_PREFIX) :]) if uri.startswith(SQLITE_PREFIX) else None
+
+
+def default_store_uri(cwd: Path | None = None) -> str:
+    """MLflow 3's own default store, ``mlflow.db`` in the folder the command runs from, made absolute."""
+    return f"{SQLITE_PREFIX}{(cwd or Path.cwd()).resolve() / 'mlflow.db'}"
+
+
 def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str:
     """MLFLOW_TRACKING_URI, else the config's URI, else sqlite:///<cwd>/mlflow.db; paths made absolute."""
     uri = os.environ.get("MLFLOW_TRACKING_URI") or config_uri
-    base = (cwd or Path.cwd()).resolve()
     if not uri:
-        return f"sqlite:///{base / 'mlflow.db'}"
-    if uri.startswith("sqlite:///"):
-        path = Path(uri[len("sqlite:///") :])
-        return f"sqlite:///{path if path.is_absolute() else (base / path).resolve()}"
+        return default_store_uri(cwd)
+    path = sqlite_path(uri)
+    if path is not None and not path.is_absolute():
+        return f"{SQLITE_PREFIX}{((cwd or Path.cwd()).resolve() / path).resolve()}"
     return uri
 
 
@@ -52,10 +65,10 @@ def store_creation_lock(tracking_uri: str) -> Iterator[None]:
     name"), as parallel jobs on a new store do. The lock (``<db>.lock``, flock) lets one process build
     it while the others wait; other URIs need none.
     """
-    if not tracking_uri.startswith("sqlite:///"):
+    db = sqlite_path(tracking_uri)
+    if db is None:
         yield
         return
-    db = Path(tracking_uri[len("sqlite:///") :])
     db.parent.mkdir(parents=True, exist_ok=True)
     with open(db.with_name(db.name + ".lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -67,9 +80,8 @@ def store_creation_lock(tracking_uri: str) -> Iterator[None]:
 
 def local_artifact_root(tracking_uri: str) -> str | None:
     """Artifacts of a local SQLite store go to ``mlartifacts/`` beside the database (not ``./mlruns``)."""
-    if tracking_uri.startswith("sqlite:///"):
-        return str(Path(tracking_uri[len("sqlite:///") :]).parent / "mlartifacts")
-    return None
+    db = sqlite_path(tracking_uri)
+    return str(db.parent / "mlartifacts") if db is not None else None
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
@@ -146,8 +158,92 @@ def is_outage(err: Exception) -> bool:
     return not any(code in text for code in bad_request)
 
 
+# --- writes other than metrics, kept in order while a server is away and saved to unsent.json
+@dataclass(frozen=True)
+class TagsWrite:
+    run_id: str
+    tags: dict[str, str]
+
+
+@dataclass(frozen=True)
+class ArtifactWrite:
+    run_id: str
+    local_path: str
+    artifact_path: str | None
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    run_id: str
+    status: str
+    reason: str | None
+
+
+Write = TagsWrite | ArtifactWrite | RunEnd
+
+
+def send(client: MlflowClient, write: Write) -> None:
+    """Perform one deferred write now (raises what the store raises)."""
+    match write:
+        case TagsWrite(run_id, tags):
+            with_retry(client.log_batch, run_id, tags=[RunTag(k, v) for k, v in tags.items()])
+        case ArtifactWrite(run_id, local_path, artifact_path):
+            client.log_artifact(run_id, local_path, artifact_path)
+        case RunEnd(run_id, status, reason):
+            if reason:
+                with_retry(client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
+            with_retry(client.set_terminated, run_id, status)
+        case _:
+            raise TypeError(f"no way to send a {type(write).__name__}")
+
+
+def unsent_entry(runs: dict[str, dict[str, Any]], write: Write) -> None:
+    """Add a write to unsent.json's per-run record; every kind of write has its place (or it is an error)."""
+    match write:
+        case TagsWrite(run_id, tags):
+            runs.setdefault(run_id, {}).setdefault("tags", {}).update(tags)
+        case ArtifactWrite(run_id, local_path, artifact_path):
+            runs.setdefault(run_id, {}).setdefault("artifacts", []).append([local_path, artifact_path])
+        case RunEnd(run_id, status, reason):
+            run = runs.setdefault(run_id, {})
+            if reason:
+                run.setdefault("tags", {})["status_reason"] = reason[:PARAM_VALUE_LIMIT]
+            run["status"] = status
+        case _:
+            raise TypeError(f"unsent.json has no place for a {type(write).__name__}")
+
+
+class RunTracker(Protocol):
+    """What the loop asks of tracking; ``Tracker`` (MLflow) and ``NullTracker`` (nothing) provide it.
+    Runs are keyed by the agent's seed."""
+
+    tracking_uri: str
+    experiment_id: str
+    runs: dict[int, str]
+
+    def start_runs(
+        self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
+    ) -> dict[int, str]: ...
+
+    def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None: ...
+
+    def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None: ...
+
+    def set_tags(self, seed: int, tags: Mapping[str, str]) -> None: ...
+
+    def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None: ...
+
+    def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None: ...
+
+    def maybe_flush(self) -> None: ...
+
+    def flush(self) -> bool: ...
+
+    def close(self, unsent_path: Path) -> Path | None: ...
+
+
 class Tracker:
-    """Runs of one population: ``runs[k]`` is agent k's MLflow run id.
+    """Runs of one population: ``runs[seed]`` is that agent's MLflow run id.
 
     Writes are batched. When a tracking server stops answering mid-run, training goes on: metrics,
     tags, artifacts and run ends wait in memory and are retried at every flush, in order, until the
@@ -183,9 +279,9 @@ class Tracker:
             ) from None
         self.flush_every_s = flush_every_s
         self.give_up_after_s = give_up_after_s
-        self.runs: list[str] = []
+        self.runs: dict[int, str] = {}
         self._pending: dict[str, list[Metric]] = {}
-        self._deferred: list[tuple[Callable[..., Any], tuple]] = []  # tags, artifacts, run ends, in order
+        self._deferred: list[Write] = []  # tags, artifacts, run ends, in order
         self._floor: dict[tuple[str, str], int] = {}  # (run, key) -> last step already stored (resume)
         self.outage_since: float | None = None
         self._last_flush = time.monotonic()
@@ -205,24 +301,24 @@ class Tracker:
             return found.experiment_id
 
     def start_runs(
-        self, run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
-    ) -> list[str]:
+        self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
+    ) -> dict[int, str]:
         param_list = [Param(k, v) for k, v in params.items()]
-        for name, run_tags in zip(run_names, tags, strict=True):
+        for seed, name, run_tags in zip(seeds, run_names, tags, strict=True):
             run = with_retry(self.client.create_run, self.experiment_id, run_name=name, tags=run_tags)
-            self.runs.append(run.info.run_id)
+            self.runs[seed] = run.info.run_id
             self._pending[run.info.run_id] = []
             for chunk in _chunks(param_list, PARAMS_PER_BATCH):
                 with_retry(self.client.log_batch, run.info.run_id, params=chunk)
         return self.runs
 
-    def attach(self, run_ids: list[str], reopen: list[int]) -> None:
-        """Continue existing runs (a resumed population): agents ``reopen`` go back to RUNNING, and for
-        each of their metrics the steps already stored are not logged again."""
-        self.runs = list(run_ids)
-        self._pending = {run_id: [] for run_id in self.runs}
-        for k in reopen:
-            run_id = self.runs[k]
+    def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
+        """Continue existing runs (a resumed population): the agents of seeds ``reopen`` go back to
+        RUNNING, and for each of their metrics the steps already stored are not logged again."""
+        self.runs = dict(run_ids)
+        self._pending = {run_id: [] for run_id in self.runs.values()}
+        for seed in reopen:
+            run_id = self.runs[seed]
             try:
                 run = self.client.get_run(run_id)
             except MlflowException as err:
@@ -238,9 +334,9 @@ class Tracker:
             if "status_reason" in run.data.tags:  # why it stopped no longer holds
                 with_retry(self.client.delete_tag, run_id, "status_reason")
 
-    def log_metrics(self, agent: int, metrics: Mapping[str, float], step: int) -> None:
+    def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
         now = int(time.time() * 1000)
-        run_id = self.runs[agent]
+        run_id = self.runs[seed]
         pending = self._pending[run_id]
         if self._floor:  # resumed: what the killed process had already stored is not logged twice
             metrics = {k: v for k, v in metrics.items() if step > self._floor.get((run_id, k), -1)}
@@ -260,8 +356,7 @@ class Tracker:
                     with_retry(self.client.log_batch, run_id, metrics=chunk)
                     del pending[: len(chunk)]
             while self._deferred:
-                fn, args = self._deferred[0]
-                fn(*args)
+                send(self.client, self._deferred[0])
                 self._deferred.pop(0)
         except Exception as err:
             if not is_outage(err):
@@ -283,26 +378,20 @@ class Tracker:
             self.outage_since = None
         return True
 
-    def _write(self, fn: Callable[..., Any], *args: Any) -> None:
-        """Run an MLflow write now, or after the pending metrics and writes if any are waiting."""
-        self._deferred.append((fn, args))
+    def _write(self, write: Write) -> None:
+        """Perform a write now, or after the pending metrics and writes if any are waiting."""
+        self._deferred.append(write)
         if self.outage_since is None:
             self.flush()
 
-    def set_tags(self, agent: int, tags: Mapping[str, str]) -> None:
-        self._write(self._log_tags, self.runs[agent], {k: str(v) for k, v in tags.items()})
+    def set_tags(self, seed: int, tags: Mapping[str, str]) -> None:
+        self._write(TagsWrite(self.runs[seed], {k: str(v) for k, v in tags.items()}))
 
-    def _log_tags(self, run_id: str, tags: dict[str, str]) -> None:
-        with_retry(self.client.log_batch, run_id, tags=[RunTag(k, v) for k, v in tags.items()])
+    def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
+        self._write(ArtifactWrite(self.runs[seed], str(path), artifact_path))
 
-    def log_artifact(self, agent: int, path: Path, artifact_path: str | None = None) -> None:
-        self._write(self.client.log_artifact, self.runs[agent], str(path), artifact_path)
-
-    def end_run(self, agent: int, status: str = "FINISHED", reason: str | None = None) -> None:
-        run_id = self.runs[agent]
-        if reason:
-            self._write(with_retry, self.client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
-        self._write(with_retry, self.client.set_terminated, run_id, status)
+    def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:
+        self._write(RunEnd(self.runs[seed], status, reason))
 
     def close(self, unsent_path: Path) -> Path | None:
         """Training is over: retry for up to ``give_up_after_s`` seconds, then save what is left."""
@@ -314,33 +403,19 @@ class Tracker:
         return None
 
     def _save_unsent(self, path: Path) -> Path:
-        record: dict[str, Any] = {"tracking_uri": self.tracking_uri, "runs": {}}
+        runs: dict[str, dict[str, Any]] = {}
         for run_id, pending in self._pending.items():
-            record["runs"][run_id] = {"metrics": [[m.key, m.value, m.timestamp, m.step] for m in pending]}
-        for fn, args in self._deferred:
-            name = getattr(fn, "__name__", "")
-            if fn is self._log_tags:
-                record["runs"].setdefault(args[0], {}).setdefault("tags", {}).update(args[1])
-            elif fn is with_retry and getattr(args[0], "__name__", "") == "set_tag":
-                record["runs"].setdefault(args[1], {}).setdefault("tags", {})[args[2]] = args[3]
-            elif fn is with_retry and getattr(args[0], "__name__", "") == "set_terminated":
-                record["runs"].setdefault(args[1], {})["status"] = args[2]
-            elif name == "log_artifact":
-                record["runs"].setdefault(args[0], {}).setdefault("artifacts", []).append([args[1], args[2]])
+            runs[run_id] = {"metrics": [[m.key, m.value, m.timestamp, m.step] for m in pending]}
+        for write in self._deferred:
+            unsent_entry(runs, write)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(record))
+        path.write_text(json.dumps({"tracking_uri": self.tracking_uri, "runs": runs}))
         print(
             f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "
             f"is in {path}. Import it once the server is up:\n  python -m dqnrepro.tracking import {path}",
             file=sys.stderr,
         )
         return path
-
-    def run_url(self, agent: int) -> str:
-        run_id = self.runs[agent]
-        if self.tracking_uri.startswith("http"):
-            return f"{self.tracking_uri.rstrip('/')}/#/experiments/{self.experiment_id}/runs/{run_id}"
-        return f"run {run_id} (experiment {self.experiment_id})"
 
 
 def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
@@ -362,43 +437,44 @@ def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
     return sent
 
 
-class NullTracker(Tracker):
-    """Tracker's interface with nothing written (``logging.mlflow=false``): what tracking costs is
+class NullTracker:
+    """The tracker's interface with nothing written (``logging.mlflow=false``): what tracking costs is
     measured against this."""
 
-    def __init__(
-        self, tracking_uri: str = "none", experiment_name: str = "", flush_every_s: float = 0
-    ) -> None:
-        self.tracking_uri = "none (logging.mlflow=false)"
-        self.experiment_id = ""
-        self.runs = []
+    tracking_uri = "none (logging.mlflow=false)"
+    experiment_id = ""
 
-    def start_runs(self, run_names, tags, params) -> list[str]:
-        self.runs = [f"offline-{k}" for k in range(len(run_names))]
+    def __init__(self) -> None:
+        self.runs: dict[int, str] = {}
+
+    def start_runs(
+        self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
+    ) -> dict[int, str]:
+        self.runs = {seed: f"offline-{k}" for k, seed in enumerate(seeds)}
         return self.runs
 
-    def log_metrics(self, agent, metrics, step) -> None:
+    def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
+        self.runs = dict(run_ids)
+
+    def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
+        pass
+
+    def set_tags(self, seed: int, tags: Mapping[str, str]) -> None:
+        pass
+
+    def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
+        pass
+
+    def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:
         pass
 
     def maybe_flush(self) -> None:
         pass
 
-    def set_tags(self, agent, tags) -> None:
-        pass
-
-    def log_artifact(self, agent, path, artifact_path=None) -> None:
-        pass
-
-    def end_run(self, agent, status="FINISHED", reason=None) -> None:
-        pass
-
-    def attach(self, run_ids, reopen) -> None:
-        self.runs = list(run_ids)
-
     def flush(self) -> bool:
         return True
 
-    def close(self, unsent_path) -> None:
+    def close(self, unsent_path: Path) -> Path | None:
         return None
 
 

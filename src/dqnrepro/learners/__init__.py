@@ -1,22 +1,43 @@
-"""The DQN learner of a population: greedy action selection and one gradient update for all K agents.
+"""Learners: what turns a minibatch into one gradient update for all K agents of a population.
 
-Independence is exact: each agent's loss is the mean over its own minibatch, the K losses are summed
-(so d loss / d theta_k involves agent k alone), gradients are clipped per agent, and the optimiser is
-element-wise over the stacked parameters, i.e. K independent optimisers.
+Interface (``PopulationLearner``): built by ``conf/learner/<name>.yaml`` with Hydra's ``instantiate``;
+the loop passes the runtime facts and the shared ``agent.*`` settings as keyword arguments
+(``network``, ``make_optimizer``, ``make_lr_schedule``, ``loss``, ``gamma``, ``double_dqn``,
+``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``); the YAML holds only what is the
+learner's own. The loop calls:
+
+- ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes;
+- ``update(batch) -> UpdateStats``: one gradient step of every agent (loss, mean Q, TD errors for PER);
+- ``keep_agents(rows)``: keep only these rows (agents that finished cost nothing afterwards);
+- ``state_dict()`` / ``load_state_dict()``: the population's rows, for its checkpoint;
+- ``agent_state(row)``: one agent's part, in the per-layer format of ``seed<N>/checkpoint.pt``.
+
+A new learner is a module here with a subclass that implements ``compute_grads`` (and, if it changes
+what a greedy action is, ``greedy_actions``), plus one YAML in ``conf/learner/``; the loop does not
+change. Independence is exact: each agent's loss is the mean over its own minibatch, the K losses are
+summed (so d loss / d theta_k involves agent k alone), gradients are clipped per agent, and the
+optimiser is element-wise over the stacked parameters, i.e. K independent optimisers.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import copy
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import cast
 
+import numpy as np
 import torch
 from torch import nn
 
-from dqnrepro.losses import Loss, discount, double_q_learning_target, q_learning_target
-from dqnrepro.networks import MLP, flatten_parameters, select_agents_
+from dqnrepro.checkpoint import agent_slice
+from dqnrepro.losses import Loss
+from dqnrepro.networks import flatten_parameters, select_agents_
 from dqnrepro.replay import Batch
+
+LRSchedule = torch.optim.lr_scheduler.LRScheduler
+MakeOptimizer = Callable[[list[nn.Parameter]], torch.optim.Optimizer]
+MakeLRSchedule = Callable[[torch.optim.Optimizer], LRSchedule | None]
 
 
 @dataclass
@@ -37,38 +58,36 @@ def clip_grad_norm_per_agent_(params: list[nn.Parameter], max_norm: float) -> to
     return norms
 
 
-LRSchedule = torch.optim.lr_scheduler.LRScheduler
-
-
 def constant_lr(optimizer: torch.optim.Optimizer) -> None:
     """The ``lr_schedule=constant`` option: keep the optimiser's lr (no scheduler to step)."""
     return None
 
 
-class DQNLearner:
+class PopulationLearner:
     """Owns the online and target networks and the optimiser of a population.
 
     Both networks' parameters are moved into one ``[K, N]`` tensor each (``flatten_parameters``), and
     the optimiser is built on that single tensor: one optimiser call per update however many layers.
+    Subclasses say what the gradient is (``compute_grads``); clipping and the step are shared.
     """
 
     def __init__(
         self,
-        online: nn.Module,
-        target: nn.Module,
-        make_optimizer: Callable[[list[nn.Parameter]], torch.optim.Optimizer],
+        *,
+        network: nn.Module,
+        make_optimizer: MakeOptimizer,
         loss: Loss,
         gamma: float,
+        make_lr_schedule: MakeLRSchedule = constant_lr,
         double_dqn: bool = False,
         bootstrap_on_truncation: bool = True,
         grad_clip_value: float | None = None,
         grad_clip_norm: float | None = None,
-        make_lr_schedule: Callable[[torch.optim.Optimizer], LRSchedule | None] = constant_lr,
     ) -> None:
-        self.online = online
-        self.target = target.requires_grad_(False)
-        self.flat_online = flatten_parameters(online)
-        self.flat_target = flatten_parameters(target)
+        self.online = network
+        self.target = copy.deepcopy(network).requires_grad_(False)
+        self.flat_online = flatten_parameters(self.online)
+        self.flat_target = flatten_parameters(self.target)
         self.optimizer = make_optimizer([self.flat_online])
         self.lr_schedule = make_lr_schedule(self.optimizer)
         self.loss = loss
@@ -77,21 +96,22 @@ class DQNLearner:
         self.bootstrap_on_truncation = bootstrap_on_truncation
         self.grad_clip_value = grad_clip_value
         self.grad_clip_norm = grad_clip_norm
-        self.params = list(online.parameters())  # views of flat_online
+        self.params = list(self.online.parameters())  # views of flat_online
         self.grads = self._grad_views()
-        self.manual_backward = bool(getattr(online, "has_manual_backward", False)) and hasattr(
-            loss, "value_and_grad"
-        )
         self.updates = 0  # gradient updates so far (the same for every agent)
 
     @property
     def num_agents(self) -> int:
         return self.flat_online.shape[0]
 
-    def keep_agents(self, index: torch.Tensor) -> None:
-        """Keep the agents at positions ``index`` (in that order) and drop the others: networks,
+    @property
+    def lr(self) -> float:
+        return float(self.optimizer.param_groups[0]["lr"])
+
+    def keep_agents(self, rows: Sequence[int] | np.ndarray | torch.Tensor) -> None:
+        """Keep the agents at positions ``rows`` (in that order) and drop the others: networks,
         optimiser state and gradients. Agents that finished their budget then cost no compute."""
-        index = index.to(self.flat_online.device)
+        index = torch.as_tensor(rows).to(self.flat_online.device)
         select_agents_(self.online, self.flat_online, index)
         select_agents_(self.target, self.flat_target, index)
         for state in self.optimizer.state.values():
@@ -119,6 +139,20 @@ class DQNLearner:
             self.lr_schedule.load_state_dict(state["lr_schedule"])
         self.updates = int(state["updates"])
 
+    def agent_state(self, row: int) -> dict:
+        """Row ``row``'s networks and optimiser state, per layer, each tensor cut to ``[1, ...]``."""
+        rows = self.num_agents
+        return {
+            "online": agent_slice(self.online.state_dict(), row, rows),
+            "target": agent_slice(self.target.state_dict(), row, rows),
+            "optimizer": agent_slice(self.optimizer.state_dict(), row, rows),
+            "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule else None,
+        }
+
+    def finite_rows(self) -> list[bool]:
+        """Per row: are all of its online weights finite (one host sync)."""
+        return torch.isfinite(self.flat_online).all(dim=1).tolist()
+
     def _grad_views(self) -> list[torch.Tensor]:
         """Each parameter's gradient: a view of flat_online.grad."""
         grads = [p.grad for p in self.params]
@@ -130,41 +164,10 @@ class DQNLearner:
         """obs ``[K, *obs_shape]`` (one per agent) -> argmax actions ``[K]``."""
         return self.online(obs.unsqueeze(1)).squeeze(1).argmax(dim=-1)
 
-    def td_target(self, batch: Batch) -> torch.Tensor:
-        with torch.no_grad():
-            discount_t = discount(self.gamma, batch.terminated, batch.truncated, self.bootstrap_on_truncation)
-            if batch.n_steps is not None:  # an n-step return bootstraps gamma^n later
-                discount_t = discount_t * self.gamma ** (batch.n_steps - 1).to(discount_t.dtype)
-            q_t = self.target(batch.next_obs)
-            if self.double_dqn:
-                return double_q_learning_target(batch.reward, discount_t, q_t, self.online(batch.next_obs))
-            return q_learning_target(batch.reward, discount_t, q_t)
-
     def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Fill the gradient of every agent's mean loss (importance-weighted if the batch has weights);
-        returns (loss [K], Q(s, a) [K, B], target [K, B]), detached."""
-        target = self.td_target(batch)
-        action = batch.action.unsqueeze(-1)
-        if self.manual_backward:
-            network = cast(MLP, self.online)
-            with torch.no_grad():
-                q, inputs = network.forward_with_activations(batch.obs)
-                q_tm1 = q.gather(-1, action).squeeze(-1)  # [K, B]
-                value, grad = self.loss.value_and_grad(q_tm1, target)
-                if batch.weights is not None:
-                    value, grad = value * batch.weights, grad * batch.weights
-                grad_q = torch.zeros_like(q).scatter_(-1, action, grad.div_(q_tm1.shape[-1]).unsqueeze(-1))
-                network.backward_into_grads(inputs, grad_q)
-                return value.mean(dim=-1), q_tm1, target
-        q_tm1 = self.online(batch.obs).gather(-1, action).squeeze(-1)
-        value = self.loss(q_tm1, target)
-        if batch.weights is not None:
-            value = value * batch.weights
-        per_agent_loss = value.mean(dim=-1)  # [K]
-        # The K losses summed: d loss / d theta_k involves agent k alone.
-        grads = torch.autograd.grad(per_agent_loss.sum(), self.params)
-        torch._foreach_copy_(self.grads, list(grads))
-        return per_agent_loss.detach(), q_tm1.detach(), target
+        """Fill ``flat_online.grad`` with the gradient of every agent's mean loss; returns
+        (loss [K], Q(s, a) [K, B], target [K, B]), detached."""
+        raise NotImplementedError
 
     def update(self, batch: Batch) -> UpdateStats:
         loss, q_tm1, target = self.compute_grads(batch)

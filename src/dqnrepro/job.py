@@ -1,0 +1,341 @@
+"""Preparing a job before its loop runs: validate the config, build every component, decide where
+things go, find the checkpoint to resume, and start (or reopen) one MLflow run per agent.
+
+Nothing is written and no run is touched until the config has been validated and every component
+built; a resumed job's checkpoint is checked against this config before its runs are reopened.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from dqnrepro import __version__
+from dqnrepro.checkpoint import (
+    POPULATION_CHECKPOINT,
+    CheckpointError,
+    config_differences,
+    find_auto_checkpoint,
+    read_population_checkpoint,
+)
+from dqnrepro.config import (
+    ConfigError,
+    TopLevel,
+    apply_command_line_choices,
+    build,
+    default_config,
+    validate,
+)
+from dqnrepro.envs import EnvSpec
+from dqnrepro.evaluation import Evaluator
+from dqnrepro.exploration import ExplorationSchedule
+from dqnrepro.learners import PopulationLearner
+from dqnrepro.replay import ReplayMemory
+from dqnrepro.reward_clip import RewardTransform
+from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
+from dqnrepro.sweep import SweepContext
+from dqnrepro.target_update import TargetUpdate
+from dqnrepro.tracking import NullTracker, RunTracker, Tracker, flatten, git_state, resolve_tracking_uri
+
+# Overrides that do not change what an agent learns; left out of the `variant` tag.
+NON_VARIANT_KEYS = (
+    "seed",
+    "num_seeds",
+    "study",
+    "tracking_uri",
+    "output_dir",
+    "device",
+    "torch_threads",
+    "flush_denormal",
+    "objective",
+    "logging",
+    "resume",
+    "checkpoint",
+    "divergence",
+)
+# What a resumed run may change: where it runs and how it reports, never what it learns.
+RESUME_MAY_DIFFER = (
+    "study",
+    "tracking_uri",
+    "output_dir",
+    "device",
+    "torch_threads",
+    "objective",
+    "logging",
+    "resume",
+    "checkpoint",
+    "divergence",
+    "hydra",
+)
+
+
+@dataclass
+class Components:
+    """Everything the loop calls, built from the config groups before any run starts."""
+
+    spec: EnvSpec
+    envs: gym.vector.VectorEnv
+    n_actions: int
+    learner: PopulationLearner
+    replay: ReplayMemory
+    exploration: ExplorationSchedule
+    target_update: TargetUpdate
+    reward_clip: RewardTransform
+    explore_rngs: list[np.random.Generator]
+    evaluator: Evaluator
+    device: torch.device
+
+
+@dataclass
+class Job:
+    """Where a job's things go and who its agents are; fixed once the job is prepared."""
+
+    settings: TopLevel
+    name: str  # the MLflow experiment
+    study: str
+    variant: str
+    resolved: dict  # the config as trained, without hydra's section
+    seeds: list[int]  # agent k trains seed seeds[k]
+    out: Path  # absolute
+    tracker: RunTracker
+    resumed: dict | None = None  # the population checkpoint this job continues
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / POPULATION_CHECKPOINT
+
+
+def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
+    return torch.from_numpy(np.zeros(0, dtype=np_dtype)).dtype
+
+
+def build_components(
+    cfg: DictConfig, settings: TopLevel, seeds: list[int], device: torch.device
+) -> Components:
+    """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments."""
+    K, agent = len(seeds), settings.agent
+    spec: EnvSpec = build(cfg, "env")
+    envs = spec.make_vector(K)
+    obs_space, action_space = envs.single_observation_space, envs.single_action_space
+    assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
+    obs_shape, n_actions = tuple(obs_space.shape), int(action_space.n)
+    network = build(
+        cfg,
+        "network",
+        obs_shape=obs_shape,
+        n_actions=n_actions,
+        num_agents=K,
+        init_generators=torch_generators(seeds, "network"),
+    ).to(device)
+    try:
+        learner = build(
+            cfg,
+            "learner",
+            network=network,
+            make_optimizer=build(cfg, "optimizer"),
+            loss=build(cfg, "loss"),
+            make_lr_schedule=build(cfg, "lr_schedule"),
+            gamma=agent.gamma,
+            double_dqn=agent.double_dqn,
+            bootstrap_on_truncation=agent.bootstrap_on_truncation,
+            grad_clip_value=agent.grad_clip_value,
+            grad_clip_norm=agent.grad_clip_norm,
+        )
+    except ConfigError as err:  # the optimiser and its schedule are built inside the learner
+        raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
+    replay = build(
+        cfg,
+        "replay",
+        num_agents=K,
+        obs_shape=obs_shape,
+        obs_dtype=_torch_dtype(obs_space.dtype),
+        device=device,
+        sample_generators=numpy_generators(seeds, "replay"),
+        gamma=agent.gamma,
+        frame_stack=spec.frame_stack,
+    )
+    evaluator = Evaluator(
+        [spec.make() for _ in range(K)],
+        [stream_seed(s, "eval") for s in seeds],
+        numpy_generators(seeds, "eval"),
+        obs_shape,
+        obs_space.dtype,
+        device,
+    )
+    return Components(
+        spec,
+        envs,
+        n_actions,
+        learner,
+        replay,
+        build(cfg, "exploration"),
+        build(cfg, "target_update"),
+        build(cfg, "reward_clip"),
+        numpy_generators(seeds, "exploration"),
+        evaluator,
+        device,
+    )
+
+
+def variant_of(overrides: list[str]) -> str:
+    """The overrides that define what the agents learn (seed and bookkeeping left out), last one per key."""
+    by_key = {}
+    for o in overrides:
+        key = o.split("=", 1)[0].lstrip("+~")
+        if key.split(".")[0] not in NON_VARIANT_KEYS:
+            by_key[key] = o
+    return " ".join(sorted(by_key.values())) or "default"
+
+
+def prepare_job(
+    cfg: DictConfig,
+    overrides: list[str],
+    output_dir: str | Path | None = None,
+    sweep: SweepContext | None = None,
+    job_num: int | None = None,
+) -> tuple[Job, Components]:
+    """Validate, build, decide the output folder and the runs; MLflow runs start only once all of that
+    worked. Inside a sweep, the runs join the sweep's study and nest under its parent run."""
+    cfg = apply_command_line_choices(cfg, overrides)
+    settings = validate(cfg)
+    torch.set_num_threads(settings.torch_threads)
+    torch.set_flush_denormal(settings.flush_denormal)
+    device = torch.device(settings.device)
+    seeds = [settings.seed + k for k in range(settings.num_seeds)]
+    components = build_components(cfg, settings, seeds, device)
+
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    name = settings.experiment_name
+    study = sweep.study if sweep else settings.study or f"{name}-{stamp}"
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(resolved, dict)
+    resolved.pop("hydra", None)
+    tracking_uri = resolve_tracking_uri(settings.tracking_uri)
+    logging = settings.logging
+    resumed = load_resume(settings.resume, resolved, tracking_uri if logging.mlflow else None, name)
+    if resumed is not None:  # the resumed job's own folder, runs and study
+        out, study = resumed["path"].parent, resumed["study"]
+    else:
+        out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
+    _check_writable(out)
+    tracker: RunTracker = (
+        Tracker(tracking_uri, name, logging.flush_every_s, logging.server_wait_s)
+        if logging.mlflow
+        else NullTracker()
+    )
+    variant = variant_of([o for o in overrides if not o.startswith("resume=")])
+    job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
+    if resumed is None:
+        _start_runs(job, overrides, sweep, job_num)
+    else:
+        finished = {int(k) for k in resumed["results"]} | {int(k) for k in resumed["failed_agents"]}
+        tracker.attach(
+            dict(zip(seeds, resumed["run_ids"], strict=True)),
+            reopen=[s for k, s in enumerate(seeds) if k not in finished],
+        )
+    return job, components
+
+
+def _check_writable(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise ConfigError(
+            f"output_dir ({str(folder)!r}) is not writable ({err.strerror or err}): choose "
+            "output_dir=<a folder you can write>"
+        ) from None
+
+
+def _start_runs(job: Job, overrides: list[str], sweep: SweepContext | None, job_num: int | None) -> None:
+    """Write the job's config files and start one run per agent, tagged and with every parameter."""
+    (job.out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
+    (job.out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
+    extra = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
+    if job_num is not None:
+        extra["hydra.job.num"] = str(job_num)
+    extra["resume_checkpoint"] = str(job.checkpoint_path)
+    source = git_state()
+    tags = [
+        {
+            "study": job.study,
+            "variant": job.variant,
+            "seed": str(s),
+            "agent_index": str(k),
+            "num_seeds": str(len(job.seeds)),
+            "dqnrepro_version": __version__,
+            "overrides": " ".join(overrides)[:5000],
+            **source,
+            **extra,
+        }
+        for k, s in enumerate(job.seeds)
+    ]
+    names = [f"{job.name}/seed{s}" for s in job.seeds]
+    job.tracker.start_runs(job.seeds, names, tags, flatten(job.resolved))
+    for seed in job.seeds:
+        job.tracker.log_artifact(seed, job.out / "config.yaml")
+        job.tracker.log_artifact(seed, job.out / "overrides.yaml")
+
+
+def load_resume(resume: str | None, resolved: dict, tracking_uri: str | None, name: str) -> dict | None:
+    """The population checkpoint ``resume`` names (a path, an MLflow run id or ``auto``), checked against
+    this config; None to start afresh."""
+    if not resume:
+        return None
+    defaults = default_config()
+    if resume == "auto":
+        roots = [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
+        found = find_auto_checkpoint(roots, resolved, RESUME_MAY_DIFFER, defaults)
+        if found is None:
+            print(
+                f"dqnrepro: resume=auto found no unfinished checkpoint of this config under {roots[0]} or "
+                f"{roots[1]}; starting afresh",
+                file=sys.stderr,
+            )
+            return None
+        path = found
+    elif Path(resume).suffix == ".pt" or "/" in resume or Path(resume).exists():
+        path = Path(resume).expanduser().resolve()
+    else:
+        path = _checkpoint_of_run(resume, tracking_uri)
+    payload = read_population_checkpoint(path, __version__)
+    meta = path.with_suffix(".json")
+    if payload.get("finished") or (meta.is_file() and json.loads(meta.read_text()).get("finished")):
+        raise CheckpointError(f"resume: the job of {str(path)!r} already finished; nothing to resume")
+    differences = config_differences(payload["config"], resolved, RESUME_MAY_DIFFER, defaults)
+    if differences:
+        raise CheckpointError(
+            f"resume: {str(path)!r} was written with a different config: "
+            + "; ".join(differences[:20])
+            + ". Resume with the checkpoint's settings (its config.yaml), or start afresh without resume"
+        )
+    payload["path"] = path
+    return payload
+
+
+def _checkpoint_of_run(run_id: str, tracking_uri: str | None) -> Path:
+    """An MLflow run id: its job's checkpoint is in the run's tags."""
+    if tracking_uri is None:
+        raise ConfigError(f"resume ({run_id!r}) looks like a run id, but logging.mlflow=false; give a path")
+    from mlflow.tracking import MlflowClient
+
+    try:
+        tags = MlflowClient(tracking_uri).get_run(run_id).data.tags
+    except Exception as err:
+        raise ConfigError(
+            f"resume ({run_id!r}) is neither a checkpoint file nor a run in {tracking_uri} "
+            f"({str(err)[:120]}); give a checkpoint.pt path, a run id, or resume=auto"
+        ) from None
+    if "resume_checkpoint" not in tags:
+        raise ConfigError(f"resume: run {run_id} has no resume_checkpoint tag; give the checkpoint's path")
+    return Path(tags["resume_checkpoint"])

@@ -1,0 +1,64 @@
+"""DQN (Mnih et al. 2015, "Human-level control through deep reinforcement learning"): regress Q(s, a)
+on the one-step (or n-step) target r + gamma^n max_a' Q_target(s', a'); Double DQN (van Hasselt et al.
+2016) picks a' with the online network instead (``agent.double_dqn``).
+
+``conf/learner/dqn.yaml``; the loss (Huber, MSE) is the ``loss`` group's.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import cast
+
+import torch
+
+from dqnrepro.learners import PopulationLearner
+from dqnrepro.losses import discount, double_q_learning_target, q_learning_target
+from dqnrepro.networks import MLP
+from dqnrepro.replay import Batch
+
+
+class DQNLearner(PopulationLearner):
+    """Expected-value Q-learning for a population; gradients by hand where the network offers it."""
+
+    @functools.cached_property
+    def manual_backward(self) -> bool:
+        """The network and the loss both know their gradients: skip autograd (same numbers, faster)."""
+        network_can = bool(getattr(self.online, "has_manual_backward", False))
+        return network_can and hasattr(self.loss, "value_and_grad")
+
+    def td_target(self, batch: Batch) -> torch.Tensor:
+        with torch.no_grad():
+            discount_t = discount(self.gamma, batch.terminated, batch.truncated, self.bootstrap_on_truncation)
+            if batch.n_steps is not None:  # an n-step return bootstraps gamma^n later
+                discount_t = discount_t * self.gamma ** (batch.n_steps - 1).to(discount_t.dtype)
+            q_t = self.target(batch.next_obs)
+            if self.double_dqn:
+                return double_q_learning_target(batch.reward, discount_t, q_t, self.online(batch.next_obs))
+            return q_learning_target(batch.reward, discount_t, q_t)
+
+    def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Fill the gradient of every agent's mean loss (importance-weighted if the batch has weights);
+        returns (loss [K], Q(s, a) [K, B], target [K, B]), detached."""
+        target = self.td_target(batch)
+        action = batch.action.unsqueeze(-1)
+        if self.manual_backward:
+            network = cast(MLP, self.online)
+            with torch.no_grad():
+                q, inputs = network.forward_with_activations(batch.obs)
+                q_tm1 = q.gather(-1, action).squeeze(-1)  # [K, B]
+                value, grad = self.loss.value_and_grad(q_tm1, target)
+                if batch.weights is not None:
+                    value, grad = value * batch.weights, grad * batch.weights
+                grad_q = torch.zeros_like(q).scatter_(-1, action, grad.div_(q_tm1.shape[-1]).unsqueeze(-1))
+                network.backward_into_grads(inputs, grad_q)
+                return value.mean(dim=-1), q_tm1, target
+        q_tm1 = self.online(batch.obs).gather(-1, action).squeeze(-1)
+        value = self.loss(q_tm1, target)
+        if batch.weights is not None:
+            value = value * batch.weights
+        per_agent_loss = value.mean(dim=-1)  # [K]
+        # The K losses summed: d loss / d theta_k involves agent k alone.
+        grads = torch.autograd.grad(per_agent_loss.sum(), self.params)
+        torch._foreach_copy_(self.grads, list(grads))
+        return per_agent_loss.detach(), q_tm1.detach(), target

@@ -1,0 +1,196 @@
+"""How an agent leaves the population, and how the job stops.
+
+- ``finish``: its budget is spent: final evaluation, summary, ``seed<N>/`` files (episodes.csv,
+  policy.pt, checkpoint.pt), its run FINISHED.
+- ``fail``: its numbers stopped being finite: its run FAILED with the reason, its last good
+  population checkpoint kept; the other agents go on.
+- ``interrupt``: a stop signal (SIGTERM, SIGINT, SIGUSR2): the population checkpointed, the runs
+  KILLED with the command that resumes them, ``TrainingInterrupted`` raised.
+- ``abort``: anything else raised in the loop: the runs KILLED (Ctrl-C) or FAILED, what is unsent saved.
+
+``stop_signals`` turns the stop signals into a request the loop reads once per env step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from typing import NoReturn
+
+import pandas as pd
+import torch
+
+from dqnrepro import __version__
+from dqnrepro.checkpoint import PopulationCheckpointer, agent_slice, save_checkpoint
+from dqnrepro.job import Job
+from dqnrepro.state import EPISODE_COLUMNS, AgentResult, LoopState
+from dqnrepro.summary import episode_summary
+
+
+class TrainingInterrupted(Exception):
+    """SIGTERM / SIGINT / SIGUSR2 arrived: a checkpoint was written and the runs marked KILLED."""
+
+    def __init__(self, signal_name: str, checkpoint: object) -> None:
+        super().__init__(f"{signal_name}: stopped; resume with resume={checkpoint}")
+        self.signal_name, self.checkpoint = signal_name, checkpoint
+
+
+STOP_SIGNALS = [signal.SIGTERM, signal.SIGINT, *([signal.SIGUSR2] if hasattr(signal, "SIGUSR2") else [])]
+
+
+@contextlib.contextmanager
+def stop_signals() -> Iterator[list[str]]:
+    """While inside: a stop signal appends its name to the yielded list instead of ending the process
+    (the loop checkpoints and leaves at the end of its env step). Only the main thread can do this."""
+    requested: list[str] = []
+
+    def request_stop(signum: int, frame: object) -> None:
+        requested.append(signal.Signals(signum).name)
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        previous = {sig: signal.signal(sig, request_stop) for sig in STOP_SIGNALS}
+    try:
+        yield requested
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+class AgentLifecycle:
+    def __init__(self, job: Job, state: LoopState, checkpointer: PopulationCheckpointer) -> None:
+        self.job, self.state, self.checkpointer = job, state, checkpointer
+        budget = job.settings.budget
+        self.max_env_steps = budget.env_steps  # None: no limit
+        self.max_episodes = budget.episodes
+
+    def finish_spent(self, any_episode_ended: bool) -> None:
+        """Finish the agents whose budget is spent (checked only at an episode's end or the step limit)."""
+        state, limit = self.state, self.max_env_steps
+        at_limit = limit is not None and state.env_step >= limit
+        if not (any_episode_ended or at_limit):
+            return
+        spent = state.population.active & (
+            at_limit | (self.max_episodes is not None and state.episodes.done >= self.max_episodes)
+        )
+        for k in spent.nonzero()[0].tolist():
+            self.finish(k)
+
+    def finish(self, k: int) -> None:
+        """Agent k's budget is spent: evaluate it, summarise, write its files, close its run."""
+        job, state, c = self.job, self.state, self.state.components
+        seed, row, tracker, env_step = job.seeds[k], state.population.row(k), job.tracker, state.env_step
+        wall = state.elapsed_s
+        settings = job.settings.eval
+        ret = c.evaluator.run(c.learner, [k], [row], settings.episodes, settings.epsilon)[k]
+        eval_mean = float(ret.mean()) if ret.size else float("nan")
+        eval_std = float(ret.std()) if ret.size else float("nan")
+        returns = state.episodes.returns(k)
+        summary = episode_summary(returns, c.spec.success_score)
+        summary.update(
+            final_eval_mean=eval_mean,
+            final_eval_std=eval_std,
+            wall_time_s=wall,
+            env_steps=env_step,
+            updates=c.learner.updates,
+            env_steps_per_s=env_step / max(wall, 1e-9),
+            solved=float(eval_mean >= c.spec.solved_score),
+        )
+        if ret.size:
+            tracker.log_metrics(seed, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, env_step)
+        tracker.log_metrics(seed, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
+        agent_dir = job.out / f"seed{seed}"
+        agent_dir.mkdir(parents=True, exist_ok=True)
+        episodes = pd.DataFrame(state.episodes.history[k], columns=EPISODE_COLUMNS)
+        episodes.to_csv(agent_dir / "episodes.csv", index=False)
+        learned = c.learner.agent_state(row)
+        torch.save(learned["online"], agent_dir / "policy.pt")
+        checkpoint = save_checkpoint(
+            agent_dir / "checkpoint.pt",
+            {
+                "dqnrepro_version": __version__,
+                "config": job.resolved,
+                "seed": seed,
+                "run_id": tracker.runs[seed],
+                "env_step": env_step,
+                "episodes": int(state.episodes.done[k]),
+                "updates": c.learner.updates,
+                **learned,  # online, target, optimizer, lr_schedule: this agent's, per layer
+                "replay": agent_slice(c.replay.state_dict(), row, c.learner.num_agents),
+                "exploration_rng": state.population.explore_rngs[k].bit_generator.state,
+            },
+        )
+        for name in ("episodes.csv", "policy.pt", "checkpoint.pt"):
+            tracker.log_artifact(seed, agent_dir / name)
+        tracker.set_tags(seed, {"checkpoint": str(checkpoint)})
+        tracker.end_run(seed, "FINISHED")
+        state.results[seed] = AgentResult(
+            seed, tracker.runs[seed], eval_mean, eval_std, summary, checkpoint, returns
+        )
+        state.population.retire(k)
+
+    def fail(self, k: int, reason: str) -> None:
+        """Agent k diverged: its run is FAILED with the reason; the other agents go on. The last
+        population checkpoint, written while its weights were still finite, is kept for it."""
+        seed, tracker = self.job.seeds[k], self.job.tracker
+        tags = {"failed_at_env_step": str(self.state.env_step)}
+        last_good = self.checkpointer.keep_last_good(seed)
+        if last_good is not None:
+            tags["last_good_checkpoint"] = str(last_good)
+        tracker.set_tags(seed, tags)
+        tracker.end_run(seed, "FAILED", reason)
+        self.state.failures[seed] = reason
+        self.state.population.retire(k)
+
+    def fail_nonfinite_weights(self) -> None:
+        """Fail every active agent whose online weights are not all finite (one host sync)."""
+        finite = self.state.components.learner.finite_rows()
+        for k in self.state.population.active_agents():
+            if not finite[self.state.population.row(k)]:
+                self.fail(k, f"non-finite weights by env step {self.state.env_step}")
+
+    def checkpoint_if_due(self) -> None:
+        """A population checkpoint every ``checkpoint.every_env_steps``; never of a diverged agent as
+        if it were good."""
+        if self.checkpointer.due(self.state.env_step) and self.state.population.active.any():
+            self.fail_nonfinite_weights()
+            self.checkpointer.save(self.state)
+
+    def interrupt(self, signal_name: str) -> NoReturn:
+        """A signal asked to stop: checkpoint, mark the runs KILLED, leave."""
+        path = self.checkpointer.save(self.state)
+        reason = f"stopped by {signal_name} at env step {self.state.env_step}; resume with resume={path}"
+        for k in self.state.population.active_agents():
+            self.job.tracker.end_run(self.job.seeds[k], "KILLED", reason)
+        self.job.tracker.flush()
+        raise TrainingInterrupted(signal_name, path)
+
+    def abort(self, err: BaseException) -> None:
+        """The loop raised: the active agents' runs end KILLED (Ctrl-C) or FAILED, nothing logged lost."""
+        status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
+        reason = "interrupted by the user" if status == "KILLED" else f"{type(err).__name__}: {err}"
+        for k in self.state.population.active_agents():
+            self.job.tracker.end_run(self.job.seeds[k], status, reason)
+        self.job.tracker.close(self.job.out / "unsent.json")
+
+    def close(self) -> None:
+        """Every agent is done: ``resume=auto`` never picks this job again; what is unsent saved."""
+        if self.checkpointer.path.is_file():
+            self.checkpointer.write_metadata(True, self.state.env_step)
+        self.job.tracker.close(self.job.out / "unsent.json")
+
+
+class FaultInjection:
+    """Test-only: at env step ``debug.nan_weights_at_env_step``, agent ``debug.nan_agent``'s weights
+    become NaN (what a diverging agent looks like). A no-op unless configured."""
+
+    def __init__(self, job: Job) -> None:
+        self.at_env_step = job.settings.debug.nan_weights_at_env_step
+        self.agent = job.settings.debug.nan_agent
+
+    def __call__(self, state: LoopState) -> None:
+        if state.env_step == self.at_env_step and state.population.active[self.agent]:
+            with torch.no_grad():
+                state.components.learner.flat_online[state.population.row(self.agent)] = float("nan")

@@ -1,0 +1,128 @@
+"""What the loop reports while it runs: episode metrics, the logging window (``train/*``), periodic
+evaluation (``eval/*``), the divergence check, and the progress bar.
+
+One host sync per logging window: the training statistics are summed on the device (``LogWindow``)
+and read here once per ``logging.train_every_env_steps``. Divergence is checked on its own cadence
+(``divergence.check_every_env_steps``: the weights of every agent), or, by default, at each logging
+window on the window's mean loss and Q-value.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from dqnrepro.job import Job
+from dqnrepro.lifecycle import AgentLifecycle
+from dqnrepro.state import LoopState
+
+
+class Monitor:
+    def __init__(self, job: Job, state: LoopState, lifecycle: AgentLifecycle) -> None:
+        self.job, self.state, self.lifecycle = job, state, lifecycle
+        settings = job.settings
+        self.log_every = settings.logging.train_every_env_steps
+        self.eval_every = settings.eval.every_env_steps
+        self.divergence_every = settings.divergence.check_every_env_steps
+        budget = settings.budget
+        self.bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
+        self.max_episodes = budget.episodes or 0
+        self.show_progress = settings.logging.progress
+        self.bar = tqdm(
+            total=len(job.seeds) * self.max_episodes if self.bar_counts_episodes else budget.env_steps,
+            unit="ep" if self.bar_counts_episodes else "step",
+            desc=job.name,
+            dynamic_ncols=True,
+            disable=not self.show_progress,
+        )
+        self.last_bar = 0.0
+
+    def count_episodes(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """Count the step in every agent's episode and log the episodes that ended; returns per agent the
+        index of the episode that just ended, or -1 (what episode-period target updates read)."""
+        state = self.state
+        ends, ended = state.episodes.step(reward, done, state.env_step, state.population.active)
+        for k, record in ended:
+            self.job.tracker.log_metrics(
+                self.job.seeds[k],
+                {
+                    "episode/return": record.episode_return,
+                    "episode/length": record.length,
+                    "episode/env_step": record.env_step,
+                },
+                step=record.episode,
+            )
+        return ends
+
+    def log(self, epsilon: float) -> None:
+        """The step's reporting: divergence on its own cadence, the logging window, periodic evaluation."""
+        env_step = self.state.env_step
+        if self.divergence_every is not None and env_step % self.divergence_every == 0:
+            self.lifecycle.fail_nonfinite_weights()
+        if env_step % self.log_every == 0:
+            self.log_window(epsilon)
+        if self.eval_every and env_step % self.eval_every == 0:
+            self.evaluate()
+
+    def log_window(self, epsilon: float) -> None:
+        state, window, learner = self.state, self.state.window, self.state.components.learner
+        env_step, now = state.env_step, time.perf_counter()
+        sps = (env_step - window.start_step) / max(now - window.started, 1e-9)
+        losses, qs = window.means()
+        lr = learner.lr
+        for k in state.population.active_agents():
+            row = state.population.row(k)
+            loss, q = losses[row], qs[row]
+            nonfinite = not (np.isfinite(loss) and np.isfinite(q))
+            if self.divergence_every is None and window.updates and nonfinite:
+                self.lifecycle.fail(k, f"non-finite loss ({loss}) or Q-value ({q}) by env step {env_step}")
+                continue
+            metrics = {
+                "train/epsilon": epsilon,
+                "train/sps": sps,
+                "train/updates": learner.updates,
+                "train/lr": lr,
+            }
+            if window.updates:
+                metrics.update({"train/loss": loss, "train/q_mean": q})
+            self.job.tracker.log_metrics(self.job.seeds[k], metrics, step=env_step)
+        window.restart(env_step, now)
+
+    def evaluate(self) -> None:
+        state, settings = self.state, self.job.settings.eval
+        agents = state.population.active_agents()
+        rows = state.population.rows(agents)
+        returns = state.components.evaluator.run(
+            state.components.learner, agents, rows, settings.episodes, settings.epsilon
+        )
+        for k, ret in returns.items():
+            metrics = {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}
+            self.job.tracker.log_metrics(self.job.seeds[k], metrics, state.env_step)
+
+    def progress(self, epsilon: float) -> None:
+        """The progress bar, redrawn at most twice a second (and once at the end)."""
+        if not self.show_progress:
+            return
+        state, now = self.state, time.perf_counter()
+        if now - self.last_bar <= 0.5 and state.population.active.any():
+            return
+        self.last_bar = now
+        recent = [h[-1].episode_return for h in state.episodes.history if h]
+        done = state.episodes.done
+        if self.max_episodes:
+            done = np.minimum(done, self.max_episodes)
+        self.bar.n = int(done.sum()) if self.bar_counts_episodes else state.env_step
+        self.bar.set_postfix(
+            step=str(state.env_step),
+            episodes=int(done.mean()),
+            eps=f"{epsilon:.3f}",
+            ret=f"{np.mean(recent):.1f}" if recent else "-",
+            sps=f"{state.env_step / max(state.elapsed_s, 1e-9):.0f}",
+            refresh=False,
+        )
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()

@@ -1,0 +1,233 @@
+"""The loop's state: everything carried from one env step to the next, as one named object.
+
+``LoopState`` is the carry of the loop (as in PureJaxRL and Stoix): the built components (whose own
+``state_dict`` they keep), the population, the episode bookkeeping, the logging window, the current
+observations, the env-step clock, and the agents' outcomes. Its one ``state_dict`` / ``load_state_dict``
+pair is the population checkpoint minus the job's identity (config, study, run ids), which the
+checkpointer adds; its keys are the checkpoint's keys since format 1, so older checkpoints resume.
+Adding a piece of state means adding it here, in both methods, and nowhere else.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import torch
+
+from dqnrepro.envs import env_state, set_env_state
+from dqnrepro.learners import UpdateStats
+from dqnrepro.population import Population
+from dqnrepro.seeding import global_rng_state, set_global_rng_state
+
+if TYPE_CHECKING:
+    from dqnrepro.job import Components
+
+
+class EpisodeRecord(NamedTuple):
+    """One finished episode of one agent, as ``episodes.csv`` and the summary read it."""
+
+    episode: int  # 0-based index among the agent's episodes
+    episode_return: float  # undiscounted, unclipped
+    length: int  # env steps
+    env_step: int  # the loop's env step at which it ended
+
+
+EPISODE_COLUMNS = ["episode", "return", "length", "env_step"]  # episodes.csv
+
+
+@dataclass
+class Episodes:
+    """Per agent: episodes finished, the running episode's return and length, and every record."""
+
+    done: np.ndarray  # [K] int64
+    running_return: np.ndarray  # [K] float64
+    running_length: np.ndarray  # [K] int64
+    history: list[list[EpisodeRecord]]
+    no_ends: np.ndarray = field(init=False, repr=False)  # what ``step`` returns when no episode ended
+
+    def __post_init__(self) -> None:
+        self.no_ends = np.full(self.done.shape, -1, dtype=np.int64)
+
+    @classmethod
+    def empty(cls, num_agents: int) -> Episodes:
+        return cls(
+            np.zeros(num_agents, dtype=np.int64),
+            np.zeros(num_agents),
+            np.zeros(num_agents, dtype=np.int64),
+            [[] for _ in range(num_agents)],
+        )
+
+    def step(
+        self, reward: np.ndarray, done: np.ndarray, env_step: int, active: np.ndarray
+    ) -> tuple[np.ndarray, list[tuple[int, EpisodeRecord]]]:
+        """Count one env step of every agent. Returns, per agent, the index of the episode that just
+        ended (-1 if none), and the records of the active agents whose episode ended."""
+        self.running_return += reward
+        self.running_length += 1
+        if not done.any():
+            return self.no_ends, []
+        ends = np.where(done, self.done, -1)
+        ended = []
+        for k in np.flatnonzero(done & active).tolist():
+            record = EpisodeRecord(
+                int(self.done[k]), float(self.running_return[k]), int(self.running_length[k]), env_step
+            )
+            self.history[k].append(record)
+            ended.append((k, record))
+        self.done += done
+        self.running_return[done], self.running_length[done] = 0.0, 0
+        return ends, ended
+
+    def returns(self, agent: int) -> np.ndarray:
+        return np.array([r.episode_return for r in self.history[agent]])
+
+
+@dataclass
+class LogWindow:
+    """Training statistics of the live rows, summed on the device since the last logging window and
+    read once per window (one host sync)."""
+
+    loss_sum: torch.Tensor  # [rows]
+    q_sum: torch.Tensor  # [rows]
+    updates: int = 0
+    start_step: int = 0
+    started: float = field(default_factory=time.perf_counter)
+
+    @classmethod
+    def empty(cls, rows: int, device: torch.device) -> LogWindow:
+        return cls(torch.zeros(rows, device=device), torch.zeros(rows, device=device))
+
+    def add(self, stats: UpdateStats) -> None:
+        self.loss_sum += stats.loss
+        self.q_sum += stats.q_mean
+        self.updates += 1
+
+    def means(self) -> tuple[list[float], list[float]]:
+        """Per row: the window's mean loss and mean Q(s, a)."""
+        n = max(self.updates, 1)
+        return (self.loss_sum / n).tolist(), (self.q_sum / n).tolist()
+
+    def restart(self, env_step: int, now: float) -> None:
+        self.loss_sum.zero_()
+        self.q_sum.zero_()
+        self.updates, self.started, self.start_step = 0, now, env_step
+
+    def keep_agents(self, rows: np.ndarray) -> None:
+        index = torch.as_tensor(rows, device=self.loss_sum.device)
+        self.loss_sum, self.q_sum = self.loss_sum[index], self.q_sum[index]
+
+
+@dataclass
+class AgentResult:
+    """An agent that finished its budget: its final evaluation, summary and files."""
+
+    seed: int
+    run_id: str
+    final_eval_mean: float
+    final_eval_std: float
+    summary: dict[str, float]
+    checkpoint: Path
+    episode_returns: np.ndarray
+
+    def state_dict(self) -> dict:
+        return {
+            "seed": self.seed,
+            "run_id": self.run_id,
+            "final_eval_mean": self.final_eval_mean,
+            "final_eval_std": self.final_eval_std,
+            "summary": dict(self.summary),
+            "checkpoint": str(self.checkpoint),
+            "episode_returns": torch.from_numpy(np.asarray(self.episode_returns, dtype=np.float64)),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> AgentResult:
+        return cls(
+            int(state["seed"]),
+            str(state["run_id"]),
+            float(state["final_eval_mean"]),
+            float(state["final_eval_std"]),
+            {k: float(v) for k, v in state["summary"].items()},
+            Path(state["checkpoint"]),
+            state["episode_returns"].numpy(),
+        )
+
+
+@dataclass
+class LoopState:
+    """The loop's carry. Agents are indexed by position (k); outcomes are keyed by seed."""
+
+    components: Components
+    population: Population
+    episodes: Episodes
+    window: LogWindow
+    obs: np.ndarray
+    env_step: int = 0
+    started: float = field(default_factory=time.perf_counter)  # wall clock, less any time before a resume
+    results: dict[int, AgentResult] = field(default_factory=dict)  # seed -> result, agents that finished
+    failures: dict[int, str] = field(default_factory=dict)  # seed -> why its agent stopped
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self.started
+
+    def holders(self) -> list:
+        """Everything with one row per live agent."""
+        return [self.components.learner, self.components.replay, self.window]
+
+    def state_dict(self) -> dict:
+        c, pop, ep, seeds = self.components, self.population, self.episodes, self.population.seeds
+        return {
+            "env_step": self.env_step,
+            "elapsed_s": self.elapsed_s,
+            **pop.state_dict(),  # active, live
+            "episodes_done": torch.from_numpy(ep.done.copy()),
+            "episode_return": torch.from_numpy(ep.running_return.copy()),
+            "episode_length": torch.from_numpy(ep.running_length.copy()),
+            "history": [torch.tensor(h, dtype=torch.float64).reshape(-1, 4) for h in ep.history],
+            "loss_sum": self.window.loss_sum.cpu(),
+            "q_sum": self.window.q_sum.cpu(),
+            "window_updates": self.window.updates,
+            "window_step": self.window.start_step,
+            "results": {seeds.index(s): r.state_dict() for s, r in self.results.items()},  # by agent
+            "failures": dict(self.failures),
+            "failed_agents": [k for k, s in enumerate(seeds) if s in self.failures],
+            "obs": torch.from_numpy(np.array(self.obs)),
+            "learner": c.learner.state_dict(),
+            "replay": c.replay.state_dict(),
+            "exploration_rngs": [g.bit_generator.state for g in pop.explore_rngs],
+            "envs": [env_state(e) for e in c.envs.envs],  # type: ignore[attr-defined]
+            "evaluator": c.evaluator.state_dict(),
+            "rng": global_rng_state(c.device),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        c, ep, seeds = self.components, self.episodes, self.population.seeds
+        self.env_step = int(state["env_step"])
+        self.started = time.perf_counter() - float(state["elapsed_s"])
+        self.population.load_state_dict(state, self.holders())
+        ep.done[:] = state["episodes_done"].numpy()
+        ep.running_return[:] = state["episode_return"].numpy()
+        ep.running_length[:] = state["episode_length"].numpy()
+        ep.history = [
+            [EpisodeRecord(int(e), float(r), int(n), int(t)) for e, r, n, t in h.tolist()]
+            for h in state["history"]
+        ]
+        self.window.loss_sum = state["loss_sum"].to(c.device)
+        self.window.q_sum = state["q_sum"].to(c.device)
+        self.window.updates, self.window.start_step = int(state["window_updates"]), int(state["window_step"])
+        self.results = {seeds[int(k)]: AgentResult.from_state(v) for k, v in state["results"].items()}
+        self.failures = {int(s): str(reason) for s, reason in state["failures"].items()}
+        c.learner.load_state_dict(state["learner"])
+        c.replay.load_state_dict(state["replay"])
+        for g, saved in zip(self.population.explore_rngs, state["exploration_rngs"], strict=True):
+            g.bit_generator.state = saved
+        for env, saved in zip(c.envs.envs, state["envs"], strict=True):  # type: ignore[attr-defined]
+            set_env_state(env, saved)
+        c.evaluator.load_state_dict(state["evaluator"])
+        self.obs = state["obs"].numpy().copy()
+        set_global_rng_state(state["rng"])
