@@ -11,6 +11,7 @@ per-episode metric, are listed in the report and left out of every number.
 from __future__ import annotations
 
 import argparse
+import html
 import os
 import re
 import sys
@@ -53,7 +54,26 @@ def default_store() -> str:
 
 
 def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")[:80] or "variant"
+    """A file or folder name from any text: never a path, never '.' or '..'."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_.")[:80] or "variant"
+
+
+def check_study_name(study: str) -> None:
+    """A study becomes a folder under --out: refuse what would be a path (training refuses it too)."""
+    if not study or study in (".", "..") or any(c in study for c in "/\\") or any(ord(c) < 32 for c in study):
+        raise ReportError(
+            f"--study ({study!r}) must be a study name, not a path: no '/', '\\' or control characters, "
+            "and not '.' or '..'"
+        )
+
+
+def to_html(page: str) -> str:
+    """The page's Markdown as HTML with any raw HTML in it (from run names, tags, study names: text
+    that came from the store) shown as text, never interpreted."""
+    md = markdown.Markdown(extensions=["tables"])
+    md.preprocessors.deregister("html_block")
+    md.inlinePatterns.deregister("html")
+    return md.convert(page)
 
 
 def _ci(estimate: float, low: float, high: float, fmt: str = "{:.1f}") -> str:
@@ -373,8 +393,8 @@ def build_report(client, tracking_uri: str, study: str, experiment: str | None, 
         data.left_out.to_csv(folder / "left_out.csv", index=False)
     page = write_page(s, drawn, folder, time.perf_counter() - start)
     (folder / "report.md").write_text(page)
-    body = markdown.markdown(page, extensions=["tables"])
-    (folder / "report.html").write_text(HTML.format(title=f"dqnrepro study {study}", body=body))
+    title = html.escape(f"dqnrepro study {study}")
+    (folder / "report.html").write_text(HTML.format(title=title, body=to_html(page)))
     print(f"study {study!r}: {len(data.runs)} run(s), {len(s.labels)} variant(s) -> {folder / 'report.md'}")
     if not data.left_out.empty:
         for r in data.left_out.itertuples():
@@ -401,6 +421,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     uri = args.store or default_store()
     try:
+        if args.study:
+            check_study_name(args.study)
         client = open_store(uri)
         if args.study:
             studies = [args.study]

@@ -28,6 +28,10 @@ flush_denormal: true       # CPU: treat floats below 1e-38 as 0; Adam's tiny sec
 tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
 output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
 objective: iqm             # what a job returns to a sweeper: iqm | mean of its seeds' final greedy evals
+ray_accept_exposure: false # hydra/launcher=ray_local: Ray listens on every address; without this, such a
+                           # sweep runs only inside a loopback-only network namespace (unshare -n)
+max_memory_fraction: 0.8   # refuse a job whose estimated memory (replay, networks, optimiser) exceeds
+                           # this share of the memory available (MemAvailable or the cgroup's limit)
 resume: null               # continue a stopped job: a checkpoint.pt path, an MLflow run id of it, or auto
                            # (the newest unfinished checkpoint of this same config under outputs/ or multirun/)
 

@@ -55,12 +55,14 @@ def store_uri(tmp_path_factory: pytest.TempPathFactory) -> str:
 def train(store_uri: str, tmp_path: Path, request: pytest.FixtureRequest):
     """train(overrides) -> TrainResult: a real short training into the session store."""
 
+    jobs = iter(range(1_000_000))
+
     def _train(overrides: list[str], study: str | None = None) -> TrainResult:
         study = study or re.sub(r"[^A-Za-z0-9_-]+", "-", request.node.name).strip("-")
         full = [
             *overrides,
             f"tracking_uri={store_uri}",
-            f"output_dir={tmp_path / study}",
+            f"output_dir={tmp_path / study / f'job{next(jobs)}'}",  # a new, empty folder per job
             f"study={study}",
             "logging.progress=false",
         ]

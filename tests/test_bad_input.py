@@ -74,6 +74,24 @@ BAD = [
     (["+learner.gamma=0.5"], r"learner\.gamma is set by the loop at build time \(from agent\.\*"),
     (["+learner.atoms=51"], r"learner\.atoms is not a setting of .*DQNLearner; allowed: none"),
     (["divergence.check_every_env_steps=0"], r"divergence\.check_every_env_steps \(0\) must be >= 1"),
+    # names that would be paths, and targets from outside the project
+    (["study=.."], r"study \('\.\.'\) must be a study name: a name of 1-200 characters without '/'"),
+    (
+        ["experiment_name=../../../x"],
+        r"experiment_name \('\.\./\.\./\.\./x'\) must be an MLflow experiment name",
+    ),
+    (["experiment_name="], r"experiment_name \(''\) must be an MLflow experiment name"),
+    (["network=../env/cartpole"], r"network \('\.\./env/cartpole'\) must be an option in conf/network/"),
+    (["seed=-1"], r"seed \(-1\) must be >= 0"),
+    # memory estimated before anything is allocated (each far beyond any machine's)
+    (["replay.capacity=1000000000000"], r"needs about \d+\.\d GiB \(replay .*replay\.capacity 1000000000000"),
+    (["num_seeds=100000"], r"needs about .* x num_seeds 100000.*lower replay\.capacity, num_seeds"),
+    (["network.hidden_sizes=[10000000000]"], r"needs about .*networks and optimiser \d+\.\d GiB"),
+    (["max_memory_fraction=0"], r"max_memory_fraction \(0\.0\) must be in \(0, 1\]"),
+    (
+        ["optimizer._target_=torch.optim.LBFGS"],
+        r"optimizer\._target_ \('torch\.optim\.LBFGS'\) is neither a dqnrepro",
+    ),
 ]
 
 
@@ -119,6 +137,18 @@ def _per_agent(tmp_path):
     )
 
 
+class _Payload:  # any class: a weights_only load refuses to build it
+    def __reduce__(self):
+        return (print, ("this would have run",))
+
+
+def _code(tmp_path):
+    path = tmp_path / "evil" / "checkpoint.pt"
+    path.parent.mkdir()
+    torch.save({"kind": "population", "x": _Payload()}, path)
+    return path
+
+
 BAD_FILES = [
     (
         _corrupt,
@@ -126,10 +156,11 @@ BAD_FILES = [
     ),
     (_other_format, r"is in checkpoint format 2 \(written by dqnrepro 9\.0\.0\).*reads format 1"),
     (_per_agent, r"is not a population checkpoint .*resume from the job folder's checkpoint\.pt"),
+    (_code, r"holds objects other than tensors and plain data.*never load it with weights_only=False"),
 ]
 
 
-@pytest.mark.parametrize("make_file,message", BAD_FILES, ids=["corrupt", "other-format", "per-agent"])
+@pytest.mark.parametrize("make_file,message", BAD_FILES, ids=["corrupt", "other-format", "per-agent", "code"])
 def test_bad_checkpoint_is_refused_before_any_run(make_file, message, tmp_path):
     overrides = [f"resume={make_file(tmp_path)}"]
     cfg, _ = _config_in(tmp_path, overrides)
@@ -222,3 +253,20 @@ def test_run_that_fails_mid_training_is_marked_failed(tmp_path):
             len(client.get_metric_history(run.info.run_id, "episode/return")) > 0
         )  # what was logged is kept
     assert mlflow.active_run() is None
+
+
+def test_a_target_outside_the_project_never_runs(tmp_path):
+    source = tmp_path / "source.txt"
+    source.write_text("anything readable")
+    stolen = tmp_path / "stolen.txt"
+    overrides = [
+        "reward_clip._target_=shutil.copyfile",
+        f"+reward_clip.src={source}",
+        f"+reward_clip.dst={stolen}",
+    ]
+    cfg, _ = _config_in(tmp_path, overrides)
+    with pytest.raises(
+        ConfigError, match=r"reward_clip\._target_ \('shutil\.copyfile'\) is neither a dqnrepro"
+    ):
+        run_training(cfg, overrides)
+    assert not stolen.exists() and not (tmp_path / "mlflow.db").exists()

@@ -231,7 +231,10 @@ def test_an_unsent_file_of_the_old_code_still_imports(client, store_uri, tmp_pat
     [(old_run, old)] = record["runs"].items()
     # the recording's run lives in another store: point the file at a fresh run and a local artifact
     experiment = client.create_experiment(f"unsent-{os.getpid()}-{tmp_path.name}")
-    run_id = client.create_run(experiment).info.run_id
+    # as its job created it: the run's checkpoint tag names the folder the file lies in
+    run_id = client.create_run(
+        experiment, tags={"resume_checkpoint": str(tmp_path / "checkpoint.pt")}
+    ).info.run_id
     artifact = tmp_path / "episodes.csv"
     artifact.write_text("episode,return\n0,10.0\n")
     old["artifacts"] = [[str(artifact), path] for _, path in old["artifacts"]]

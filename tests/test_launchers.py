@@ -127,3 +127,25 @@ def test_ray_launcher_runs_two_jobs_inside_a_loopback_only_namespace(tmp_path):
     finally:
         shutil.rmtree(ray_dir, ignore_errors=True)
     _sweep_ok(tmp_path, out)
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None,
+    reason="the ray extra is not installed",
+)
+def test_a_ray_sweep_is_refused_where_ray_would_listen_on_more_than_the_loopback(tmp_path):
+    from dqnrepro.sweep import network_interfaces
+
+    if network_interfaces() in ([], ["lo"]):
+        pytest.skip("this machine has no interface but the loopback: Ray could expose nothing")
+    out = subprocess.run(
+        _two_seed_sweep("hydra/launcher=ray_local"),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=subprocess_env(RAY_USAGE_STATS_ENABLED="0"),
+    )
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert "listen on every network address" in out.stderr and "ray_accept_exposure=true" in out.stderr
+    assert not (tmp_path / "mlflow.db").exists()  # refused before the sweep's store or runs

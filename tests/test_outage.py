@@ -57,6 +57,15 @@ def _assert_complete(client: MlflowClient, run_id: str) -> int:
     return len(loss_steps) + len(episodes)
 
 
+def _import(unsent) -> None:
+    imported = subprocess.run(
+        [sys.executable, "-m", "dqnrepro.tracking", "import", str(unsent)],
+        env=subprocess_env(), capture_output=True, text=True,
+    )  # fmt: skip
+    assert imported.returncode == 0, imported.stderr[-2000:]
+    assert "import: run " in imported.stdout  # it says what it changes
+
+
 def test_metrics_survive_a_server_that_stops_and_comes_back(tmp_path):
     server = MlflowServer(tmp_path).start()
     try:
@@ -88,13 +97,38 @@ def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
         unsent = tmp_path / "out" / "unsent.json"
         assert "did not come back" in out and f"python -m dqnrepro.tracking import {unsent}" in out
         server.start()
-        imported = subprocess.run(
-            [sys.executable, "-m", "dqnrepro.tracking", "import", str(unsent)],
-            env=subprocess_env(), capture_output=True, text=True,
-        )  # fmt: skip
-        assert imported.returncode == 0, imported.stderr[-2000:]
+        _import(unsent)
         _assert_complete(client, run_id)
         assert client.list_artifacts(run_id, "")  # the artifacts that waited went too
         assert client.get_run(run_id).data.tags["checkpoint"].endswith("seed0/checkpoint.pt")  # and tags
+    finally:
+        server.stop()
+
+
+def test_a_stop_signal_while_the_server_is_away_saves_what_waits_at_once(tmp_path):
+    import signal
+
+    import torch
+
+    server = MlflowServer(tmp_path).start()
+    try:
+        # a wait far longer than the test: the signal must cut it short
+        proc = _start_training(server, tmp_path, "logging.server_wait_s=3600")
+        client = MlflowClient(server.url)
+        run_id = _wait_for_metrics(client, proc)
+        server.stop()
+        time.sleep(4)  # episodes end meanwhile; their points wait in memory
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+        assert proc.returncode == 128 + signal.SIGINT, out[-3000:]
+        unsent = tmp_path / "out" / "unsent.json"
+        assert "did not come back" in out and unsent.is_file()
+        server.start()
+        _import(unsent)
+        run = client.get_run(run_id)
+        assert run.info.status == "KILLED" and "stopped by SIGINT" in run.data.tags["status_reason"]
+        episodes = sorted(m.step for m in client.get_metric_history(run_id, "episode/return"))
+        history = torch.load(tmp_path / "out" / "checkpoint.pt", weights_only=True)["history"][0]
+        assert episodes == list(range(len(history)))  # every episode up to the stop, none lost
     finally:
         server.stop()

@@ -219,3 +219,20 @@ def test_two_real_variants_end_to_end(train, store_uri, tmp_path):
     page = (tmp_path / "reports" / study / "report.md").read_text()
     assert "Overrides shared by every variant" in page and "budget.env_steps=300" in page
     assert "Replication" not in page  # no cartpole_paper runs in this study
+
+
+def test_a_study_name_is_never_a_path_and_text_from_the_store_is_shown_as_text(store, tmp_path, capsys):
+    uri, client, exp = store
+    (tmp_path / "summary.csv").write_text("the user's own file")
+    for study in ("..", ".", "../elsewhere", "a/b"):
+        assert main(["--store", uri, "--study", study, "--out", str(tmp_path / "r")]) == 2
+        assert "must be a study name, not a path" in capsys.readouterr().err
+    assert (tmp_path / "summary.csv").read_text() == "the user's own file"
+    hostile = "</title><script>alert(1)</script>"
+    for seed, scores in SCORES.items():
+        log_run(client, exp, hostile, "<img src=x onerror=alert(2)>", seed, scores, FINALS[seed])
+    folder = build_report(client, uri, hostile, None, tmp_path / "r")
+    assert folder.parent == tmp_path / "r"
+    page = (folder / "report.html").read_text()
+    assert "<script>" not in page and "<img src=x" not in page
+    assert "&lt;/title&gt;&lt;script&gt;" in page and "&lt;img src=x onerror=alert(2)&gt;" in page

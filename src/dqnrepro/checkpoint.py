@@ -7,11 +7,13 @@ states and MLflow run id, so each agent's MLflow run carries a complete, self-co
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -30,6 +32,9 @@ FORMAT_VERSION = 1
 def agent_slice(value: Any, agent: int, num_agents: int) -> Any:
     """Agent ``agent``'s part of a (nested) state: tensors with a leading K axis are cut to ``[1, ...]``."""
     if isinstance(value, torch.Tensor):
+        whole = value.untyped_storage().nbytes() == value.numel() * value.element_size()
+        if num_agents == 1 and whole:  # nothing to cut: no copy (a replay may be most of the memory)
+            return value.detach().cpu()
         if value.dim() >= 1 and value.shape[0] == num_agents:
             return value[agent : agent + 1].detach().cpu().clone()
         return value.detach().cpu().clone()
@@ -40,18 +45,52 @@ def agent_slice(value: Any, agent: int, num_agents: int) -> Any:
     return value
 
 
-def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
-    """Write to a temporary file in the same folder, then rename: a kill mid-write keeps the old file."""
+def atomic_write(path: Path, write: Callable[[Path], Any], durable: bool = False) -> Path:
+    """``write(tmp)`` into a fresh temporary file beside ``path``, then rename it over ``path``: a kill
+    mid-write keeps the old file, and a symlink planted at ``path`` is replaced, never followed.
+    ``durable``: fsync the file and its folder (checkpoints), so a crash of the machine keeps it too."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        torch.save({"format_version": FORMAT_VERSION, **payload}, tmp)
+        write(Path(tmp))
+        if durable:
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
+        if durable:
+            folder = os.open(path.parent, os.O_RDONLY)
+            try:
+                os.fsync(folder)
+            finally:
+                os.close(folder)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
+    """A checkpoint, written atomically and durably; a full disk says so."""
+    try:
+        return atomic_write(
+            path, lambda tmp: torch.save({"format_version": FORMAT_VERSION, **payload}, tmp), durable=True
+        )
+    except (OSError, RuntimeError) as err:
+        free = shutil.disk_usage(path.parent).free if path.parent.is_dir() else -1
+        if isinstance(err, OSError) and err.errno != errno.ENOSPC and "No space" not in str(err):
+            raise
+        if isinstance(err, RuntimeError) and free > 1 << 26:  # not a full disk: torch's own error
+            raise
+        raise OSError(
+            errno.ENOSPC,
+            f"no space left to write {path} ({free / 2**20:.0f} MiB free): free space or choose another "
+            "output_dir; the previous checkpoint, if any, is intact",
+        ) from None
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
@@ -114,6 +153,13 @@ def read_population_checkpoint(path: Path, version: str) -> dict[str, Any]:
     try:
         payload = load_checkpoint(path)
     except Exception as err:
+        if "weights_only" in str(err) or "Weights only load failed" in str(err):
+            raise CheckpointError(
+                f"resume: checkpoint {str(path)!r} holds objects other than tensors and plain data, which "
+                "torch.load(weights_only=True) refuses to build (such a file can run code when loaded "
+                "otherwise): it is not a dqnrepro checkpoint; never load it with weights_only=False "
+                "unless you trust where it came from"
+            ) from None
         raise CheckpointError(
             f"resume: checkpoint {str(path)!r} cannot be read ({type(err).__name__}: {str(err)[:200]}); "
             "it is corrupt or not a dqnrepro checkpoint: resume from another one, or start afresh"
@@ -132,13 +178,78 @@ def read_population_checkpoint(path: Path, version: str) -> dict[str, Any]:
     return payload
 
 
+# What a population checkpoint must hold, by key: the type of its value, and for per-agent values
+# their length (K: one per agent; "rows": one per live agent). The loop's state (LoopState) says the
+# rest when it loads: anything it cannot take is refused as a CheckpointError before any run reopens.
+POPULATION_KEYS: dict[str, tuple[type | tuple[type, ...], str | None]] = {
+    "config": (dict, None),
+    "study": (str, None),
+    "run_ids": (list, "K"),
+    "finished": (bool, None),
+    "env_step": (int, None),
+    "elapsed_s": ((int, float), None),
+    "active": (torch.Tensor, "K"),
+    "live": (torch.Tensor, None),
+    "episodes_done": (torch.Tensor, "K"),
+    "episode_return": (torch.Tensor, "K"),
+    "episode_length": (torch.Tensor, "K"),
+    "history": (list, "K"),
+    "loss_sum": (torch.Tensor, "rows"),
+    "q_sum": (torch.Tensor, "rows"),
+    "window_updates": (int, None),
+    "window_step": (int, None),
+    "results": (dict, None),
+    "failures": (dict, None),
+    "failed_agents": (list, None),
+    "obs": (torch.Tensor, "K"),
+    "learner": (dict, None),
+    "replay": (dict, None),
+    "exploration_rngs": (list, "K"),
+    "envs": (list, "K"),
+    "evaluator": (dict, None),
+    "rng": (dict, None),
+}
+
+
+def check_population_payload(payload: dict[str, Any], path: Path, num_agents: int) -> None:
+    """Refuse a population checkpoint whose structure cannot be this job's: a key missing or of the
+    wrong type, per-agent values not one per agent, live rows that are not agents of the job."""
+
+    def refuse(what: str) -> None:
+        raise CheckpointError(
+            f"resume: {str(path)!r} is not a complete population checkpoint of this job: {what}; "
+            "resume from another checkpoint, or start afresh"
+        )
+
+    for key, (kind, _) in POPULATION_KEYS.items():
+        if key not in payload:
+            refuse(f"it has no {key!r}")
+        if not isinstance(payload[key], kind) or (kind is int and isinstance(payload[key], bool)):
+            refuse(f"{key!r} is a {type(payload[key]).__name__}")
+    live = payload["live"]
+    if live.dim() != 1 or live.numel() == 0 or live.dtype != torch.int64:
+        refuse(f"'live' has shape {tuple(live.shape)} and dtype {live.dtype}")
+    agents = live.tolist()
+    if len(set(agents)) != len(agents) or not all(0 <= k < num_agents for k in agents):
+        refuse(f"'live' ({agents}) are not distinct agents of this job's {num_agents}")
+    sizes = {"K": num_agents, "rows": len(agents)}
+    for key, (_, length) in POPULATION_KEYS.items():
+        if length is None:
+            continue
+        value = payload[key]
+        entries = (value.shape[0] if value.dim() else -1) if isinstance(value, torch.Tensor) else len(value)
+        if entries != sizes[length]:
+            refuse(f"{key!r} holds {entries} entries, not {sizes[length]} ({length})")
+    for key in ("online", "target"):
+        flat = payload["learner"].get(key)
+        if not isinstance(flat, torch.Tensor) or flat.dim() != 2 or flat.shape[0] != len(agents):
+            refuse(f"learner.{key} is not one row of weights per live agent")
+
+
 def write_population_metadata(path: Path, metadata: dict[str, Any]) -> None:
     """The config and progress of a population checkpoint, beside it as JSON: ``resume=auto`` matches
     configs without loading checkpoints (an Atari one holds gigabytes of replay)."""
-    meta = path.with_suffix(".json")
-    tmp = meta.with_name(f".{meta.name}.tmp")
-    tmp.write_text(json.dumps(metadata, default=str))
-    os.replace(tmp, meta)
+    atomic_write_text(path.with_suffix(".json"), json.dumps(metadata, default=str))
 
 
 def find_auto_checkpoint(

@@ -42,6 +42,17 @@ COMPONENT_GROUPS = (
 
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+PRESET_GROUPS = ("experiment", "ablation", "hparams_search")  # groups of presets, chosen with +group=...
+
+# The library classes a component's _target_ may name besides dqnrepro's own: the presets' optimisers
+# and schedules. A YAML file, checkpoint or sweep file from someone else can name nothing else.
+LIBRARY_TARGETS = (
+    "torch.optim.Adam",
+    "torch.optim.AdamW",
+    "torch.optim.RMSprop",
+    "torch.optim.SGD",
+    "torch.optim.lr_scheduler.LinearLR",
+)
 
 
 class ConfigError(ValueError):
@@ -59,6 +70,9 @@ def apply_command_line_choices(
     and only the command line's own ``group.key=value`` overrides are applied on top.
     """
     parsed = OverridesParser.create().parse_overrides(overrides)
+    for o in parsed:  # a group option is a file name in conf/<group>/, never a path
+        if o.key_or_group in (*COMPONENT_GROUPS, *PRESET_GROUPS) and isinstance(o.value(), str):
+            check_name(o.key_or_group, str(o.value()), f"an option in conf/{o.key_or_group}/")
     chosen = {
         o.key_or_group: o.value()
         for o in parsed
@@ -145,6 +159,8 @@ class TopLevel:
     output_dir: str | None = None
     objective: str = "iqm"
     resume: str | None = None
+    ray_accept_exposure: bool = False  # a local Ray sweep outside a loopback-only network namespace
+    max_memory_fraction: float = 0.8  # refuse a job whose estimated memory exceeds this share of what is free
     budget: Budget = field(default_factory=Budget)
     agent: AgentSettings = field(default_factory=AgentSettings)
     eval: EvalSettings = field(default_factory=EvalSettings)
@@ -152,6 +168,22 @@ class TopLevel:
     checkpoint: CheckpointSettings = field(default_factory=CheckpointSettings)
     divergence: DivergenceSettings = field(default_factory=DivergenceSettings)
     debug: DebugSettings = field(default_factory=DebugSettings)
+
+
+def check_name(key: str, value: str, what: str = "a name") -> None:
+    """Study, experiment and option names become folder and file names: refuse what would be a path."""
+    bad = (
+        not value
+        or value in (".", "..")
+        or len(value) > 200
+        or any(c in value for c in "/\\")
+        or any(ord(c) < 32 for c in value)
+    )
+    if bad:
+        raise ConfigError(
+            f"{key} ({value!r}) must be {what}: a name of 1-200 characters without '/', '\\' or control "
+            "characters, and not '.' or '..'"
+        )
 
 
 def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
@@ -202,6 +234,16 @@ def validate(cfg: DictConfig) -> TopLevel:
     if missing:
         raise ConfigError(f"no option chosen for config group(s) {missing}; add e.g. {missing[0]}=<option>")
     top = _check_types(cfg)
+    check_name("experiment_name", top.experiment_name, "an MLflow experiment name")
+    if top.study is not None:
+        check_name("study", top.study, "a study name")
+    _require(top.seed >= 0, "seed", top.seed, "must be >= 0 (agent k uses seed + k)")
+    _require(
+        0 < top.max_memory_fraction <= 1,
+        "max_memory_fraction",
+        top.max_memory_fraction,
+        "must be in (0, 1]: the share of the available memory a job may plan to use",
+    )
     _require(top.num_seeds >= 1, "num_seeds", top.num_seeds, "must be >= 1 (agents trained in this process)")
     _require(top.torch_threads >= 1, "torch_threads", top.torch_threads, "must be >= 1")
     _require(top.objective in ("iqm", "mean"), "objective", top.objective, "must be 'iqm' or 'mean'")
@@ -286,6 +328,11 @@ def _check_component_keys(cfg: DictConfig, group: str) -> None:
     target = node.get("_target_")
     if target is None:
         raise ConfigError(f"{group} has no _target_; choose one of the options in conf/{group}/")
+    if not (str(target).startswith("dqnrepro.") or target in LIBRARY_TARGETS):
+        raise ConfigError(
+            f"{group}._target_ ({target!r}) is neither a dqnrepro component nor one of the library "
+            f"classes the presets use ({', '.join(LIBRARY_TARGETS)}): add the component under dqnrepro"
+        )
     try:
         fn = get_method(target)
     except Exception:

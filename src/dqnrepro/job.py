@@ -22,6 +22,8 @@ from dqnrepro import __version__
 from dqnrepro.checkpoint import (
     POPULATION_CHECKPOINT,
     CheckpointError,
+    atomic_write_text,
+    check_population_payload,
     config_differences,
     find_auto_checkpoint,
     read_population_checkpoint,
@@ -38,6 +40,7 @@ from dqnrepro.envs import EnvSpec
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ExplorationSchedule
 from dqnrepro.learners import PopulationLearner
+from dqnrepro.memory import check_memory
 from dqnrepro.replay import ReplayMemory
 from dqnrepro.reward_clip import RewardTransform
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
@@ -60,6 +63,8 @@ NON_VARIANT_KEYS = (
     "resume",
     "checkpoint",
     "divergence",
+    "max_memory_fraction",
+    "ray_accept_exposure",
 )
 # What a resumed run may change: where it runs and how it reports, never what it learns.
 RESUME_MAY_DIFFER = (
@@ -73,6 +78,8 @@ RESUME_MAY_DIFFER = (
     "resume",
     "checkpoint",
     "divergence",
+    "max_memory_fraction",
+    "ray_accept_exposure",
     "hydra",
 )
 
@@ -108,6 +115,15 @@ class Job:
     tracker: RunTracker
     resumed: dict | None = None  # the population checkpoint this job continues
 
+    def reopen_runs(self) -> None:
+        """A resumed job continues its agents' MLflow runs: the unfinished ones go back to RUNNING."""
+        assert self.resumed is not None
+        done = {int(k) for k in self.resumed["results"]} | {int(k) for k in self.resumed["failed_agents"]}
+        self.tracker.attach(
+            dict(zip(self.seeds, self.resumed["run_ids"], strict=True)),
+            reopen=[s for k, s in enumerate(self.seeds) if k not in done],
+        )
+
     @property
     def checkpoint_path(self) -> Path:
         return self.out / POPULATION_CHECKPOINT
@@ -123,6 +139,11 @@ def build_components(
     """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments."""
     K, agent = len(seeds), settings.agent
     spec: EnvSpec = build(cfg, "env")
+    probe = spec.make()  # one env's spaces size the memory estimate before K envs and tensors exist
+    space = probe.observation_space
+    assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
+    check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack)
+    probe.close()
     envs = spec.make_vector(K)
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
     assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
@@ -220,11 +241,19 @@ def prepare_job(
     resolved.pop("hydra", None)
     tracking_uri = resolve_tracking_uri(settings.tracking_uri)
     logging = settings.logging
-    resumed = load_resume(settings.resume, resolved, tracking_uri if logging.mlflow else None, name)
+    resumed = load_resume(
+        settings.resume,
+        resolved,
+        tracking_uri if logging.mlflow else None,
+        name,
+        len(seeds),
+        settings.output_dir,
+    )
     if resumed is not None:  # the resumed job's own folder, runs and study
         out, study = resumed["path"].parent, resumed["study"]
     else:
         out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
+        _check_output_folder(out, resolved, again=settings.resume == "auto")
     _check_writable(out)
     tracker: RunTracker = (
         Tracker(tracking_uri, name, logging.flush_every_s, logging.server_wait_s)
@@ -235,13 +264,31 @@ def prepare_job(
     job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
     if resumed is None:
         _start_runs(job, overrides, sweep, job_num)
-    else:
-        finished = {int(k) for k in resumed["results"]} | {int(k) for k in resumed["failed_agents"]}
-        tracker.attach(
-            dict(zip(seeds, resumed["run_ids"], strict=True)),
-            reopen=[s for k, s in enumerate(seeds) if k not in finished],
-        )
+    # a resumed job reopens its runs once its checkpoint has been loaded (job.reopen_runs)
     return job, components
+
+
+HYDRA_OWN = (".hydra",)  # what Hydra writes in a job's folder before the job runs, besides its *.log
+
+
+def _check_output_folder(folder: Path, resolved: dict, again: bool) -> None:
+    """A new job writes only into an empty folder (or Hydra's fresh run folder): never over another
+    job's files or anything else. ``again`` (resume=auto that found no checkpoint): the same job's
+    earlier attempt, whose config.yaml is this config, may be there."""
+    if not folder.is_dir():
+        return
+    present = sorted(p.name for p in folder.iterdir() if p.name not in HYDRA_OWN and p.suffix != ".log")
+    if not present:
+        return
+    if again and (folder / "config.yaml").is_file() and not (folder / "config.yaml").is_symlink():
+        saved = OmegaConf.to_container(OmegaConf.load(folder / "config.yaml"))
+        if isinstance(saved, dict) and not config_differences(saved, resolved, RESUME_MAY_DIFFER):
+            return
+    raise ConfigError(
+        f"output_dir ({str(folder)!r}) already holds {', '.join(present[:5])}"
+        f"{' and more' if len(present) > 5 else ''}: a new job never writes over another job's or your "
+        "files; choose an empty or new folder, or resume=<its checkpoint.pt> to continue the job there"
+    )
 
 
 def _check_writable(folder: Path) -> None:
@@ -259,8 +306,8 @@ def _check_writable(folder: Path) -> None:
 
 def _start_runs(job: Job, overrides: list[str], sweep: SweepContext | None, job_num: int | None) -> None:
     """Write the job's config files and start one run per agent, tagged and with every parameter."""
-    (job.out / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
-    (job.out / "overrides.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(overrides)))
+    atomic_write_text(job.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
+    atomic_write_text(job.out / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
     extra = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
     if job_num is not None:
         extra["hydra.job.num"] = str(job_num)
@@ -287,19 +334,30 @@ def _start_runs(job: Job, overrides: list[str], sweep: SweepContext | None, job_
         job.tracker.log_artifact(seed, job.out / "overrides.yaml")
 
 
-def load_resume(resume: str | None, resolved: dict, tracking_uri: str | None, name: str) -> dict | None:
+def load_resume(
+    resume: str | None,
+    resolved: dict,
+    tracking_uri: str | None,
+    name: str,
+    num_agents: int,
+    output_dir: str | None = None,
+) -> dict | None:
     """The population checkpoint ``resume`` names (a path, an MLflow run id or ``auto``), checked against
     this config; None to start afresh."""
     if not resume:
         return None
     defaults = default_config()
-    if resume == "auto":
-        roots = [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
+    if resume == "auto":  # the given output_dir, else the default output trees
+        roots = (
+            [Path(output_dir).resolve()]
+            if output_dir
+            else [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
+        )
         found = find_auto_checkpoint(roots, resolved, RESUME_MAY_DIFFER, defaults)
         if found is None:
             print(
-                f"dqnrepro: resume=auto found no unfinished checkpoint of this config under {roots[0]} or "
-                f"{roots[1]}; starting afresh",
+                "dqnrepro: resume=auto found no unfinished checkpoint of this config under "
+                f"{' or '.join(map(str, roots))}; starting afresh",
                 file=sys.stderr,
             )
             return None
@@ -309,8 +367,8 @@ def load_resume(resume: str | None, resolved: dict, tracking_uri: str | None, na
     else:
         path = _checkpoint_of_run(resume, tracking_uri)
     payload = read_population_checkpoint(path, __version__)
-    meta = path.with_suffix(".json")
-    if payload.get("finished") or (meta.is_file() and json.loads(meta.read_text()).get("finished")):
+    check_population_payload(payload, path, num_agents)
+    if payload.get("finished") or _metadata(path).get("finished"):
         raise CheckpointError(f"resume: the job of {str(path)!r} already finished; nothing to resume")
     differences = config_differences(payload["config"], resolved, RESUME_MAY_DIFFER, defaults)
     if differences:
@@ -321,6 +379,25 @@ def load_resume(resume: str | None, resolved: dict, tracking_uri: str | None, na
         )
     payload["path"] = path
     return payload
+
+
+def _metadata(checkpoint: Path) -> dict:
+    """``checkpoint.json`` beside a population checkpoint ({} if there is none)."""
+    meta = checkpoint.with_suffix(".json")
+    if not meta.is_file():
+        return {}
+    try:
+        found = json.loads(meta.read_text())
+    except (OSError, ValueError) as err:
+        raise CheckpointError(
+            f"resume: {str(meta)!r} is not readable JSON ({err}): it is damaged; delete it (the checkpoint "
+            "beside it is read without it) or resume from another checkpoint"
+        ) from None
+    if not isinstance(found, dict):
+        raise CheckpointError(
+            f"resume: {str(meta)!r} holds a {type(found).__name__}, not checkpoint metadata"
+        )
+    return found
 
 
 def _checkpoint_of_run(run_id: str, tracking_uri: str | None) -> Path:

@@ -23,7 +23,7 @@ import pandas as pd
 import torch
 
 from dqnrepro import __version__
-from dqnrepro.checkpoint import PopulationCheckpointer, agent_slice, save_checkpoint
+from dqnrepro.checkpoint import PopulationCheckpointer, agent_slice, atomic_write, save_checkpoint
 from dqnrepro.job import Job
 from dqnrepro.state import EPISODE_COLUMNS, AgentResult, LoopState
 from dqnrepro.summary import episode_summary
@@ -104,9 +104,9 @@ class AgentLifecycle:
         agent_dir = job.out / f"seed{seed}"
         agent_dir.mkdir(parents=True, exist_ok=True)
         episodes = pd.DataFrame(state.episodes.history[k], columns=EPISODE_COLUMNS)
-        episodes.to_csv(agent_dir / "episodes.csv", index=False)
+        atomic_write(agent_dir / "episodes.csv", lambda tmp: episodes.to_csv(tmp, index=False))
         learned = c.learner.agent_state(row)
-        torch.save(learned["online"], agent_dir / "policy.pt")
+        atomic_write(agent_dir / "policy.pt", lambda tmp: torch.save(learned["online"], tmp))
         checkpoint = save_checkpoint(
             agent_dir / "checkpoint.pt",
             {
@@ -164,7 +164,8 @@ class AgentLifecycle:
         reason = f"stopped by {signal_name} at env step {self.state.env_step}; resume with resume={path}"
         for k in self.state.population.active_agents():
             self.job.tracker.end_run(self.job.seeds[k], "KILLED", reason)
-        self.job.tracker.flush()
+        # no time to wait for an absent server (SLURM kills ~30 s after SIGTERM): one try, then the file
+        self.job.tracker.close(self.job.out / "unsent.json", give_up=lambda: True)
         raise TrainingInterrupted(signal_name, path)
 
     def abort(self, err: BaseException) -> None:
@@ -172,14 +173,16 @@ class AgentLifecycle:
         status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
         reason = "interrupted by the user" if status == "KILLED" else f"{type(err).__name__}: {err}"
         for k in self.state.population.active_agents():
-            self.job.tracker.end_run(self.job.seeds[k], status, reason)
-        self.job.tracker.close(self.job.out / "unsent.json")
+            if self.job.seeds[k] in self.job.tracker.runs:  # a resumed job's runs reopen after its load
+                self.job.tracker.end_run(self.job.seeds[k], status, reason)
+        self.job.tracker.close(self.job.out / "unsent.json", give_up=lambda: status == "KILLED")
 
-    def close(self) -> None:
-        """Every agent is done: ``resume=auto`` never picks this job again; what is unsent saved."""
+    def close(self, stop: list[str]) -> None:
+        """Every agent is done: ``resume=auto`` never picks this job again; what is unsent saved (at
+        once if a stop signal arrives while waiting for an absent tracking server)."""
         if self.checkpointer.path.is_file():
             self.checkpointer.write_metadata(True, self.state.env_step)
-        self.job.tracker.close(self.job.out / "unsent.json")
+        self.job.tracker.close(self.job.out / "unsent.json", give_up=lambda: bool(stop))
 
 
 class FaultInjection:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import sys
 from dataclasses import asdict, dataclass, field
 from datetime import datetime
@@ -87,6 +88,30 @@ def summarize(records: list[JobRecord]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def network_interfaces() -> list[str]:
+    """The interfaces of this process's network namespace (not /sys/class/net, which shows the host's)."""
+    return sorted(name for _, name in socket.if_nameindex())
+
+
+def refuse_exposed_ray(config: DictConfig) -> None:
+    """Ray's processes (gcs_server, raylet, dashboard agent, workers) listen on every address whatever
+    ray.init is told; a local Ray sweep runs only where the loopback is the sole interface (a network
+    namespace such as ``unshare -n``), unless ``ray_accept_exposure=true`` says the user accepts it."""
+    launcher = str(config.hydra.launcher.get("_target_", ""))
+    if "ray" not in launcher.lower() or config.get("ray_accept_exposure"):
+        return
+    interfaces = network_interfaces()
+    if interfaces and interfaces != ["lo"]:
+        print(
+            "dqnrepro: configuration error: hydra/launcher=ray_local starts Ray processes that listen on "
+            f"every network address, and this machine has interfaces {interfaces} besides the loopback. "
+            "Run the sweep inside a loopback-only network namespace (e.g. unshare -n, then ip link set lo "
+            "up), or add ray_accept_exposure=true to accept that Ray's ports are reachable",
+            file=sys.stderr,
+        )
+        sys.exit(2)
+
+
 class SweepCallback(Callback):
     """Registered in conf/train.yaml under hydra.callbacks; acts only in multirun mode."""
 
@@ -95,6 +120,7 @@ class SweepCallback(Callback):
         self.tracker: Tracker | None = None
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        refuse_exposed_ray(config)
         name = str(config.experiment_name)
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         study = str(config.study) if config.get("study") else f"{name}-sweep-{stamp}"

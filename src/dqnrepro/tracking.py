@@ -17,12 +17,13 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Any, NoReturn, Protocol, TypeVar
 
 from mlflow.entities import Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.tracking import MlflowClient
 
+from dqnrepro.checkpoint import atomic_write_text
 from dqnrepro.config import ConfigError
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
@@ -239,7 +240,7 @@ class RunTracker(Protocol):
 
     def flush(self) -> bool: ...
 
-    def close(self, unsent_path: Path) -> Path | None: ...
+    def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None: ...
 
 
 class Tracker:
@@ -315,17 +316,28 @@ class Tracker:
     def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
         """Continue existing runs (a resumed population): the agents of seeds ``reopen`` go back to
         RUNNING, and for each of their metrics the steps already stored are not logged again."""
-        self.runs = dict(run_ids)
-        self._pending = {run_id: [] for run_id in self.runs.values()}
-        for seed in reopen:
-            run_id = self.runs[seed]
+        runs = {}
+        for seed in reopen:  # every run looked at before any is changed
+            run_id = run_ids[seed]
             try:
-                run = self.client.get_run(run_id)
+                runs[seed] = self.client.get_run(run_id)
             except MlflowException as err:
                 raise ConfigError(
                     f"resume: run {run_id} of the checkpoint is not in {self.tracking_uri} "
                     f"({str(err)[:120]}); resume with the tracking_uri the run was logged to"
                 ) from None
+        if runs and all(run.info.status == "FINISHED" for run in runs.values()):
+            # every agent the checkpoint would continue finished later: its job is over (an agent that
+            # finished after the checkpoint while others were killed is simply trained again)
+            ids = ", ".join(r.info.run_id for r in runs.values())
+            raise ConfigError(
+                f"resume: the runs of this checkpoint's job ({ids}) all FINISHED after it was written: "
+                "the job is over, nothing to resume; start afresh"
+            )
+        self.runs = dict(run_ids)
+        self._pending = {run_id: [] for run_id in self.runs.values()}
+        for run in runs.values():
+            run_id = run.info.run_id
             for key in run.data.metrics:
                 steps = [m.step for m in self.client.get_metric_history(run_id, key)]
                 if steps:
@@ -393,11 +405,12 @@ class Tracker:
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:
         self._write(RunEnd(self.runs[seed], status, reason))
 
-    def close(self, unsent_path: Path) -> Path | None:
-        """Training is over: retry for up to ``give_up_after_s`` seconds, then save what is left."""
+    def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None:
+        """Training is over: retry for up to ``give_up_after_s`` seconds (or until ``give_up()`` says so:
+        a stop signal leaves no time to wait), then save what is left."""
         deadline = time.monotonic() + self.give_up_after_s
         while not self.flush():
-            if time.monotonic() > deadline:
+            if time.monotonic() > deadline or (give_up is not None and give_up()):
                 return self._save_unsent(unsent_path)
             time.sleep(min(2.0, self.give_up_after_s / 10 or 0.1))
         return None
@@ -408,8 +421,7 @@ class Tracker:
             runs[run_id] = {"metrics": [[m.key, m.value, m.timestamp, m.step] for m in pending]}
         for write in self._deferred:
             unsent_entry(runs, write)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"tracking_uri": self.tracking_uri, "runs": runs}))
+        atomic_write_text(path, json.dumps({"tracking_uri": self.tracking_uri, "runs": runs}))
         print(
             f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "
             f"is in {path}. Import it once the server is up:\n  python -m dqnrepro.tracking import {path}",
@@ -419,11 +431,26 @@ class Tracker:
 
 
 def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
-    """Send a file written by ``Tracker`` during an outage to the tracking server; returns points sent."""
-    record = json.loads(Path(path).read_text())
-    client = MlflowClient(tracking_uri=tracking_uri or record["tracking_uri"])
+    """Send a file written by ``Tracker`` during an outage to the tracking server; returns points sent.
+
+    The file may have come from anywhere, so nothing is sent unless every part of it is the job's own:
+    each run must be one its job created (its ``resume_checkpoint`` tag names a file in the folder that
+    holds ``path``), artifacts must lie in that folder, and a run's status changes only from RUNNING or
+    KILLED. What will change is printed first.
+    """
+    path = Path(path).resolve()
+    try:
+        record = json.loads(path.read_text())
+        runs = dict(record["runs"])
+        uri = tracking_uri or str(record["tracking_uri"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"import: {str(path)!r} is not an unsent.json of dqnrepro ({err})") from None
+    client = MlflowClient(tracking_uri=uri)
+    plan = [_import_plan(client, path.parent, run_id, run) for run_id, run in runs.items()]
+    for line in plan:
+        print(f"import: {line}")
     sent = 0
-    for run_id, run in record["runs"].items():
+    for run_id, run in runs.items():
         metrics = [Metric(k, float(v), int(t), int(s)) for k, v, t, s in run.get("metrics", [])]
         for chunk in _chunks(metrics, METRICS_PER_BATCH):
             client.log_batch(run_id, metrics=chunk)
@@ -435,6 +462,32 @@ def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
         if run.get("status"):
             client.set_terminated(run_id, run["status"])
     return sent
+
+
+def _import_plan(client: MlflowClient, folder: Path, run_id: str, run: dict) -> str:
+    """Check that one run's part of an unsent.json is its job's own; say what it will change."""
+
+    def refuse(why: str) -> NoReturn:
+        raise ConfigError(f"import: run {run_id}: {why}; nothing was imported")
+
+    try:
+        stored = client.get_run(run_id)
+    except MlflowException as err:
+        refuse(f"not in the store ({str(err)[:120]})")
+    checkpoint = stored.data.tags.get("resume_checkpoint")
+    if checkpoint is None or Path(checkpoint).resolve().parent != folder:
+        refuse(f"it was not started by the job of {folder} (its resume_checkpoint tag: {checkpoint!r})")
+    for local, _ in run.get("artifacts", []):
+        if not Path(local).resolve().is_relative_to(folder) or not Path(local).is_file():
+            refuse(f"artifact {local!r} is not a file in the job's folder {folder}")
+    status = run.get("status")
+    if status and stored.info.status not in ("RUNNING", "KILLED"):
+        refuse(f"it is {stored.info.status} in the store; only a RUNNING or KILLED run's status may change")
+    changes = [f"{len(run.get('metrics', []))} metric points", f"{len(run.get('tags', {}))} tags"]
+    changes.append(f"{len(run.get('artifacts', []))} artifacts")
+    if status:
+        changes.append(f"status {stored.info.status} -> {status}")
+    return f"run {run_id} ({stored.info.run_name}): " + ", ".join(changes)
 
 
 class NullTracker:
@@ -474,7 +527,7 @@ class NullTracker:
     def flush(self) -> bool:
         return True
 
-    def close(self, unsent_path: Path) -> Path | None:
+    def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None:
         return None
 
 
@@ -487,7 +540,11 @@ def main(argv: list[str] | None = None) -> None:
     imp.add_argument("file", type=Path)
     imp.add_argument("--tracking-uri", default=None, help="default: the URI the file was meant for")
     args = parser.parse_args(argv)
-    print(f"sent {import_unsent(args.file, args.tracking_uri)} metric points")
+    try:
+        print(f"sent {import_unsent(args.file, args.tracking_uri)} metric points")
+    except ConfigError as err:
+        print(f"dqnrepro: {err}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

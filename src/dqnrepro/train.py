@@ -25,7 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from dqnrepro.checkpoint import PopulationCheckpointer
+from dqnrepro.checkpoint import CheckpointError, PopulationCheckpointer
 from dqnrepro.config import AgentSettings, ConfigError
 from dqnrepro.envs import final_observations
 from dqnrepro.job import Components, Job, prepare_job, variant_of
@@ -90,7 +90,7 @@ def run_training(
         finally:
             monitor.close()
             components.envs.close()
-    lifecycle.close()
+        lifecycle.close(stop)
     return result_of(job, state)
 
 
@@ -102,9 +102,17 @@ def initial_state(job: Job, components: Components) -> LoopState:
 
 
 def restore(job: Job, state: LoopState) -> None:
-    """Put every piece of state back where the resumed checkpoint left it."""
+    """Put every piece of state back where the resumed checkpoint left it, then reopen its runs (a
+    checkpoint that does not fit this job is refused before any run is touched)."""
     assert job.resumed is not None
-    state.load_state_dict(job.resumed)
+    try:
+        state.load_state_dict(job.resumed)
+    except Exception as err:
+        raise CheckpointError(
+            f"resume: {str(job.resumed['path'])!r} does not fit this job ({type(err).__name__}: "
+            f"{str(err)[:300]}); resume from another checkpoint, or start afresh"
+        ) from None
+    job.reopen_runs()
     for k in state.population.active_agents():
         job.tracker.set_tags(job.seeds[k], {"resumed_at_env_step": str(state.env_step)})
     print(f"dqnrepro: resumed {job.resumed['path']} at env step {state.env_step}", file=sys.stderr)

@@ -1,0 +1,91 @@
+"""What a job will hold in memory, estimated before anything is allocated, against what the machine has.
+
+The estimate counts the replay (observations, actions, rewards, flags, PER's sum trees), the learner
+(online and target weights, gradients, up to three optimiser states, all per agent) and the peak of
+writing one agent's checkpoint (a copy of its replay rows when the population has several agents).
+A job that would need more than ``max_memory_fraction`` of the available memory is refused, naming
+the keys that set the big terms. Available: MemAvailable, or the cgroup's limit less its usage when
+lower; on CUDA, the device's free memory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from dqnrepro.config import ConfigError, TopLevel, build
+
+LEARNER_COPIES = 6  # online, target, gradient and three optimiser states (Adam with amsgrad)
+
+
+def replay_bytes(
+    cfg: DictConfig, num_agents: int, obs_shape: Sequence[int], itemsize: int, frames: int
+) -> int:
+    capacity = int(cfg.replay.get("capacity", 0))
+    obs = math.prod(obs_shape) * itemsize
+    per_slot = (math.prod(obs_shape[1:]) * itemsize + 2) if frames else 2 * obs  # one frame, or obs and next
+    per_slot += 8 + 4 + 1 + 1  # action, reward, terminated, truncated
+    trees = 2 * (1 << max(1, math.ceil(math.log2(max(capacity, 2))))) * 8 if "alpha" in cfg.replay else 0
+    return num_agents * (capacity * per_slot + trees)
+
+
+def network_parameters(cfg: DictConfig, obs_shape: Sequence[int], n_actions: int) -> int:
+    """Parameters of one agent's network, counted on the meta device (nothing allocated)."""
+    with torch.device("meta"):
+        network = build(cfg, "network", obs_shape=tuple(obs_shape), n_actions=n_actions, num_agents=1)
+    return sum(p.numel() for p in network.parameters())
+
+
+def available_bytes(device: torch.device) -> int:
+    if device.type == "cuda":
+        return int(torch.cuda.mem_get_info(device)[0])
+    free = _meminfo_available()
+    cgroup = Path("/sys/fs/cgroup")
+    try:
+        limit = (cgroup / "memory.max").read_text().strip()
+        if limit != "max":
+            free = min(free, int(limit) - int((cgroup / "memory.current").read_text()))
+    except (OSError, ValueError):
+        pass
+    return free
+
+
+def _meminfo_available() -> int:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 1 << 62  # unknown: do not refuse
+
+
+def check_memory(
+    cfg: DictConfig,
+    settings: TopLevel,
+    obs_shape: Sequence[int],
+    obs_dtype: np.dtype,
+    n_actions: int,
+    frames: int,
+) -> None:
+    K = settings.num_seeds
+    replay = replay_bytes(cfg, K, obs_shape, np.dtype(obs_dtype).itemsize, frames)
+    learner = LEARNER_COPIES * 4 * K * network_parameters(cfg, obs_shape, n_actions)
+    checkpoint_copy = replay // K if K > 1 else 0
+    needed = replay + learner + checkpoint_copy
+    device = torch.device(settings.device)
+    have = available_bytes(device)
+    if needed > settings.max_memory_fraction * have:
+        gib = 2**30
+        raise ConfigError(
+            f"this job needs about {needed / gib:.1f} GiB (replay {replay / gib:.1f} GiB: replay.capacity "
+            f"{cfg.replay.get('capacity')} x num_seeds {K}; networks and optimiser {learner / gib:.1f} GiB: "
+            f"network.* x num_seeds) but {device.type} has {have / gib:.1f} GiB available and "
+            f"max_memory_fraction is {settings.max_memory_fraction}: lower replay.capacity, num_seeds or the "
+            "network's size, or raise max_memory_fraction if you know better"
+        )

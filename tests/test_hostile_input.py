@@ -1,0 +1,173 @@
+"""Files that came from someone else (checkpoints, output folders, unsent.json) cannot touch what they
+should not: each is refused before any file is written or any MLflow run is reopened, or handled with
+nothing lost. Real short trainings into real SQLite stores."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from mlflow.tracking import MlflowClient
+
+from conftest import SMOKE, compose_config
+from dqnrepro.checkpoint import load_checkpoint
+from dqnrepro.config import ConfigError
+from dqnrepro.tracking import import_unsent
+from dqnrepro.train import run_training
+
+JOB = [
+    "+experiment=cartpole",
+    *SMOKE,
+    "budget.env_steps=400",
+    "num_seeds=2",
+    "checkpoint.every_env_steps=200",
+]
+
+
+def _run(tmp_path: Path, *extra: str, out: Path | None = None):
+    overrides = [*JOB, f"tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}", "logging.progress=false", *extra]
+    if out is not None:
+        overrides.append(f"output_dir={out}")
+    return run_training(compose_config(overrides), overrides)
+
+
+def _runs(tmp_path: Path, result) -> list:
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    return [client.get_run(a.run_id) for a in result.agents]
+
+
+@pytest.fixture
+def finished_job(tmp_path):
+    """A short job that finished; its checkpoint.pt is the one of env step 200."""
+    return _run(tmp_path, out=tmp_path / "job")
+
+
+@pytest.fixture
+def stopped_job(tmp_path, finished_job):
+    """The same job as if stopped after its checkpoint at env step 200: runs KILLED, not finished."""
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    for agent in finished_job.agents:
+        client.set_terminated(agent.run_id, "KILLED")
+    meta = tmp_path / "job" / "checkpoint.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "finished": False}))
+    shutil.rmtree(tmp_path / "job" / "seed0")
+    shutil.rmtree(tmp_path / "job" / "seed1")
+    return finished_job
+
+
+def _without(key):
+    def change(payload):
+        del payload[key]
+
+    return change
+
+
+def _set(key, value):
+    def change(payload):
+        payload[key] = value
+
+    return change
+
+
+def _drop_replay_field(payload):
+    del payload["replay"]["reward"]
+
+
+DAMAGED = [
+    (_without("learner"), r"has no 'learner'"),
+    (_without("config"), r"has no 'config'"),
+    (_set("config", [1, 2]), r"'config' is a list"),
+    (_set("live", torch.tensor([0, 5])), r"'live' \(\[0, 5\]\) are not distinct agents of this job's 2"),
+    (_set("run_ids", ["one"]), r"'run_ids' holds 1 entries, not 2"),
+    (_set("active", torch.tensor(True)), r"'active' holds -1 entries"),
+    (_drop_replay_field, r"does not fit this job \(KeyError: 'reward'\)"),
+]
+
+
+@pytest.mark.parametrize("damage,message", DAMAGED, ids=[m for _, m in DAMAGED])
+def test_a_damaged_checkpoint_is_refused_before_its_runs_are_reopened(damage, message, tmp_path, stopped_job):
+    payload = load_checkpoint(tmp_path / "job" / "checkpoint.pt")
+    damage(payload)
+    copy = tmp_path / "damaged" / "checkpoint.pt"
+    copy.parent.mkdir()
+    torch.save(payload, copy)
+    with pytest.raises(ConfigError, match=message):
+        _run(tmp_path, f"resume={copy}")
+    for run in _runs(tmp_path, stopped_job):
+        assert run.info.status == "KILLED" and "resumed_at_env_step" not in run.data.tags
+    assert sorted(p.name for p in copy.parent.iterdir()) == ["checkpoint.pt"]  # nothing written there
+
+
+def test_a_finished_jobs_checkpoint_copied_alone_does_not_reopen_its_runs(tmp_path, finished_job):
+    copy = tmp_path / "copy" / "checkpoint.pt"
+    copy.parent.mkdir()
+    shutil.copyfile(tmp_path / "job" / "checkpoint.pt", copy)  # without checkpoint.json
+    with pytest.raises(ConfigError, match=r"all FINISHED after it was written: the job is over"):
+        _run(tmp_path, f"resume={copy}")
+    runs = _runs(tmp_path, finished_job)
+    assert {r.info.status for r in runs} == {"FINISHED"}
+    assert all("resumed_at_env_step" not in r.data.tags for r in runs)
+
+
+def test_resume_auto_looks_in_the_given_output_dir(tmp_path, stopped_job):
+    resumed = _run(tmp_path, "resume=auto", out=tmp_path / "job")
+    assert resumed.output_dir == tmp_path / "job"
+    for run in _runs(tmp_path, resumed):
+        assert run.info.status == "FINISHED" and run.data.tags["resumed_at_env_step"] == "200"
+    assert json.loads((tmp_path / "job" / "checkpoint.json").read_text())["finished"]
+
+
+def test_a_new_job_never_writes_into_a_folder_that_holds_files(tmp_path, finished_job):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "config.yaml").write_text("my own notes\n")
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me")
+    planted = tmp_path / "planted"
+    planted.mkdir()
+    (planted / "overrides.yaml").symlink_to(target)
+    for folder, present in (
+        (mine, "config.yaml"),
+        (planted, "overrides.yaml"),
+        (tmp_path / "job", "checkpoint"),
+    ):
+        with pytest.raises(ConfigError, match=rf"output_dir \('{folder}'\) already holds .*{present}"):
+            _run(tmp_path, out=folder)
+    assert (mine / "config.yaml").read_text() == "my own notes\n" and target.read_text() == "keep me"
+    assert sorted(p.name for p in mine.iterdir()) == ["config.yaml"]
+    assert (
+        load_checkpoint(tmp_path / "job" / "seed0" / "checkpoint.pt")["run_id"]
+        == finished_job.agents[0].run_id
+    )
+
+
+def test_a_crafted_unsent_file_changes_nothing(tmp_path, finished_job, capsys):
+    run_id = finished_job.agents[0].run_id
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for the store")
+    crafted = {
+        "tracking_uri": f"sqlite:///{tmp_path / 'mlflow.db'}",
+        "runs": {
+            run_id: {"metrics": [["x", 1.0, 0, 0]], "artifacts": [[str(secret), None]], "status": "FAILED"}
+        },
+    }
+    for folder in (elsewhere, tmp_path / "job"):  # not its job's folder; its job's folder but a foreign file
+        (folder / "unsent.json").write_text(json.dumps(crafted))
+        with pytest.raises(ConfigError, match="nothing was imported"):
+            import_unsent(folder / "unsent.json")
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    run = client.get_run(run_id)
+    assert run.info.status == "FINISHED" and "x" not in run.data.metrics
+    assert "secret.txt" not in [f.path for f in client.list_artifacts(run_id)]
+
+
+def test_a_damaged_checkpoint_json_is_named(tmp_path, stopped_job):
+    (tmp_path / "job" / "checkpoint.json").write_text('{"config": {"trunc')
+    with pytest.raises(ConfigError, match=r"checkpoint\.json' is not readable JSON .*delete it"):
+        _run(tmp_path, f"resume={tmp_path / 'job' / 'checkpoint.pt'}")
+    assert {r.info.status for r in _runs(tmp_path, stopped_job)} == {"KILLED"}
