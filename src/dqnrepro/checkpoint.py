@@ -277,7 +277,7 @@ class PopulationCheckpointer:
 
     def __init__(self, job: Job, every_env_steps: int | None) -> None:
         self.job = job
-        self.path = job.out / POPULATION_CHECKPOINT
+        self.path = job.checkpoint_path
         self.every = every_env_steps
         self.write_stats: dict[str, float] = {}  # the last checkpoint's size and write time
 

@@ -48,26 +48,8 @@ from dqnrepro.sweep import SweepContext
 from dqnrepro.target_update import TargetUpdate
 from dqnrepro.tracking import NullTracker, RunTracker, Tracker, flatten, git_state, resolve_tracking_uri
 
-# Overrides that do not change what an agent learns; left out of the `variant` tag.
-NON_VARIANT_KEYS = (
-    "seed",
-    "num_seeds",
-    "study",
-    "tracking_uri",
-    "output_dir",
-    "device",
-    "torch_threads",
-    "flush_denormal",
-    "objective",
-    "logging",
-    "resume",
-    "checkpoint",
-    "divergence",
-    "max_memory_fraction",
-    "ray_accept_exposure",
-)
-# What a resumed run may change: where it runs and how it reports, never what it learns.
-RESUME_MAY_DIFFER = (
+# Where a job runs and how it reports, never what it learns.
+BOOKKEEPING_KEYS = (
     "study",
     "tracking_uri",
     "output_dir",
@@ -80,8 +62,11 @@ RESUME_MAY_DIFFER = (
     "divergence",
     "max_memory_fraction",
     "ray_accept_exposure",
-    "hydra",
 )
+# Overrides left out of the `variant` tag: the bookkeeping, the seeds and flush_denormal.
+NON_VARIANT_KEYS = ("seed", "num_seeds", "flush_denormal", *BOOKKEEPING_KEYS)
+# What a resumed run may change.
+RESUME_MAY_DIFFER = (*BOOKKEEPING_KEYS, "hydra")
 
 
 @dataclass

@@ -124,6 +124,7 @@ def train_loop(
     """Every env step of every agent until each has spent its budget (or failed)."""
     c, population, agent = state.components, state.population, job.settings.agent
     inject_faults = FaultInjection(job)
+    holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
         epsilon = c.exploration.epsilon(state.env_step)
         actions = population.act(c.learner, state.obs, epsilon)
@@ -140,7 +141,7 @@ def train_loop(
         inject_faults(state)
         monitor.log(epsilon)
         lifecycle.finish_spent(any_episode_ended=bool(done.any()))
-        population.drop_retired(state.holders())
+        population.drop_retired(holders)
         job.tracker.maybe_flush()
         if stop and population.active.any():
             lifecycle.interrupt(stop[0])
