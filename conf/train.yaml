@@ -33,7 +33,8 @@ ray_accept_exposure: false # hydra/launcher=ray_local: Ray listens on every addr
 max_memory_fraction: 0.8   # refuse a job whose estimated memory (replay, networks, optimiser) exceeds
                            # this share of the memory available (MemAvailable or the cgroup's limit)
 resume: null               # continue a stopped job: a checkpoint.pt path, an MLflow run id of it, or auto
-                           # (the newest unfinished checkpoint of this same config under outputs/ or multirun/)
+                           # (the newest unfinished checkpoint of this config under outputs/, multirun/ and the
+                           # fixed part of hydra.run.dir / hydra.sweep.dir; output_dir alone when it is given)
 
 checkpoint:                # <output_dir>/checkpoint.pt: the whole population, enough to continue exactly;
   every_env_steps: 10_000  # also written on SIGTERM, SIGINT and SIGUSR2 (null: only then)
@@ -70,6 +71,7 @@ logging:
   train_every_env_steps: 1_000  # interval of train/* metrics (env steps)
   flush_every_s: 10             # seconds between batched MLflow writes
   server_wait_s: 60             # a tracking server down at the end: retry this long, then save to unsent.json
+  locked_store_wait_s: 60       # a local SQLite store locked by another process: retry this long, then stop
   progress: true                # progress bar
   mlflow: true                  # false: no MLflow runs at all (what benchmarks compare tracking against)
 

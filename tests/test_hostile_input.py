@@ -5,6 +5,7 @@ nothing lost. Real short trainings into real SQLite stores."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -118,6 +119,10 @@ def test_resume_auto_looks_in_the_given_output_dir(tmp_path, stopped_job):
     for run in _runs(tmp_path, resumed):
         assert run.info.status == "FINISHED" and run.data.tags["resumed_at_env_step"] == "200"
     assert json.loads((tmp_path / "job" / "checkpoint.json").read_text())["finished"]
+    umask = os.umask(0)
+    os.umask(umask)
+    for written in ("checkpoint.pt", "config.yaml", "seed0/policy.pt"):  # written atomically, but not 0600
+        assert (tmp_path / "job" / written).stat().st_mode & 0o777 == 0o666 & ~umask, written
 
 
 def test_a_new_job_never_writes_into_a_folder_that_holds_files(tmp_path, finished_job):
@@ -170,4 +175,14 @@ def test_a_damaged_checkpoint_json_is_named(tmp_path, stopped_job):
     (tmp_path / "job" / "checkpoint.json").write_text('{"config": {"trunc')
     with pytest.raises(ConfigError, match=r"checkpoint\.json' is not readable JSON .*delete it"):
         _run(tmp_path, f"resume={tmp_path / 'job' / 'checkpoint.pt'}")
+    assert {r.info.status for r in _runs(tmp_path, stopped_job)} == {"KILLED"}
+
+
+def test_a_link_planted_in_a_resumed_folder_is_refused_not_followed(tmp_path, stopped_job):
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "job" / "seed1").symlink_to(elsewhere)  # the job would write seed1's files through it
+    with pytest.raises(ConfigError, match=r"seed1' is a link or a file, not the job's own folder"):
+        _run(tmp_path, f"resume={tmp_path / 'job' / 'checkpoint.pt'}")
+    assert not list(elsewhere.iterdir())
     assert {r.info.status for r in _runs(tmp_path, stopped_job)} == {"KILLED"}

@@ -6,6 +6,8 @@ on the same port and store (or never again: the points then wait in a file that 
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -106,7 +108,6 @@ def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
 
 
 def test_a_stop_signal_while_the_server_is_away_saves_what_waits_at_once(tmp_path):
-    import signal
 
     import torch
 
@@ -130,5 +131,30 @@ def test_a_stop_signal_while_the_server_is_away_saves_what_waits_at_once(tmp_pat
         episodes = sorted(m.step for m in client.get_metric_history(run_id, "episode/return"))
         history = torch.load(tmp_path / "out" / "checkpoint.pt", weights_only=True)["history"][0]
         assert episodes == list(range(len(history)))  # every episode up to the stop, none lost
+    finally:
+        server.stop()
+
+
+def test_a_server_lost_while_the_runs_start_leaves_none_running(tmp_path):
+    server = MlflowServer(tmp_path).start()
+    try:
+        proc = _start_training(server, tmp_path, "num_seeds=100", "replay.capacity=1000")
+        client = MlflowClient(server.url)
+        deadline = time.time() + 120
+        while not (time.time() > deadline or proc.poll() is not None):
+            experiment = client.get_experiment_by_name("cartpole")
+            if experiment and client.search_runs([experiment.experiment_id], max_results=1):
+                break  # the first runs exist: the server goes away while the others are being created
+            time.sleep(0.02)
+        os.killpg(server.proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=300)
+        assert proc.returncode == 2, out[-3000:]
+        assert "cannot be reached (starting run" in out and "are marked FAILED in" in out, out[-3000:]
+        server.stop()
+        server.start()
+        _import(tmp_path / "out" / "unsent.json")
+        runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+        assert 0 < len(runs) < 100 and {r.info.status for r in runs} == {"FAILED"}
+        assert all("while the job's runs were being started" in r.data.tags["status_reason"] for r in runs)
     finally:
         server.stop()

@@ -129,10 +129,13 @@ def test_a_job_killed_at_a_random_step_and_resumed_equals_the_uninterrupted_job(
         print(f"seed {seed}: {points} metric points, every one once and equal to the uninterrupted run's")
 
 
+RUN_DIR = "hydra.run.dir=runs/${experiment_name}/${now:%H-%M-%S-%f}"  # resume=auto searches runs/cartpole
+
+
 def test_sigterm_checkpoints_marks_killed_and_resume_auto_finishes(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    b = _train([f"tracking_uri={uri}", "study=T"], tmp_path)  # default output folder, under outputs/
-    [meta] = _wait_for_glob(tmp_path, "outputs/cartpole/*/checkpoint.json", b)
+    b = _train([f"tracking_uri={uri}", "study=T", RUN_DIR], tmp_path)  # Hydra's folder, not output_dir
+    [meta] = _wait_for_glob(tmp_path, "runs/cartpole/*/checkpoint.json", b)
     _wait_for_checkpoint(meta, 1000, b)
     b.send_signal(signal.SIGTERM)
     out = _finish(b, expect=128 + signal.SIGTERM)
@@ -157,7 +160,14 @@ def test_sigterm_checkpoints_marks_killed_and_resume_auto_finishes(tmp_path):
         "different config" in refused.stderr and "optimizer.lr: checkpoint 0.0005, now 0.01" in refused.stderr
     )
 
-    _finish(_train([f"tracking_uri={uri}", "resume=auto"], tmp_path))
+    # a newer candidate that is damaged (or someone else's) is passed over, not a dead end
+    stray = tmp_path / "runs" / "cartpole" / "stray"
+    stray.mkdir()
+    (stray / "checkpoint.json").write_text(meta.read_text())
+    (stray / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    out = _finish(_train([f"tracking_uri={uri}", "resume=auto", RUN_DIR], tmp_path))
+    assert f"resume=auto passes over {stray / 'checkpoint.pt'}" in out
+    assert f"resumed {meta.with_suffix('.pt')} at env step {state['env_step']}" in out
     for run in _runs(client, "T").values():
         run = client.get_run(run.info.run_id)
         assert run.info.status == "FINISHED" and run.data.metrics["summary/env_steps"] == BUDGET

@@ -128,30 +128,6 @@ def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, 
     assert not (tmp_path / "not-used.db").exists()
 
 
-def test_a_write_blocked_longer_than_sqlites_busy_timeout_is_retried_not_lost(tmp_path):
-    """Another process holding the database past MLflow's 20 s busy timeout: the batch still lands."""
-    import sqlite3
-    import threading
-    import time
-
-    from dqnrepro.tracking import Tracker
-
-    db = tmp_path / "mlflow.db"
-    tracker = Tracker(f"sqlite:///{db}", "locked")
-    tracker.start_runs([0], ["locked/seed0"], [{"seed": "0"}], {"a": "1"})
-    holder = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
-    holder.execute("BEGIN EXCLUSIVE")
-    release = threading.Timer(23.0, lambda: holder.execute("COMMIT"))
-    release.start()
-    started = time.monotonic()
-    tracker.log_metrics(0, {"x": 1.0, "y": 2.0}, step=3)
-    tracker.flush()
-    assert time.monotonic() - started >= 20  # the first attempt really hit the lock
-    release.join()
-    history = tracker.client.get_metric_history(tracker.runs[0], "x")
-    assert [(m.step, m.value) for m in history] == [(3, 1.0)]
-
-
 def test_logging_mlflow_false_trains_the_same_agent_without_touching_any_store(tmp_path):
     store = tmp_path / "never" / "mlflow.db"
     common = [*SMOKE, "+experiment=cartpole", "logging.progress=false", f"tracking_uri=sqlite:///{store}"]
@@ -205,22 +181,26 @@ def test_the_null_tracker_has_every_method_of_the_tracker_interface():
 
 
 def test_every_kind_of_deferred_write_has_a_place_in_unsent_json():
-    from dqnrepro.tracking import ArtifactWrite, RunEnd, TagsWrite, send, unsent_entry
+    from dqnrepro.tracking import ArtifactWrite, EndJobRuns, RunEnd, TagsWrite, send, unsent_entry
 
-    runs: dict = {}
-    unsent_entry(runs, TagsWrite("r1", {"checkpoint": "c.pt"}))
-    unsent_entry(runs, ArtifactWrite("r1", "/x/episodes.csv", None))
-    unsent_entry(runs, RunEnd("r1", "FAILED", "non-finite loss"))
-    unsent_entry(runs, RunEnd("r2", "FINISHED", None))
-    assert runs == {
-        "r1": {
-            "tags": {"checkpoint": "c.pt", "status_reason": "non-finite loss"},
-            "artifacts": [["/x/episodes.csv", None]],
-            "status": "FAILED",
+    record: dict = {}
+    unsent_entry(record, TagsWrite("r1", {"checkpoint": "c.pt"}))
+    unsent_entry(record, ArtifactWrite("r1", "/x/episodes.csv", None))
+    unsent_entry(record, RunEnd("r1", "FAILED", "non-finite loss"))
+    unsent_entry(record, RunEnd("r2", "FINISHED", None))
+    unsent_entry(record, EndJobRuns("7", "/x/checkpoint.pt", "FAILED", "lost"))
+    assert record == {
+        "runs": {
+            "r1": {
+                "tags": {"checkpoint": "c.pt", "status_reason": "non-finite loss"},
+                "artifacts": [["/x/episodes.csv", None]],
+                "status": "FAILED",
+            },
+            "r2": {"status": "FINISHED"},
         },
-        "r2": {"status": "FINISHED"},
+        "end_job_runs": [["7", "/x/checkpoint.pt", "FAILED", "lost"]],
     }
     with pytest.raises(TypeError, match="unsent.json has no place for a dict"):
-        unsent_entry(runs, {"run_id": "r1"})  # type: ignore[arg-type]
+        unsent_entry(record, {"run_id": "r1"})  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="no way to send a str"):
         send(None, "set_tag")  # type: ignore[arg-type]

@@ -10,8 +10,8 @@ from __future__ import annotations
 import errno
 import json
 import os
+import secrets
 import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -50,8 +50,7 @@ def atomic_write(path: Path, write: Callable[[Path], Any], durable: bool = False
     mid-write keeps the old file, and a symlink planted at ``path`` is replaced, never followed.
     ``durable``: fsync the file and its folder (checkpoints), so a crash of the machine keeps it too."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    tmp = _new_temporary(path)
     try:
         write(Path(tmp))
         if durable:
@@ -68,6 +67,18 @@ def atomic_write(path: Path, write: Callable[[Path], Any], durable: bool = False
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _new_temporary(path: Path) -> str:
+    """A new empty file beside ``path`` (O_EXCL: never an existing file or link), with the permissions
+    the user's umask gives (tempfile.mkstemp's are 0600, which would hide a job's files from its group)."""
+    while True:
+        tmp = str(path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+            return tmp
+        except FileExistsError:
+            continue
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
@@ -252,22 +263,27 @@ def write_population_metadata(path: Path, metadata: dict[str, Any]) -> None:
     atomic_write_text(path.with_suffix(".json"), json.dumps(metadata, default=str))
 
 
-def find_auto_checkpoint(
+def auto_checkpoint_candidates(
     search_roots: list[Path], current: dict, ignored: tuple[str, ...], defaults: dict | None = None
-) -> Path | None:
-    """The newest unfinished population checkpoint under ``search_roots`` whose config matches ``current``."""
+) -> list[Path]:
+    """The unfinished population checkpoints under ``search_roots`` whose ``checkpoint.json`` says they
+    were written with ``current``'s config, newest first. A .json that cannot be read or holds no config
+    is passed over (it is not this job's), never an error that would block every resume=auto."""
     candidates = []
     for root in search_roots:
         if root.is_dir():
             candidates += [p for p in root.rglob(POPULATION_CHECKPOINT) if p.with_suffix(".json").is_file()]
-    for path in sorted(candidates, key=lambda p: p.stat().st_mtime, reverse=True):
+    matching = []
+    for path in sorted(set(candidates), key=lambda p: p.stat().st_mtime, reverse=True):
         try:
             meta = json.loads(path.with_suffix(".json").read_text())
         except (OSError, ValueError):
             continue
-        if not meta.get("finished") and not config_differences(meta["config"], current, ignored, defaults):
-            return path
-    return None
+        if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict) or meta.get("finished"):
+            continue
+        if not config_differences(meta["config"], current, ignored, defaults):
+            matching.append(path)
+    return matching
 
 
 class PopulationCheckpointer:
@@ -327,8 +343,7 @@ class PopulationCheckpointer:
         kept as ``seed<N>/last_good_checkpoint.pt`` (None if none was written yet)."""
         if not self.path.is_file():
             return None
-        last_good = self.job.out / f"seed{seed}" / "last_good_checkpoint.pt"
-        last_good.parent.mkdir(parents=True, exist_ok=True)
+        last_good = self.job.agent_dir(seed) / "last_good_checkpoint.pt"
         last_good.unlink(missing_ok=True)
         try:
             os.link(self.path, last_good)  # the next checkpoint replaces the name, not this file

@@ -124,6 +124,7 @@ class LoggingSettings:
     train_every_env_steps: int = 1000
     flush_every_s: float = 10.0
     server_wait_s: float = 60.0  # at the end, how long to keep retrying an unreachable tracking server
+    locked_store_wait_s: float = 60.0  # how long a write waits for a SQLite store another process locked
     progress: bool = True
     mlflow: bool = True
 
@@ -288,6 +289,12 @@ def validate(cfg: DictConfig) -> TopLevel:
     )
     _require(lg.flush_every_s >= 0, "logging.flush_every_s", lg.flush_every_s, "must be >= 0")
     _require(lg.server_wait_s >= 0, "logging.server_wait_s", lg.server_wait_s, "must be >= 0 seconds")
+    _require(
+        lg.locked_store_wait_s >= 0,
+        "logging.locked_store_wait_s",
+        lg.locked_store_wait_s,
+        "must be >= 0 seconds",
+    )
     check_device(top.device)
     _require(
         0 <= top.debug.nan_agent < top.num_seeds,

@@ -7,7 +7,10 @@ built; a resumed job's checkpoint is checked against this config before its runs
 
 from __future__ import annotations
 
+import errno
+import itertools
 import json
+import os
 import sys
 from dataclasses import dataclass
 from datetime import datetime
@@ -16,6 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro import __version__
@@ -23,9 +27,9 @@ from dqnrepro.checkpoint import (
     POPULATION_CHECKPOINT,
     CheckpointError,
     atomic_write_text,
+    auto_checkpoint_candidates,
     check_population_payload,
     config_differences,
-    find_auto_checkpoint,
     read_population_checkpoint,
 )
 from dqnrepro.config import (
@@ -99,6 +103,19 @@ class Job:
     out: Path  # absolute
     tracker: RunTracker
     resumed: dict | None = None  # the population checkpoint this job continues
+
+    def agent_dir(self, seed: int, make: bool = True) -> Path:
+        """``<out>/seed<N>``, made if missing. A link there is refused, never followed: the folder may have
+        come from someone else (a resumed job's), and its files would land wherever the link points."""
+        folder = self.out / f"seed{seed}"
+        if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+            raise ConfigError(
+                f"output_dir: {str(folder)!r} is a link or a file, not the job's own folder: a job never "
+                "writes through a link inside its folder; remove it, or resume a copy of the folder"
+            )
+        if make:
+            folder.mkdir(exist_ok=True)
+        return folder
 
     def reopen_runs(self) -> None:
         """A resumed job continues its agents' MLflow runs: the unfinished ones go back to RUNNING."""
@@ -240,15 +257,19 @@ def prepare_job(
         out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
         _check_output_folder(out, resolved, again=settings.resume == "auto")
     _check_writable(out)
-    tracker: RunTracker = (
-        Tracker(tracking_uri, name, logging.flush_every_s, logging.server_wait_s)
+    tracker: RunTracker = (  # the store is opened (and checked) before the output folder is made
+        Tracker(tracking_uri, name, logging.flush_every_s, logging.server_wait_s, logging.locked_store_wait_s)
         if logging.mlflow
         else NullTracker()
     )
+    _check_writable(out, make=True)
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
     job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
     if resumed is None:
         _start_runs(job, overrides, sweep, job_num)
+    else:
+        for seed in seeds:  # links planted in the folder are refused before any run reopens
+            job.agent_dir(seed, make=False)
     # a resumed job reopens its runs once its checkpoint has been loaded (job.reopen_runs)
     return job, components
 
@@ -276,10 +297,16 @@ def _check_output_folder(folder: Path, resolved: dict, again: bool) -> None:
     )
 
 
-def _check_writable(folder: Path) -> None:
+def _check_writable(folder: Path, make: bool = False) -> None:
+    """The folder, or the nearest folder above it that exists, takes a file (probed); ``make``: create it.
+    Checked before the store is opened, made after, so a refusal of either leaves nothing behind."""
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / ".write-test"
+        if make:
+            folder.mkdir(parents=True, exist_ok=True)
+        existing = next(p for p in (folder, *folder.parents) if p.exists())
+        if not existing.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, f"{existing} is a file")
+        probe = existing / f".dqnrepro-write-test-{os.getpid()}"
         probe.write_text("")
         probe.unlink()
     except OSError as err:
@@ -313,7 +340,14 @@ def _start_runs(job: Job, overrides: list[str], sweep: SweepContext | None, job_
         for k, s in enumerate(job.seeds)
     ]
     names = [f"{job.name}/seed{s}" for s in job.seeds]
-    job.tracker.start_runs(job.seeds, names, tags, flatten(job.resolved))
+    try:
+        job.tracker.start_runs(job.seeds, names, tags, flatten(job.resolved))
+    except ConfigError as err:  # the runs already created end FAILED, now or through unsent.json
+        unsent = job.tracker.close(job.out / "unsent.json", give_up=lambda: True)
+        where = (
+            f"; the runs already started are marked FAILED in {unsent} (import it later)" if unsent else ""
+        )
+        raise ConfigError(f"{err}{where}") from None
     for seed in job.seeds:
         job.tracker.log_artifact(seed, job.out / "config.yaml")
         job.tracker.log_artifact(seed, job.out / "overrides.yaml")
@@ -332,25 +366,28 @@ def load_resume(
     if not resume:
         return None
     defaults = default_config()
-    if resume == "auto":  # the given output_dir, else the default output trees
-        roots = (
-            [Path(output_dir).resolve()]
-            if output_dir
-            else [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
-        )
-        found = find_auto_checkpoint(roots, resolved, RESUME_MAY_DIFFER, defaults)
-        if found is None:
-            print(
-                "dqnrepro: resume=auto found no unfinished checkpoint of this config under "
-                f"{' or '.join(map(str, roots))}; starting afresh",
-                file=sys.stderr,
-            )
-            return None
-        path = found
-    elif Path(resume).suffix == ".pt" or "/" in resume or Path(resume).exists():
-        path = Path(resume).expanduser().resolve()
-    else:
-        path = _checkpoint_of_run(resume, tracking_uri)
+    if resume != "auto":
+        if Path(resume).suffix == ".pt" or "/" in resume or Path(resume).exists():
+            path = Path(resume).expanduser().resolve()
+        else:
+            path = _checkpoint_of_run(resume, tracking_uri)
+        return _checked_resume(path, resolved, num_agents, defaults)
+    roots = auto_resume_roots(name, output_dir, resolved)
+    for path in auto_checkpoint_candidates(roots, resolved, RESUME_MAY_DIFFER, defaults):
+        try:
+            return _checked_resume(path, resolved, num_agents, defaults)
+        except CheckpointError as err:  # someone else's or a damaged file: it must not block every resume
+            print(f"dqnrepro: resume=auto passes over {path}: {err}", file=sys.stderr)
+    print(
+        "dqnrepro: resume=auto found no unfinished checkpoint of this config under "
+        f"{' or '.join(map(str, roots))}; starting afresh",
+        file=sys.stderr,
+    )
+    return None
+
+
+def _checked_resume(path: Path, resolved: dict, num_agents: int, defaults: dict) -> dict:
+    """A population checkpoint's payload, once its structure, its finished flag and its config check."""
     payload = read_population_checkpoint(path, __version__)
     check_population_payload(payload, path, num_agents)
     if payload.get("finished") or _metadata(path).get("finished"):
@@ -364,6 +401,34 @@ def load_resume(
         )
     payload["path"] = path
     return payload
+
+
+def auto_resume_roots(name: str, output_dir: str | None, resolved: dict | None = None) -> list[Path]:
+    """Where resume=auto looks: the given output_dir; else outputs/<name>, multirun/<name> and the fixed
+    part (up to the first ``${now:...}``) of this launch's hydra.run.dir and hydra.sweep.dir."""
+    if output_dir:
+        return [Path(output_dir).resolve()]
+    roots = [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
+    if HydraConfig.initialized():
+        hydra_node = OmegaConf.to_container(HydraConfig.get(), resolve=False)
+        assert isinstance(hydra_node, dict)
+        for template in (hydra_node["run"]["dir"], hydra_node["sweep"]["dir"]):
+            fixed = _fixed_prefix(str(template), {**(resolved or {}), "hydra": hydra_node})
+            if fixed is not None:
+                roots.append(fixed)
+    return list(dict.fromkeys(root.resolve() for root in roots))
+
+
+def _fixed_prefix(template: str, context: dict) -> Path | None:
+    """``runs/${experiment_name}/${now:%H-%M}`` -> ``runs/cartpole``: the folders every launch shares."""
+    fixed = list(itertools.takewhile(lambda part: "${now:" not in part, Path(template).parts))
+    if not fixed:
+        return None
+    probe = OmegaConf.create({**context, "_dqnrepro_root": str(Path(*fixed))})
+    try:
+        return Path(str(probe._dqnrepro_root))
+    except Exception:  # an interpolation only Hydra's job context resolves: not a place to search
+        return None
 
 
 def _metadata(checkpoint: Path) -> dict:

@@ -101,8 +101,7 @@ class AgentLifecycle:
         if ret.size:
             tracker.log_metrics(seed, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, env_step)
         tracker.log_metrics(seed, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
-        agent_dir = job.out / f"seed{seed}"
-        agent_dir.mkdir(parents=True, exist_ok=True)
+        agent_dir = job.agent_dir(seed)
         episodes = pd.DataFrame(state.episodes.history[k], columns=EPISODE_COLUMNS)
         atomic_write(agent_dir / "episodes.csv", lambda tmp: episodes.to_csv(tmp, index=False))
         learned = c.learner.agent_state(row)

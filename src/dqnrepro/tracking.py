@@ -121,25 +121,26 @@ def git_state() -> dict[str, str]:
         return {"git_commit": "unknown"}
 
 
-LOCKED_RETRIES = 8
+LOCKED_WAIT_S = 60.0  # how long a write waits for a SQLite store another process holds locked
 
 
-def with_retry(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """Call an MLflow write, retrying when SQLite reports the database locked by a parallel job.
+def with_retry(fn: Callable[..., T], *args: Any, patience_s: float = LOCKED_WAIT_S, **kwargs: Any) -> T:
+    """Call an MLflow write, retrying for ``patience_s`` seconds when SQLite reports the database locked
+    by another process (a parallel job, an open ``sqlite3`` shell).
 
-    MLflow already waits 20 s on a busy SQLite database per session; this covers the rest with
-    exponential backoff rather than losing the write.
+    SQLite itself waits 5 s per statement on a locked database; this covers the rest with exponential
+    backoff rather than losing the write.
     """
+    deadline = time.monotonic() + patience_s
     delay = 0.2
-    for attempt in range(LOCKED_RETRIES):
+    while True:
         try:
             return fn(*args, **kwargs)
         except Exception as err:  # MlflowException or SQLAlchemy's OperationalError, depending on the call
-            if "database is locked" not in str(err) or attempt == LOCKED_RETRIES - 1:
+            if "database is locked" not in str(err) or time.monotonic() + delay > deadline:
                 raise
             time.sleep(delay)
             delay = min(delay * 2, 10.0)
-    raise AssertionError("unreachable")
 
 
 def _chunks(items: list, size: int) -> Iterable[list]:
@@ -148,7 +149,8 @@ def _chunks(items: list, size: int) -> Iterable[list]:
 
 
 def is_outage(err: Exception) -> bool:
-    """An error a tracking server's absence causes (connection refused, timeouts, 5xx), not a bad request."""
+    """An error worth waiting out mid-run (a server away: connection refused, timeouts, 5xx; a local store
+    locked, full or read-only for a while), not a bad request. At start-up, ``store_error`` says which."""
     text = f"{type(err).__name__}: {err}"
     bad_request = (
         "INVALID_PARAMETER_VALUE",
@@ -157,6 +159,77 @@ def is_outage(err: Exception) -> bool:
         "BAD_REQUEST",
     )
     return not any(code in text for code in bad_request)
+
+
+# What a local store's errors mean and what to do about each: (markers in the error, advice)
+STORE_PROBLEMS = {
+    "is locked by another process": (
+        ("database is locked",),
+        "wait for the job or program holding it (`fuser <the .db file>` names it), or give another "
+        "tracking_uri",
+    ),
+    "is not an SQLite database, or is damaged": (
+        ("file is not a database", "database disk image is malformed", "not an SQLite database"),
+        "point tracking_uri at another file (a new name starts an empty store); keep the damaged one "
+        "for recovery (`sqlite3 <file> .recover`) rather than deleting it",
+    ),
+    "is read-only": (
+        ("readonly database", "Read-only file system", "Permission denied"),
+        "make it writable, or give a tracking_uri in a folder you can write",
+    ),
+    "has no space left": (
+        ("database or disk is full", "No space left on device"),
+        "free space on its disk, or give a tracking_uri on another disk",
+    ),
+    "cannot be opened": (
+        ("unable to open database file",),
+        "check that its folder exists and can be written, or give another tracking_uri",
+    ),
+}
+
+
+def store_error(tracking_uri: str, err: BaseException, doing: str) -> ConfigError:
+    """A tracking error as a ConfigError saying what kind it is and what to do about it."""
+    text = f"{type(err).__name__}: {err}"
+    for problem, (markers, advice) in STORE_PROBLEMS.items():
+        if any(marker in text for marker in markers):
+            return ConfigError(
+                f"tracking_uri ({tracking_uri!r}) {problem} ({doing}: {_first_line(text)}): {advice}"
+            )
+    if isinstance(err, Exception) and is_outage(err) and not sqlite_path(tracking_uri):
+        return ConfigError(
+            f"tracking_uri ({tracking_uri!r}) cannot be reached ({doing}: {_first_line(text)}): start the "
+            "server, fix the URI, or leave tracking_uri unset for the local mlflow.db"
+        )
+    return ConfigError(f"tracking_uri ({tracking_uri!r}): {doing} failed: {_first_line(text)}")
+
+
+def _first_line(text: str) -> str:
+    return text.strip().splitlines()[0][:200] if text.strip() else text
+
+
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def check_local_store(tracking_uri: str) -> None:
+    """Before MLflow opens a local SQLite store: its file, if there is one, is an SQLite database, and
+    its folder can be written (SQLite needs the folder for its journal). MLflow itself spends minutes
+    retrying a database it cannot open, and builds its schema over whatever file it is given."""
+    db = sqlite_path(tracking_uri)
+    if db is None:
+        return
+    try:
+        if db.exists():
+            with open(db, "rb") as f:
+                header = f.read(len(SQLITE_HEADER))
+            if header and header != SQLITE_HEADER:
+                raise OSError(f"{db} is not an SQLite database (it starts with {header[:8]!r})")
+        db.parent.mkdir(parents=True, exist_ok=True)
+        probe = db.parent / f".{db.name}.write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise store_error(tracking_uri, err, "opening the store") from None
 
 
 # --- writes other than metrics, kept in order while a server is away and saved to unsent.json
@@ -180,26 +253,54 @@ class RunEnd:
     reason: str | None
 
 
-Write = TagsWrite | ArtifactWrite | RunEnd
+@dataclass(frozen=True)
+class EndJobRuns:
+    """End every RUNNING run of ``experiment_id`` whose ``resume_checkpoint`` tag is this job's: the runs
+    a server created while the job never heard back (it went away mid-request), whose ids the job lacks."""
+
+    experiment_id: str
+    resume_checkpoint: str
+    status: str
+    reason: str
 
 
-def send(client: MlflowClient, write: Write) -> None:
+Write = TagsWrite | ArtifactWrite | RunEnd | EndJobRuns
+
+
+def send(client: MlflowClient, write: Write, patience_s: float = LOCKED_WAIT_S) -> None:
     """Perform one deferred write now (raises what the store raises)."""
     match write:
         case TagsWrite(run_id, tags):
-            with_retry(client.log_batch, run_id, tags=[RunTag(k, v) for k, v in tags.items()])
+            with_retry(
+                client.log_batch, run_id, patience_s=patience_s, tags=[RunTag(k, v) for k, v in tags.items()]
+            )
         case ArtifactWrite(run_id, local_path, artifact_path):
             client.log_artifact(run_id, local_path, artifact_path)
         case RunEnd(run_id, status, reason):
             if reason:
-                with_retry(client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT])
-            with_retry(client.set_terminated, run_id, status)
+                with_retry(
+                    client.set_tag, run_id, "status_reason", reason[:PARAM_VALUE_LIMIT], patience_s=patience_s
+                )
+            with_retry(client.set_terminated, run_id, status, patience_s=patience_s)
+        case EndJobRuns(experiment_id, checkpoint, status, reason):
+            for run in job_runs_still_running(client, experiment_id, checkpoint):
+                send(client, RunEnd(run.info.run_id, status, reason), patience_s)
         case _:
             raise TypeError(f"no way to send a {type(write).__name__}")
 
 
-def unsent_entry(runs: dict[str, dict[str, Any]], write: Write) -> None:
-    """Add a write to unsent.json's per-run record; every kind of write has its place (or it is an error)."""
+def job_runs_still_running(client: MlflowClient, experiment_id: str, resume_checkpoint: str) -> list:
+    """The RUNNING runs tagged as the job's whose checkpoint is ``resume_checkpoint``."""
+    quoted = resume_checkpoint.replace("'", "\\'")
+    return client.search_runs(
+        [experiment_id], f"tags.resume_checkpoint = '{quoted}' and attributes.status = 'RUNNING'"
+    )
+
+
+def unsent_entry(record: dict[str, Any], write: Write) -> None:
+    """Add a write to unsent.json's record (``runs``: per run; ``end_job_runs``: the job's unlisted runs);
+    every kind of write has its place (or it is an error)."""
+    runs = record.setdefault("runs", {})
     match write:
         case TagsWrite(run_id, tags):
             runs.setdefault(run_id, {}).setdefault("tags", {}).update(tags)
@@ -210,6 +311,8 @@ def unsent_entry(runs: dict[str, dict[str, Any]], write: Write) -> None:
             if reason:
                 run.setdefault("tags", {})["status_reason"] = reason[:PARAM_VALUE_LIMIT]
             run["status"] = status
+        case EndJobRuns(experiment_id, checkpoint, status, reason):
+            record.setdefault("end_job_runs", []).append([experiment_id, checkpoint, status, reason])
         case _:
             raise TypeError(f"unsent.json has no place for a {type(write).__name__}")
 
@@ -259,6 +362,7 @@ class Tracker:
         experiment_name: str,
         flush_every_s: float = 10.0,
         give_up_after_s: float = 60.0,
+        locked_wait_s: float = LOCKED_WAIT_S,
     ) -> None:
         self.tracking_uri = tracking_uri
         if tracking_uri.startswith("http"):
@@ -266,18 +370,14 @@ class Tracker:
             # the tracker retries at every flush instead.
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
+        self.locked_wait_s = locked_wait_s
+        check_local_store(tracking_uri)
         try:
             with store_creation_lock(tracking_uri):  # the first use builds a fresh store's schema
                 self.client = MlflowClient(tracking_uri=tracking_uri)
-                self.experiment_id = self._get_or_create_experiment(experiment_name)
+                self.experiment_id = self._call(self._get_or_create_experiment, experiment_name)
         except Exception as err:
-            if not is_outage(err):
-                raise
-            raise ConfigError(
-                f"tracking_uri ({tracking_uri!r}) cannot be reached ({type(err).__name__}: "
-                f"{str(err)[:160]}): start the server, fix the URI, or leave tracking_uri unset for the "
-                "local mlflow.db"
-            ) from None
+            raise store_error(tracking_uri, err, "opening the store") from None
         self.flush_every_s = flush_every_s
         self.give_up_after_s = give_up_after_s
         self.runs: dict[int, str] = {}
@@ -286,6 +386,9 @@ class Tracker:
         self._floor: dict[tuple[str, str], int] = {}  # (run, key) -> last step already stored (resume)
         self.outage_since: float | None = None
         self._last_flush = time.monotonic()
+
+    def _call(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+        return with_retry(fn, *args, patience_s=self.locked_wait_s, **kwargs)
 
     def _get_or_create_experiment(self, name: str) -> str:
         found = self.client.get_experiment_by_name(name)
@@ -304,13 +407,25 @@ class Tracker:
     def start_runs(
         self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
     ) -> dict[int, str]:
+        """One run per agent. If the store fails part-way, the runs already created are ended FAILED
+        (now, or through ``close``'s unsent.json) and the error says what kind of failure it was."""
         param_list = [Param(k, v) for k, v in params.items()]
-        for seed, name, run_tags in zip(seeds, run_names, tags, strict=True):
-            run = with_retry(self.client.create_run, self.experiment_id, run_name=name, tags=run_tags)
-            self.runs[seed] = run.info.run_id
-            self._pending[run.info.run_id] = []
-            for chunk in _chunks(param_list, PARAMS_PER_BATCH):
-                with_retry(self.client.log_batch, run.info.run_id, params=chunk)
+        try:
+            for seed, name, run_tags in zip(seeds, run_names, tags, strict=True):
+                run = self._call(self.client.create_run, self.experiment_id, run_name=name, tags=run_tags)
+                self.runs[seed] = run.info.run_id
+                self._pending[run.info.run_id] = []
+                for chunk in _chunks(param_list, PARAMS_PER_BATCH):
+                    self._call(self.client.log_batch, run.info.run_id, params=chunk)
+        except Exception as err:
+            reason = f"the store failed while the job's runs were being started ({_first_line(str(err))})"
+            self._deferred += [RunEnd(run_id, "FAILED", reason) for run_id in self.runs.values()]
+            checkpoint = tags[0].get("resume_checkpoint") if tags else None
+            if checkpoint:  # a run the server made while its answer was lost: found by its tag
+                self._deferred.append(EndJobRuns(self.experiment_id, checkpoint, "FAILED", reason))
+            self.outage_since = self.outage_since or time.monotonic()
+            doing = f"starting run {len(self.runs) + 1} of {len(seeds)}"
+            raise store_error(self.tracking_uri, err, doing) from None
         return self.runs
 
     def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
@@ -342,9 +457,9 @@ class Tracker:
                 steps = [m.step for m in self.client.get_metric_history(run_id, key)]
                 if steps:
                     self._floor[(run_id, key)] = max(steps)
-            with_retry(self.client.update_run, run_id, "RUNNING")
+            self._call(self.client.update_run, run_id, "RUNNING")
             if "status_reason" in run.data.tags:  # why it stopped no longer holds
-                with_retry(self.client.delete_tag, run_id, "status_reason")
+                self._call(self.client.delete_tag, run_id, "status_reason")
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
         now = int(time.time() * 1000)
@@ -365,10 +480,10 @@ class Tracker:
             for run_id, pending in self._pending.items():
                 while pending:
                     chunk = pending[:METRICS_PER_BATCH]
-                    with_retry(self.client.log_batch, run_id, metrics=chunk)
+                    self._call(self.client.log_batch, run_id, metrics=chunk)
                     del pending[: len(chunk)]
             while self._deferred:
-                send(self.client, self._deferred[0])
+                send(self.client, self._deferred[0], self.locked_wait_s)
                 self._deferred.pop(0)
         except Exception as err:
             if not is_outage(err):
@@ -416,12 +531,14 @@ class Tracker:
         return None
 
     def _save_unsent(self, path: Path) -> Path:
-        runs: dict[str, dict[str, Any]] = {}
-        for run_id, pending in self._pending.items():
-            runs[run_id] = {"metrics": [[m.key, m.value, m.timestamp, m.step] for m in pending]}
+        runs = {
+            run_id: {"metrics": [[m.key, m.value, m.timestamp, m.step] for m in pending]}
+            for run_id, pending in self._pending.items()
+        }
+        record: dict[str, Any] = {"tracking_uri": self.tracking_uri, "runs": runs}
         for write in self._deferred:
-            unsent_entry(runs, write)
-        atomic_write_text(path, json.dumps({"tracking_uri": self.tracking_uri, "runs": runs}))
+            unsent_entry(record, write)
+        atomic_write_text(path, json.dumps(record))
         print(
             f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "
             f"is in {path}. Import it once the server is up:\n  python -m dqnrepro.tracking import {path}",
@@ -443,10 +560,19 @@ def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
         record = json.loads(path.read_text())
         runs = dict(record["runs"])
         uri = tracking_uri or str(record["tracking_uri"])
+        job_ends = [EndJobRuns(*map(str, entry)) for entry in record.get("end_job_runs", [])]
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"import: {str(path)!r} is not an unsent.json of dqnrepro ({err})") from None
     client = MlflowClient(tracking_uri=uri)
     plan = [_import_plan(client, path.parent, run_id, run) for run_id, run in runs.items()]
+    for end in job_ends:
+        if Path(end.resume_checkpoint).resolve().parent != path.parent:
+            raise ConfigError(
+                f"import: end_job_runs names {end.resume_checkpoint!r}, not a checkpoint of the job of "
+                f"{path.parent}; nothing was imported"
+            )
+        unlisted = [r for r in job_runs_still_running(client, end.experiment_id, end.resume_checkpoint)]
+        plan += [f"run {r.info.run_id} ({r.info.run_name}): status RUNNING -> {end.status}" for r in unlisted]
     for line in plan:
         print(f"import: {line}")
     sent = 0
@@ -461,6 +587,8 @@ def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
             client.log_artifact(run_id, local, artifact_path)
         if run.get("status"):
             client.set_terminated(run_id, run["status"])
+    for end in job_ends:
+        send(client, end)
     return sent
 
 

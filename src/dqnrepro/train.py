@@ -12,6 +12,7 @@ leading agent axis. The loop's state is one object (``state.LoopState``).
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import sys
@@ -234,6 +235,9 @@ def report(result: TrainResult) -> str:
     return "\n".join(lines)
 
 
+DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)  # said in one line, not as a traceback
+
+
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
 def main(cfg: DictConfig) -> float:
     hc = HydraConfig.get()
@@ -248,6 +252,11 @@ def main(cfg: DictConfig) -> float:
         except TrainingInterrupted as stopped:
             print(f"dqnrepro: {stopped}", file=sys.stderr)
             sys.exit(128 + signal.Signals[stopped.signal_name].value)
+        except OSError as err:
+            if err.errno not in DISK_ERRORS:
+                raise
+            print(f"dqnrepro: {err.strerror}", file=sys.stderr)  # the runs are FAILED with this reason
+            sys.exit(1)
         print(report(result))
         return result.objective
     # One job of a sweep: a failure is recorded for the sweep's summary instead of ending the sweep

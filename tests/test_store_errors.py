@@ -1,0 +1,178 @@
+"""A tracking store or a disk that fails is named for what it is, with what to do, before any run or file
+of the job exists; a disk that fills mid-run fails the runs with the reason, keeping what was saved.
+
+Real SQLite stores; the read-only and full disks are a read-only bind mount and a small tmpfs in a
+mount namespace of their own (``unshare -m``: CI runs as root, for whom a chmod proves nothing).
+"""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from conftest import SMOKE, compose_config, subprocess_env
+from dqnrepro.config import ConfigError
+from dqnrepro.tracking import Tracker
+from dqnrepro.train import run_training
+
+JOB = ["+experiment=cartpole", *SMOKE, "logging.progress=false"]
+
+
+@pytest.mark.parametrize(
+    "content", [b"\x8f\x03 random bytes \x00\x17" * 200, b"my notes\n"], ids=["bytes", "text"]
+)
+def test_a_store_that_is_not_an_sqlite_database_is_refused_untouched(content, tmp_path):
+    store = tmp_path / "mlflow.db"
+    store.write_bytes(content)
+    overrides = [*JOB, f"tracking_uri=sqlite:///{store}", f"output_dir={tmp_path / 'out'}"]
+    with pytest.raises(
+        ConfigError, match=r"is not an SQLite database, or is damaged .*point tracking_uri at"
+    ):
+        run_training(compose_config(overrides), overrides)
+    assert store.read_bytes() == content and not (tmp_path / "out").exists()
+
+
+def _hold_lock(db: Path, seconds: float) -> threading.Thread:
+    """Another connection holding the database's write lock for ``seconds`` (as a parallel job or an open
+    sqlite3 shell would)."""
+    holder = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
+    holder.execute("BEGIN EXCLUSIVE")
+    release = threading.Timer(seconds, lambda: (holder.execute("COMMIT"), holder.close()))
+    release.start()
+    return release
+
+
+def test_a_store_locked_at_start_is_waited_for_then_named(tmp_path):
+    db = tmp_path / "mlflow.db"
+    uri = f"sqlite:///{db}"
+    made = subprocess.run(  # made by another process: this one opens it for the first time below
+        [sys.executable, "-c", f"from dqnrepro.tracking import Tracker; Tracker({uri!r}, 'locked')"],
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+    )
+    assert made.returncode == 0, made.stderr[-2000:]
+    release = _hold_lock(db, 9.0)
+    with pytest.raises(ConfigError, match=r"is locked by another process .*fuser"):
+        Tracker(uri, "locked", locked_wait_s=0)  # no patience: named after SQLite's own 5 s wait
+    started = time.monotonic()
+    tracker = Tracker(uri, "locked")  # the default patience outlasts the lock
+    assert time.monotonic() - started >= 1  # it really waited for the lock
+    release.join()
+    tracker.start_runs([0], ["locked/seed0"], [{"seed": "0"}], {"a": "1"})
+    assert MlflowClient(uri).get_run(tracker.runs[0]).info.status == "RUNNING"
+
+
+def test_a_write_blocked_longer_than_sqlites_busy_timeout_is_retried_not_lost(tmp_path):
+    """Another process holding the database past MLflow's 20 s busy timeout: the batch still lands."""
+    db = tmp_path / "mlflow.db"
+    tracker = Tracker(f"sqlite:///{db}", "locked")
+    tracker.start_runs([0], ["locked/seed0"], [{"seed": "0"}], {"a": "1"})
+    release = _hold_lock(db, 23.0)
+    started = time.monotonic()
+    tracker.log_metrics(0, {"x": 1.0, "y": 2.0}, step=3)
+    tracker.flush()
+    assert time.monotonic() - started >= 20  # the first attempt really hit the lock
+    release.join()
+    history = tracker.client.get_metric_history(tracker.runs[0], "x")
+    assert [(m.step, m.value) for m in history] == [(3, 1.0)]
+
+
+def _namespace_works() -> bool:
+    if shutil.which("unshare") is None:
+        return False
+    probe = subprocess.run(["unshare", "-m", "mount", "-t", "tmpfs", "tmpfs", "/mnt"], capture_output=True)
+    return probe.returncode == 0
+
+
+needs_mount_namespace = pytest.mark.skipif(
+    not _namespace_works(), reason="needs `unshare -m` and the right to mount (root, as in CI)"
+)
+
+
+def _train_in_namespace(tmp_path: Path, mounts: str, *overrides: str) -> subprocess.CompletedProcess:
+    """The CLI in a mount namespace of its own, after ``mounts`` (shell) ran in it."""
+    command = [
+        sys.executable,
+        "-m",
+        "dqnrepro.train",
+        *JOB,
+        f"hydra.run.dir={tmp_path / 'hydra'}",
+        *overrides,
+    ]
+    script = f"{mounts} && exec {' '.join(map(_quote, command))}"
+    return subprocess.run(
+        ["unshare", "-m", "sh", "-c", script],
+        cwd=tmp_path,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+    )
+
+
+def _quote(arg: str) -> str:
+    return "'" + arg.replace("'", "'\\''") + "'"
+
+
+@needs_mount_namespace
+def test_a_read_only_store_is_named_before_anything_is_written(tmp_path):
+    stores = tmp_path / "stores"
+    stores.mkdir()
+    Tracker(f"sqlite:///{stores / 'mlflow.db'}", "cartpole")  # a good store, then mounted read-only
+    before = (stores / "mlflow.db").read_bytes()
+    done = _train_in_namespace(
+        tmp_path,
+        f"mount --bind -o ro {stores} {stores}",
+        f"tracking_uri=sqlite:///{stores / 'mlflow.db'}",
+        f"output_dir={tmp_path / 'out'}",
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "is read-only" in done.stderr and "give a tracking_uri in a folder you can write" in done.stderr
+    assert not (tmp_path / "out").exists() and (stores / "mlflow.db").read_bytes() == before
+
+
+@needs_mount_namespace
+def test_a_store_on_a_full_disk_is_named_before_anything_is_written(tmp_path):
+    full = tmp_path / "full"
+    full.mkdir()
+    done = _train_in_namespace(
+        tmp_path,
+        f"mount -t tmpfs -o size=256k tmpfs {full} && (head -c 1000000 /dev/zero >{full / 'fill'} || true)",
+        f"tracking_uri=sqlite:///{full / 'mlflow.db'}",
+        f"output_dir={tmp_path / 'out'}",
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "has no space left" in done.stderr and "free space on its disk" in done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+@needs_mount_namespace
+def test_a_disk_that_fills_mid_run_fails_the_runs_with_the_reason_and_keeps_the_store(tmp_path):
+    full = tmp_path / "full"
+    full.mkdir()
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    done = _train_in_namespace(
+        tmp_path,
+        f"mount -t tmpfs -o size=96k tmpfs {full}",  # room for the config files, not for a checkpoint
+        f"tracking_uri={uri}",
+        f"output_dir={full / 'job'}",
+        "checkpoint.every_env_steps=100",
+    )
+    assert done.returncode == 1, done.stderr[-2000:]
+    assert "Traceback" not in done.stderr
+    assert (
+        "no space left to write" in done.stderr
+        and "the previous checkpoint, if any, is intact" in done.stderr
+    )
+    client = MlflowClient(uri)
+    [run] = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    assert run.info.status == "FAILED" and "no space left to write" in run.data.tags["status_reason"]
+    assert client.get_metric_history(run.info.run_id, "episode/return")  # what was logged stays
