@@ -20,7 +20,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint report study bench bench-revisions bench-atari ui server screenshot clean
+.PHONY: help install train test lint report study bench bench-revisions bench-learners bench-atari ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -73,6 +73,9 @@ bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmar
 bench-revisions: install ## this working tree against git revision OLD on dqnrepro's bench cases, A B A B (~16 min)
 	@test -n "$(OLD)" || { echo "give OLD=<git revision>, e.g. make bench-revisions OLD=HEAD~3"; exit 2; }
 	$(BIN)/python benchmarks/revisions.py --old "$(OLD)" $(ARGS)
+
+bench-learners: install ## env steps/s per agent of dqn, c51, qr, noisy dqn and rainbow -> benchmarks/results/learners.md (~15 min)
+	$(BIN)/python benchmarks/learners.py $(ARGS)
 
 bench-atari: install ## what Atari costs here: nature_dqn vs SB3's DQN on Pong, minutes per 1M frames (~6 min)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"

@@ -16,6 +16,22 @@ from dqnrepro.config import ConfigError
 from dqnrepro.train import run_training
 
 BAD = [
+    (
+        ["learner=c51", "learner.v_min=5", "learner.v_max=1"],
+        r"learner\.v_min \(5\) must be below v_max \(1\)",
+    ),
+    (["learner=c51", "learner.num_atoms=1"], r"learner\.num_atoms \(1\) must be >= 2"),
+    (["learner=qr", "learner.num_quantiles=0"], r"learner\.num_quantiles \(0\) must be >= 1"),
+    (["learner=qr", "learner.kappa=-1"], r"learner\.kappa \(-1\) must be >= 0"),
+    (
+        ["learner=c51", "loss=mse"],
+        r"loss \(.*MSELoss.*\) does not apply to learner C51Learner, whose loss is its own",
+    ),
+    (
+        ["learner=qr", "loss.delta=2"],
+        r"does not apply to learner QRLearner, whose loss is its own \(quantile Huber\)",
+    ),
+    (["network.noisy=true", "network.sigma0=0"], r"network\.sigma0 \(0\) must be > 0 for a noisy layer"),
     (["optimizer.lr=-0.001"], r"optimizer\.lr \(-0\.001\) must be > 0"),
     (
         ["agent.batch_size=256", "replay.capacity=100"],

@@ -6,6 +6,7 @@ from mlflow.entities import RunStatus
 
 from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
 from dqnrepro.config import apply_command_line_choices, build, validate
+from dqnrepro.job import learner_network_settings
 from dqnrepro.seeding import numpy_generators, torch_generators
 
 RUNTIME = {
@@ -57,7 +58,7 @@ def test_option_composes_and_instantiates(group, option):
         runtime["obs_shape"] = obs_shape
     if group == "learner":  # built from the other groups and agent.*, as the loop builds it
         runtime = dict(
-            network=build(cfg, "network", **RUNTIME["network"]),
+            network=build(cfg, "network", **RUNTIME["network"], **learner_network_settings(cfg)),
             make_optimizer=build(cfg, "optimizer"),
             loss=build(cfg, "loss"),
             gamma=0.99,
@@ -93,8 +94,10 @@ def test_option_composes_and_instantiates(group, option):
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
-    # a small replay: Nature's 1M frames would take 7 GB per agent
-    result = train([f"+experiment={experiment}", "num_seeds=2", *SMOKE, "replay.capacity=2000"])
+    # a small replay (Nature's 1M frames would take 7 GB per agent) and episodes cut at 150 steps (an
+    # evaluation game of Pong lasts thousands)
+    smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150"]
+    result = train([f"+experiment={experiment}", "num_seeds=2", *smoke])
     assert len(result.agents) == 2 and result.env_steps == 300
     for agent in result.agents:
         run = client.get_run(agent.run_id)

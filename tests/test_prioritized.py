@@ -101,10 +101,10 @@ def test_weights_scale_each_transitions_gradient():
     learner.compute_grads(ones)
     g_ones = learner.flat_online.grad.clone()
     halves = batch._replace(weights=torch.full((1, 4), 0.5))
-    loss, _, _ = learner.compute_grads(halves)
+    learner.compute_grads(halves)
     torch.testing.assert_close(learner.flat_online.grad, 0.5 * g_ones)
     stats = learner.update(halves)
-    assert stats.td_error is not None and stats.td_error.shape == (1, 4)
+    assert stats.priority is not None and stats.priority.shape == (1, 4)
 
 
 def test_a_short_training_with_prioritized_n_step_replay(train, client):

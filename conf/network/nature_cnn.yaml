@@ -7,3 +7,5 @@ activation: relu
 input_scale: 0.00392156862745098   # 1/255
 channels_last: false
 dueling: false     # true: fc 512 value and advantage streams (Wang et al. 2016's Atari network)
+noisy: false       # true: noisy linear layers with factorised Gaussian noise (Fortunato et al. 2018)
+sigma0: 0.5        # their initial noise scale sigma0 / sqrt(fan_in) (the paper's 0.5)

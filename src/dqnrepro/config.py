@@ -435,6 +435,8 @@ RUNTIME_ARGS = (
     "bootstrap_on_truncation",
     "grad_clip_value",
     "grad_clip_norm",
+    "noise_generators",  # each agent's stream for a noisy network's noise
+    "atoms",  # a network's outputs per action, the learner's choice (learner.num_atoms, ...)
 )
 
 

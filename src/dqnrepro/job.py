@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro import __version__
@@ -144,7 +145,8 @@ def build_components(
     probe = spec.make()  # one env's spaces size the memory estimate before K envs and tensors exist
     space = probe.observation_space
     assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
-    check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack)
+    head = learner_network_settings(cfg)  # a distributional learner's atoms per action
+    check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack, head)
     probe.close()
     envs = spec.make_vector(K)
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
@@ -157,6 +159,7 @@ def build_components(
         n_actions=n_actions,
         num_agents=K,
         init_generators=torch_generators(seeds, "network"),
+        **head,
     ).to(device)
     try:
         learner = build(
@@ -171,6 +174,7 @@ def build_components(
             bootstrap_on_truncation=agent.bootstrap_on_truncation,
             grad_clip_value=agent.grad_clip_value,
             grad_clip_norm=agent.grad_clip_norm,
+            noise_generators=torch_generators(seeds, "noise"),
         )
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
         raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
@@ -206,6 +210,27 @@ def build_components(
         evaluator,
         device,
     )
+
+
+def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
+    """``{"atoms": N}`` for a learner whose network needs N outputs per action; {} for one output (the
+    network is then built exactly as before distributional learners existed)."""
+    settings = OmegaConf.to_container(cfg.learner, resolve=True)
+    assert isinstance(settings, dict)
+    learner_class = get_class(str(settings.pop("_target_")))
+    if not (isinstance(learner_class, type) and issubclass(learner_class, PopulationLearner)):
+        raise ConfigError(f"learner._target_ ({learner_class!r}) is not a PopulationLearner")
+    try:
+        atoms = learner_class.atoms_per_action(**{str(k): v for k, v in settings.items()})
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"learner.{err}") from None
+    own_loss = getattr(learner_class, "OWN_LOSS", None)
+    if own_loss and OmegaConf.to_container(cfg.loss, resolve=True) != default_config()["loss"]:
+        raise ConfigError(
+            f"loss ({OmegaConf.to_container(cfg.loss)}) does not apply to learner {learner_class.__name__}, "
+            f"whose loss is its own ({own_loss}); leave the loss group at its default"
+        )
+    return {"atoms": atoms} if atoms > 1 else {}
 
 
 def variant_of(overrides: list[str]) -> str:

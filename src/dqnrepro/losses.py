@@ -83,3 +83,66 @@ class MSELoss:
     def value_and_grad(self, q_tm1: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         error = q_tm1 - target
         return error * error, 2.0 * error
+
+
+# --- distributional targets and losses (``[..., N]``: atoms or quantiles last)
+def categorical_projection(
+    support: torch.Tensor, probs_t: torch.Tensor, r_t: torch.Tensor, discount_t: torch.Tensor
+) -> torch.Tensor:
+    """C51's target (Bellemare, Dabney & Munos 2017, Algorithm 1): the distribution of r + discount * Z,
+    Z on ``support`` [N] with ``probs_t`` [..., N], projected back onto ``support``.
+
+    Each shifted atom Tz_j = clamp(r + discount z_j, v_min, v_max) sits at b_j = (Tz_j - v_min) / dz
+    between atoms l = floor(b_j) and u = ceil(b_j) and gives them p_j (u - b_j) and p_j (b_j - l); an atom
+    landing exactly on one (l = u) gives it all of p_j. discount 0 (the end of an episode) puts all
+    the mass at r.
+    """
+    if (
+        probs_t.shape[:-1] != r_t.shape
+        or discount_t.shape != r_t.shape
+        or probs_t.shape[-1] != support.numel()
+    ):
+        raise ValueError(
+            f"shape mismatch: probs_t {tuple(probs_t.shape)}, r_t {tuple(r_t.shape)}, "
+            f"discount_t {tuple(discount_t.shape)}, support {tuple(support.shape)}"
+        )
+    num_atoms = support.numel()
+    v_min, v_max = float(support[0]), float(support[-1])
+    delta_z = (v_max - v_min) / (num_atoms - 1)
+    shifted = (r_t.unsqueeze(-1) + discount_t.unsqueeze(-1) * support).clamp(v_min, v_max)
+    b = (shifted - v_min) / delta_z
+    lower, upper = b.floor(), b.ceil()
+    on_atom = (lower == upper).to(probs_t.dtype)
+    lower_mass = probs_t * (upper - b + on_atom)  # l = u: the whole p_j, once
+    upper_mass = probs_t * (b - lower)
+    projected = torch.zeros_like(probs_t)
+    projected.scatter_add_(-1, lower.long().clamp_(0, num_atoms - 1), lower_mass)
+    projected.scatter_add_(-1, upper.long().clamp_(0, num_atoms - 1), upper_mass)
+    return projected
+
+
+def quantile_midpoints(num_quantiles: int, device: torch.device | None = None) -> torch.Tensor:
+    """QR-DQN's fixed quantile fractions tau_hat_i = (2i + 1) / (2N), i = 0..N-1 (Dabney et al. 2018a)."""
+    return (2 * torch.arange(num_quantiles, device=device, dtype=torch.float32) + 1) / (2 * num_quantiles)
+
+
+def quantile_huber_loss(
+    quantiles: torch.Tensor, target: torch.Tensor, taus: torch.Tensor, kappa: float = 1.0
+) -> torch.Tensor:
+    """The quantile Huber loss of QR-DQN and IQN (Dabney et al. 2018a eq. 10; 2018b eq. 3), per sample:
+    sum_i mean_j rho^kappa_{tau_i}(T_j - theta_i) with rho^kappa_tau(u) = |tau - 1{u < 0}| L_kappa(u) / kappa
+    (L_kappa the Huber loss; kappa = 0: |u|, plain quantile regression).
+
+    quantiles ``[..., N]`` (theta_i at fractions ``taus``, ``[..., N]`` or ``[N]``), target ``[..., M]``
+    (the target's samples T_j, held fixed) -> ``[...]``.
+    """
+    if kappa < 0:
+        raise ValueError(f"kappa ({kappa}) must be >= 0")
+    u = target.unsqueeze(-2) - quantiles.unsqueeze(-1)  # [..., N, M]
+    if kappa == 0:
+        scaled = u.abs()
+    else:
+        abs_u = u.abs()
+        scaled = torch.where(abs_u <= kappa, 0.5 * u * u, kappa * (abs_u - 0.5 * kappa)) / kappa
+    weight = (taus.unsqueeze(-1) - (u.detach() < 0).to(u.dtype)).abs()
+    return (weight * scaled).mean(dim=-1).sum(dim=-1)

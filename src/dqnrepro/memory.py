@@ -11,7 +11,7 @@ lower; on CUDA, the device's free memory.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +34,14 @@ def replay_bytes(
     return num_agents * (capacity * per_slot + trees)
 
 
-def network_parameters(cfg: DictConfig, obs_shape: Sequence[int], n_actions: int) -> int:
+def network_parameters(
+    cfg: DictConfig, obs_shape: Sequence[int], n_actions: int, head: Mapping[str, int] | None = None
+) -> int:
     """Parameters of one agent's network, counted on the meta device (nothing allocated)."""
     with torch.device("meta"):
-        network = build(cfg, "network", obs_shape=tuple(obs_shape), n_actions=n_actions, num_agents=1)
+        network = build(
+            cfg, "network", obs_shape=tuple(obs_shape), n_actions=n_actions, num_agents=1, **(head or {})
+        )
     return sum(p.numel() for p in network.parameters())
 
 
@@ -72,10 +76,11 @@ def check_memory(
     obs_dtype: np.dtype,
     n_actions: int,
     frames: int,
+    head: Mapping[str, int] | None = None,
 ) -> None:
     K = settings.num_seeds
     replay = replay_bytes(cfg, K, obs_shape, np.dtype(obs_dtype).itemsize, frames)
-    learner = LEARNER_COPIES * 4 * K * network_parameters(cfg, obs_shape, n_actions)
+    learner = LEARNER_COPIES * 4 * K * network_parameters(cfg, obs_shape, n_actions, head)
     checkpoint_copy = replay // K if K > 1 else 0
     needed = replay + learner + checkpoint_copy
     device = torch.device(settings.device)

@@ -71,6 +71,7 @@ class Monitor:
         env_step, now = state.env_step, time.perf_counter()
         sps = (env_step - window.start_step) / max(now - window.started, 1e-9)
         losses, qs = window.means()
+        extras = window.extra_means()
         lr = learner.lr
         for k in state.population.active_agents():
             row = state.population.row(k)
@@ -87,6 +88,7 @@ class Monitor:
             }
             if window.updates:
                 metrics.update({"train/loss": loss, "train/q_mean": q})
+                metrics.update({f"train/{name}": values[row] for name, values in extras.items()})
             self.job.tracker.log_metrics(self.job.seeds[k], metrics, step=env_step)
         window.restart(env_step, now)
 

@@ -4,6 +4,15 @@ Interface: an ``nn.Module`` built as ``Network(obs_shape, n_actions, num_agents,
 mapping observations ``[K, B, *obs_shape]`` to Q-values ``[K, B, n_actions]``. Every weight carries a
 leading agent axis, so one batched matrix product (``baddbmm``) serves all K agents while their
 parameters, and therefore their gradients, stay separate.
+
+What distributional learners ask of a network (the learner sets these at build time):
+- ``atoms=N``: ``[K, B, n_actions, N]`` outputs, one value per atom or quantile (dueling combines the
+  streams per atom);
+- ``features(obs) -> [K, B, D]`` and ``head_forward(x [K, M, D]) -> outputs``: the torso and the head
+  apart, so IQN can put its tau embedding between them.
+Noisy networks (Fortunato et al. 2018, ``noisy=true``): every fully connected layer becomes a
+``StackedNoisyLinear``; ``sample_noise(generators)`` draws each agent's factorised noise from its own
+stream, ``clear_noise()`` leaves the mean weights alone (evaluation).
 """
 
 from __future__ import annotations
@@ -35,6 +44,12 @@ def _activation(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
     return ACTIVATIONS[name]
 
 
+def _check_atoms(atoms: int) -> int:
+    if int(atoms) < 1:
+        raise ValueError(f"atoms ({atoms}) must be >= 1")
+    return int(atoms)
+
+
 def _check_sizes(hidden_sizes: Sequence[int], key: str = "hidden_sizes") -> list[int]:
     sizes = [int(h) for h in hidden_sizes]
     if not sizes or any(h < 1 for h in sizes):
@@ -63,6 +78,78 @@ class StackedLinear(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.baddbmm(self.bias, x, self.weight)
+
+
+def _signed_sqrt(x: torch.Tensor) -> torch.Tensor:
+    """f(x) = sgn(x) sqrt(|x|), the factorised noise's scaling (Fortunato et al. 2018, eq. 11)."""
+    return x.sign() * x.abs().sqrt()
+
+
+NOISY_ROWS_FOR_WEIGHTS = 8  # from this many inputs per agent on, a noisy layer forms its noisy weights
+
+
+class StackedNoisyLinear(nn.Module):
+    """K independent noisy linear layers with factorised Gaussian noise (Fortunato et al. 2018, "Noisy
+    Networks for Exploration", sec. 3.2): ``w = mu_w + sigma_w * f(eps_in) f(eps_out)^T``, ``b = mu_b +
+    sigma_b * f(eps_out)``. Initialised as the paper's factorised case: mu ~ U(-1/sqrt(p), 1/sqrt(p)),
+    sigma = sigma0 / sqrt(p) for p inputs. Without noise drawn (``clear_noise``) it is the linear layer of
+    its mean weights."""
+
+    def __init__(self, num_agents: int, in_features: int, out_features: int, sigma0: float = 0.5) -> None:
+        super().__init__()
+        if not float(sigma0) > 0:
+            raise ValueError(f"sigma0 ({sigma0}) must be > 0 for a noisy layer (noisy=false: no noise)")
+        self.sigma0 = float(sigma0)
+        self.weight = nn.Parameter(torch.empty(num_agents, in_features, out_features))  # mu_w
+        self.bias = nn.Parameter(torch.empty(num_agents, 1, out_features))  # mu_b
+        self.weight_sigma = nn.Parameter(torch.empty(num_agents, in_features, out_features))
+        self.bias_sigma = nn.Parameter(torch.empty(num_agents, 1, out_features))
+        self.noise_in: torch.Tensor | None = None  # f(eps_in) [K, in, 1]
+        self.noise_out: torch.Tensor | None = None  # f(eps_out) [K, 1, out]
+
+    @property
+    def noise_size(self) -> int:
+        return self.weight.shape[1] + self.weight.shape[2]
+
+    @torch.no_grad()
+    def reset_parameters(self, generators: Sequence[torch.Generator]) -> None:
+        fan_in = self.weight.shape[1]
+        bound = 1.0 / math.sqrt(fan_in)
+        for k, gen in enumerate(generators):
+            self.weight[k].copy_(torch.empty(self.weight.shape[1:]).uniform_(-bound, bound, generator=gen))
+            self.bias[k].copy_(torch.empty(self.bias.shape[1:]).uniform_(-bound, bound, generator=gen))
+        self.weight_sigma.fill_(self.sigma0 / math.sqrt(fan_in))
+        self.bias_sigma.fill_(self.sigma0 / math.sqrt(fan_in))
+
+    def set_noise(self, eps: torch.Tensor | None) -> None:
+        """eps ``[K, in + out]`` standard normal draws (None: no noise)."""
+        if eps is None:
+            self.noise_in = self.noise_out = None
+            return
+        noise = _signed_sqrt(eps.to(self.weight.device))
+        fan_in = self.weight.shape[1]
+        self.noise_in, self.noise_out = noise[:, :fan_in, None], noise[:, None, fan_in:]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.noise_in is None or self.noise_out is None:
+            return torch.baddbmm(self.bias, x, self.weight)
+        bias = self.bias + self.bias_sigma * self.noise_out
+        if x.shape[1] < NOISY_ROWS_FOR_WEIGHTS:
+            # a few rows (acting): x (W_mu + W_sigma * e_in e_out) = x W_mu + ((x * e_in) W_sigma) * e_out,
+            # without forming the [K, in, out] noisy weights
+            noisy = torch.bmm(x * self.noise_in.transpose(1, 2), self.weight_sigma) * self.noise_out
+            return torch.baddbmm(bias, x, self.weight) + noisy
+        # a minibatch: forming the noisy weights (in x out per agent) costs less than a second product
+        weight = torch.addcmul(self.weight, self.weight_sigma, self.noise_in * self.noise_out)
+        return torch.baddbmm(bias, x, weight)
+
+
+def linear_layer(
+    num_agents: int, in_features: int, out_features: int, noisy: bool, sigma0: float
+) -> StackedLinear | StackedNoisyLinear:
+    if noisy:
+        return StackedNoisyLinear(num_agents, in_features, out_features, sigma0)
+    return StackedLinear(num_agents, in_features, out_features)
 
 
 class StackedConv2d(nn.Module):
@@ -146,8 +233,29 @@ def _reset_all(module: nn.Module, init_generators: Sequence[torch.Generator] | N
     """Initialise every stacked layer, in registration order, from each agent's own generator."""
     gens = _generators(num_agents, init_generators)
     for layer in module.modules():
-        if isinstance(layer, (StackedLinear, StackedConv2d)):
+        if isinstance(layer, (StackedLinear, StackedNoisyLinear, StackedConv2d)):
             layer.reset_parameters(gens)
+
+
+def noisy_layers(module: nn.Module) -> list[StackedNoisyLinear]:
+    return [layer for layer in module.modules() if isinstance(layer, StackedNoisyLinear)]
+
+
+@torch.no_grad()
+def sample_noise(module: nn.Module, generators: Sequence[torch.Generator]) -> None:
+    """New factorised noise for every noisy layer: agent k's from ``generators[k]`` alone (one draw per
+    agent for all layers, in registration order), so an agent's noise does not depend on K."""
+    layers = noisy_layers(module)
+    sizes = [layer.noise_size for layer in layers]
+    eps = torch.stack([torch.randn(sum(sizes), generator=gen) for gen in generators])  # [K, total]
+    for layer, part in zip(layers, eps.split(sizes, dim=1), strict=True):
+        layer.set_noise(part)
+
+
+def clear_noise(module: nn.Module) -> None:
+    """Every noisy layer computes with its mean weights (no noise)."""
+    for layer in noisy_layers(module):
+        layer.set_noise(None)
 
 
 def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | None) -> list[torch.Generator]:
@@ -162,7 +270,7 @@ def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | No
 class DuelingHead(nn.Module):
     """Dueling streams (Wang et al. 2016, "Dueling Network Architectures for Deep RL"): a state-value
     stream V(s) and an advantage stream A(s, a), one hidden layer of ``width`` each, combined as
-    Q = V + (A - mean_a A), the paper's identifiable form."""
+    Q = V + (A - mean_a A), the paper's identifiable form; with ``atoms`` > 1, per atom (Rainbow)."""
 
     def __init__(
         self,
@@ -171,30 +279,38 @@ class DuelingHead(nn.Module):
         width: int,
         n_actions: int,
         activation: Callable[[torch.Tensor], torch.Tensor],
+        atoms: int = 1,
+        noisy: bool = False,
+        sigma0: float = 0.5,
     ) -> None:
         super().__init__()
-        self.activation = activation
-        self.value_hidden = StackedLinear(num_agents, in_features, width)
-        self.value_out = StackedLinear(num_agents, width, 1)
-        self.advantage_hidden = StackedLinear(num_agents, in_features, width)
-        self.advantage_out = StackedLinear(num_agents, width, n_actions)
+        self.activation, self.n_actions, self.atoms = activation, n_actions, atoms
+        self.value_hidden = linear_layer(num_agents, in_features, width, noisy, sigma0)
+        self.value_out = linear_layer(num_agents, width, atoms, noisy, sigma0)
+        self.advantage_hidden = linear_layer(num_agents, in_features, width, noisy, sigma0)
+        self.advantage_out = linear_layer(num_agents, width, n_actions * atoms, noisy, sigma0)
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         return self.value_out(self.activation(self.value_hidden(x)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         advantage = self.advantage_out(self.activation(self.advantage_hidden(x)))
-        return self.value(x) + advantage - advantage.mean(dim=-1, keepdim=True)
+        if self.atoms == 1:
+            return self.value(x) + advantage - advantage.mean(dim=-1, keepdim=True)
+        advantage = advantage.unflatten(-1, (self.n_actions, self.atoms))  # [..., A, atoms]
+        return self.value(x).unsqueeze(-2) + advantage - advantage.mean(dim=-2, keepdim=True)
 
 
 class MLP(nn.Module):
     """Fully connected Q-network: obs -> hidden_sizes (activation) -> n_actions.
 
     ``dueling=True`` splits the last hidden layer into the value and advantage streams of the dueling
-    architecture (Wang et al. 2016), each as wide as that layer.
+    architecture (Wang et al. 2016), each as wide as that layer. ``noisy=True`` makes every layer a
+    noisy one (Fortunato et al. 2018) with ``sigma0``; ``atoms`` > 1 (set by distributional learners)
+    gives ``[..., n_actions, atoms]`` outputs.
     """
 
-    head: StackedLinear | DuelingHead
+    head: nn.Module
 
     def __init__(
         self,
@@ -205,41 +321,62 @@ class MLP(nn.Module):
         hidden_sizes: Sequence[int] = (128, 128),
         activation: str = "relu",
         dueling: bool = False,
+        noisy: bool = False,
+        sigma0: float = 0.5,
+        atoms: int = 1,
     ) -> None:
         super().__init__()
         self.obs_dims = len(obs_shape)
         self.activation_name = activation
         self.activation = _activation(activation)
-        self.dueling = bool(dueling)
+        self.dueling, self.noisy = bool(dueling), bool(noisy)
+        self.n_actions, self.atoms = n_actions, _check_atoms(atoms)
         widths = [math.prod(obs_shape), *_check_sizes(hidden_sizes)]
         if self.dueling:  # the last hidden layer becomes the two streams
             widths, stream_width = widths[:-1], widths[-1]
-        trunk = [StackedLinear(num_agents, i, o) for i, o in zip(widths[:-1], widths[1:], strict=True)]
+        trunk = [
+            linear_layer(num_agents, i, o, noisy, sigma0)
+            for i, o in zip(widths[:-1], widths[1:], strict=True)
+        ]
         self.hidden = nn.ModuleList(trunk)
         self.trunk = trunk  # the same layers, typed, for the hot loops below
         if self.dueling:
-            self.head = DuelingHead(num_agents, widths[-1], stream_width, n_actions, self.activation)
+            self.head = DuelingHead(
+                num_agents, widths[-1], stream_width, n_actions, self.activation, self.atoms, noisy, sigma0
+            )
         else:
-            self.head = StackedLinear(num_agents, widths[-1], n_actions)
+            self.head = linear_layer(num_agents, widths[-1], n_actions * self.atoms, noisy, sigma0)
         _reset_all(self, init_generators, num_agents)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
         for layer in self.trunk:
-            x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))  # layer(x), minus Module.__call__
+            if self.noisy:
+                x = self.activation(layer(x))
+            else:  # layer(x), minus Module.__call__
+                x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))
         return x
 
+    def head_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Features ``[K, M, D]`` -> ``[K, M, n_actions]`` (or ``[K, M, n_actions, atoms]``)."""
+        if isinstance(self.head, StackedLinear):
+            out = torch.baddbmm(self.head.bias, x, self.head.weight)
+        else:
+            out = self.head(x)
+        if self.atoms > 1 and not self.dueling:
+            return out.unflatten(-1, (self.n_actions, self.atoms))
+        return out
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        if isinstance(self.head, DuelingHead):
-            return self.head(self.features(obs))
-        return torch.baddbmm(self.head.bias, self.features(obs), self.head.weight)
+        return self.head_forward(self.features(obs))
 
     # A hand-written backward pass: for networks this small, autograd's per-op bookkeeping costs more
     # than the arithmetic (about half of an update at K = 1). Same maths and kernels; tests compare it
     # with autograd.
     @property
     def has_manual_backward(self) -> bool:
-        return not self.dueling and self.activation_name in DERIVATIVES
+        plain = not (self.dueling or self.noisy) and self.atoms == 1
+        return plain and self.activation_name in DERIVATIVES
 
     @torch.no_grad()
     def forward_with_activations(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
@@ -289,6 +426,9 @@ class ConvQNetwork(nn.Module):
         input_scale: float = 1.0,
         channels_last: bool = False,
         dueling: bool = False,
+        noisy: bool = False,
+        sigma0: float = 0.5,
+        atoms: int = 1,
     ) -> None:
         super().__init__()
         if len(obs_shape) != 3:
@@ -316,18 +456,35 @@ class ConvQNetwork(nn.Module):
                 )
         self.convs = nn.ModuleList(convs)
         features = channels * height * width
-        self.dueling = bool(dueling)
-        self.head: StackedLinear | DuelingHead
+        self.dueling, self.n_actions, self.atoms = bool(dueling), n_actions, _check_atoms(atoms)
+        self.head: nn.Module
         if self.dueling:
-            self.head = DuelingHead(num_agents, features, hidden_size, n_actions, self.activation)
+            self.head = DuelingHead(
+                num_agents, features, hidden_size, n_actions, self.activation, self.atoms, noisy, sigma0
+            )
         else:
-            self.hidden = StackedLinear(num_agents, features, hidden_size)
-            self.head = StackedLinear(num_agents, hidden_size, n_actions)
+            self.hidden = linear_layer(num_agents, features, hidden_size, noisy, sigma0)
+            self.head = linear_layer(num_agents, hidden_size, n_actions * self.atoms, noisy, sigma0)
         _reset_all(self, init_generators, num_agents)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         k, lead = obs.shape[0], obs.shape[1:-3]  # [K, B..., *obs_shape]
-        x = obs.reshape(k, -1, *obs.shape[-3:]).float()
+        out = self.head_forward(self.features(obs.reshape(k, -1, *obs.shape[-3:])))
+        return out.reshape(k, *lead, *out.shape[2:])
+
+    def head_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Conv features ``[K, M, D]`` -> ``[K, M, n_actions]`` (or ``[K, M, n_actions, atoms]``)."""
+        if not self.dueling:
+            x = self.activation(self.hidden(x))
+        out = self.head(x)
+        if self.atoms > 1 and not self.dueling:
+            return out.unflatten(-1, (self.n_actions, self.atoms))
+        return out
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations ``[K, B, *obs_shape]`` -> flattened conv features ``[K, B, D]``."""
+        k = obs.shape[0]
+        x = obs.float()
         if self.input_scale != 1.0:
             x = x * self.input_scale
         if self.channels_last:
@@ -338,7 +495,4 @@ class ConvQNetwork(nn.Module):
             for conv in self.convs:
                 h = self.activation(conv(h, agent))
             features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order, whatever the memory layout
-        x = torch.stack(features)  # [K, B, features]
-        if not self.dueling:
-            x = self.activation(self.hidden(x))
-        return self.head(x).reshape(k, *lead, -1)
+        return torch.stack(features)  # [K, B, features]

@@ -81,7 +81,7 @@ class Population:
         """Epsilon-greedy actions ``[K]`` on the online network, each live agent with its own stream;
         the envs of agents that left the population idle along with action 0."""
         net_obs = self.live_part(obs)
-        greedy = learner.greedy_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
+        greedy = learner.behaviour_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
         actions = epsilon_greedy(greedy, epsilon, self.n_actions, self._live_rngs)
         if self.all_live:
             return actions

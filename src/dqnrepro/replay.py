@@ -58,7 +58,7 @@ class ReplayMemory(Protocol):
 
     def keep_agents(self, index: np.ndarray) -> None: ...
 
-    def update_priorities(self, batch: Batch, td_error: torch.Tensor | None) -> None: ...
+    def update_priorities(self, batch: Batch, priority: torch.Tensor | None) -> None: ...
 
     def state_dict(self) -> dict: ...
 
@@ -373,7 +373,7 @@ class UniformReplay:
     def sample(self, batch_size: int) -> Batch:
         return self.gather(self.sample_indices(batch_size))
 
-    def update_priorities(self, batch: Batch, td_error: torch.Tensor | None) -> None:
+    def update_priorities(self, batch: Batch, priority: torch.Tensor | None) -> None:
         """Uniform sampling keeps no priorities."""
 
     def state_dict(self) -> dict:
@@ -509,12 +509,12 @@ class PrioritizedReplay(UniformReplay):
             weights=torch.as_tensor(weights, dtype=torch.float32, device=self.device), indices=indices
         )
 
-    def update_priorities(self, batch: Batch, td_error: torch.Tensor | None) -> None:
-        if batch.indices is None or td_error is None:
+    def update_priorities(self, batch: Batch, priority: torch.Tensor | None) -> None:
+        if batch.indices is None or priority is None:
             return
-        priority = td_error.detach().abs().cpu().double().numpy() + self.eps
-        self.tree.update(batch.indices, priority**self.alpha)
-        self.max_priority = np.maximum(self.max_priority, priority.max(axis=1))
+        new = priority.detach().abs().cpu().double().numpy() + self.eps
+        self.tree.update(batch.indices, new**self.alpha)
+        self.max_priority = np.maximum(self.max_priority, new.max(axis=1))
 
     def keep_agents(self, index: np.ndarray) -> None:
         super().keep_agents(index)

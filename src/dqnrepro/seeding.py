@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 # Stream names are part of the reproducibility contract: never renumber them.
-STREAMS = {"env": 0, "exploration": 1, "replay": 2, "network": 3, "eval": 4}
+STREAMS = {"env": 0, "exploration": 1, "replay": 2, "network": 3, "eval": 4, "noise": 5, "taus": 6}
 
 
 def stream_seed(root_seed: int, stream: str) -> int:

@@ -96,6 +96,7 @@ class LogWindow:
     updates: int = 0
     start_step: int = 0
     started: float = field(default_factory=time.perf_counter)
+    extra_sum: dict[str, torch.Tensor] = field(default_factory=dict)  # a learner's own statistics, [rows]
 
     @classmethod
     def empty(cls, rows: int, device: torch.device) -> LogWindow:
@@ -104,7 +105,16 @@ class LogWindow:
     def add(self, stats: UpdateStats) -> None:
         self.loss_sum += stats.loss
         self.q_sum += stats.q_mean
+        for name, value in stats.extra.items():
+            if name in self.extra_sum:
+                self.extra_sum[name] += value
+            else:
+                self.extra_sum[name] = value.clone()
         self.updates += 1
+
+    def extra_means(self) -> dict[str, list[float]]:
+        n = max(self.updates, 1)
+        return {name: (total / n).tolist() for name, total in self.extra_sum.items()}
 
     def means(self) -> tuple[list[float], list[float]]:
         """Per row: the window's mean loss and mean Q(s, a)."""
@@ -114,11 +124,14 @@ class LogWindow:
     def restart(self, env_step: int, now: float) -> None:
         self.loss_sum.zero_()
         self.q_sum.zero_()
+        for total in self.extra_sum.values():
+            total.zero_()
         self.updates, self.started, self.start_step = 0, now, env_step
 
     def keep_agents(self, rows: np.ndarray) -> None:
         index = torch.as_tensor(rows, device=self.loss_sum.device)
         self.loss_sum, self.q_sum = self.loss_sum[index], self.q_sum[index]
+        self.extra_sum = {name: total[index] for name, total in self.extra_sum.items()}
 
 
 @dataclass
@@ -193,6 +206,11 @@ class LoopState:
             "q_sum": self.window.q_sum.cpu(),
             "window_updates": self.window.updates,
             "window_step": self.window.start_step,
+            **(
+                {"window_extra": {k: v.cpu() for k, v in self.window.extra_sum.items()}}
+                if self.window.extra_sum
+                else {}
+            ),
             "results": {seeds.index(s): r.state_dict() for s, r in self.results.items()},  # by agent
             "failures": dict(self.failures),
             "failed_agents": [k for k, s in enumerate(seeds) if s in self.failures],
@@ -220,6 +238,7 @@ class LoopState:
         self.window.loss_sum = state["loss_sum"].to(c.device)
         self.window.q_sum = state["q_sum"].to(c.device)
         self.window.updates, self.window.start_step = int(state["window_updates"]), int(state["window_step"])
+        self.window.extra_sum = {k: v.to(c.device) for k, v in state.get("window_extra", {}).items()}
         self.results = {seeds[int(k)]: AgentResult.from_state(v) for k, v in state["results"].items()}
         self.failures = {int(s): str(reason) for s, reason in state["failures"].items()}
         c.learner.load_state_dict(state["learner"])

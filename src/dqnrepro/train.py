@@ -188,7 +188,7 @@ def learn(state: LoopState, agent: AgentSettings) -> None:
         for _ in range(agent.gradient_steps):
             batch = replay.sample(agent.batch_size)
             stats = learner.update(batch)
-            replay.update_priorities(batch, stats.td_error)  # prioritized replay only
+            replay.update_priorities(batch, stats.priority)  # prioritized replay only
             state.window.add(stats)
 
 

@@ -6,33 +6,37 @@ the loop passes the runtime facts and the shared ``agent.*`` settings as keyword
 ``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``); the YAML holds only what is the
 learner's own. The loop calls:
 
-- ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes;
-- ``update(batch) -> UpdateStats``: one gradient step of every agent (loss, mean Q, TD errors for PER);
+- ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes (evaluation; a
+  noisy network with its mean weights);
+- ``behaviour_actions(obs) -> [K]``: the actions training takes before epsilon (fresh noise if noisy);
+- ``update(batch) -> UpdateStats``: one gradient step of every agent (loss, mean Q, PER's priorities,
+  the learner's own statistics);
 - ``keep_agents(rows)``: keep only these rows (agents that finished cost nothing afterwards);
 - ``state_dict()`` / ``load_state_dict()``: the population's rows, for its checkpoint;
 - ``agent_state(row)``: one agent's part, in the per-layer format of ``seed<N>/checkpoint.pt``.
 
-A new learner is a module here with a subclass that implements ``compute_grads`` (and, if it changes
-what a greedy action is, ``greedy_actions``), plus one YAML in ``conf/learner/``; the loop does not
-change. Independence is exact: each agent's loss is the mean over its own minibatch, the K losses are
-summed (so d loss / d theta_k involves agent k alone), gradients are clipped per agent, and the
-optimiser is element-wise over the stacked parameters, i.e. K independent optimisers.
+A new learner is a module here with a subclass that implements ``compute_grads`` (and, for a network
+with several outputs per action, ``atoms_per_action`` and ``q_values``), plus one YAML in
+``conf/learner/``; the loop does not change. ``dqn.py``, ``c51.py`` and ``qr.py`` are the examples.
+Independence is exact: each agent's loss is the mean over its own minibatch, the K losses are summed
+(so d loss / d theta_k involves agent k alone), gradients are clipped per agent, and the optimiser is
+element-wise over the stacked parameters, i.e. K independent optimisers.
 """
 
 from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import cast
+from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 import torch
 from torch import nn
 
 from dqnrepro.checkpoint import agent_slice
-from dqnrepro.losses import Loss
-from dqnrepro.networks import flatten_parameters, select_agents_
+from dqnrepro.losses import Loss, discount
+from dqnrepro.networks import clear_noise, flatten_parameters, noisy_layers, sample_noise, select_agents_
 from dqnrepro.replay import Batch
 
 LRSchedule = torch.optim.lr_scheduler.LRScheduler
@@ -44,7 +48,10 @@ MakeLRSchedule = Callable[[torch.optim.Optimizer], LRSchedule | None]
 class UpdateStats:
     loss: torch.Tensor  # [K], detached
     q_mean: torch.Tensor  # [K] mean Q(s, a) of the minibatch, detached
-    td_error: torch.Tensor | None = None  # [K, B] Q(s, a) - target, for prioritized replay only
+    # [K, B] what prioritized replay ranks transitions by (only when it is on): the TD error
+    # Q(s, a) - target for expected-value learners, the per-transition loss for distributional ones
+    priority: torch.Tensor | None = None
+    extra: dict[str, torch.Tensor] = field(default_factory=dict)  # [K] each, logged as train/<name>
 
 
 def clip_grad_norm_per_agent_(params: list[nn.Parameter], max_norm: float) -> torch.Tensor:
@@ -83,6 +90,7 @@ class PopulationLearner:
         bootstrap_on_truncation: bool = True,
         grad_clip_value: float | None = None,
         grad_clip_norm: float | None = None,
+        noise_generators: Sequence[torch.Generator] = (),
     ) -> None:
         self.online = network
         self.target = copy.deepcopy(network).requires_grad_(False)
@@ -99,6 +107,34 @@ class PopulationLearner:
         self.params = list(self.online.parameters())  # views of flat_online
         self.grads = self._grad_views()
         self.updates = 0  # gradient updates so far (the same for every agent)
+        # noisy networks: each agent's noise from its own stream, drawn at each act step and update
+        self.noisy = bool(noisy_layers(self.online))
+        self.noise_generators = list(noise_generators)
+        if self.noisy and len(self.noise_generators) != self.num_agents:
+            raise ValueError(f"a noisy network needs one noise generator per agent ({self.num_agents})")
+
+    @classmethod
+    def atoms_per_action(cls, **learner_settings: Any) -> int:
+        """How many outputs per action the network needs (1: an expected value; distributional
+        learners: their atoms or quantiles)."""
+        return 1
+
+    def bootstrap_discount(self, batch: Batch) -> torch.Tensor:
+        """[K, B] the factor of the bootstrapped value: 0 where the episode ended, gamma^n for an n-step
+        return (n of each transition), gamma otherwise."""
+        discount_t = discount(self.gamma, batch.terminated, batch.truncated, self.bootstrap_on_truncation)
+        if batch.n_steps is not None:  # an n-step return bootstraps gamma^n later
+            discount_t = discount_t * self.gamma ** (batch.n_steps - 1).to(discount_t.dtype)
+        return discount_t
+
+    def apply_gradient(self, per_agent_loss: torch.Tensor) -> None:
+        """The K losses summed, by autograd, into flat_online.grad (d loss / d theta_k: agent k's alone)."""
+        grads = torch.autograd.grad(per_agent_loss.sum(), self.params)
+        torch._foreach_copy_(self.grads, list(grads))
+
+    def q_values(self, outputs: torch.Tensor) -> torch.Tensor:
+        """The network's outputs -> expected Q-values ``[..., n_actions]`` (what greedy actions maximise)."""
+        return outputs
 
     @property
     def num_agents(self) -> int:
@@ -119,16 +155,20 @@ class PopulationLearner:
                 if isinstance(value, torch.Tensor) and value.dim() >= 1:  # a shared step count has dim 0
                     state[key] = value.index_select(0, index)
         self.grads = self._grad_views()
+        self.noise_generators = [self.noise_generators[int(r)] for r in index.tolist()] if self.noisy else []
 
     def state_dict(self) -> dict:
         """Everything an update depends on, for the population's checkpoint (its live agents' rows)."""
-        return {
+        state = {
             "online": self.flat_online.detach().cpu().clone(),
             "target": self.flat_target.detach().cpu().clone(),
             "optimizer": self.optimizer.state_dict(),
             "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule is not None else None,
             "updates": self.updates,
         }
+        if self.noisy:
+            state["noise_rng"] = [g.get_state() for g in self.noise_generators]
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         with torch.no_grad():
@@ -138,6 +178,11 @@ class PopulationLearner:
         if self.lr_schedule is not None and state["lr_schedule"] is not None:
             self.lr_schedule.load_state_dict(state["lr_schedule"])
         self.updates = int(state["updates"])
+        if self.noisy:
+            if len(state["noise_rng"]) != len(self.noise_generators):
+                raise ValueError(f"noise_rng holds {len(state['noise_rng'])} streams, not {self.num_agents}")
+            for gen, saved in zip(self.noise_generators, state["noise_rng"], strict=True):
+                gen.set_state(saved)
 
     def agent_state(self, row: int) -> dict:
         """Row ``row``'s networks and optimiser state, per layer, each tensor cut to ``[1, ...]``."""
@@ -161,16 +206,36 @@ class PopulationLearner:
 
     @torch.inference_mode()
     def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs ``[K, *obs_shape]`` (one per agent) -> argmax actions ``[K]``."""
-        return self.online(obs.unsqueeze(1)).squeeze(1).argmax(dim=-1)
+        """obs ``[K, *obs_shape]`` (one per agent) -> argmax actions ``[K]`` of the policy itself (a noisy
+        network with its mean weights): evaluation, which must not draw from a training stream."""
+        if self.noisy:
+            clear_noise(self.online)
+        return self.q_values(self.online(obs.unsqueeze(1))).squeeze(1).argmax(dim=-1)
 
-    def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Fill ``flat_online.grad`` with the gradient of every agent's mean loss; returns
-        (loss [K], Q(s, a) [K, B], target [K, B]), detached."""
+    @torch.inference_mode()
+    def behaviour_actions(self, obs: torch.Tensor) -> torch.Tensor:
+        """The actions training takes before epsilon: greedy, and with a noisy network under fresh noise
+        (Fortunato et al. 2018 draw it at every step)."""
+        if not self.noisy:
+            return self.greedy_actions(obs)
+        sample_noise(self.online, self.noise_generators)
+        return self.q_values(self.online(obs.unsqueeze(1))).squeeze(1).argmax(dim=-1)
+
+    def sample_update_noise(self) -> None:
+        """Fresh noise for the online and the target network before an update (independent draws)."""
+        sample_noise(self.online, self.noise_generators)
+        sample_noise(self.target, self.noise_generators)
+
+    def compute_grads(self, batch: Batch) -> UpdateStats:
+        """Fill ``flat_online.grad`` with the gradient of every agent's mean loss; returns the update's
+        statistics, detached (``priority`` only when the batch carries importance weights: PER)."""
         raise NotImplementedError
 
     def update(self, batch: Batch) -> UpdateStats:
-        loss, q_tm1, target = self.compute_grads(batch)
+        """One gradient step of every agent."""
+        if self.noisy:
+            self.sample_update_noise()
+        stats = self.compute_grads(batch)
         grad = self.flat_online.grad
         assert grad is not None
         if self.grad_clip_value is not None:
@@ -181,5 +246,4 @@ class PopulationLearner:
         if self.lr_schedule is not None:
             self.lr_schedule.step()
         self.updates += 1
-        td_error = q_tm1 - target if batch.weights is not None else None
-        return UpdateStats(loss, q_tm1.mean(dim=-1), td_error)
+        return stats

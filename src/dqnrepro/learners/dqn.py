@@ -12,8 +12,8 @@ from typing import cast
 
 import torch
 
-from dqnrepro.learners import PopulationLearner
-from dqnrepro.losses import discount, double_q_learning_target, q_learning_target
+from dqnrepro.learners import PopulationLearner, UpdateStats
+from dqnrepro.losses import double_q_learning_target, q_learning_target
 from dqnrepro.networks import MLP
 from dqnrepro.replay import Batch
 
@@ -29,17 +29,20 @@ class DQNLearner(PopulationLearner):
 
     def td_target(self, batch: Batch) -> torch.Tensor:
         with torch.no_grad():
-            discount_t = discount(self.gamma, batch.terminated, batch.truncated, self.bootstrap_on_truncation)
-            if batch.n_steps is not None:  # an n-step return bootstraps gamma^n later
-                discount_t = discount_t * self.gamma ** (batch.n_steps - 1).to(discount_t.dtype)
+            discount_t = self.bootstrap_discount(batch)
             q_t = self.target(batch.next_obs)
             if self.double_dqn:
                 return double_q_learning_target(batch.reward, discount_t, q_t, self.online(batch.next_obs))
             return q_learning_target(batch.reward, discount_t, q_t)
 
-    def compute_grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Fill the gradient of every agent's mean loss (importance-weighted if the batch has weights);
-        returns (loss [K], Q(s, a) [K, B], target [K, B]), detached."""
+    def compute_grads(self, batch: Batch) -> UpdateStats:
+        """Fill the gradient of every agent's mean loss (importance-weighted if the batch has weights)."""
+        loss, q_tm1, target = self._grads(batch)
+        priority = q_tm1 - target if batch.weights is not None else None
+        return UpdateStats(loss, q_tm1.mean(dim=-1), priority)
+
+    def _grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(loss [K], Q(s, a) [K, B], target [K, B]), detached, with the gradient filled."""
         target = self.td_target(batch)
         action = batch.action.unsqueeze(-1)
         if self.manual_backward:
@@ -58,7 +61,5 @@ class DQNLearner(PopulationLearner):
         if batch.weights is not None:
             value = value * batch.weights
         per_agent_loss = value.mean(dim=-1)  # [K]
-        # The K losses summed: d loss / d theta_k involves agent k alone.
-        grads = torch.autograd.grad(per_agent_loss.sum(), self.params)
-        torch._foreach_copy_(self.grads, list(grads))
+        self.apply_gradient(per_agent_loss)
         return per_agent_loss.detach(), q_tm1.detach(), target

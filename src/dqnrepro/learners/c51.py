@@ -1,0 +1,85 @@
+"""C51 (Bellemare, Dabney & Munos 2017, "A Distributional Perspective on Reinforcement Learning"):
+each action's return distribution as probabilities over ``num_atoms`` fixed atoms in [v_min, v_max];
+the target is the (n-step, discounted) distribution of the next state's best action projected back
+onto the atoms (``losses.categorical_projection``), the loss its cross-entropy with the prediction.
+Greedy actions maximise the expected value; ``agent.double_dqn`` picks the next action with the online
+network (as Rainbow does). Prioritized replay ranks transitions by the cross-entropy (Hessel et al.
+2018 use the KL divergence, which differs from it by the target's entropy).
+
+``conf/learner/c51.yaml``. The loss is the learner's own: a non-default ``loss`` group is refused.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from dqnrepro.learners import PopulationLearner, UpdateStats
+from dqnrepro.losses import categorical_projection
+from dqnrepro.replay import Batch
+
+
+def check_support(num_atoms: int, v_min: float, v_max: float) -> None:
+    if int(num_atoms) < 2:
+        raise ValueError(f"num_atoms ({num_atoms}) must be >= 2: a distribution needs two atoms at least")
+    if not float(v_min) < float(v_max):
+        raise ValueError(f"v_min ({v_min}) must be below v_max ({v_max})")
+
+
+class C51Learner(PopulationLearner):
+    """Categorical distributional Q-learning for a population (network outputs: logits ``[K, B, A, N]``)."""
+
+    OWN_LOSS = "cross-entropy"
+
+    def __init__(
+        self, *, num_atoms: int = 51, v_min: float = -10.0, v_max: float = 10.0, **shared: Any
+    ) -> None:
+        check_support(num_atoms, v_min, v_max)
+        super().__init__(**shared)
+        self.support = torch.linspace(
+            float(v_min), float(v_max), int(num_atoms), device=self.flat_online.device
+        )
+
+    @classmethod
+    def atoms_per_action(cls, **settings: Any) -> int:
+        num_atoms = settings.get("num_atoms", 51)
+        check_support(num_atoms, settings.get("v_min", -10.0), settings.get("v_max", 10.0))
+        return int(num_atoms)
+
+    def q_values(self, outputs: torch.Tensor) -> torch.Tensor:
+        return (outputs.softmax(dim=-1) * self.support).sum(dim=-1)
+
+    def target_distribution(self, batch: Batch) -> torch.Tensor:
+        """[K, B, N]: the projected distribution of r + discount * Z(s', a*)."""
+        with torch.no_grad():
+            probs_t = self.target(batch.next_obs).softmax(dim=-1)  # [K, B, A, N]
+            if self.double_dqn:
+                selector = self.q_values(self.online(batch.next_obs))
+            else:
+                selector = (probs_t * self.support).sum(dim=-1)
+            best = selector.argmax(dim=-1)  # [K, B]
+            probs_best = _of_action(probs_t, best)
+            return categorical_projection(
+                self.support, probs_best, batch.reward, self.bootstrap_discount(batch)
+            )
+
+    def compute_grads(self, batch: Batch) -> UpdateStats:
+        target = self.target_distribution(batch)
+        log_probs = _of_action(self.online(batch.obs), batch.action).log_softmax(dim=-1)  # [K, B, N]
+        cross_entropy = -(target * log_probs).sum(dim=-1)  # [K, B]
+        weighted = cross_entropy * batch.weights if batch.weights is not None else cross_entropy
+        per_agent_loss = weighted.mean(dim=-1)
+        self.apply_gradient(per_agent_loss)
+        with torch.no_grad():
+            probs = log_probs.exp()
+            q_mean = (probs * self.support).sum(dim=-1).mean(dim=-1)
+            entropy = -(probs * log_probs).sum(dim=-1).mean(dim=-1)  # of the predicted distribution
+        priority = cross_entropy.detach() if batch.weights is not None else None
+        return UpdateStats(per_agent_loss.detach(), q_mean, priority, {"entropy": entropy})
+
+
+def _of_action(outputs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """outputs ``[K, B, A, N]``, action ``[K, B]`` -> that action's ``[K, B, N]``."""
+    index = action.view(*action.shape, 1, 1).expand(*action.shape, 1, outputs.shape[-1])
+    return outputs.gather(-2, index).squeeze(-2)
