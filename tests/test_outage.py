@@ -6,8 +6,6 @@ on the same port and store (or never again: the points then wait in a file that 
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -108,6 +106,7 @@ def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
 
 
 def test_a_stop_signal_while_the_server_is_away_saves_what_waits_at_once(tmp_path):
+    import signal
 
     import torch
 
@@ -146,11 +145,10 @@ def test_a_server_lost_while_the_runs_start_leaves_none_running(tmp_path):
             if experiment and client.search_runs([experiment.experiment_id], max_results=1):
                 break  # the first runs exist: the server goes away while the others are being created
             time.sleep(0.02)
-        os.killpg(server.proc.pid, signal.SIGKILL)
+        server.stop()  # SIGTERM to its process group: its listening socket closes at once
         out, _ = proc.communicate(timeout=300)
         assert proc.returncode == 2, out[-3000:]
         assert "cannot be reached (starting run" in out and "are marked FAILED in" in out, out[-3000:]
-        server.stop()
         server.start()
         _import(tmp_path / "out" / "unsent.json")
         runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])

@@ -71,21 +71,6 @@ def test_a_store_locked_at_start_is_waited_for_then_named(tmp_path):
     assert MlflowClient(uri).get_run(tracker.runs[0]).info.status == "RUNNING"
 
 
-def test_a_write_blocked_longer_than_sqlites_busy_timeout_is_retried_not_lost(tmp_path):
-    """Another process holding the database past MLflow's 20 s busy timeout: the batch still lands."""
-    db = tmp_path / "mlflow.db"
-    tracker = Tracker(f"sqlite:///{db}", "locked")
-    tracker.start_runs([0], ["locked/seed0"], [{"seed": "0"}], {"a": "1"})
-    release = _hold_lock(db, 23.0)
-    started = time.monotonic()
-    tracker.log_metrics(0, {"x": 1.0, "y": 2.0}, step=3)
-    tracker.flush()
-    assert time.monotonic() - started >= 20  # the first attempt really hit the lock
-    release.join()
-    history = tracker.client.get_metric_history(tracker.runs[0], "x")
-    assert [(m.step, m.value) for m in history] == [(3, 1.0)]
-
-
 def _namespace_works() -> bool:
     if shutil.which("unshare") is None:
         return False

@@ -1,8 +1,12 @@
 # @package _global_
 # Rainbow (Hessel et al. 2018) on CartPole-v1: all six ingredients (Double DQN, dueling, prioritized
 # replay, 3-step returns, C51 with 51 atoms, noisy networks with epsilon 0) on the `cartpole` preset's
-# network, optimiser and budget.
+# optimiser and budget, a 64x64 network and a linearly decaying lr.
 #   python -m dqnrepro.train +experiment=rainbow_cartpole num_seeds=10
+# Not yet the goal (greedy eval >= 475 on 9 of 10 unseen seeds). Tried on seeds 100-109 only (50k env
+# steps, 10 greedy eval episodes): the cartpole preset's 128x128 and lr 5e-4 solved 1/10; 64x64, 4/10;
+# 64x64 with lr 1e-3 decaying linearly to 1% (these settings), 4/10 (seeds 104-107; 102 reached 473.8),
+# IQM 386.7. No unseen seeds were run. Ten seeds of it take ~15 min on one core of this CPU.
 defaults:
   - override /network: mlp
   - override /replay: prioritized
@@ -11,6 +15,7 @@ defaults:
   - override /reward_clip: none
   - override /loss: huber          # unused: C51's loss is its own cross-entropy
   - override /optimizer: adamw
+  - override /lr_schedule: linear
   - override /learner: c51
   - override /env: cartpole
 
@@ -26,7 +31,7 @@ learner:
   v_max: 100.0
 
 network:
-  hidden_sizes: [128, 128]
+  hidden_sizes: [64, 64]
   dueling: true
   noisy: true
   sigma0: 0.5         # Fortunato et al. 2018; Rainbow Table 1
@@ -43,8 +48,12 @@ target_update:
   every_env_steps: 1
 
 optimizer:
-  lr: 5.0e-4
+  lr: 1.0e-3
   amsgrad: true
+
+lr_schedule:                  # lr decays linearly to 1% of its start over the budget
+  end_factor: 0.01
+  total_iters: ${budget.env_steps}
 
 agent:
   gamma: 0.99
