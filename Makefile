@@ -74,7 +74,7 @@ bench-revisions: install ## this working tree against git revision OLD on dqnrep
 	@test -n "$(OLD)" || { echo "give OLD=<git revision>, e.g. make bench-revisions OLD=HEAD~3"; exit 2; }
 	$(BIN)/python benchmarks/revisions.py --old "$(OLD)" $(ARGS)
 
-bench-learners: install ## env steps/s per agent of dqn, c51, qr, noisy dqn and rainbow -> benchmarks/results/learners.md (~15 min)
+bench-learners: install ## env steps/s per agent of dqn, c51, qr, iqn, noisy dqn and rainbow -> benchmarks/results/learners.md (~15 min)
 	$(BIN)/python benchmarks/learners.py $(ARGS)
 
 bench-atari: install ## what Atari costs here: nature_dqn vs SB3's DQN on Pong, minutes per 1M frames (~6 min)

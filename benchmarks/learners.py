@@ -1,4 +1,4 @@
-"""What each learner costs: env steps/s per agent of DQN, C51, QR-DQN, noisy DQN and Rainbow.
+"""What each learner costs: env steps/s per agent of DQN, C51, QR-DQN, IQN, noisy DQN and Rainbow.
 
     make bench-learners          # or: python benchmarks/learners.py [--quick] [--out benchmarks/results]
 
@@ -8,6 +8,8 @@ with each learner's ratio to DQN on the same setting. Settings:
 
 - cartpole K=1 and K=10: the ``cartpole`` preset (MLP 128x128, batch 128, an update per env step);
   Rainbow is the ``rainbow_cartpole`` preset (dueling, noisy, PER, 3-step, C51, Double);
+  QR-DQN with 50 quantiles (SB3-contrib's default: the Atari paper's 200 build a 200 x 200 table per
+  transition), IQN with its paper's 64 + 64 + 32 sampled fractions;
 - minatar K=1: the ``minatar_dqn`` preset on Breakout (an update per frame, batch 32).
 """
 
@@ -26,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LEARNERS = {  # on top of the setting's preset
     "dqn": [],
     "c51": ["learner=c51", "learner.v_min=0", "learner.v_max=100"],
-    "qr": ["learner=qr"],
+    "qr": ["learner=qr", "learner.num_quantiles=50"],
+    "iqn": ["learner=iqn"],
     "noisy dqn": ["network.noisy=true", "exploration=none"],
 }
 RAINBOW = {  # the setting's Rainbow

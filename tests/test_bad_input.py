@@ -23,6 +23,11 @@ BAD = [
     (["learner=c51", "learner.num_atoms=1"], r"learner\.num_atoms \(1\) must be >= 2"),
     (["learner=qr", "learner.num_quantiles=0"], r"learner\.num_quantiles \(0\) must be >= 1"),
     (["learner=qr", "learner.kappa=-1"], r"learner\.kappa \(-1\) must be >= 0"),
+    (["learner=iqn", "learner.num_tau_samples=0"], r"learner\.num_tau_samples \(0\) must be >= 1"),
+    (
+        ["learner=iqn", "learner.quantile_embedding_dim=0"],
+        r"learner\.quantile_embedding_dim \(0\) must be >= 1",
+    ),
     (
         ["learner=c51", "loss=mse"],
         r"loss \(.*MSELoss.*\) does not apply to learner C51Learner, whose loss is its own",

@@ -3,9 +3,10 @@
 import pytest
 import torch
 from mlflow.entities import RunStatus
+from omegaconf import OmegaConf
 
 from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
-from dqnrepro.config import apply_command_line_choices, build, validate
+from dqnrepro.config import CONF_DIR, apply_command_line_choices, build, validate
 from dqnrepro.job import learner_network_settings
 from dqnrepro.seeding import numpy_generators, torch_generators
 
@@ -45,6 +46,8 @@ def test_every_group_has_its_required_options():
         assert required[group] <= set(options(group)), group
     presets = {"cartpole", "cartpole_paper", "cartpole_tuned", "minatar_dqn", "nature_dqn"}
     assert presets | {"ablation_cartpole", "ablation_minatar"} <= set(EXPERIMENTS)
+    rainbow = {"rainbow_cartpole", "rainbow_minatar", "ablation_rainbow_cartpole", "ablation_rainbow_minatar"}
+    assert rainbow | {f"{name}_atari" for name in ("rainbow", "c51", "qr", "iqn")} <= set(EXPERIMENTS)
     assert set(options("ablation")) == {"dqn", "double", "dueling", "per", "nstep3", "all"}
 
 
@@ -62,6 +65,7 @@ def test_option_composes_and_instantiates(group, option):
             make_optimizer=build(cfg, "optimizer"),
             loss=build(cfg, "loss"),
             gamma=0.99,
+            tau_generators=torch_generators([0, 1], "taus"),
         )
     component = build(cfg, group, **runtime)
     if group == "learner":
@@ -94,9 +98,9 @@ def test_option_composes_and_instantiates(group, option):
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
-    # a small replay (Nature's 1M frames would take 7 GB per agent) and episodes cut at 150 steps (an
-    # evaluation game of Pong lasts thousands)
-    smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150"]
+    # a small replay (Nature's 1M frames would take 7 GB per agent), episodes cut at 150 steps (an
+    # evaluation game of Pong lasts thousands) and 100 updates (an Atari update is ~0.1 s here)
+    smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150", "agent.learning_starts=200"]
     result = train([f"+experiment={experiment}", "num_seeds=2", *smoke])
     assert len(result.agents) == 2 and result.env_steps == 300
     for agent in result.agents:
@@ -157,3 +161,42 @@ def test_ablation_variants_switch_on_one_ingredient_each(experiment):
             )  # the preset's own
             if replay == "PrioritizedReplay":
                 assert cfg.replay.beta_steps == cfg.budget.env_steps  # beta reaches 1 at the budget's end
+
+
+RAINBOW = ("PrioritizedReplay", 3, True, True, "C51Learner", True, "ConstantEpsilon")
+
+
+@pytest.mark.parametrize("experiment", ["ablation_rainbow_cartpole", "ablation_rainbow_minatar"])
+def test_rainbow_ablation_variants_remove_one_ingredient_each(experiment):
+    # (replay, n_step, dueling, double, learner, noisy, exploration), one ingredient off per variant
+    off = {
+        "full": {},
+        "no_double": {3: False},
+        "no_dueling": {2: False},
+        "no_per": {0: "UniformReplay"},
+        "nstep1": {1: 1},
+        "no_distributional": {4: "DQNLearner"},
+        "no_noisy" if experiment.endswith("cartpole") else "no_noisy_minatar": {5: False, 6: "LinearDecay"},
+    }
+    base = compose_config([f"+experiment={experiment}"])
+    sweep = OmegaConf.load(CONF_DIR / "experiment" / f"{experiment}.yaml").hydra.sweeper.params
+    assert sweep.rainbow_ablation.split(",") == list(off)
+    for variant, changes in off.items():
+        expected = tuple(changes.get(i, value) for i, value in enumerate(RAINBOW))
+        for overrides in (
+            [f"rainbow_ablation={variant}", f"+experiment={experiment}"],
+            [f"+experiment={experiment}", f"rainbow_ablation={variant}"],
+        ):
+            cfg = compose_config(overrides)
+            validate(cfg)  # no key of a removed ingredient carried over (alpha into uniform replay, ...)
+            got = (
+                cfg.replay._target_.rsplit(".", 1)[1],
+                cfg.replay.n_step,
+                cfg.network.dueling,
+                cfg.agent.double_dqn,
+                cfg.learner._target_.rsplit(".", 1)[1],
+                cfg.network.noisy,
+                cfg.exploration._target_.rsplit(".", 1)[1],
+            )
+            assert got == expected, (overrides, got)
+            assert cfg.replay.capacity == base.replay.capacity and cfg.budget == base.budget

@@ -1,4 +1,4 @@
-"""Distributional learners (C51, QR-DQN) and noisy networks: their formulas on hand-worked numbers, the
+"""Distributional learners (C51, QR-DQN, IQN) and noisy networks: their formulas on hand-worked numbers, the
 population's guarantees (independent agents, an agent's numbers independent of K, exact resume) for
 each, and short real trainings."""
 
@@ -16,7 +16,14 @@ from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.config import apply_command_line_choices, build, validate
 from dqnrepro.job import learner_network_settings
 from dqnrepro.losses import categorical_projection, quantile_huber_loss, quantile_midpoints
-from dqnrepro.networks import MLP, StackedLinear, StackedNoisyLinear, clear_noise, sample_noise
+from dqnrepro.networks import (
+    MLP,
+    StackedLinear,
+    StackedNoisyLinear,
+    clear_noise,
+    quantile_values,
+    sample_noise,
+)
 from dqnrepro.replay import Batch
 from dqnrepro.seeding import torch_generators
 from dqnrepro.train import run_training
@@ -74,6 +81,33 @@ def test_quantile_midpoints_are_qr_dqns_fractions():
     torch.testing.assert_close(quantile_midpoints(4), torch.tensor([0.125, 0.375, 0.625, 0.875]))
 
 
+# --- IQN's tau embedding
+def test_iqn_embedding_is_features_times_relu_of_cosines_on_hand_worked_taus():
+    net = MLP((3,), 2, 1, torch_generators([0], "network"), [2], tau_embedding_dim=2)
+    with torch.no_grad():  # phi(tau) = ReLU(I [cos(0), cos(pi tau)]) = [1, max(cos(pi tau), 0)]
+        net.tau_embedding.weight.copy_(torch.eye(2).unsqueeze(0))
+        net.tau_embedding.bias.zero_()
+    obs = torch.randn(1, 4, 3)
+    features = net.features(obs)  # [1, 4, 2]
+    out = quantile_values(net, obs, torch.tensor([0.0, 0.5, 1.0]).expand(1, 4, 3))
+    assert out.shape == (1, 4, 2, 3)  # [K, B, actions, taus]
+    by_tau = [features, features * torch.tensor([1.0, 0.0]), features * torch.tensor([1.0, 0.0])]
+    for t, scaled in enumerate(by_tau):  # cos(pi / 2) = 0 and ReLU(cos(pi)) = ReLU(-1) = 0
+        torch.testing.assert_close(out[..., t], net.head_forward(scaled), atol=1e-6, rtol=0)
+
+
+def test_iqn_each_agents_taus_come_from_its_own_stream():
+    three, one = _learner_of(LEARNERS["iqn"], [0, 1, 2]), _learner_of(LEARNERS["iqn"], [1])
+    taus3, taus1 = three.sample_taus(4, 8), one.sample_taus(4, 8)
+    assert taus3.shape == (3, 4, 8) and torch.all((taus3 >= 0) & (taus3 < 1))
+    torch.testing.assert_close(taus3[1:2], taus1, rtol=0, atol=0)
+    obs = torch.randn(3, 4)
+    assert torch.equal(three.greedy_actions(obs), three.greedy_actions(obs))  # evaluation draws nothing
+    state = three.tau_generators[0].get_state()
+    three.greedy_actions(obs)
+    assert torch.equal(three.tau_generators[0].get_state(), state)
+
+
 # --- noisy layers
 def _noisy(num_agents: int, seeds: list[int]) -> StackedNoisyLinear:
     layer = StackedNoisyLinear(num_agents, 3, 2, sigma0=0.5)
@@ -125,6 +159,13 @@ def test_resampled_noise_changes_outputs_and_an_agents_noise_does_not_depend_on_
 LEARNERS = {
     "c51": ["learner=c51", "learner.v_min=0", "learner.v_max=100"],
     "qr": ["learner=qr", "learner.num_quantiles=32"],
+    "iqn": [
+        "learner=iqn",
+        "learner.num_tau_samples=8",
+        "learner.num_tau_prime_samples=8",
+        "learner.num_quantile_samples=8",
+        "learner.quantile_embedding_dim=16",
+    ],
     "noisy_dqn": ["network.noisy=true", "exploration=none"],
     "rainbow": ["+experiment=rainbow_cartpole", "network.hidden_sizes=[32,32]", "replay.capacity=2000"],
 }
@@ -154,6 +195,7 @@ def _learner_of(overrides: list[str], seeds: list[int]):
         gamma=0.99,
         double_dqn=True,
         noise_generators=torch_generators(seeds, "noise"),
+        tau_generators=torch_generators(seeds, "taus"),
     )
 
 
@@ -178,9 +220,10 @@ def test_a_gradient_reaches_only_its_own_agent(name):
     poisoned.reward[1] += 50.0  # only agent 1's data changes
     grads = []
     for b in (batch, poisoned):
-        if learner.noisy:  # the same noise for both
-            for gen, seed in zip(learner.noise_generators, [0, 1, 2], strict=True):
+        for streams in learner.random_streams().values():  # the same noise and taus for both
+            for gen, seed in zip(streams, [0, 1, 2], strict=True):
                 gen.manual_seed(seed)
+        if learner.noisy:
             learner.sample_update_noise()
         learner.compute_grads(b)
         grads.append(learner.flat_online.grad.clone())

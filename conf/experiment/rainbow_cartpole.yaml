@@ -3,20 +3,21 @@
 # replay, 3-step returns, C51 with 51 atoms, noisy networks with epsilon 0) on the `cartpole` preset's
 # optimiser and budget, a 64x64 network and a linearly decaying lr.
 #   python -m dqnrepro.train +experiment=rainbow_cartpole num_seeds=10
+#   python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole   # minus each ingredient
 # Not yet the goal (greedy eval >= 475 on 9 of 10 unseen seeds). Tried on seeds 100-109 only (50k env
 # steps, 10 greedy eval episodes): the cartpole preset's 128x128 and lr 5e-4 solved 1/10; 64x64, 4/10;
 # 64x64 with lr 1e-3 decaying linearly to 1% (these settings), 4/10 (seeds 104-107; 102 reached 473.8),
 # IQM 386.7. No unseen seeds were run. Ten seeds of it take ~15 min on one core of this CPU.
 defaults:
   - override /network: mlp
-  - override /replay: prioritized
+  - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, 3-step returns (Table 1)
   - override /exploration: none
   - override /target_update: soft
   - override /reward_clip: none
   - override /loss: huber          # unused: C51's loss is its own cross-entropy
   - override /optimizer: adamw
   - override /lr_schedule: linear
-  - override /learner: c51
+  - override /learner: c51_cartpole          # 51 atoms on [0, 100]
   - override /env: cartpole
 
 experiment_name: rainbow_cartpole
@@ -24,11 +25,6 @@ experiment_name: rainbow_cartpole
 budget:
   env_steps: 50_000
   episodes: null
-
-learner:
-  num_atoms: 51
-  v_min: 0.0          # CartPole's rewards are +1: returns lie in [0, 1 / (1 - gamma)] = [0, 100]
-  v_max: 100.0
 
 network:
   hidden_sizes: [64, 64]
@@ -38,10 +34,6 @@ network:
 
 replay:
   capacity: 50_000
-  n_step: 3           # Rainbow Table 1
-  alpha: 0.5          # Rainbow Table 1
-  beta_start: 0.4
-  beta_steps: ${budget.env_steps}
 
 target_update:
   tau: 0.005

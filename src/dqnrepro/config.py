@@ -42,7 +42,8 @@ COMPONENT_GROUPS = (
 
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
-PRESET_GROUPS = ("experiment", "ablation", "hparams_search")  # groups of presets, chosen with +group=...
+# groups of presets, chosen with +group=...
+PRESET_GROUPS = ("experiment", "ablation", "rainbow_ablation", "hparams_search")
 
 # The library classes a component's _target_ may name besides dqnrepro's own: the presets' optimisers
 # and schedules. A YAML file, checkpoint or sweep file from someone else can name nothing else.
@@ -436,6 +437,8 @@ RUNTIME_ARGS = (
     "grad_clip_value",
     "grad_clip_norm",
     "noise_generators",  # each agent's stream for a noisy network's noise
+    "tau_generators",  # each agent's stream for IQN's sampled quantile fractions
+    "tau_embedding_dim",  # IQN's embedding of those fractions, the learner's choice
     "atoms",  # a network's outputs per action, the learner's choice (learner.num_atoms, ...)
 )
 

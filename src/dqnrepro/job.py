@@ -145,7 +145,7 @@ def build_components(
     probe = spec.make()  # one env's spaces size the memory estimate before K envs and tensors exist
     space = probe.observation_space
     assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
-    head = learner_network_settings(cfg)  # a distributional learner's atoms per action
+    head = learner_network_settings(cfg)  # a distributional learner's atoms, IQN's embedding
     check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack, head)
     probe.close()
     envs = spec.make_vector(K)
@@ -175,6 +175,7 @@ def build_components(
             grad_clip_value=agent.grad_clip_value,
             grad_clip_norm=agent.grad_clip_norm,
             noise_generators=torch_generators(seeds, "noise"),
+            tau_generators=torch_generators(seeds, "taus"),
         )
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
         raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
@@ -213,15 +214,15 @@ def build_components(
 
 
 def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
-    """``{"atoms": N}`` for a learner whose network needs N outputs per action; {} for one output (the
-    network is then built exactly as before distributional learners existed)."""
+    """What the learner needs of the network (``PopulationLearner.network_settings``): {} for one output
+    per action (the network is then built exactly as before distributional learners existed)."""
     settings = OmegaConf.to_container(cfg.learner, resolve=True)
     assert isinstance(settings, dict)
     learner_class = get_class(str(settings.pop("_target_")))
     if not (isinstance(learner_class, type) and issubclass(learner_class, PopulationLearner)):
         raise ConfigError(f"learner._target_ ({learner_class!r}) is not a PopulationLearner")
     try:
-        atoms = learner_class.atoms_per_action(**{str(k): v for k, v in settings.items()})
+        network_settings = learner_class.network_settings(**{str(k): v for k, v in settings.items()})
     except (TypeError, ValueError) as err:
         raise ConfigError(f"learner.{err}") from None
     own_loss = getattr(learner_class, "OWN_LOSS", None)
@@ -230,7 +231,7 @@ def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
             f"loss ({OmegaConf.to_container(cfg.loss)}) does not apply to learner {learner_class.__name__}, "
             f"whose loss is its own ({own_loss}); leave the loss group at its default"
         )
-    return {"atoms": atoms} if atoms > 1 else {}
+    return network_settings
 
 
 def variant_of(overrides: list[str]) -> str:

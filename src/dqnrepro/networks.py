@@ -9,7 +9,9 @@ What distributional learners ask of a network (the learner sets these at build t
 - ``atoms=N``: ``[K, B, n_actions, N]`` outputs, one value per atom or quantile (dueling combines the
   streams per atom);
 - ``features(obs) -> [K, B, D]`` and ``head_forward(x [K, M, D]) -> outputs``: the torso and the head
-  apart, so IQN can put its tau embedding between them.
+  apart, so IQN can put its tau embedding between them;
+- ``tau_embedding_dim=n`` (IQN): a ``tau_embedding`` layer ``n -> D``; ``quantile_values(network, obs,
+  taus)`` then gives each action's values at the sampled fractions.
 Noisy networks (Fortunato et al. 2018, ``noisy=true``): every fully connected layer becomes a
 ``StackedNoisyLinear``; ``sample_noise(generators)`` draws each agent's factorised noise from its own
 stream, ``clear_noise()`` leaves the mean weights alone (evaluation).
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import torch
 from torch import nn
@@ -267,6 +270,32 @@ def _generators(num_agents: int, init_generators: Sequence[torch.Generator] | No
     return gens
 
 
+def _add_tau_embedding(
+    network: nn.Module, num_agents: int, dim: int, features: int, noisy: bool, sigma0: float
+) -> None:
+    """IQN's layer phi: cos(pi i tau), i = 0..dim-1 -> the torso's width (registered last, so the other
+    layers' initial weights are those of the network without it)."""
+    if int(dim) < 0:
+        raise ValueError(f"tau_embedding_dim ({dim}) must be >= 1 (0: no embedding)")
+    setattr(network, "tau_embedding_dim", int(dim))  # noqa: B010 (an int attribute of a Module)
+    if dim:
+        network.tau_embedding = linear_layer(num_agents, int(dim), features, noisy, sigma0)
+
+
+def quantile_values(network: nn.Module, obs: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
+    """IQN's Z_tau(s, a) (Dabney et al. 2018b eq. 4): obs ``[K, B, *obs_shape]``, taus ``[K, B, T]``
+    -> ``[K, B, n_actions, T]``. The torso's features psi(s) are multiplied element-wise by the
+    embedding phi(tau) = ReLU(sum_i cos(pi i tau) w_i + b), i = 0..n-1, then the head maps each."""
+    k, b, t = taus.shape
+    net: Any = network  # an MLP or ConvQNetwork built with tau_embedding_dim
+    features = net.features(obs)  # [K, B, D]
+    i = torch.arange(net.tau_embedding_dim, device=taus.device, dtype=taus.dtype)
+    cosines = torch.cos(math.pi * i * taus.unsqueeze(-1)).reshape(k, b * t, -1)  # [K, B*T, n]
+    phi = torch.relu(net.tau_embedding(cosines)).view(k, b, t, -1)
+    out = net.head_forward((features.unsqueeze(2) * phi).view(k, b * t, -1))  # [K, B*T, A]
+    return out.view(k, b, t, -1).transpose(2, 3)
+
+
 class DuelingHead(nn.Module):
     """Dueling streams (Wang et al. 2016, "Dueling Network Architectures for Deep RL"): a state-value
     stream V(s) and an advantage stream A(s, a), one hidden layer of ``width`` each, combined as
@@ -324,6 +353,7 @@ class MLP(nn.Module):
         noisy: bool = False,
         sigma0: float = 0.5,
         atoms: int = 1,
+        tau_embedding_dim: int = 0,
     ) -> None:
         super().__init__()
         self.obs_dims = len(obs_shape)
@@ -346,6 +376,7 @@ class MLP(nn.Module):
             )
         else:
             self.head = linear_layer(num_agents, widths[-1], n_actions * self.atoms, noisy, sigma0)
+        _add_tau_embedding(self, num_agents, tau_embedding_dim, widths[-1], noisy, sigma0)
         _reset_all(self, init_generators, num_agents)
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
@@ -429,6 +460,7 @@ class ConvQNetwork(nn.Module):
         noisy: bool = False,
         sigma0: float = 0.5,
         atoms: int = 1,
+        tau_embedding_dim: int = 0,
     ) -> None:
         super().__init__()
         if len(obs_shape) != 3:
@@ -465,6 +497,7 @@ class ConvQNetwork(nn.Module):
         else:
             self.hidden = linear_layer(num_agents, features, hidden_size, noisy, sigma0)
             self.head = linear_layer(num_agents, hidden_size, n_actions * self.atoms, noisy, sigma0)
+        _add_tau_embedding(self, num_agents, tau_embedding_dim, features, noisy, sigma0)
         _reset_all(self, init_generators, num_agents)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:

@@ -16,8 +16,9 @@ learner's own. The loop calls:
 - ``agent_state(row)``: one agent's part, in the per-layer format of ``seed<N>/checkpoint.pt``.
 
 A new learner is a module here with a subclass that implements ``compute_grads`` (and, for a network
-with several outputs per action, ``atoms_per_action`` and ``q_values``), plus one YAML in
-``conf/learner/``; the loop does not change. ``dqn.py``, ``c51.py`` and ``qr.py`` are the examples.
+with several outputs per action, ``network_settings`` and ``q_values``), plus one YAML in
+``conf/learner/``; the loop does not change. ``dqn.py``, ``c51.py``, ``qr.py`` and ``iqn.py`` are the
+examples.
 Independence is exact: each agent's loss is the mean over its own minibatch, the K losses are summed
 (so d loss / d theta_k involves agent k alone), gradients are clipped per agent, and the optimiser is
 element-wise over the stacked parameters, i.e. K independent optimisers.
@@ -65,6 +66,12 @@ def clip_grad_norm_per_agent_(params: list[nn.Parameter], max_norm: float) -> to
     return norms
 
 
+def of_action(outputs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """outputs ``[K, B, A, N]`` (N atoms or quantiles per action), action ``[K, B]`` -> ``[K, B, N]``."""
+    index = action.view(*action.shape, 1, 1).expand(*action.shape, 1, outputs.shape[-1])
+    return outputs.gather(-2, index).squeeze(-2)
+
+
 def constant_lr(optimizer: torch.optim.Optimizer) -> None:
     """The ``lr_schedule=constant`` option: keep the optimiser's lr (no scheduler to step)."""
     return None
@@ -91,6 +98,7 @@ class PopulationLearner:
         grad_clip_value: float | None = None,
         grad_clip_norm: float | None = None,
         noise_generators: Sequence[torch.Generator] = (),
+        tau_generators: Sequence[torch.Generator] = (),
     ) -> None:
         self.online = network
         self.target = copy.deepcopy(network).requires_grad_(False)
@@ -112,12 +120,28 @@ class PopulationLearner:
         self.noise_generators = list(noise_generators)
         if self.noisy and len(self.noise_generators) != self.num_agents:
             raise ValueError(f"a noisy network needs one noise generator per agent ({self.num_agents})")
+        # sampled quantile fractions (IQN): each agent's from its own stream; [] for other learners
+        self.tau_generators = list(tau_generators) if self.samples_taus else []
+        if self.samples_taus and len(self.tau_generators) != self.num_agents:
+            raise ValueError(f"{type(self).__name__} needs one tau generator per agent ({self.num_agents})")
+
+    samples_taus = False  # True for a learner that draws quantile fractions (tau_generators)
+
+    def random_streams(self) -> dict[str, list[torch.Generator]]:
+        """The per-agent random streams this learner draws from, by their checkpoint key."""
+        streams = {}
+        if self.noisy:
+            streams["noise_rng"] = self.noise_generators
+        if self.samples_taus:
+            streams["tau_rng"] = self.tau_generators
+        return streams
 
     @classmethod
-    def atoms_per_action(cls, **learner_settings: Any) -> int:
-        """How many outputs per action the network needs (1: an expected value; distributional
-        learners: their atoms or quantiles)."""
-        return 1
+    def network_settings(cls, **learner_settings: Any) -> dict[str, int]:
+        """What the network must be built with for this learner: {} for one expected value per action;
+        ``{"atoms": N}`` for N atoms or quantiles per action; ``{"tau_embedding_dim": n}`` for IQN's
+        embedding of sampled quantile fractions. Checks the learner's settings (ValueError)."""
+        return {}
 
     def bootstrap_discount(self, batch: Batch) -> torch.Tensor:
         """[K, B] the factor of the bootstrapped value: 0 where the episode ended, gamma^n for an n-step
@@ -155,7 +179,8 @@ class PopulationLearner:
                 if isinstance(value, torch.Tensor) and value.dim() >= 1:  # a shared step count has dim 0
                     state[key] = value.index_select(0, index)
         self.grads = self._grad_views()
-        self.noise_generators = [self.noise_generators[int(r)] for r in index.tolist()] if self.noisy else []
+        for streams in self.random_streams().values():
+            streams[:] = [streams[int(r)] for r in index.tolist()]
 
     def state_dict(self) -> dict:
         """Everything an update depends on, for the population's checkpoint (its live agents' rows)."""
@@ -166,8 +191,8 @@ class PopulationLearner:
             "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule is not None else None,
             "updates": self.updates,
         }
-        if self.noisy:
-            state["noise_rng"] = [g.get_state() for g in self.noise_generators]
+        for key, streams in self.random_streams().items():
+            state[key] = [g.get_state() for g in streams]
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -178,10 +203,10 @@ class PopulationLearner:
         if self.lr_schedule is not None and state["lr_schedule"] is not None:
             self.lr_schedule.load_state_dict(state["lr_schedule"])
         self.updates = int(state["updates"])
-        if self.noisy:
-            if len(state["noise_rng"]) != len(self.noise_generators):
-                raise ValueError(f"noise_rng holds {len(state['noise_rng'])} streams, not {self.num_agents}")
-            for gen, saved in zip(self.noise_generators, state["noise_rng"], strict=True):
+        for key, streams in self.random_streams().items():
+            if len(state[key]) != len(streams):
+                raise ValueError(f"{key} holds {len(state[key])} streams, not {self.num_agents}")
+            for gen, saved in zip(streams, state[key], strict=True):
                 gen.set_state(saved)
 
     def agent_state(self, row: int) -> dict:

@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from dqnrepro.learners import PopulationLearner, UpdateStats
+from dqnrepro.learners import PopulationLearner, UpdateStats, of_action
 from dqnrepro.losses import categorical_projection
 from dqnrepro.replay import Batch
 
@@ -42,10 +42,10 @@ class C51Learner(PopulationLearner):
         )
 
     @classmethod
-    def atoms_per_action(cls, **settings: Any) -> int:
+    def network_settings(cls, **settings: Any) -> dict[str, int]:
         num_atoms = settings.get("num_atoms", 51)
         check_support(num_atoms, settings.get("v_min", -10.0), settings.get("v_max", 10.0))
-        return int(num_atoms)
+        return {"atoms": int(num_atoms)}
 
     def q_values(self, outputs: torch.Tensor) -> torch.Tensor:
         return (outputs.softmax(dim=-1) * self.support).sum(dim=-1)
@@ -59,14 +59,14 @@ class C51Learner(PopulationLearner):
             else:
                 selector = (probs_t * self.support).sum(dim=-1)
             best = selector.argmax(dim=-1)  # [K, B]
-            probs_best = _of_action(probs_t, best)
+            probs_best = of_action(probs_t, best)
             return categorical_projection(
                 self.support, probs_best, batch.reward, self.bootstrap_discount(batch)
             )
 
     def compute_grads(self, batch: Batch) -> UpdateStats:
         target = self.target_distribution(batch)
-        log_probs = _of_action(self.online(batch.obs), batch.action).log_softmax(dim=-1)  # [K, B, N]
+        log_probs = of_action(self.online(batch.obs), batch.action).log_softmax(dim=-1)  # [K, B, N]
         cross_entropy = -(target * log_probs).sum(dim=-1)  # [K, B]
         weighted = cross_entropy * batch.weights if batch.weights is not None else cross_entropy
         per_agent_loss = weighted.mean(dim=-1)
@@ -77,9 +77,3 @@ class C51Learner(PopulationLearner):
             entropy = -(probs * log_probs).sum(dim=-1).mean(dim=-1)  # of the predicted distribution
         priority = cross_entropy.detach() if batch.weights is not None else None
         return UpdateStats(per_agent_loss.detach(), q_mean, priority, {"entropy": entropy})
-
-
-def _of_action(outputs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-    """outputs ``[K, B, A, N]``, action ``[K, B]`` -> that action's ``[K, B, N]``."""
-    index = action.view(*action.shape, 1, 1).expand(*action.shape, 1, outputs.shape[-1])
-    return outputs.gather(-2, index).squeeze(-2)

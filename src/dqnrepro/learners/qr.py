@@ -14,8 +14,7 @@ from typing import Any
 
 import torch
 
-from dqnrepro.learners import PopulationLearner, UpdateStats
-from dqnrepro.learners.c51 import _of_action
+from dqnrepro.learners import PopulationLearner, UpdateStats, of_action
 from dqnrepro.losses import quantile_huber_loss, quantile_midpoints
 from dqnrepro.replay import Batch
 
@@ -39,10 +38,10 @@ class QRLearner(PopulationLearner):
         self.taus = quantile_midpoints(int(num_quantiles), self.flat_online.device)
 
     @classmethod
-    def atoms_per_action(cls, **settings: Any) -> int:
+    def network_settings(cls, **settings: Any) -> dict[str, int]:
         num_quantiles = settings.get("num_quantiles", 200)
         check_quantiles(num_quantiles, settings.get("kappa", 1.0))
-        return int(num_quantiles)
+        return {"atoms": int(num_quantiles)}
 
     def q_values(self, outputs: torch.Tensor) -> torch.Tensor:
         return outputs.mean(dim=-1)
@@ -52,12 +51,12 @@ class QRLearner(PopulationLearner):
         with torch.no_grad():
             quantiles_t = self.target(batch.next_obs)  # [K, B, A, N]
             selector = self.q_values(self.online(batch.next_obs) if self.double_dqn else quantiles_t)
-            best = _of_action(quantiles_t, selector.argmax(dim=-1))
+            best = of_action(quantiles_t, selector.argmax(dim=-1))
             return batch.reward.unsqueeze(-1) + self.bootstrap_discount(batch).unsqueeze(-1) * best
 
     def compute_grads(self, batch: Batch) -> UpdateStats:
         target = self.target_quantiles(batch)
-        quantiles = _of_action(self.online(batch.obs), batch.action)  # [K, B, N]
+        quantiles = of_action(self.online(batch.obs), batch.action)  # [K, B, N]
         loss = quantile_huber_loss(quantiles, target, self.taus, self.kappa)  # [K, B]
         weighted = loss * batch.weights if batch.weights is not None else loss
         per_agent_loss = weighted.mean(dim=-1)
