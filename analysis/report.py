@@ -109,8 +109,11 @@ def per_run_table(data: StudyRuns) -> pd.DataFrame:
     grouped = dict(tuple(data.episodes.groupby("run_id")))
     rows = []
     for run in data.runs.itertuples(index=False):
-        scores = grouped[run.run_id].sort_values("episode")["score"].to_numpy()
-        rows.append({**run._asdict(), **run_summary(scores, run.success_score)})
+        episodes = grouped[run.run_id].sort_values("episode")
+        summary = run_summary(
+            episodes["score"].to_numpy(), run.success_score, episodes["env_step"].to_numpy(), run.solved_score
+        )
+        rows.append({**run._asdict(), **summary})
     return pd.DataFrame(rows)
 
 
@@ -124,6 +127,8 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
         first = d["first_success_episode"].to_numpy()
         median_first = median_first_success(first)
         reached = int(np.isfinite(first).sum())
+        to_solved = d["steps_to_solved_average"].to_numpy()
+        median_to_solved, solved_runs = median_first_success(to_solved), int(np.isfinite(to_solved).sum())
         rate_ci = bootstrap_ci((rate,), mean)
         score_ci = bootstrap_ci((mean_score,), mean)
         final_ci = bootstrap_ci((final,), iqm) if final.size else (np.nan, np.nan)
@@ -145,6 +150,11 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                     else f"not reached by half ({reached}/{len(d)} reached)"
                 ),
                 "last-100 mean": f"{d['last100_mean'].mean():.1f}",
+                "env steps to a 100-episode mean >= threshold (median)": (
+                    f"{median_to_solved:.0f} ({solved_runs}/{len(d)} reached)"
+                    if np.isfinite(median_to_solved)
+                    else f"not reached by half ({solved_runs}/{len(d)} reached)"
+                ),
                 "final eval IQM [95% CI]": (
                     _ci(float(iqm(final)), float(final_ci[0]), float(final_ci[1])) if final.size else "n/a"
                 ),

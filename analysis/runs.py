@@ -16,6 +16,7 @@ from mlflow.entities import Run, ViewType
 from mlflow.tracking import MlflowClient
 
 EPISODE_METRIC = "episode/return"
+EPISODE_STEP_METRIC = "episode/env_step"  # the env step at which each episode ended
 PAGE = 1000  # runs per search page (MLflow's default maximum)
 
 
@@ -190,6 +191,7 @@ def load_study(
             left_out.append({**base, "status": r.info.status, "reason": reason or "did not finish"})
             continue
         scores = _metric_history(client, r.info.run_id, EPISODE_METRIC)
+        ended_at = _metric_history(client, r.info.run_id, EPISODE_STEP_METRIC).reindex(scores.index)
         if scores.empty:
             left_out.append(
                 {
@@ -245,6 +247,7 @@ def load_study(
                     "seed": seed,
                     "episode": scores.index.astype(int),
                     "score": scores.to_numpy(),
+                    "env_step": ended_at.to_numpy(),  # NaN where a run did not log it
                 }
             )
         )

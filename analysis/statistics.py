@@ -132,12 +132,35 @@ def learning_curve_band(curves: np.ndarray) -> pd.DataFrame:
     )
 
 
-def run_summary(scores: np.ndarray, success_score: float) -> dict[str, float]:
+def steps_to_average(
+    scores: np.ndarray, env_steps: np.ndarray, threshold: float, window: int = MOVING_AVERAGE
+) -> float:
+    """The env step at which the mean of the last ``window`` episodes first reached ``threshold``
+    (Gymnasium's "solved": CartPole's 475 over 100 consecutive episodes); NaN if it never did or the
+    run did not log its episodes' env steps. Unlike a final evaluation it does not saturate: of two
+    runs that both end at 500, the one that got there sooner has the smaller number."""
+    scores, env_steps = np.asarray(scores, dtype=float), np.asarray(env_steps, dtype=float)
+    if scores.size < window or np.isnan(threshold):
+        return float("nan")
+    averages = pd.Series(scores).rolling(window).mean().to_numpy()
+    reached = np.flatnonzero(averages >= threshold)
+    return float(env_steps[reached[0]]) if reached.size else float("nan")
+
+
+def run_summary(
+    scores: np.ndarray,
+    success_score: float,
+    env_steps: np.ndarray | None = None,
+    solved_score: float = float("nan"),
+) -> dict[str, float]:
     """Per run (the paper's per-round figures): success rate, mean score, first episode at the
-    success score (NaN if never), mean of the last 100 episodes."""
+    success score (NaN if never), mean of the last 100 episodes; and the env steps until the
+    100-episode average first reached ``solved_score`` (NaN if never)."""
     scores = np.asarray(scores, dtype=float)
     success = scores >= success_score
+    steps = np.full(scores.shape, np.nan) if env_steps is None else env_steps
     return {
+        "steps_to_solved_average": steps_to_average(scores, steps, solved_score),
         "episodes": float(scores.size),
         "success_rate": float(success.mean()),
         "mean_score": float(scores.mean()),

@@ -19,7 +19,13 @@ from mlflow.tracking import MlflowClient
 from analysis import figures
 from analysis.report import analyse, build_report, main
 from analysis.runs import ReportError, load_study, open_store
-from analysis.statistics import aggregate_estimates, bootstrap_ci, iqm, probability_of_improvement
+from analysis.statistics import (
+    aggregate_estimates,
+    bootstrap_ci,
+    iqm,
+    probability_of_improvement,
+    steps_to_average,
+)
 
 # Per-seed episode scores and final evaluations, chosen so every value is easy to work out by hand.
 SCORES = {
@@ -47,6 +53,8 @@ def log_run(
     client.log_batch(run_id, params=[Param("env.success_score", "500"), Param("env.solved_score", "475")])
     now = int(time.time() * 1000)
     metrics = [Metric("episode/return", float(s), now, i) for i, s in enumerate(scores or [])]
+    ended = np.cumsum(scores or [])  # CartPole: an episode's return is its length
+    metrics += [Metric("episode/env_step", float(e), now, i) for i, e in enumerate(ended)]
     if final_eval is not None:
         metrics += [
             Metric("summary/final_eval_mean", final_eval, now, 0),
@@ -93,6 +101,8 @@ def test_every_table_value_equals_the_hand_computed_one(store):
     assert row["final eval IQM [95% CI]"].startswith("250.0 [")  # middle two of 100..400
     assert row["final eval mean"] == "250.0"
     assert row["solved (eval >= threshold)"] == "0/4"
+    # four episodes, fewer than the 100 the average needs: no run reaches it
+    assert row["env steps to a 100-episode mean >= threshold (median)"] == "not reached by half (0/4 reached)"
     est = s.estimates.set_index("metric")["estimate"]
     assert est.to_dict() == {"IQM": 250.0, "mean": 250.0, "median": 250.0}
     # the replication verdicts are computed from the same numbers
@@ -110,6 +120,19 @@ def test_statistics_match_their_definitions():
     # y_i > z_j: 1 beats 0 | 2 beats 0 and ties 2, 2 (1/2 each) | 3 beats all three -> 6 / 9
     assert probability_of_improvement(y, z) == pytest.approx((1 + 1 + 1 + 3) / 9)
     assert probability_of_improvement(y, z) + probability_of_improvement(z, y) == pytest.approx(1.0)
+
+
+def test_steps_to_a_solved_average_on_hand_worked_runs():
+    steps = np.cumsum([10, 20, 30, 40, 50])  # episodes end at env steps 10, 30, 60, 100, 150
+    # window 2: means 15, 25, 35, 45 of episodes (0,1) .. (3,4); >= 30 first with episodes 2 and 3
+    assert steps_to_average(np.array([10, 20, 30, 40, 50]), steps, 30.0, window=2) == 100.0
+    assert np.isnan(steps_to_average(np.array([10, 20, 30, 40, 50]), steps, 46.0, window=2))  # never
+    assert np.isnan(steps_to_average(np.array([500.0]), steps[:1], 475.0, window=2))  # too few episodes
+    # a run that reaches the threshold sooner has the smaller number, though both end at the same score
+    fast, slow = np.array([475.0, 475, 475, 475]), np.array([0.0, 475, 475, 475])
+    assert steps_to_average(fast, steps[:4], 475.0, window=2) < steps_to_average(
+        slow, steps[:4], 475.0, window=2
+    )
 
 
 def test_intervals_contain_the_estimate_shrink_with_more_seeds_and_are_reproducible():
