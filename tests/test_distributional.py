@@ -234,6 +234,18 @@ def test_a_gradient_reaches_only_its_own_agent(name):
     assert learner.greedy_actions(torch.zeros(3, 4)).shape == (3,)
 
 
+@pytest.mark.parametrize("name", ["iqn", "rainbow"])
+def test_dropped_agents_take_their_random_streams_with_them(name):
+    learner = _learner_of(LEARNERS[name], [0, 1, 2])
+    before = {key: [g.get_state() for g in gens] for key, gens in learner.random_streams().items()}
+    assert before  # iqn: its taus; rainbow: its noise
+    learner.keep_agents([2, 0])
+    for key, gens in learner.random_streams().items():
+        assert [g.get_state().tolist() for g in gens] == [before[key][2].tolist(), before[key][0].tolist()]
+    assert learner.update(_batch(2)).loss.shape == (2,)
+    assert len(learner.state_dict()[next(iter(before))]) == 2
+
+
 SHORT = ["budget.env_steps=600", "checkpoint.every_env_steps=400", "eval.episodes=2", "logging.mlflow=false"]
 
 
