@@ -1,7 +1,7 @@
 # @package _global_
 # Rainbow (Hessel et al. 2018) on CartPole-v1: all six ingredients (Double DQN, dueling, prioritized
 # replay, 3-step returns, C51 with 51 atoms, noisy networks with epsilon 0) on the `cartpole` preset's
-# optimiser and budget, a 64x64 network and a linearly decaying lr.
+# optimiser and budget, a 64x64 network, a linearly decaying lr and noisy layers with sigma0 0.05.
 #   python -m dqnrepro.train +experiment=rainbow_cartpole num_seeds=10
 #   python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole   # minus each ingredient
 # Not yet the goal (greedy eval >= 475 on 9 of 10 unseen seeds). Tried on seeds 100-109 only (50k env
@@ -30,7 +30,7 @@ network:
   hidden_sizes: [64, 64]
   dueling: true
   noisy: true
-  sigma0: 0.5         # Fortunato et al. 2018; Rainbow Table 1
+  sigma0: 0.05        # the papers' 0.5 (Fortunato et al. 2018; Rainbow Table 1) solved 4/10 seeds here
 
 replay:
   capacity: 50_000
