@@ -4,10 +4,12 @@
 # optimiser and budget, a 64x64 network, a linearly decaying lr and noisy layers with sigma0 0.05.
 #   python -m dqnrepro.train +experiment=rainbow_cartpole num_seeds=10
 #   python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole   # minus each ingredient
-# Not yet the goal (greedy eval >= 475 on 9 of 10 unseen seeds). Tried on seeds 100-109 only (50k env
-# steps, 10 greedy eval episodes): the cartpole preset's 128x128 and lr 5e-4 solved 1/10; 64x64, 4/10;
-# 64x64 with lr 1e-3 decaying linearly to 1% (these settings), 4/10 (seeds 104-107; 102 reached 473.8),
-# IQM 386.7. No unseen seeds were run. Ten seeds of it take ~15 min on one core of this CPU.
+# Not the goal yet (greedy eval >= 475 on 9 of 10 unseen seeds): 6/10 of the unseen seeds 110-119
+# (evals 469.9, 452.6, 205.6 and 166.7 short of 475; mean 429.5). Chosen on seeds 100-109 (50k env
+# steps, 10 greedy eval episodes each), one change at a time: the cartpole preset's 128x128 and lr 5e-4
+# solved 1/10; 64x64, 4/10; lr 1e-3 decaying linearly to 1%, 4/10; then noisy sigma0 0.1, 6/10, and
+# 0.05 (these settings), 7/10 (mean 476.0; the other three 376.7-450.4); sigma0 0.1 with lr 5e-4, 5/10;
+# hard target updates every 500 steps, 2/10. Ten seeds take ~15 min on one core of this CPU.
 defaults:
   - override /network: mlp
   - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, 3-step returns (Table 1)
