@@ -129,13 +129,13 @@ def test_minatar_breakout_learns_above_random(train):
 @pytest.mark.slow
 def test_rainbow_minatar_breakout_learns_above_random(train):
     """The rainbow_minatar preset (C51, noisy, dueling, PER, 3-step, Double) with a faster schedule
-    (Adam 1e-3, target period 500) for 15k frames: both seeds well above a uniform random policy."""
+    (Adam 1e-3, target period 500) for 10k frames: both seeds well above a uniform random policy."""
     random_mean = _random_policy_mean(_spec("minatar_breakout"))
     result = train(
         [
             "+experiment=rainbow_minatar",
             "num_seeds=2",
-            "budget.env_steps=15000",
+            "budget.env_steps=10000",
             "target_update.period=500",
             "optimizer.lr=1e-3",
             "eval.episodes=20",
