@@ -31,8 +31,8 @@ DISTRIBUTIONAL = {
     "qr": ["learner=qr", "learner.num_quantiles=32"],
     "iqn": [
         "learner=iqn",
-        "learner.num_tau_samples=16",
-        "learner.num_tau_prime_samples=16",
+        "learner.num_tau_samples=8",
+        "learner.num_tau_prime_samples=8",
         "learner.num_quantile_samples=8",
     ],
 }
