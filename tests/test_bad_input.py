@@ -94,6 +94,7 @@ BAD = [
     (["optimizer.amsgrad=1"], r"optimizer\.amsgrad \(1\) must be bool"),
     (["+learner.gamma=0.5"], r"learner\.gamma is set by the loop at build time \(from agent\.\*"),
     (["+learner.atoms=51"], r"learner\.atoms is not a setting of .*DQNLearner; allowed: none"),
+    (["+network.tau_embedding_dim=8"], r"network\.tau_embedding_dim is set by the loop at build time"),
     (["divergence.check_every_env_steps=0"], r"divergence\.check_every_env_steps \(0\) must be >= 1"),
     # names that would be paths, and targets from outside the project
     (["study=.."], r"study \('\.\.'\) must be a study name: a name of 1-200 characters without '/'"),
