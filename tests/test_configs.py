@@ -99,8 +99,8 @@ def test_option_composes_and_instantiates(group, option):
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
     # a small replay (Nature's 1M frames would take 7 GB per agent), episodes cut at 150 steps (an
-    # evaluation game of Pong lasts thousands) and 100 updates (an Atari update is ~0.1 s here)
-    smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150", "agent.learning_starts=200"]
+    # evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari update is ~0.4 s here)
+    smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150", "agent.learning_starts=280"]
     result = train([f"+experiment={experiment}", "num_seeds=2", *smoke])
     assert len(result.agents) == 2 and result.env_steps == 300
     for agent in result.agents:
