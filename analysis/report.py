@@ -111,7 +111,11 @@ def per_run_table(data: StudyRuns) -> pd.DataFrame:
     for run in data.runs.itertuples(index=False):
         episodes = grouped[run.run_id].sort_values("episode")
         summary = run_summary(
-            episodes["score"].to_numpy(), run.success_score, episodes["env_step"].to_numpy(), run.solved_score
+            episodes["score"].to_numpy(),
+            run.success_score,
+            episodes["env_step"].to_numpy(),
+            run.solved_score,
+            run.env_steps,
         )
         rows.append({**run._asdict(), **summary})
     return pd.DataFrame(rows)
@@ -129,6 +133,8 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
         reached = int(np.isfinite(first).sum())
         to_solved = d["steps_to_solved_average"].to_numpy()
         median_to_solved, solved_runs = median_first_success(to_solved), int(np.isfinite(to_solved).sum())
+        area = d["curve_area"].dropna().to_numpy()
+        area_ci = bootstrap_ci((area,), mean) if area.size else (np.nan, np.nan)
         rate_ci = bootstrap_ci((rate,), mean)
         score_ci = bootstrap_ci((mean_score,), mean)
         final_ci = bootstrap_ci((final,), iqm) if final.size else (np.nan, np.nan)
@@ -150,6 +156,9 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                     else f"not reached by half ({reached}/{len(d)} reached)"
                 ),
                 "last-100 mean": f"{d['last100_mean'].mean():.1f}",
+                "learning-curve area per env step [95% CI]": (
+                    _ci(float(area.mean()), float(area_ci[0]), float(area_ci[1])) if area.size else "n/a"
+                ),
                 "env steps to a 100-episode mean >= threshold (median)": (
                     f"{median_to_solved:.0f} ({solved_runs}/{len(d)} reached)"
                     if np.isfinite(median_to_solved)

@@ -147,20 +147,35 @@ def steps_to_average(
     return float(env_steps[reached[0]]) if reached.size else float("nan")
 
 
+def curve_area(scores: np.ndarray, env_steps: np.ndarray, total_steps: float) -> float:
+    """The area under a run's learning curve per env step: the curve at env step t is the return of
+    the last episode that ended by t (0 before the first), averaged over the run's ``total_steps``.
+    It does not saturate: of two runs that end at 500, the one that got there sooner scores higher.
+    NaN when the run did not log its episodes' env steps."""
+    scores, env_steps = np.asarray(scores, dtype=float), np.asarray(env_steps, dtype=float)
+    if scores.size == 0 or np.isnan(env_steps).any() or not total_steps > 0:
+        return float("nan")
+    held = np.diff(np.append(env_steps, max(float(total_steps), env_steps[-1])))  # steps each return holds
+    return float((scores * held).sum() / total_steps)
+
+
 def run_summary(
     scores: np.ndarray,
     success_score: float,
     env_steps: np.ndarray | None = None,
     solved_score: float = float("nan"),
+    total_steps: float = float("nan"),
 ) -> dict[str, float]:
     """Per run (the paper's per-round figures): success rate, mean score, first episode at the
     success score (NaN if never), mean of the last 100 episodes; and the env steps until the
-    100-episode average first reached ``solved_score`` (NaN if never)."""
+    100-episode average first reached ``solved_score`` (NaN if never) and the learning curve's area
+    per env step over ``total_steps`` (``curve_area``)."""
     scores = np.asarray(scores, dtype=float)
     success = scores >= success_score
     steps = np.full(scores.shape, np.nan) if env_steps is None else env_steps
     return {
         "steps_to_solved_average": steps_to_average(scores, steps, solved_score),
+        "curve_area": curve_area(scores, steps, total_steps),
         "episodes": float(scores.size),
         "success_rate": float(success.mean()),
         "mean_score": float(scores.mean()),

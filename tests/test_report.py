@@ -22,6 +22,7 @@ from analysis.runs import ReportError, load_study, open_store
 from analysis.statistics import (
     aggregate_estimates,
     bootstrap_ci,
+    curve_area,
     iqm,
     probability_of_improvement,
     steps_to_average,
@@ -103,6 +104,8 @@ def test_every_table_value_equals_the_hand_computed_one(store):
     assert row["solved (eval >= threshold)"] == "0/4"
     # four episodes, fewer than the 100 the average needs: no run reaches it
     assert row["env steps to a 100-episode mean >= threshold (median)"] == "not reached by half (0/4 reached)"
+    # seed 3: 500 from its first episode (ending at env step 500) of a 2,000-step run: 1,500 steps x 500
+    assert per_run.loc[3, "curve_area"] == pytest.approx(1500 * 500 / 2000)
     est = s.estimates.set_index("metric")["estimate"]
     assert est.to_dict() == {"IQM": 250.0, "mean": 250.0, "median": 250.0}
     # the replication verdicts are computed from the same numbers
@@ -133,6 +136,17 @@ def test_steps_to_a_solved_average_on_hand_worked_runs():
     assert steps_to_average(fast, steps[:4], 475.0, window=2) < steps_to_average(
         slow, steps[:4], 475.0, window=2
     )
+
+
+def test_learning_curve_area_on_hand_worked_runs():
+    # returns 10, 20, 30 ending at env steps 10, 30, 60 of a 100-step run: 0 for steps 0-10, then 10
+    # for 20 steps, 20 for 30 steps, 30 for the last 40: (0 + 200 + 600 + 1200) / 100
+    assert curve_area(np.array([10, 20, 30]), np.array([10, 30, 60]), 100) == 20.0
+    # the same final return reached sooner has the larger area
+    assert curve_area(np.array([500.0, 500]), np.array([500, 1000]), 2000) > curve_area(
+        np.array([10.0, 500]), np.array([500, 1000]), 2000
+    )
+    assert np.isnan(curve_area(np.array([1.0]), np.array([np.nan]), 10))  # env steps not logged
 
 
 def test_intervals_contain_the_estimate_shrink_with_more_seeds_and_are_reproducible():
