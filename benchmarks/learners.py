@@ -103,12 +103,16 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=2)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--settings", nargs="*", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--steps", type=int, help="env steps per job (default 6,000; --quick 1,500)")
+    parser.add_argument("--starts", type=int, help="of which random play (default 1,000; --quick 500)")
     args = parser.parse_args()
     learners = [*LEARNERS, "rainbow"]
     results: dict[tuple[str, str], list[float]] = {}
     for _ in range(1 if args.quick else args.reps):
-        for setting in SETTINGS:
+        for setting in args.settings:
             steps, starts = (1_500, 500) if args.quick else (6_000, 1_000)
+            steps, starts = args.steps or steps, args.starts or starts
             for learner in learners:
                 sps = measure(setting, learner, steps, starts)
                 results.setdefault((setting, learner), []).append(sps)
@@ -116,14 +120,15 @@ def main() -> None:
     lines = [
         "# What each learner costs (`make bench-learners`)",
         "",
-        "Env steps/s per agent of a whole job (1,000 steps of random play, then an update per step, 6,000",
-        "in all; median of the repetitions, A B C ... A B C ...), and the ratio to DQN on the same setting.",
+        f"Env steps/s per agent of a whole job ({starts:,} steps of random play, then an update per step,",
+        f"{steps:,} in all; median of the repetitions, A B C ... A B C ...), and the ratio to DQN on the",
+        "same setting.",
         "One torch thread, MLflow off, replay of 20k, evaluation of 1 episode included.",
         "",
         "| setting | " + " | ".join(learners) + " |",
         "|---|" + "---|" * len(learners),
     ]
-    for setting in SETTINGS:
+    for setting in args.settings:
         base = statistics.median(results[(setting, "dqn")])
         cells = []
         for learner in learners:
@@ -131,7 +136,8 @@ def main() -> None:
             cells.append(f"{value:.0f} ({value / base:.2f}x)")
         lines.append(f"| {setting} | " + " | ".join(cells) + " |")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / ("learners_quick.md" if args.quick else "learners.md")).write_text("\n".join(lines) + "\n")
+    name = "learners_quick.md" if args.quick else f"learners_{'_'.join(args.settings)}.md".replace(" ", "")
+    (args.out / name).write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

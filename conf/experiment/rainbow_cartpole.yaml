@@ -10,6 +10,9 @@
 # solved 1/10; 64x64, 4/10; lr 1e-3 decaying linearly to 1%, 4/10; then noisy sigma0 0.1, 6/10, and
 # 0.05 (these settings), 7/10 (mean 476.0; the other three 376.7-450.4); sigma0 0.1 with lr 5e-4, 5/10;
 # hard target updates every 500 steps, 2/10. Ten seeds take ~15 min on one core of this CPU.
+# What does solve: this preset minus noisy nets (epsilon-greedy 1.0 -> 0.05 over 10k steps instead,
+# `+rainbow_ablation=no_noisy`), 10/10 of the unseen seeds 110-119 at 500 and 5/5 of seeds 0-4 in the
+# ablation (docs/ablation_rainbow_cartpole.md); it is left as an option, since Rainbow has noisy nets.
 defaults:
   - override /network: mlp
   - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, 3-step returns (Table 1)
