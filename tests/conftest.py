@@ -78,6 +78,18 @@ def client(store_uri: str) -> MlflowClient:
 
 
 # A few hundred env steps with learning switched on early: enough to exercise every code path.
+# the distributional learners with small settings for CartPole (IQN's paper counts cost ~20x more here)
+SMALL_DISTRIBUTIONAL = {
+    "c51": ["learner=c51_cartpole"],
+    "qr": ["learner=qr", "learner.num_quantiles=32"],
+    "iqn": [
+        "learner=iqn",
+        "learner.num_tau_samples=8",
+        "learner.num_tau_prime_samples=8",
+        "learner.num_quantile_samples=8",
+    ],
+}
+
 SMOKE = [
     "budget.env_steps=300",
     "budget.episodes=null",

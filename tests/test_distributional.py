@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SMOKE, compose_config
+from conftest import SMALL_DISTRIBUTIONAL, SMOKE, compose_config
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.config import apply_command_line_choices, build, validate
 from dqnrepro.job import learner_network_settings
@@ -157,15 +157,7 @@ def test_resampled_noise_changes_outputs_and_an_agents_noise_does_not_depend_on_
 
 # --- every learner: independent agents, real trainings
 LEARNERS = {
-    "c51": ["learner=c51", "learner.v_min=0", "learner.v_max=100"],
-    "qr": ["learner=qr", "learner.num_quantiles=32"],
-    "iqn": [
-        "learner=iqn",
-        "learner.num_tau_samples=8",
-        "learner.num_tau_prime_samples=8",
-        "learner.num_quantile_samples=8",
-        "learner.quantile_embedding_dim=16",
-    ],
+    **SMALL_DISTRIBUTIONAL,
     "noisy_dqn": ["network.noisy=true", "exploration=none"],
     "rainbow": ["+experiment=rainbow_cartpole", "network.hidden_sizes=[32,32]", "replay.capacity=2000"],
 }

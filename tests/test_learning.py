@@ -3,6 +3,8 @@ distributional learners, on a shorter budget, well above a random policy)."""
 
 import pytest
 
+from conftest import SMALL_DISTRIBUTIONAL
+
 SOLVED = 475  # Gymnasium's reward_threshold for CartPole-v1
 
 
@@ -26,23 +28,11 @@ def test_cartpole_preset_solves_with_a_fixed_seed(train):
     assert agent.summary["success_rate"] > 0.0
 
 
-DISTRIBUTIONAL = {
-    "c51": ["learner=c51_cartpole"],
-    "qr": ["learner=qr", "learner.num_quantiles=32"],
-    "iqn": [
-        "learner=iqn",
-        "learner.num_tau_samples=8",
-        "learner.num_tau_prime_samples=8",
-        "learner.num_quantile_samples=8",
-    ],
-}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", DISTRIBUTIONAL)
+@pytest.mark.parametrize("name", SMALL_DISTRIBUTIONAL)
 def test_each_distributional_learner_learns_cartpole(train, name):
     # the cartpole preset's schedule on 8k env steps: a random policy lasts ~22 steps
-    result = train(["+experiment=cartpole", *DISTRIBUTIONAL[name], "budget.env_steps=8000", "seed=0"])
+    result = train(["+experiment=cartpole", *SMALL_DISTRIBUTIONAL[name], "budget.env_steps=8000", "seed=0"])
     agent = result.agents[0]
     assert agent.final_eval_mean >= 100, agent.final_eval_mean
     assert agent.summary["last100_mean"] > 2 * agent.episode_returns[:10].mean()
