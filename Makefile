@@ -9,8 +9,11 @@ ARGS ?=
 # optional extras installed with the project (minatar and atari are GPL: see pyproject.toml)
 EXTRAS ?= dev,ray,submitit,optuna,minatar,atari
 PORT ?= 5000
-STORE ?= sqlite:///$(CURDIR)/mlflow.db
-ARTIFACTS ?= $(CURDIR)/mlartifacts
+# The MLflow store: STORE=... wins, then MLFLOW_TRACKING_URI (where training sends its runs), then the
+# local SQLite file. Training in `make study` goes to the same store.
+STORE ?= $(or $(MLFLOW_TRACKING_URI),sqlite:///$(CURDIR)/mlflow.db)
+# artifacts beside a SQLite store's database, as training puts them
+ARTIFACTS ?= $(if $(filter sqlite:///%,$(STORE)),$(abspath $(dir $(patsubst sqlite:///%,%,$(STORE))))/mlartifacts,$(CURDIR)/mlartifacts)
 STUDY ?=
 REPORTS ?= reports
 
@@ -40,7 +43,7 @@ train: install ## train DQN on CartPole (EXPERIMENT=cartpole, ARGS="key=value ..
 test: install ## run the whole test suite (learning tests included)
 	$(BIN)/python -m pytest $(ARGS)
 
-report: install ## reports/<study>/report.md and .html from MLflow (every study; STUDY=..., EXPERIMENT=... to choose)
+report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
 	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \
 		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
 
@@ -50,6 +53,7 @@ report: install ## reports/<study>/report.md and .html from MLflow (every study;
 # ones run: its rounds end at different times, and a round that has played its 1000 episodes leaves
 # its population, so near the end one core would otherwise idle.
 study: STUDY := $(or $(STUDY),paper10)
+study: export MLFLOW_TRACKING_URI := $(STORE)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
 	@mkdir -p $(REPORTS)/$(STUDY)
 	@# create the store once, before three sweeps open it at the same time
@@ -86,11 +90,19 @@ lint: install ## ruff and mypy
 	$(BIN)/ruff format --check src tests analysis benchmarks
 	$(BIN)/mypy
 
-ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the local store (STORE=..., PORT=...)
+# `mlflow ui` and `mlflow server` serve a database; a store that is itself a server is opened in a browser.
+define refuse_server_store
+	@case "$(STORE)" in http://*|https://*) echo "STORE is the MLflow server $(STORE): open it in a browser," \
+		"or give STORE=sqlite:///<path>/mlflow.db to serve that database"; exit 2;; esac
+endef
+
+ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the store (STORE=..., else MLFLOW_TRACKING_URI, else ./mlflow.db)
+	$(refuse_server_store)
 	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow ui --backend-store-uri "$(STORE)" \
 		--default-artifact-root "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
 
 server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend + artifact root, 2 processes
+	$(refuse_server_store)
 	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow server --backend-store-uri "$(STORE)" \
 		--artifacts-destination "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
 

@@ -142,13 +142,14 @@ def round_learning_curves(episodes: pd.DataFrame, label: str, colour) -> Figure:
     return fig
 
 
-def mean_learning_curves(bands: dict[str, pd.DataFrame], colours: dict) -> Figure:
-    """Mean over rounds of the 100-episode moving average, with its 95% bootstrap band."""
+def mean_learning_curves(bands: dict[str, pd.DataFrame], colours: dict, x: str = "episode") -> Figure:
+    """Mean over rounds of the 100-episode moving average, with its 95% bootstrap band, against
+    ``x``: the band's "episode" or "env_step" column."""
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for label, band in bands.items():
-        ax.plot(band["episode"], band["mean"], color=colours[label], label=wrap(label, 50))
-        ax.fill_between(band["episode"], band["low"], band["high"], color=colours[label], alpha=0.25)
-    ax.set_xlabel("episode")
+        ax.plot(band[x], band["mean"], color=colours[label], label=wrap(label, 50))
+        ax.fill_between(band[x], band["low"], band["high"], color=colours[label], alpha=0.25)
+    ax.set_xlabel(x.replace("_", " "))
     ax.set_ylabel(f"{MOVING_AVERAGE}-episode average score")
     ax.set_title("Mean learning curve across rounds (95% bootstrap CI)")
     ax.legend(fontsize=8)

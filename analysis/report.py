@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from analysis import figures
 from analysis.replication import PAPER_EXPERIMENT, replication_table
-from analysis.runs import ReportError, StudyRuns, list_studies, load_study, open_store
+from analysis.runs import ReportError, StudyRuns, list_studies, load_study, open_store, short_labels
 from analysis.statistics import (
     CONFIDENCE,
     RANDOM_STATE,
@@ -36,6 +36,7 @@ from analysis.statistics import (
     REPS_POINT,
     aggregate_estimates,
     bootstrap_ci,
+    env_step_curve_band,
     improvement_table,
     iqm,
     learning_curve_band,
@@ -44,6 +45,7 @@ from analysis.statistics import (
     moving_average,
     performance_profile,
     run_summary,
+    wilson_interval,
 )
 
 FINAL = "final greedy evaluation score"
@@ -100,6 +102,8 @@ class Study:
     profiles: dict[str, pd.DataFrame]
     improvement: pd.DataFrame
     bands: dict[str, pd.DataFrame]
+    step_bands: dict[str, pd.DataFrame]  # the same curves by env step (empty where not logged)
+    names: dict[str, str]  # label -> its short name in figure legends
     replication: pd.DataFrame | None
     paper_label: str | None
 
@@ -119,6 +123,13 @@ def per_run_table(data: StudyRuns) -> pd.DataFrame:
         )
         rows.append({**run._asdict(), **summary})
     return pd.DataFrame(rows)
+
+
+def _solved(runs: pd.DataFrame) -> str:
+    """``k/n [low, high]%``: the runs whose final eval reached the env's threshold, with a Wilson interval."""
+    k, n = int((runs["final_eval"] >= runs["solved_score"]).sum()), len(runs)
+    low, high = wilson_interval(k, n)
+    return f"{k}/{n} [{100 * low:.0f}, {100 * high:.0f}]%"
 
 
 def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
@@ -168,7 +179,7 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                     _ci(float(iqm(final)), float(final_ci[0]), float(final_ci[1])) if final.size else "n/a"
                 ),
                 "final eval mean": f"{final.mean():.1f}" if final.size else "n/a",
-                "solved (eval >= threshold)": f"{int((d['final_eval'] >= d['solved_score']).sum())}/{len(d)}",
+                "solved (eval >= threshold) [95% Wilson CI]": _solved(d),
                 "wall time per run (s, median)": _seconds(d["wall_time_s"].median()),
                 "env steps/s (median)": f"{d['env_steps_per_s'].median():.0f}",
             }
@@ -183,7 +194,7 @@ def analyse(data: StudyRuns) -> Study:
     # the paper's preset first, then the others by name: the same order in every figure and table
     labels = paper + sorted(lbl for lbl in experiments.index if lbl not in paper)
     paper_label = paper[0] if paper else None
-    estimates, profiles, finals, bands = [], {}, {}, {}
+    estimates, profiles, finals, bands, step_bands = [], {}, {}, {}, {}
     top = float(per_run["success_score"].max())
     taus = np.linspace(0.0, top, 101)
     for label in labels:
@@ -198,6 +209,13 @@ def analyse(data: StudyRuns) -> Study:
         curves = [g.sort_values("episode")["score"].to_numpy() for _, g in runs.groupby("run_id")]
         common = min(len(c) for c in curves)
         bands[label] = learning_curve_band(np.stack([moving_average(c)[:common] for c in curves]))
+        total = d.set_index("run_id")["env_steps"]
+        step_bands[label] = env_step_curve_band(
+            [
+                (g["score"].to_numpy(), g["env_step"].to_numpy(), float(total[run_id]))
+                for run_id, g in runs.sort_values("episode").groupby("run_id")
+            ]
+        )
     return Study(
         data,
         per_run,
@@ -207,6 +225,8 @@ def analyse(data: StudyRuns) -> Study:
         profiles,
         improvement_table(finals) if len(finals) > 1 else pd.DataFrame(),
         bands,
+        step_bands,
+        short_labels(labels),
         replication_table(per_run, data.episodes, paper_label) if paper_label else None,
         paper_label,
     )
@@ -219,44 +239,59 @@ def _save(fig: Figure, folder: Path, name: str) -> str:
 
 
 def draw(study: Study, folder: Path) -> dict[str, str]:
-    colours = figures.palette(study.labels)
+    """Every figure, variants named by their short names (``Study.names``) in legends and panels."""
+    names = study.names
+
+    def short(df: pd.DataFrame, *columns: str) -> pd.DataFrame:
+        return df.assign(**{c: df[c].map(names) for c in columns})
+
+    def by_name(curves: dict[str, pd.DataFrame]) -> dict[str, pd.DataFrame]:
+        return {names[label]: curve for label, curve in curves.items()}
+
+    colours = figures.palette([names[label] for label in study.labels])
+    per_run, episodes = short(study.per_run, "label"), short(study.data.episodes, "label")
     drawn = {
-        "success": _save(
-            figures.success_rate_bars(study.per_run, colours), folder, "success_rate_per_round.png"
-        ),
-        "mean_score": _save(
-            figures.mean_score_bars(study.per_run, colours), folder, "mean_score_per_round.png"
-        ),
-        "boxplot": _save(
-            figures.score_boxplots(study.data.episodes, colours), folder, "score_boxplot_per_round.png"
-        ),
+        "success": _save(figures.success_rate_bars(per_run, colours), folder, "success_rate_per_round.png"),
+        "mean_score": _save(figures.mean_score_bars(per_run, colours), folder, "mean_score_per_round.png"),
+        "boxplot": _save(figures.score_boxplots(episodes, colours), folder, "score_boxplot_per_round.png"),
         "distribution": _save(
-            figures.score_distribution(study.data.episodes, colours), folder, "score_distribution.png"
+            figures.score_distribution(episodes, colours), folder, "score_distribution.png"
         ),
         "mean_curve": _save(
-            figures.mean_learning_curves(study.bands, colours), folder, "mean_learning_curve.png"
+            figures.mean_learning_curves(by_name(study.bands), colours), folder, "mean_learning_curve.png"
         ),
     }
+    step_bands = {name: band for name, band in by_name(study.step_bands).items() if not band.empty}
+    if step_bands:
+        drawn["step_curve"] = _save(
+            figures.mean_learning_curves(step_bands, colours, x="env_step"),
+            folder,
+            "mean_learning_curve_by_env_step.png",
+        )
     for label in study.labels:
         drawn[f"curves:{label}"] = _save(
-            figures.round_learning_curves(study.data.episodes, label, colours[label]),
+            figures.round_learning_curves(study.data.episodes, label, colours[names[label]]),
             folder,
             f"learning_curves_{_slug(label)}.png",
         )
     if not study.estimates.empty:
         drawn["aggregates"] = _save(
             figures.aggregate_intervals(
-                study.estimates, colours, FINAL, float(study.per_run["success_score"].max())
+                short(study.estimates, "label"), colours, FINAL, float(study.per_run["success_score"].max())
             ),
             folder,
             "final_score_aggregates.png",
         )
         drawn["profile"] = _save(
-            figures.performance_profiles(study.profiles, colours, FINAL), folder, "performance_profile.png"
+            figures.performance_profiles(by_name(study.profiles), colours, FINAL),
+            folder,
+            "performance_profile.png",
         )
     if not study.improvement.empty:
         drawn["improvement"] = _save(
-            figures.improvement_heatmap(study.improvement, list(study.profiles)),
+            figures.improvement_heatmap(
+                short(study.improvement, "X", "Y"), [names[label] for label in study.profiles]
+            ),
             folder,
             "probability_of_improvement.png",
         )
@@ -331,6 +366,18 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
         f"the variant has, with a {CONFIDENCE:.0%} percentile-bootstrap band across rounds.",
         "",
     ]
+    if "step_curve" in drawn:
+        lines += [
+            f"![Mean learning curve by env step]({drawn['step_curve']})",
+            "",
+            "The same average against env steps (sample efficiency, as RL papers compare it): at env step "
+            "t, each round's average of the episodes that ended by t; drawn up to the shortest round's "
+            "env steps.",
+            "",
+        ]
+    if any(name != label for label, name in study.names.items()):
+        legend = pd.DataFrame({"in the figures": list(study.names.values()), "variant": list(study.names)})
+        lines += ["Figure legends use short names:", "", _md_table(legend), ""]
     if "aggregates" in drawn:
         est = study.estimates.assign(
             value=[_ci(e, lo, hi) for e, lo, hi in study.estimates[["estimate", "low", "high"]].to_numpy()]

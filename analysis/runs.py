@@ -140,6 +140,29 @@ def variant_label(experiment: str, variant: str, shared: frozenset[str] = frozen
     return " ".join([experiment, *(t for t in _overrides(variant) if t not in shared)])
 
 
+def short_labels(labels: list[str]) -> dict[str, str]:
+    """Names for figure legends: the words every label shares left out (a label left empty keeps its
+    preset's name), and ``group=value`` shown as ``value`` where every label picks from that config
+    group (``ablation_cartpole ablation=all`` among the ablation's variants is ``all``). The full
+    labels when two short ones would coincide."""
+    if len(labels) < 2:
+        return {label: label for label in labels}
+    words = [label.split() for label in labels]
+    common = frozenset.intersection(*(frozenset(w) for w in words))
+
+    def every_label_sets(key: str) -> bool:
+        return all(any(t.lstrip("+").startswith(f"{key}=") for t in w) for w in words)
+
+    short = {}
+    for label, w in zip(labels, words, strict=True):
+        kept = []
+        for token in (t for t in w if t not in common):
+            key, sep, value = token.lstrip("+").partition("=")
+            kept.append(value if sep and "." not in key and every_label_sets(key) else token)
+        short[label] = " ".join(kept) or w[0]
+    return short if len(set(short.values())) == len(labels) else {label: label for label in labels}
+
+
 def _metric_history(client: MlflowClient, run_id: str, key: str) -> pd.Series:
     """The whole history of one metric in one call, by step (a repeated step keeps its last value)."""
     points = client.get_metric_history(run_id, key)

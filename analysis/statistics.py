@@ -8,6 +8,8 @@
   reproducible to the last digit.
 - Probability of improvement P(X > Y): Mann-Whitney U / (n_x n_y), ties counted 1/2.
 - Performance profile: share of runs with score >= tau.
+- Solve counts: Wilson score interval for a binomial proportion (scipy.stats.binomtest), which, unlike
+  the bootstrap, is not degenerate at 0/n or n/n: 19/20 solved is 76-99%, not "95%".
 
 rliable itself is not used: its 1.2 release needs arch < 8, whose 7.x fails to import under pandas 3,
 and its bootstrap draws from NumPy's global generator whatever random_state it is given.
@@ -130,6 +132,39 @@ def learning_curve_band(curves: np.ndarray) -> pd.DataFrame:
     return pd.DataFrame(
         {"episode": np.arange(curves.shape[1]), "mean": curves.mean(axis=0), "low": low, "high": high}
     )
+
+
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion ``successes / trials`` (NaN for no trials)."""
+    if trials == 0:
+        return float("nan"), float("nan")
+    ci = stats.binomtest(successes, trials).proportion_ci(confidence_level=CONFIDENCE, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def curve_at_env_steps(scores: np.ndarray, env_steps: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """A run's 100-episode moving average as a function of env steps: at env step t, the average of
+    the episodes that ended by t (the curve by episode, re-indexed by the env step each ended at);
+    NaN before the first episode ended."""
+    scores, env_steps = np.asarray(scores, dtype=float), np.asarray(env_steps, dtype=float)
+    last_ended = np.searchsorted(env_steps, grid, side="right") - 1
+    averages = moving_average(scores)
+    return np.where(last_ended >= 0, averages[np.maximum(last_ended, 0)], np.nan)
+
+
+def env_step_curve_band(runs: list[tuple[np.ndarray, np.ndarray, float]], points: int = 200) -> pd.DataFrame:
+    """Mean over runs of ``curve_at_env_steps`` with a 95% bootstrap band, on ``points`` env steps from
+    the latest first episode's end to the shortest run's total env steps, so every run has a value at
+    every point. ``runs``: (scores, env steps at which each episode ended, the run's total env steps).
+    Empty when a run lacks its episodes' env steps."""
+    if not runs or any(np.isnan(steps).any() or not total > 0 for _, steps, total in runs):
+        return pd.DataFrame(columns=["env_step", "mean", "low", "high"])
+    start = max(float(steps[0]) for _, steps, _ in runs)
+    end = min(max(float(total), float(steps[-1])) for _, steps, total in runs)
+    grid = np.linspace(start, max(start, end), points)
+    curves = np.stack([curve_at_env_steps(scores, steps, grid) for scores, steps, _ in runs])
+    low, high = bootstrap_ci((curves,), mean, reps=REPS_CURVE)
+    return pd.DataFrame({"env_step": grid, "mean": curves.mean(axis=0), "low": low, "high": high})
 
 
 def steps_to_average(

@@ -23,10 +23,14 @@ from analysis.statistics import (
     aggregate_estimates,
     bootstrap_ci,
     curve_area,
+    curve_at_env_steps,
+    env_step_curve_band,
     iqm,
     probability_of_improvement,
     steps_to_average,
+    wilson_interval,
 )
+from analysis.runs import short_labels
 
 # Per-seed episode scores and final evaluations, chosen so every value is easy to work out by hand.
 SCORES = {
@@ -101,7 +105,7 @@ def test_every_table_value_equals_the_hand_computed_one(store):
     assert row["median first max-score episode"] == "2 (3/4 reached)"
     assert row["final eval IQM [95% CI]"].startswith("250.0 [")  # middle two of 100..400
     assert row["final eval mean"] == "250.0"
-    assert row["solved (eval >= threshold)"] == "0/4"
+    assert row["solved (eval >= threshold) [95% Wilson CI]"] == "0/4 [0, 49]%"  # Wilson: z^2/(n+z^2)
     # four episodes, fewer than the 100 the average needs: no run reaches it
     assert row["env steps to a 100-episode mean >= threshold (median)"] == "not reached by half (0/4 reached)"
     # seed 3: 500 from its first episode (ending at env step 500) of a 2,000-step run: 1,500 steps x 500
@@ -138,6 +142,51 @@ def test_steps_to_a_solved_average_on_hand_worked_runs():
     )
 
 
+def test_wilson_interval_on_hand_worked_counts():
+    z = 1.959963984540054  # the 97.5% normal quantile
+    for k, n in [(19, 20), (0, 4), (10, 10), (7, 10)]:
+        p = k / n
+        centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+        half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+        assert wilson_interval(k, n) == pytest.approx((centre - half, centre + half), abs=1e-12)
+    assert wilson_interval(19, 20) == pytest.approx((0.7639, 0.9911), abs=1e-4)  # 19/20 is not proof of 95%
+    assert np.isnan(wilson_interval(0, 0)).all()
+
+
+def test_learning_curve_by_env_step_on_hand_worked_runs():
+    # episodes of 10, 20 and 30 steps end at env steps 10, 30 and 60
+    curve = curve_at_env_steps(
+        np.array([10.0, 20.0, 30.0]), np.array([10.0, 30.0, 60.0]), np.array([5, 10, 29, 30, 100])
+    )
+    np.testing.assert_array_equal(curve, [np.nan, 10.0, 10.0, 15.0, 20.0])
+    runs = [
+        (np.array([10.0, 20.0]), np.array([10.0, 30.0]), 40.0),
+        (np.array([30.0]), np.array([20.0]), 60.0),
+    ]
+    band = env_step_curve_band(runs, points=3)  # from the later first end (20) to the shorter run (40)
+    np.testing.assert_array_equal(band["env_step"], [20.0, 30.0, 40.0])
+    np.testing.assert_array_equal(band["mean"], [(10 + 30) / 2, (15 + 30) / 2, (15 + 30) / 2])
+    assert (band["low"] <= band["mean"]).all() and (band["mean"] <= band["high"]).all()
+    assert env_step_curve_band([(np.array([1.0]), np.array([np.nan]), 10.0)]).empty  # no env steps logged
+
+
+def test_short_legend_names():
+    assert short_labels(["ablation_cartpole ablation=all", "ablation_cartpole ablation=dqn"]) == {
+        "ablation_cartpole ablation=all": "all",
+        "ablation_cartpole ablation=dqn": "dqn",
+    }
+    assert short_labels(["cartpole", "cartpole optimizer.lr=0.01"]) == {
+        "cartpole": "cartpole",
+        "cartpole optimizer.lr=0.01": "optimizer.lr=0.01",
+    }
+    assert short_labels(["cartpole", "cartpole_tuned"]) == {
+        "cartpole": "cartpole",
+        "cartpole_tuned": "cartpole_tuned",
+    }
+    # two variants that would both be called "x": the full names
+    assert short_labels(["a g=x", "a +g=x"]) == {"a g=x": "a g=x", "a +g=x": "a +g=x"}
+
+
 def test_learning_curve_area_on_hand_worked_runs():
     # returns 10, 20, 30 ending at env steps 10, 30, 60 of a 100-step run: 0 for steps 0-10, then 10
     # for 20 steps, 20 for 30 steps, 30 for the last 40: (0 + 200 + 600 + 1200) / 100
@@ -172,6 +221,7 @@ def test_report_files_and_figures(store, tmp_path):
         "score_boxplot_per_round.png",
         "score_distribution.png",
         "mean_learning_curve.png",
+        "mean_learning_curve_by_env_step.png",
         "learning_curves_cartpole_paper.png",
         "final_score_aggregates.png",
         "performance_profile.png",
@@ -179,7 +229,7 @@ def test_report_files_and_figures(store, tmp_path):
         image = mpimg.imread(folder / name)
         assert image.std() > 0.01, f"{name} is blank"
         assert f"]({name})" in page
-    assert (folder / "report.html").read_text().count("<img") >= 8
+    assert (folder / "report.html").read_text().count("<img") >= 9
     assert pd.read_csv(folder / "summary.csv")["seeds"].tolist() == [4]
     assert "## Replication of the seed paper" in page
     # one bar per round (seed) in each variant's panel
@@ -273,3 +323,35 @@ def test_a_study_name_is_never_a_path_and_text_from_the_store_is_shown_as_text(s
     page = (folder / "report.html").read_text()
     assert "<script>" not in page and "<img src=x" not in page
     assert "&lt;/title&gt;&lt;script&gt;" in page and "&lt;img src=x onerror=alert(2)&gt;" in page
+
+
+def test_make_report_reads_the_store_training_used(store, tmp_path):
+    """`MLFLOW_TRACKING_URI=<store> make report` finds the study there; an explicit STORE= wins."""
+    import os
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    if subprocess.run(["make", "-q", "install"], cwd=root, capture_output=True).returncode != 0:
+        pytest.skip("the virtualenv is not built by `make install` here; `make test` builds it")
+    uri, client, exp = store
+    fill_known(client, exp, "elsewhere")
+    env = {**os.environ, "MLFLOW_TRACKING_URI": uri}
+    reports = tmp_path / "reports"
+    done = subprocess.run(
+        ["make", "-s", "report", "STUDY=elsewhere", f"REPORTS={reports}"],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert uri in (reports / "elsewhere" / "report.md").read_text()
+    other = f"sqlite:///{tmp_path / 'other' / 'mlflow.db'}"
+    done = subprocess.run(
+        ["make", "-s", "report", "STUDY=elsewhere", f"REPORTS={reports}", f"STORE={other}"],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode != 0 and "no MLflow store" in done.stderr and "other" in done.stderr
