@@ -18,7 +18,7 @@ from mlflow.tracking import MlflowClient
 
 from analysis import figures
 from analysis.report import analyse, build_report, main
-from analysis.runs import ReportError, load_study, open_store
+from analysis.runs import ReportError, load_study, open_store, short_labels
 from analysis.statistics import (
     aggregate_estimates,
     bootstrap_ci,
@@ -30,7 +30,6 @@ from analysis.statistics import (
     steps_to_average,
     wilson_interval,
 )
-from analysis.runs import short_labels
 
 # Per-seed episode scores and final evaluations, chosen so every value is easy to work out by hand.
 SCORES = {
