@@ -37,8 +37,8 @@ $(BIN)/.installed: pyproject.toml
 
 install: $(BIN)/.installed ## create .venv, install the project with the extras in EXTRAS (torch CPU wheel first)
 
-train: install ## train DQN on CartPole (EXPERIMENT=cartpole, ARGS="key=value ...")
-	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) $(ARGS)
+train: install ## train DQN on CartPole, with a GIF of the greedy policy (EXPERIMENT=cartpole, ARGS="key=value ...")
+	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) eval.video=true $(ARGS)
 
 test: install ## run the whole test suite (learning tests included)
 	$(BIN)/python -m pytest $(ARGS)

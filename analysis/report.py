@@ -14,7 +14,9 @@ import argparse
 import html
 import os
 import re
+import shutil
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -357,6 +359,22 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
     ]
     for label in study.labels:
         lines += [f"![Learning curves of {label}]({drawn[f'curves:{label}']})", ""]
+    with_video = [label for label in study.labels if f"video:{label}" in drawn]
+    if with_video:
+        lines += [
+            "## The learned policies",
+            "",
+            "The first greedy evaluation episode of each variant's median seed (by final eval), recorded "
+            "with `eval.video=true`.",
+            "",
+        ]
+        for label in with_video:
+            lines += [
+                f"![{label}]({drawn[f'video:{label}']})",
+                "",
+                f"`{label}`: {drawn[f'video_seed:{label}']}",
+                "",
+            ]
     lines += [
         "## Statistics that hold up",
         "",
@@ -439,6 +457,34 @@ code {{ background: #f3f3f3; padding: 0 3px; }}
 """
 
 
+VIDEO = "eval_video.gif"  # what eval.video logs to each run
+
+
+def median_run(runs: pd.DataFrame) -> pd.Series:
+    """The run whose final eval is the median of its variant's (the lower of the middle two)."""
+    ranked = runs.dropna(subset=["final_eval"]).sort_values(["final_eval", "seed"], ignore_index=True)
+    return ranked.iloc[(len(ranked) - 1) // 2]
+
+
+def fetch_videos(client, study: Study, folder: Path) -> dict[str, str]:
+    """Each variant's median-seed video (eval.video), copied beside the page: ``video:<label>`` -> file.
+    Variants trained without eval.video have none."""
+    videos = {}
+    for label in study.labels:
+        runs = study.per_run[study.per_run["label"] == label]
+        if runs["final_eval"].notna().sum() == 0:
+            continue
+        run = median_run(runs)
+        if VIDEO not in {a.path for a in client.list_artifacts(run["run_id"])}:
+            continue
+        name = f"video_{_slug(label)}.gif"
+        with tempfile.TemporaryDirectory() as tmp:
+            shutil.copyfile(client.download_artifacts(run["run_id"], VIDEO, tmp), folder / name)
+        videos[f"video:{label}"] = name
+        videos[f"video_seed:{label}"] = f"seed {run['seed']}, final eval {run['final_eval']:.1f}"
+    return videos
+
+
 def build_report(client, tracking_uri: str, study: str, experiment: str | None, out: Path) -> Path:
     """Write reports/<study>/ and return the folder."""
     start = time.perf_counter()
@@ -447,6 +493,7 @@ def build_report(client, tracking_uri: str, study: str, experiment: str | None, 
     folder = out / _slug(study)
     folder.mkdir(parents=True, exist_ok=True)
     drawn = draw(s, folder)
+    drawn.update(fetch_videos(client, s, folder))
     s.per_run.drop(columns=["start_time"]).to_csv(folder / "per_run.csv", index=False)
     s.table.to_csv(folder / "summary.csv", index=False)
     if not s.estimates.empty:

@@ -58,6 +58,10 @@ eval:
   episodes: 10                  # greedy episodes at the end of each agent's budget
   epsilon: 0.0
   every_env_steps: null         # also evaluate periodically (env steps); null: only at the end
+  video: false                  # a GIF of each agent's first final-evaluation episode(s), in seed<N>/ and MLflow
+  video_episodes: 1             # how many of those episodes
+  video_max_frames: 1_000       # frames per video at most (a longer episode's video stops there)
+  video_max_width: 320          # pixels; larger frames are scaled down, tiny ones (MinAtar's 10x10) up
 
 divergence:                     # an agent whose numbers stop being finite is FAILED alone; the others go on
   check_every_env_steps: null   # check its weights every N env steps; null: its loss and Q-value at every

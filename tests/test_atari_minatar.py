@@ -1,12 +1,16 @@
 """Atari (Nature DQN's preprocessing) and MinAtar: real environments, real short trainings."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 from conftest import compose_config
 from dqnrepro.config import build
 from dqnrepro.replay import UniformReplay
+from dqnrepro.video import gif_frames
 
 
 def _spec(env_option: str):
@@ -71,9 +75,17 @@ def test_nature_dqn_trains_a_few_thousand_steps_on_pong(train, client):
             "replay.capacity=5000",
             "eval.episodes=1",
             "logging.train_every_env_steps=500",
+            "eval.video=true",
+            "eval.video_max_frames=40",
         ]
     )
     (agent,) = result.agents
+    # the video shows the game's own colour screen (210x160), one frame per agent step at 60/4 fps
+    video = Path(agent.checkpoint).parent / "eval_video.gif"
+    assert gif_frames(video, fps=15) == 40
+    with Image.open(video) as gif:
+        screen = np.asarray(gif.convert("RGB"))
+    assert screen.shape == (210, 160, 3) and (screen[..., 0] != screen[..., 1]).any()  # colour, not grey
     assert agent.summary["updates"] == (2000 - 500) // 4 + 1
     assert -21 <= agent.final_eval_mean <= 21 and len(agent.episode_returns) >= 1  # whole games of Pong
     metrics = client.get_run(agent.run_id).data.metrics

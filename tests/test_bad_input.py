@@ -64,6 +64,12 @@ BAD = [
     (["network.activation=sigmoidish"], r"network\.activation \('sigmoidish'\) is not one of"),
     (["device=tpu"], r"device \('tpu'\)"),
     (["eval.epsilon=1.2"], r"eval\.epsilon \(1\.2\)"),
+    (
+        ["eval.video=true", "eval.video_episodes=11"],
+        r"eval\.video_episodes \(11\).*at most eval\.episodes \(10\)",
+    ),
+    (["eval.video=true", "eval.video_max_frames=0"], r"eval\.video_max_frames \(0\) must be >= 1"),
+    (["eval.video=true", "eval.video_max_width=8"], r"eval\.video_max_width \(8\) must be in \[16, 1920\]"),
     (["objective=median"], r"objective \('median'\) must be 'iqm' or 'mean'"),
     (["num_seeds=two"], r"num_seeds"),
     (  # contradictory: learning would never start

@@ -131,10 +131,15 @@ MOVED_TARGETS = {"dqnrepro.agent.constant_lr": "dqnrepro.learners.constant_lr"}
 ABSENT = "<absent>"
 
 
+def is_under(key: str, sections: tuple[str, ...]) -> bool:
+    """``key`` (dotted) is one of ``sections`` or inside one: "logging.progress" is under "logging"."""
+    return any(key == s or key.startswith(f"{s}.") for s in sections)
+
+
 def config_differences(
     saved: dict, current: dict, ignored: tuple[str, ...], defaults: dict | None = None
 ) -> list[str]:
-    """Keys whose values differ between two resolved configs (top-level sections in ``ignored`` skipped).
+    """Keys whose values differ between two resolved configs (keys under ``ignored`` skipped).
 
     A key the saved config lacks (added to the project after it was written) counts as its default
     from ``defaults``, so a new key left at its default never makes an older checkpoint incompatible.
@@ -144,7 +149,7 @@ def config_differences(
         if key.endswith("_target_") and value in MOVED_TARGETS:
             a[key] = MOVED_TARGETS[value]
     fill = flat_config(defaults or {})
-    keys = sorted(k for k in set(a) | set(b) if k.split(".")[0] not in ignored)
+    keys = sorted(k for k in set(a) | set(b) if not is_under(k, ignored))
     differences = []
     for k in keys:
         was = a[k] if k in a else fill.get(k, ABSENT)

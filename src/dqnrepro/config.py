@@ -118,6 +118,10 @@ class EvalSettings:
     episodes: int = 10
     epsilon: float = 0.0
     every_env_steps: int | None = None
+    video: bool = False  # record the first episodes of each agent's final evaluation as a GIF
+    video_episodes: int = 1
+    video_max_frames: int = 1_000  # per video: a longer episode's video stops there
+    video_max_width: int = 320  # pixels: larger frames are scaled down, tiny ones (MinAtar) up
 
 
 @dataclass
@@ -280,6 +284,17 @@ def validate(cfg: DictConfig) -> TopLevel:
         "eval.every_env_steps",
         e.every_env_steps,
         "must be >= 1 or null",
+    )
+    _require(
+        1 <= e.video_episodes <= max(e.episodes, 1),
+        "eval.video_episodes",
+        e.video_episodes,
+        f"must be >= 1 and at most eval.episodes ({e.episodes}): only evaluation episodes are recorded",
+    )
+    _require(not e.video or e.episodes >= 1, "eval.video", e.video, "needs eval.episodes >= 1")
+    _require(e.video_max_frames >= 1, "eval.video_max_frames", e.video_max_frames, "must be >= 1")
+    _require(
+        16 <= e.video_max_width <= 1920, "eval.video_max_width", e.video_max_width, "must be in [16, 1920]"
     )
     lg = top.logging
     _require(

@@ -2,7 +2,8 @@
 
 Interface: ``EnvSpec.make_vector(num_envs)`` -> a Gymnasium vector env with same-step autoreset, so
 the true final observation of every episode reaches the replay (``info["final_obs"]``);
-``EnvSpec.make()`` -> one env, for evaluation; ``frame_stack`` -> how many frames each observation
+``EnvSpec.make(render_mode)`` -> one env, for evaluation (``"rgb_array"`` when its episodes are
+recorded; ``video_fps`` -> their frame rate); ``frame_stack`` -> how many frames each observation
 stacks (0: none; the replay then keeps one frame per transition); ``learning_terminated(terminated,
 info)`` -> what the learner treats as terminal (Atari: also a lost life, in training only).
 
@@ -13,6 +14,7 @@ Options: Gymnasium's classic control (``EnvSpec``), MinAtar (``MinAtarSpec``, op
 from __future__ import annotations
 
 import importlib
+import os
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, cast
@@ -50,10 +52,18 @@ class EnvSpec:
             raise EnvError(f"env.max_episode_steps ({self.max_episode_steps}) must be >= 1 or null")
         self.kwargs = dict(self.kwargs)
 
-    def make(self) -> gym.Env:
-        env = gym.make(self.id, max_episode_steps=self.max_episode_steps, **self.kwargs)
+    def make(self, render_mode: str | None = None) -> gym.Env:
+        if render_mode == "rgb_array":  # off-screen: pygame's SDL needs no display (and says so otherwise)
+            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        env = gym.make(
+            self.id, max_episode_steps=self.max_episode_steps, render_mode=render_mode, **self.kwargs
+        )
         check_spaces(self.id, env.observation_space, env.action_space)
         return env
+
+    def video_fps(self, env: gym.Env) -> float:
+        """Frames per second of a recorded episode (one frame per agent step): the env's own rate."""
+        return float(env.metadata.get("render_fps") or 30)
 
     def make_vector(self, num_envs: int) -> gym.vector.VectorEnv:
         envs = gym.vector.SyncVectorEnv(
@@ -98,8 +108,11 @@ class MinAtarSpec(EnvSpec):
             raise EnvError(f"env.id ({self.id!r}) is not a MinAtar game; choose one of {games}")
         super().__post_init__()
 
-    def make(self) -> gym.Env:
-        return Seed32(super().make())
+    def make(self, render_mode: str | None = None) -> gym.Env:
+        return Seed32(super().make(render_mode))
+
+    def video_fps(self, env: gym.Env) -> float:
+        return 10.0  # MinAtar declares no rate; its games are designed for about this many steps a second
 
 
 class Seed32(gym.Wrapper):
@@ -146,9 +159,16 @@ class AtariSpec(EnvSpec):
         gym.register_envs(self.ale)
         super().__init__(id, success_score, solved_score, max_episode_steps, dict(kwargs or {}))
 
-    def make(self) -> gym.Env:
-        # the wrapper repeats actions itself, so ALE must not (frameskip=1)
-        env = gym.make(self.id, max_episode_steps=self.max_episode_steps, frameskip=1, **self.kwargs)
+    def make(self, render_mode: str | None = None) -> gym.Env:
+        # the wrapper repeats actions itself, so ALE must not (frameskip=1); render_mode="rgb_array"
+        # renders the game's own 210x160 colour screen, not the agent's 84x84 grey frames
+        env = gym.make(
+            self.id,
+            max_episode_steps=self.max_episode_steps,
+            frameskip=1,
+            render_mode=render_mode,
+            **self.kwargs,
+        )
         env = gym.wrappers.AtariPreprocessing(
             env,
             noop_max=self.noop_max,
@@ -167,6 +187,10 @@ class AtariSpec(EnvSpec):
     @property
     def frame_stack(self) -> int:
         return self.stack if self.stack > 1 else 0
+
+    def video_fps(self, env: gym.Env) -> float:
+        # one frame per agent step, which lasts frame_skip of the console's 60 frames a second
+        return 60.0 / self.frame_skip
 
     def learning_terminated(self, terminated: np.ndarray, info: dict) -> np.ndarray:
         if not self.terminal_on_life_loss or "life_lost" not in info:

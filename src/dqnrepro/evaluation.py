@@ -1,4 +1,9 @@
-"""Evaluation of a population's policies on separate environments (greedy, or a small eval epsilon)."""
+"""Evaluation of a population's policies on separate environments (greedy, or a small eval epsilon).
+
+With ``record`` > 0 the first ``record`` episodes of each agent are also rendered, frame by frame
+(the envs were made with ``render_mode="rgb_array"``); rendering reads the env's state and changes
+nothing the agent sees or does.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ import torch
 from dqnrepro.envs import env_state, set_env_state
 from dqnrepro.exploration import epsilon_greedy
 from dqnrepro.learners import PopulationLearner
+from dqnrepro.video import as_frame
 
 
 class Evaluator:
@@ -31,6 +37,8 @@ class Evaluator:
         self.obs_shape = tuple(obs_shape)
         self.obs_dtype = obs_dtype
         self.device = device
+        # frames of the recorded episodes of the last run(): agent -> one list of frames per episode
+        self.recorded: dict[int, list[list[np.ndarray]]] = {}
 
     def state_dict(self) -> dict:
         return {
@@ -58,18 +66,33 @@ class Evaluator:
         rows: Sequence[int],
         episodes: int,
         epsilon: float,
+        record: int = 0,
+        max_frames: int = 0,
     ) -> dict[int, np.ndarray]:
         """Play ``episodes`` episodes with each agent in ``agents`` (agent ``agents[i]`` is row ``rows[i]``
-        of the learner); returns their episode returns by agent."""
+        of the learner); returns their episode returns by agent. The first ``record`` episodes of each
+        are rendered into ``self.recorded`` (at most ``max_frames`` frames each, the first included)."""
         returns: dict[int, list[float]] = {k: [] for k in agents}
+        self.recorded = {k: [] for k in agents} if record else {}
         if episodes == 0:
             return {k: np.zeros(0) for k in agents}
         row = dict(zip(agents, rows, strict=True))
         net_obs = np.zeros((learner.num_agents, *self.obs_shape), dtype=self.obs_dtype)  # one row per agent
         episode_return = np.zeros(len(self.envs))
         playing = list(agents)
+
+        def render(k: int, first: bool) -> None:
+            videos = self.recorded.get(k)
+            if videos is None or (first and len(videos) >= record):
+                return
+            if first:
+                videos.append([])
+            if len(videos[-1]) < max_frames and len(returns[k]) < record:
+                videos[-1].append(as_frame(self.envs[k].render()))  # type: ignore[arg-type]
+
         for k in playing:
             net_obs[row[k]] = self._reset(k)
+            render(k, first=True)
         n_actions = int(self.envs[0].action_space.n)  # type: ignore[attr-defined]
         while playing:
             greedy = learner.greedy_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
@@ -78,12 +101,14 @@ class Evaluator:
                 action = epsilon_greedy(greedy[row[k] : row[k] + 1], epsilon, n_actions, [self.rngs[k]])[0]
                 o, r, terminated, truncated, _ = self.envs[k].step(int(action))
                 episode_return[k] += float(r)
+                render(k, first=False)
                 if terminated or truncated:
                     returns[k].append(episode_return[k])
                     episode_return[k] = 0.0
                     if len(returns[k]) >= episodes:
                         continue
                     o = self._reset(k)
+                    render(k, first=True)
                 net_obs[row[k]] = o
                 still.append(k)
             playing = still

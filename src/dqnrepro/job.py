@@ -31,6 +31,7 @@ from dqnrepro.checkpoint import (
     auto_checkpoint_candidates,
     check_population_payload,
     config_differences,
+    is_under,
     read_population_checkpoint,
 )
 from dqnrepro.config import (
@@ -67,6 +68,11 @@ BOOKKEEPING_KEYS = (
     "divergence",
     "max_memory_fraction",
     "ray_accept_exposure",
+    # videos of the final evaluation: what is recorded, never what is played
+    "eval.video",
+    "eval.video_episodes",
+    "eval.video_max_frames",
+    "eval.video_max_width",
 )
 # Overrides left out of the `variant` tag: the bookkeeping, the seeds and flush_denormal.
 NON_VARIANT_KEYS = ("seed", "num_seeds", "flush_denormal", *BOOKKEEPING_KEYS)
@@ -142,7 +148,12 @@ def build_components(
     """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments."""
     K, agent = len(seeds), settings.agent
     spec: EnvSpec = build(cfg, "env")
-    probe = spec.make()  # one env's spaces size the memory estimate before K envs and tensors exist
+    render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
+    probe = spec.make(
+        render_mode
+    )  # one env's spaces size the memory estimate before K envs and tensors exist
+    if render_mode:
+        check_rendering(probe, spec.id)
     space = probe.observation_space
     assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
     head = learner_network_settings(cfg)  # a distributional learner's atoms, IQN's embedding
@@ -191,7 +202,7 @@ def build_components(
         frame_stack=spec.frame_stack,
     )
     evaluator = Evaluator(
-        [spec.make() for _ in range(K)],
+        [spec.make(render_mode) for _ in range(K)],
         [stream_seed(s, "eval") for s in seeds],
         numpy_generators(seeds, "eval"),
         obs_shape,
@@ -211,6 +222,20 @@ def build_components(
         evaluator,
         device,
     )
+
+
+def check_rendering(env: gym.Env, env_id: str) -> None:
+    """eval.video needs the env to render: refused now, before any run starts, if it cannot."""
+    try:
+        env.reset(seed=0)
+        frame = env.render()
+    except gym.error.DependencyNotInstalled as err:
+        raise ConfigError(
+            f"eval.video (true): {env_id} cannot render ({err}); `make install` installs Gymnasium's "
+            "rendering extras, or set eval.video=false"
+        ) from None
+    if not isinstance(frame, np.ndarray) or frame.ndim != 3:
+        raise ConfigError(f"eval.video (true): {env_id} renders no RGB frames; set eval.video=false")
 
 
 def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
@@ -239,7 +264,7 @@ def variant_of(overrides: list[str]) -> str:
     by_key = {}
     for o in overrides:
         key = o.split("=", 1)[0].lstrip("+~")
-        if key.split(".")[0] not in NON_VARIANT_KEYS:
+        if not is_under(key, NON_VARIANT_KEYS):
             by_key[key] = o
     return " ".join(sorted(by_key.values())) or "default"
 

@@ -17,6 +17,7 @@ import contextlib
 import signal
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 from typing import NoReturn
 
 import pandas as pd
@@ -27,6 +28,7 @@ from dqnrepro.checkpoint import PopulationCheckpointer, agent_slice, atomic_writ
 from dqnrepro.job import Job
 from dqnrepro.state import EPISODE_COLUMNS, AgentResult, LoopState
 from dqnrepro.summary import episode_summary
+from dqnrepro.video import write_gif
 
 
 class TrainingInterrupted(Exception):
@@ -78,13 +80,27 @@ class AgentLifecycle:
         for k in spent.nonzero()[0].tolist():
             self.finish(k)
 
+    def write_videos(self, k: int, agent_dir: Path) -> list[Path]:
+        """Agent k's recorded evaluation episodes as GIFs: eval_video.gif, then eval_video_1.gif, ..."""
+        c, settings = self.state.components, self.job.settings.eval
+        paths = []
+        for i, frames in enumerate(c.evaluator.recorded.get(k, [])):
+            path = agent_dir / ("eval_video.gif" if i == 0 else f"eval_video_{i}.gif")
+            fps = c.spec.video_fps(c.evaluator.envs[k])
+            paths.append(write_gif(frames, path, fps, settings.video_max_width))
+        c.evaluator.recorded.pop(k, None)  # the frames are written: free them
+        return paths
+
     def finish(self, k: int) -> None:
         """Agent k's budget is spent: evaluate it, summarise, write its files, close its run."""
         job, state, c = self.job, self.state, self.state.components
         seed, row, tracker, env_step = job.seeds[k], state.population.row(k), job.tracker, state.env_step
         wall = state.elapsed_s
         settings = job.settings.eval
-        ret = c.evaluator.run(c.learner, [k], [row], settings.episodes, settings.epsilon)[k]
+        record = settings.video_episodes if settings.video else 0
+        ret = c.evaluator.run(
+            c.learner, [k], [row], settings.episodes, settings.epsilon, record, settings.video_max_frames
+        )[k]
         eval_mean = float(ret.mean()) if ret.size else float("nan")
         eval_std = float(ret.std()) if ret.size else float("nan")
         returns = state.episodes.returns(k)
@@ -121,8 +137,9 @@ class AgentLifecycle:
                 "exploration_rng": state.population.explore_rngs[k].bit_generator.state,
             },
         )
-        for name in ("episodes.csv", "policy.pt", "checkpoint.pt"):
-            tracker.log_artifact(seed, agent_dir / name)
+        videos = self.write_videos(k, agent_dir)
+        for path in [agent_dir / name for name in ("episodes.csv", "policy.pt", "checkpoint.pt")] + videos:
+            tracker.log_artifact(seed, path)
         tracker.set_tags(seed, {"checkpoint": str(checkpoint)})
         tracker.end_run(seed, "FINISHED")
         state.results[seed] = AgentResult(
