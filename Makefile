@@ -6,8 +6,9 @@ TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 EXPERIMENT ?= cartpole
 ARGS ?=
-# optional extras installed with the project (minatar and atari are GPL: see pyproject.toml)
-EXTRAS ?= dev,ray,submitit,optuna,minatar,atari
+# optional extras installed with the project (minatar and atari are GPL: see pyproject.toml; box2d
+# is LunarLander's)
+EXTRAS ?= dev,ray,submitit,optuna,minatar,atari,box2d
 PORT ?= 5000
 # The MLflow store: STORE=... wins, then MLFLOW_TRACKING_URI (where training sends its runs), then the
 # local SQLite file. Training in `make study` goes to the same store.

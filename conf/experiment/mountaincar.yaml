@@ -1,0 +1,51 @@
+# @package _global_
+# MountainCar-v0 (drive an underpowered car up the right hill; -1 per step, 200 steps at most; solved:
+# greedy eval >= -110, Gymnasium's reward_threshold), 120k env steps: RL Zoo's tuned DQN settings for it
+# (rl-baselines3-zoo hyperparams/dqn.yml; their published -100.8 +- 9.9 at 120k steps is one run) in
+# dqnrepro's terms, plus Double DQN. Every count is in env steps.
+#   python -m dqnrepro.train +experiment=mountaincar num_seeds=10
+defaults:
+  - override /network: mlp
+  - override /replay: uniform
+  - override /exploration: linear
+  - override /target_update: hard
+  - override /reward_clip: none
+  - override /loss: huber
+  - override /optimizer: adam
+  - override /env: mountaincar
+
+experiment_name: mountaincar
+
+budget:
+  env_steps: 120_000
+  episodes: null
+
+network:
+  hidden_sizes: [256, 256]    # RL Zoo: net_arch [256, 256]
+
+replay:
+  capacity: 10_000            # RL Zoo: buffer_size
+
+exploration:                  # RL Zoo: 1.0 -> 0.07 over exploration_fraction 0.2 of 120k steps
+  start: 1.0
+  end: 0.07
+  decay_steps: 24_000
+  warmup_steps: 0
+
+target_update:
+  period: 600                 # RL Zoo: target_update_interval (env steps)
+  unit: env_steps
+
+optimizer:
+  lr: 4.0e-3                  # RL Zoo: learning_rate
+  eps: 1.0e-5                 # Stable-Baselines3's Adam eps
+
+agent:
+  gamma: 0.98
+  batch_size: 128
+  learning_starts: 1_000
+  train_every: 16             # RL Zoo: train_freq 16, gradient_steps 8
+  gradient_steps: 8
+  double_dqn: true            # van Hasselt et al. 2016 (SB3's DQN has none)
+  bootstrap_on_truncation: true
+  grad_clip_norm: 10.0        # SB3: max_grad_norm
