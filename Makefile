@@ -24,7 +24,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint report study bench bench-revisions bench-learners bench-atari ui server screenshot clean
+.PHONY: help install train test lint report study zoo bench bench-revisions bench-learners bench-atari ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -70,6 +70,10 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 	wait $$paper || { tail -n 40 $$paper_log; exit 1; }; \
 	tail -n 30 $$paper_log; echo "all three presets trained in $$(( $$(date +%s) - start )) s"
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
+
+zoo: install ## classic-control presets vs SB3 DQN / QR-DQN with RL Zoo's settings, 10 seeds -> docs/zoo.md (ARGS=--quick)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	MLFLOW_TRACKING_URI="$(STORE)" $(BIN)/python benchmarks/zoo.py $(ARGS)
 
 bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmarks/results/ (~17 min; ARGS=--quick)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"

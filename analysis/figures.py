@@ -157,7 +157,9 @@ def mean_learning_curves(bands: dict[str, pd.DataFrame], colours: dict, x: str =
     return fig
 
 
-def aggregate_intervals(estimates: pd.DataFrame, colours: dict, what: str, top: float) -> Figure:
+def aggregate_intervals(
+    estimates: pd.DataFrame, colours: dict, what: str, score_range: tuple[float, float]
+) -> Figure:
     """IQM, mean and median with 95% CIs, one row per variant (rliable's interval plot)."""
     metrics = list(dict.fromkeys(estimates["metric"]))
     labels = list(colours)
@@ -175,7 +177,8 @@ def aggregate_intervals(estimates: pd.DataFrame, colours: dict, what: str, top: 
         ax.set_yticks(range(len(labels)), [wrap(lbl, 28) for lbl in labels], fontsize=8)
         ax.set_title(metric)
         ax.set_xlabel(what)
-        ax.set_xlim(0, 1.02 * top)  # the whole score range: an interval's width reads the same in every panel
+        low, high = score_range  # the whole score range: an interval's width reads the same in every panel
+        ax.set_xlim(low - 0.02 * (high - low), high + 0.02 * (high - low))
     fig.suptitle(f"{what}: point estimate and 95% bootstrap CI")
     fig.tight_layout()
     return fig

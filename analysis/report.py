@@ -189,6 +189,15 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def score_range(per_run: pd.DataFrame) -> tuple[float, float]:
+    """The final scores' axis: from 0 (or the lowest final eval, for envs with negative returns such
+    as Acrobot's -500) to the success score (or the highest final eval, if above it)."""
+    finals = per_run["final_eval"].dropna()
+    low = min(0.0, float(finals.min())) if len(finals) else 0.0
+    high = max(float(per_run["success_score"].max()), float(finals.max()) if len(finals) else -np.inf)
+    return low, high if high > low else low + 1.0
+
+
 def analyse(data: StudyRuns) -> Study:
     per_run = per_run_table(data)
     experiments = per_run.groupby("label")["experiment"].first()
@@ -197,8 +206,8 @@ def analyse(data: StudyRuns) -> Study:
     labels = paper + sorted(lbl for lbl in experiments.index if lbl not in paper)
     paper_label = paper[0] if paper else None
     estimates, profiles, finals, bands, step_bands = [], {}, {}, {}, {}
-    top = float(per_run["success_score"].max())
-    taus = np.linspace(0.0, top, 101)
+    low, top = score_range(per_run)
+    taus = np.linspace(low, top, 101)
     for label in labels:
         d = per_run[per_run["label"] == label]
         final = d["final_eval"].dropna().to_numpy()
@@ -279,7 +288,7 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
     if not study.estimates.empty:
         drawn["aggregates"] = _save(
             figures.aggregate_intervals(
-                short(study.estimates, "label"), colours, FINAL, float(study.per_run["success_score"].max())
+                short(study.estimates, "label"), colours, FINAL, score_range(study.per_run)
             ),
             folder,
             "final_score_aggregates.png",

@@ -354,3 +354,12 @@ def test_make_report_reads_the_store_training_used(store, tmp_path):
         text=True,
     )
     assert done.returncode != 0 and "no MLflow store" in done.stderr and "other" in done.stderr
+
+
+def test_the_score_axis_covers_negative_returns():
+    from analysis.report import score_range
+
+    acrobot = pd.DataFrame({"final_eval": [-500.0, -80.0, np.nan], "success_score": [-100.0] * 3})
+    assert score_range(acrobot) == (-500.0, -80.0)  # the best final eval is above the threshold
+    cartpole = pd.DataFrame({"final_eval": [9.0, 500.0], "success_score": [500.0, 500.0]})
+    assert score_range(cartpole) == (0.0, 500.0)

@@ -1,0 +1,538 @@
+"""`make zoo`: the classic-control presets on seeds no search used, beside Stable-Baselines3's DQN and
+sb3-contrib's QR-DQN with RL Baselines3 Zoo's tuned hyperparameters, on the same seeds, budgets and
+machine; then docs/zoo.md.
+
+    make zoo                               # 10 seeds (1000-1009) per task; or:
+    python benchmarks/zoo.py --quick       # 3 seeds, a look in a fraction of the time
+    python benchmarks/zoo.py --tasks acrobot,mountaincar --rerun-peer
+
+Each task is one study in the MLflow store (``zoo-<task>``, or ``zoo-quick-<task>``), so
+``make report STUDY=zoo-acrobot`` draws it in full. dqnrepro trains each variant as two processes of
+five seeds, both cores busy; the peer's runs, one seed per process, two at a time, go to the same store
+with the metric keys and tags the report reads (``episode/return``, ``episode/env_step``,
+``summary/final_eval_mean``, ...) plus ``peer=sb3``. A peer run already in the store for the same
+task, algorithm, settings and seed is reused (``--rerun-peer`` trains it again): the peer is slow and
+its numbers do not change with dqnrepro's code. Greedy evaluation is the same on both sides: 10
+episodes on an env of its own, actions by argmax.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+ROOT = Path(__file__).resolve().parents[1]
+SEEDS = list(range(1000, 1010))  # disjoint from every search's and check's seeds (presets' headers)
+EVAL_EPISODES = 10
+
+# RL Baselines3 Zoo's tuned settings (rl-baselines3-zoo hyperparams/dqn.yml and qrdqn.yml, the
+# versions behind its benchmark.md), by Gymnasium id; LunarLander's are for v2.
+RL_ZOO = {
+    "dqn": {
+        "CartPole-v1": dict(
+            n_timesteps=50_000,
+            learning_rate=2.3e-3,
+            batch_size=64,
+            buffer_size=100_000,
+            learning_starts=1000,
+            gamma=0.99,
+            target_update_interval=10,
+            train_freq=256,
+            gradient_steps=128,
+            exploration_fraction=0.16,
+            exploration_final_eps=0.04,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        "Acrobot-v1": dict(
+            n_timesteps=100_000,
+            learning_rate=6.3e-4,
+            batch_size=128,
+            buffer_size=50_000,
+            learning_starts=0,
+            gamma=0.99,
+            target_update_interval=250,
+            train_freq=4,
+            gradient_steps=-1,
+            exploration_fraction=0.12,
+            exploration_final_eps=0.1,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        "MountainCar-v0": dict(
+            n_timesteps=120_000,
+            learning_rate=4e-3,
+            batch_size=128,
+            buffer_size=10_000,
+            learning_starts=1000,
+            gamma=0.98,
+            target_update_interval=600,
+            train_freq=16,
+            gradient_steps=8,
+            exploration_fraction=0.2,
+            exploration_final_eps=0.07,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        "LunarLander-v3": dict(
+            n_timesteps=100_000,
+            learning_rate=6.3e-4,
+            batch_size=128,
+            buffer_size=50_000,
+            learning_starts=0,
+            gamma=0.99,
+            target_update_interval=250,
+            train_freq=4,
+            gradient_steps=-1,
+            exploration_fraction=0.12,
+            exploration_final_eps=0.1,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+    },
+    "qrdqn": {
+        "CartPole-v1": dict(
+            n_timesteps=50_000,
+            learning_rate=2.3e-3,
+            batch_size=64,
+            buffer_size=100_000,
+            learning_starts=1000,
+            gamma=0.99,
+            target_update_interval=10,
+            train_freq=256,
+            gradient_steps=128,
+            exploration_fraction=0.16,
+            exploration_final_eps=0.04,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=10),
+        ),
+        "Acrobot-v1": dict(
+            n_timesteps=100_000,
+            learning_rate=6.3e-4,
+            batch_size=128,
+            buffer_size=50_000,
+            learning_starts=0,
+            gamma=0.99,
+            target_update_interval=250,
+            train_freq=4,
+            gradient_steps=-1,
+            exploration_fraction=0.12,
+            exploration_final_eps=0.1,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
+        ),
+        "MountainCar-v0": dict(
+            n_timesteps=120_000,
+            learning_rate=4e-3,
+            batch_size=128,
+            buffer_size=10_000,
+            learning_starts=1000,
+            gamma=0.98,
+            target_update_interval=600,
+            train_freq=16,
+            gradient_steps=8,
+            exploration_fraction=0.2,
+            exploration_final_eps=0.07,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
+        ),
+        # RL Zoo's QR-DQN LunarLander uses a linear lr schedule ("lin_1.5e-3"): decays to 0
+        "LunarLander-v3": dict(
+            n_timesteps=100_000,
+            learning_rate="lin_1.5e-3",
+            batch_size=128,
+            buffer_size=100_000,
+            learning_starts=10_000,
+            gamma=0.995,
+            target_update_interval=1,
+            train_freq=256,
+            gradient_steps=-1,
+            exploration_fraction=0.24,
+            exploration_final_eps=0.18,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=170),
+        ),
+    },
+}
+
+
+@dataclass
+class Task:
+    name: str
+    env_id: str
+    solved: float  # Gymnasium's reward_threshold
+    published: dict[str, str]  # RL Zoo's benchmark.md: mean +- std of its one run, by algorithm
+    published_mean: dict[str, float]
+    variants: list[tuple[str, list[str]]] = field(default_factory=list)  # dqnrepro: (name, overrides)
+
+
+TASKS = [
+    Task(
+        "cartpole",
+        "CartPole-v1",
+        475,
+        {"dqn": "500.0 +- 0.0", "qrdqn": "500.0 +- 0.0"},
+        {"dqn": 500.0, "qrdqn": 500.0},
+        [
+            ("cartpole", ["+experiment=cartpole"]),
+            ("cartpole_tuned", ["+experiment=cartpole_tuned"]),
+            ("cartpole qr", ["+experiment=cartpole", "learner=qr", "learner.num_quantiles=10"]),
+        ],
+    ),
+    Task(
+        "acrobot",
+        "Acrobot-v1",
+        -100,
+        {"dqn": "-76.6 +- 11.8", "qrdqn": "-69.1 +- 10.0"},
+        {"dqn": -76.6, "qrdqn": -69.1},
+        [
+            ("acrobot", ["+experiment=acrobot"]),
+            ("acrobot qr", ["+experiment=acrobot", "learner=qr", "learner.num_quantiles=25"]),
+        ],
+    ),
+    Task(
+        "mountaincar",
+        "MountainCar-v0",
+        -110,
+        {"dqn": "-100.8 +- 9.9", "qrdqn": "-106.0 +- 15.5"},
+        {"dqn": -100.8, "qrdqn": -106.0},
+        [
+            ("mountaincar", ["+experiment=mountaincar"]),
+            ("mountaincar qr", ["+experiment=mountaincar", "learner=qr", "learner.num_quantiles=25"]),
+        ],
+    ),
+    Task(
+        "lunarlander",
+        "LunarLander-v3",
+        200,
+        {"dqn": "154.4 +- 79.2 (v2)", "qrdqn": "70.2 +- 225.5 (v2)"},
+        {"dqn": 154.4, "qrdqn": 70.2},
+        [
+            ("lunarlander", ["+experiment=lunarlander"]),
+            ("lunarlander_200k", ["+experiment=lunarlander_200k"]),
+            ("lunarlander qr", ["+experiment=lunarlander", "learner=qr", "learner.num_quantiles=170"]),
+        ],
+    ),
+]
+
+
+# ---------------------------------------------------------------- the peer (one seed per process)
+def _lr(value):
+    if isinstance(value, str) and value.startswith("lin_"):  # RL Zoo's linear schedule to 0
+        start = float(value[4:])
+        return lambda progress_remaining: progress_remaining * start
+    return value
+
+
+def peer_settings(algo: str, env_id: str, steps: int | None) -> dict:
+    """RL Zoo's settings; ``steps`` env steps instead of its budget when given (to check the script)."""
+    # a deep copy: the algorithms add entries to the policy_kwargs they are given
+    return copy.deepcopy({**RL_ZOO[algo][env_id], **({"n_timesteps": steps} if steps else {})})
+
+
+def peer_key(algo: str, env_id: str, seed: int, steps: int | None) -> str:
+    settings = json.dumps(peer_settings(algo, env_id, steps), sort_keys=True)
+    return f"{algo}:{env_id}:{seed}:{hashlib.sha256(settings.encode()).hexdigest()[:12]}"
+
+
+def greedy_eval(predict, env_id: str, seed: int) -> list[float]:
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    returns = []
+    for episode in range(EVAL_EPISODES):
+        obs, _ = env.reset(seed=10_000 + seed * 100 + episode) if episode == 0 else env.reset()
+        done, total = False, 0.0
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(int(predict(obs)))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return returns
+
+
+def train_peer(algo: str, task: Task, seed: int, study: str, store: str, steps: int | None) -> str:
+    """Train SB3's DQN or sb3-contrib's QR-DQN with RL Zoo's settings; log it as the report reads runs."""
+    import gymnasium as gym
+    import mlflow
+    import numpy as np
+    import torch
+    from mlflow.entities import Metric, Param, RunTag
+    from stable_baselines3.common.monitor import Monitor
+
+    torch.set_num_threads(1)
+    if algo == "dqn":
+        from stable_baselines3 import DQN as Algo
+    else:
+        from sb3_contrib import QRDQN as Algo
+    params = peer_settings(algo, task.env_id, steps)
+    steps = params.pop("n_timesteps")
+    params["learning_rate"] = _lr(params["learning_rate"])
+    env = Monitor(gym.make(task.env_id))
+    start = time.perf_counter()
+    model = Algo("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **params)
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - start
+    evals = greedy_eval(lambda obs: model.predict(obs, deterministic=True)[0], task.env_id, seed)
+    client = mlflow.MlflowClient(store)
+    name = f"sb3_{algo}"
+    experiment = client.get_experiment_by_name(name)
+    experiment_id = experiment.experiment_id if experiment else client.create_experiment(name)
+    tags = {
+        "study": study,
+        "variant": task.env_id,
+        "seed": str(seed),
+        "peer": "sb3",
+        "peer_key": peer_key(algo, task.env_id, seed, steps),
+        "mlflow.runName": f"{name}/{task.env_id}/seed{seed}",
+    }
+    run_id = client.create_run(experiment_id, tags=tags).info.run_id
+    now = int(time.time() * 1000)
+    returns, lengths = env.get_episode_rewards(), env.get_episode_lengths()
+    ended = np.cumsum(lengths)
+    metrics = [Metric("episode/return", float(r), now, i) for i, r in enumerate(returns)]
+    metrics += [Metric("episode/env_step", float(e), now, i) for i, e in enumerate(ended)]
+    summary = {
+        "final_eval_mean": float(np.mean(evals)),
+        "final_eval_std": float(np.std(evals)),
+        "wall_time_s": wall,
+        "env_steps": float(steps),
+        "env_steps_per_s": steps / wall,
+    }
+    metrics += [Metric(f"summary/{k}", v, now, steps) for k, v in summary.items()]
+    params_logged = [
+        Param("env.id", task.env_id),
+        Param("env.solved_score", str(task.solved)),
+        Param("env.success_score", str(task.solved)),
+    ]
+    params_logged += [
+        Param(f"rl_zoo.{k}", str(v)[:500]) for k, v in peer_settings(algo, task.env_id, steps).items()
+    ]
+    for i in range(0, len(metrics), 1000):
+        client.log_batch(run_id, metrics=metrics[i : i + 1000], params=params_logged if i == 0 else [])
+    client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items() if k == "peer"])
+    client.set_terminated(run_id, "FINISHED")
+    return run_id
+
+
+def _peer_job(args: tuple) -> tuple[str, float]:
+    algo, task, seed, study, store, steps = args
+    start = time.perf_counter()
+    train_peer(algo, task, seed, study, store, steps)
+    return f"{algo} {task.env_id} seed {seed}", time.perf_counter() - start
+
+
+def cached_peer_runs(store: str, study: str) -> set[str]:
+    import mlflow
+
+    client = mlflow.MlflowClient(store)
+    experiments = [e.experiment_id for e in client.search_experiments() if e.name.startswith("sb3_")]
+    if not experiments:
+        return set()
+    runs = client.search_runs(
+        experiments,
+        f"tags.study = '{study}' and tags.peer = 'sb3' and attributes.status = 'FINISHED'",
+        max_results=50_000,
+    )
+    return {r.data.tags.get("peer_key", "") for r in runs}
+
+
+# ---------------------------------------------------------------- dqnrepro (two processes per variant)
+def train_dqnrepro(
+    overrides: list[str], seeds: list[int], study: str, store: str, out: Path, steps: int | None
+) -> float:
+    """One variant on ``seeds`` as two processes of half the seeds each, at once; returns the wall time."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MLFLOW_TRACKING_URI": store}
+    half = (len(seeds) + 1) // 2
+    groups = [seeds[:half], seeds[half:]] if len(seeds) > 1 else [seeds]
+    start = time.perf_counter()
+    procs = []
+    for group in groups:
+        folder = Path(tempfile.mkdtemp(prefix="zoo-", dir=out))
+        cmd = [
+            sys.executable,
+            "-m",
+            "dqnrepro.train",
+            *overrides,
+            *([f"budget.env_steps={steps}"] if steps else []),
+            f"seed={group[0]}",
+            f"num_seeds={len(group)}",
+            f"study={study}",
+            "logging.progress=false",
+            f"output_dir={folder}",
+            f"hydra.run.dir={folder}",
+        ]
+        procs.append(
+            subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        )
+    logs = [p.communicate()[0] for p in procs]
+    if any(p.returncode for p in procs):
+        raise RuntimeError(f"{' '.join(overrides)} failed:\n" + "\n".join(log[-3000:] for log in logs))
+    return time.perf_counter() - start
+
+
+def report_label(overrides: list[str]) -> str:
+    """The report's name for a variant: its preset, then its other overrides sorted (as the variant tag)."""
+    preset = next(o.split("=", 1)[1] for o in overrides if o.lstrip("+").startswith("experiment="))
+    return " ".join([preset, *sorted(o for o in overrides if not o.lstrip("+").startswith("experiment="))])
+
+
+# ---------------------------------------------------------------- docs/zoo.md
+def write_page(tasks: list[Task], prefix: str, store: str, walls: dict, seeds: list[int], out: Path) -> Path:
+    sys.path.insert(0, str(ROOT))
+    import matplotlib.pyplot as plt
+    import mlflow
+    import numpy as np
+
+    from analysis import figures
+    from analysis.report import analyse, median_run  # noqa: F401 (median_run: the report's own choice)
+    from analysis.runs import load_study
+    from analysis.statistics import bootstrap_ci, iqm, wilson_interval
+
+    client = mlflow.MlflowClient(store)
+    lines = [
+        "# The classic-control zoo: dqnrepro beside Stable-Baselines3 with RL Zoo's settings",
+        "",
+        f"Written by `make zoo` ({'quick mode, ' if 'quick' in prefix else ''}{len(seeds)} seeds, "
+        f"{seeds[0]}-{seeds[-1]}, disjoint from every search's seeds) on {cpu_name()}, 2 cores. "
+        "Both sides train the same seeds and budgets on this machine and evaluate the greedy policy for "
+        f"{EVAL_EPISODES} episodes at the end. Solved: final eval >= Gymnasium's reward_threshold, with a "
+        "95% Wilson interval. RL Zoo's published numbers (benchmark.md of rl-baselines3-zoo) are one "
+        "run each, mean +- std of its evaluation episodes; LunarLander's are for v2, here v3.",
+        "",
+        f"dqnrepro's side took {walls.get('dqnrepro_total', float('nan')) / 60:.1f} min in all (each "
+        "variant two processes of half the seeds each, at once); the peer's "
+        f"{walls.get('peer_total', float('nan')) / 60:.1f} min in this invocation (two runs at once; "
+        "runs found in the store from an earlier invocation are reused and cost nothing here).",
+        "",
+    ]
+    for task in tasks:
+        study = f"{prefix}{task.name}"
+        s = analyse(load_study(client, study))
+        lines += [
+            f"## {task.env_id}",
+            "",
+            f"`make report STUDY={study}` draws every figure of the study.",
+            "",
+        ]
+        rows = []
+        for label in s.labels:
+            d = s.per_run[s.per_run["label"] == label]
+            final = d["final_eval"].dropna().to_numpy()
+            k = int((final >= task.solved).sum())
+            low, high = wilson_interval(k, len(final))
+            ci = bootstrap_ci((final,), iqm)
+            algo = "qrdqn" if ("qr" in label.split() or "learner=qr" in label or "qrdqn" in label) else "dqn"
+            peer = label.startswith("sb3_")
+            iqm_value = float(iqm(final))
+            wall = float(d["wall_time_s"].sum()) if peer else walls.get(f"{task.name}:{label}", float("nan"))
+            rows.append(
+                {
+                    "variant": label,
+                    "budget (env steps)": f"{d['env_steps'].median():,.0f}",
+                    "solved [95% Wilson]": f"{k}/{len(final)} [{100 * low:.0f}, {100 * high:.0f}]%",
+                    "final eval IQM [95% CI]": f"{iqm_value:.1f} [{float(ci[0]):.1f}, {float(ci[1]):.1f}]",
+                    "mean": f"{final.mean():.1f}",
+                    "RL Zoo published": task.published[algo],
+                    "IQM - RL Zoo": f"{iqm_value - task.published_mean[algo]:+.1f}",
+                    "wall (s)": f"{wall:.0f}" + (" (sum of runs, 1 core each)" if peer else " (2 cores)"),
+                }
+            )
+        lines += [_md(rows), ""]
+        fig = figures.performance_profiles(
+            s.profiles, figures.palette(s.labels), f"final eval ({task.env_id})"
+        )
+        name = f"zoo_{task.name}_profile.png"
+        fig.savefig(out.parent / name, dpi=100)
+        plt.close(fig)
+        lines += [f"![Performance profile on {task.env_id}]({name})", ""]
+    lines += [
+        "Wall times: dqnrepro's, the elapsed time of the variant's two processes (both cores); the "
+        "peer's, the sum of its runs' training times, each on one core (so half of it is the "
+        "elapsed time on two cores). Columns from the MLflow store through `analysis/` (the report's "
+        "code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it.",
+        "",
+    ]
+    out.write_text("\n".join(lines) + "\n")
+    np.seterr(all="ignore")
+    return out
+
+
+def _md(rows: list[dict]) -> str:
+    head = list(rows[0])
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(r[h]) for h in head) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def cpu_name() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return "this machine"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--store", default=os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{ROOT / 'mlflow.db'}"
+    )
+    parser.add_argument("--quick", action="store_true", help="3 seeds: a look, not the table")
+    parser.add_argument("--tasks", default=",".join(t.name for t in TASKS))
+    parser.add_argument("--rerun-peer", action="store_true", help="train the peer's runs again")
+    parser.add_argument("--skip-peer", action="store_true", help="dqnrepro's side only")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "zoo.md")
+    parser.add_argument(
+        "--steps", type=int, help="env steps per run instead of each budget: checks the script"
+    )
+    args = parser.parse_args()
+    known = {t.name: t for t in TASKS}
+    unknown = [n for n in args.tasks.split(",") if n not in known]
+    if unknown:
+        parser.error(f"--tasks: unknown {unknown}; choose from {sorted(known)}")
+    tasks = [known[n] for n in args.tasks.split(",")]
+    seeds = SEEDS[:3] if args.quick else SEEDS
+    prefix = "zoo-quick-" if args.quick else "zoo-"
+    out = (
+        args.out if not args.quick or args.out != ROOT / "docs" / "zoo.md" else ROOT / "docs" / "zoo_quick.md"
+    )
+    work = Path(tempfile.mkdtemp(prefix="zoo-outputs-"))
+    walls: dict[str, float] = {}
+
+    start = time.perf_counter()
+    for task in tasks:
+        for label, overrides in task.variants:
+            wall = train_dqnrepro(overrides, seeds, f"{prefix}{task.name}", args.store, work, args.steps)
+            budget = [f"budget.env_steps={args.steps}"] if args.steps else []
+            walls[f"{task.name}:{report_label(overrides + budget)}"] = wall
+            print(f"dqnrepro {label}: {len(seeds)} seeds in {wall:.0f} s", flush=True)
+    walls["dqnrepro_total"] = time.perf_counter() - start
+    print(f"dqnrepro's side: {walls['dqnrepro_total'] / 60:.1f} min", flush=True)
+
+    start = time.perf_counter()
+    if not args.skip_peer:
+        jobs = []
+        for task in tasks:
+            done = set() if args.rerun_peer else cached_peer_runs(args.store, f"{prefix}{task.name}")
+            for algo in ("dqn", "qrdqn"):
+                jobs += [
+                    (algo, task, s, f"{prefix}{task.name}", args.store, args.steps)
+                    for s in seeds
+                    if peer_key(algo, task.env_id, s, args.steps) not in done
+                ]
+        print(f"peer: {len(jobs)} run(s) to train", flush=True)
+        with ProcessPoolExecutor(max_workers=2) as pool:
+            for what, wall in pool.map(_peer_job, jobs):
+                print(f"  peer {what}: {wall:.0f} s", flush=True)
+    walls["peer_total"] = time.perf_counter() - start
+    page = write_page(tasks, prefix, args.store, walls, seeds, out)
+    print(f"-> {page}")
+
+
+if __name__ == "__main__":
+    main()
