@@ -36,3 +36,13 @@ def test_each_distributional_learner_learns_cartpole(train, name):
     agent = result.agents[0]
     assert agent.final_eval_mean >= 100, agent.final_eval_mean
     assert agent.summary["last100_mean"] > 2 * agent.episode_returns[:10].mean()
+
+
+@pytest.mark.slow
+def test_acrobot_learns_to_swing_up(train):
+    # the acrobot preset on a fifth of its budget: a random policy almost never swings up within the
+    # 500-step limit (return -500); a learned one does it in about a hundred steps
+    result = train(["+experiment=acrobot", "budget.env_steps=20000", "seed=0"])
+    agent = result.agents[0]
+    assert agent.final_eval_mean >= -300, agent.final_eval_mean  # seed 0: -229.6 (some eval episodes still fail)
+    assert agent.summary["last100_mean"] > agent.episode_returns[:5].mean() + 100
