@@ -44,5 +44,6 @@ def test_acrobot_learns_to_swing_up(train):
     # 500-step limit (return -500); a learned one does it in about a hundred steps
     result = train(["+experiment=acrobot", "budget.env_steps=20000", "seed=0"])
     agent = result.agents[0]
-    assert agent.final_eval_mean >= -300, agent.final_eval_mean  # seed 0: -229.6 (some eval episodes still fail)
+    # seed 0 ends at -229.6: most greedy episodes swing up in ~100 steps, a few still time out
+    assert agent.final_eval_mean >= -300, agent.final_eval_mean
     assert agent.summary["last100_mean"] > agent.episode_returns[:5].mean() + 100
