@@ -87,3 +87,19 @@ def test_the_report_shows_each_variants_median_seed(train, store_uri, tmp_path):
     assert "## The learned policies" in page and f"seed {median.seed}, final eval" in page
     (video,) = folder.glob("video_*.gif")
     assert video.read_bytes() == (Path(median.checkpoint).parent / "eval_video.gif").read_bytes()
+
+
+def test_video_keys_may_change_on_resume_and_stay_out_of_the_variant():
+    from dqnrepro.checkpoint import config_differences
+    from dqnrepro.job import RESUME_MAY_DIFFER, variant_of
+
+    saved = {"eval": {"episodes": 10, "video": False, "video_episodes": 1}, "agent": {"gamma": 0.99}}
+    now = {"eval": {"episodes": 10, "video": True, "video_episodes": 2}, "agent": {"gamma": 0.99}}
+    assert config_differences(saved, now, RESUME_MAY_DIFFER) == []
+    now["eval"]["episodes"] = 5  # what is evaluated still must match
+    assert config_differences(saved, now, RESUME_MAY_DIFFER) == ["eval.episodes: checkpoint 10, now 5"]
+    assert (
+        variant_of(["+experiment=cartpole", "eval.video=true", "eval.video_episodes=2"])
+        == "+experiment=cartpole"
+    )
+    assert variant_of(["+experiment=cartpole", "eval.episodes=5"]) == "+experiment=cartpole eval.episodes=5"
