@@ -1,18 +1,24 @@
 # @package _global_
 # Rainbow (Hessel et al. 2018) on CartPole-v1: all six ingredients (Double DQN, dueling, prioritized
 # replay, 3-step returns, C51 with 51 atoms, noisy networks with epsilon 0) on the `cartpole` preset's
-# optimiser and budget, a 64x64 network, a linearly decaying lr and noisy layers with sigma0 0.05.
+# optimiser and budget, a 64x64 network, a linearly decaying lr, noisy layers with sigma0 0.01 and a
+# soft target rate of 0.01.
 #   python -m dqnrepro.train +experiment=rainbow_cartpole num_seeds=10
 #   python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole   # minus each ingredient
-# Not the goal yet (greedy eval >= 475 on 9 of 10 unseen seeds): 6/10 of the unseen seeds 110-119
-# (evals 469.9, 452.6, 205.6 and 166.7 short of 475; mean 429.5). Chosen on seeds 100-109 (50k env
-# steps, 10 greedy eval episodes each), one change at a time: the cartpole preset's 128x128 and lr 5e-4
-# solved 1/10; 64x64, 4/10; lr 1e-3 decaying linearly to 1%, 4/10; then noisy sigma0 0.1, 6/10, and
-# 0.05 (these settings), 7/10 (mean 476.0; the other three 376.7-450.4); sigma0 0.1 with lr 5e-4, 5/10;
-# hard target updates every 500 steps, 2/10. Ten seeds take ~15 min on one core of this CPU.
-# What does solve: this preset minus noisy nets (epsilon-greedy 1.0 -> 0.05 over 10k steps instead,
-# `+rainbow_ablation=no_noisy`), 10/10 of the unseen seeds 110-119 at 500 and 5/5 of seeds 0-4 in the
-# ablation (docs/ablation_rainbow_cartpole.md); it is left as an option, since Rainbow has noisy nets.
+# Not quite the goal (greedy eval >= 475 on 9 of 10 unseen seeds): 8/10 of the unseen seeds 120-129
+# (400.5 and 279.7 short of 475, both still learning slowly at the end; mean 465.3). Chosen on seeds
+# 100-109 (50k env steps, 10 greedy eval episodes each), one change at a time: the cartpole preset's
+# 128x128 and lr 5e-4 solved 1/10; 64x64, 4/10; lr 1e-3 decaying linearly to 1%, 4/10; then noisy
+# sigma0 0.1, 6/10; 0.05, 7/10 (6/10 of unseen seeds 110-119); sigma0 0.1 with lr 5e-4, 5/10; hard
+# target updates every 500 steps, 2/10; sigma0 0.02, 8/10; sigma0 0.05 with tau 0.01, 8/10; sigma0
+# 0.02 with tau 0.01, 8/10; sigma0 0.01 with tau 0.01 (these settings), 9/10 (mean 495.8); the same
+# with random actions for the first 1,000 steps, 7/10. The papers' sigma0 0.5 is far too much noise
+# here: 0.01 leaves exploration mostly to the learned noise scales. Ten seeds take ~15-18 min on one
+# core of this CPU.
+# What solved every seed tried: the earlier settings (sigma0 0.05, tau 0.005) minus noisy nets
+# (epsilon-greedy 1.0 -> 0.05 over 10k steps instead, `+rainbow_ablation=no_noisy`), 10/10 of the
+# unseen seeds 110-119 at 500 and 5/5 of seeds 0-4 in the ablation (docs/ablation_rainbow_cartpole.md);
+# left as an option (with tau 0.01 now, not re-checked), since Rainbow has noisy nets.
 defaults:
   - override /network: mlp
   - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, 3-step returns (Table 1)
@@ -35,13 +41,13 @@ network:
   hidden_sizes: [64, 64]
   dueling: true
   noisy: true
-  sigma0: 0.05        # the papers' 0.5 (Fortunato et al. 2018; Rainbow Table 1) solved 4/10 seeds here
+  sigma0: 0.01        # the papers' 0.5 (Fortunato et al. 2018; Rainbow Table 1) solved 4/10 seeds here
 
 replay:
   capacity: 50_000
 
 target_update:
-  tau: 0.005
+  tau: 0.01           # the cartpole preset's 0.005: 8/10 with sigma0 0.02
   every_env_steps: 1
 
 optimizer:
