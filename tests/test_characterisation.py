@@ -70,7 +70,18 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {  # name -> (overrides, fingerprin
     # the side jobs: periodic evaluation, a diverging agent, periodic checkpoints, an lr schedule
     "side_jobs": (
         [
-            "+experiment=cartpole_tuned",
+            # cartpole_tuned as it stood when the fingerprints were recorded, spelled out, so that
+            # re-tuning the preset leaves this fixture as it was
+            "+experiment=cartpole",
+            "experiment_name=cartpole_tuned",
+            "network.hidden_sizes=[64,64]",
+            "replay.capacity=25000",
+            "exploration.decay_steps=2000",
+            "target_update.tau=0.01",
+            "optimizer.lr=2.06e-3",
+            "agent.gamma=0.98",
+            "agent.learning_starts=500",
+            "agent.double_dqn=true",
             "num_seeds=3",
             "budget.env_steps=3000",
             "eval.every_env_steps=1000",
