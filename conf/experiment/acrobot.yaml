@@ -2,7 +2,10 @@
 # Acrobot-v1 (swing the tip above the bar; -1 per step, 500 steps at most; solved: greedy eval >= -100,
 # Gymnasium's reward_threshold), 100k env steps: RL Zoo's tuned DQN settings for it (rl-baselines3-zoo
 # hyperparams/dqn.yml; their published -76.6 +- 11.8 at 100k steps is one run) in dqnrepro's terms, plus
-# Double DQN. Every count is in env steps.
+# Double DQN. Every count is in env steps. No search of its own: checked as it is on seeds 200-204
+# (five seeds in one process, 100k env steps, 10 greedy eval episodes): 5/5 solved, evals -70.7,
+# -69.7, -82.7, -78.1, -76.1, IQM -75.0 (RL Zoo's one run: -76.6), ~16 min for the five on one core
+# of this CPU while two other jobs ran. `make zoo` checks it on ten more seeds (1000-1009).
 #   python -m dqnrepro.train +experiment=acrobot num_seeds=10
 defaults:
   - override /network: mlp

@@ -3,6 +3,10 @@
 # 100k env steps as RL Zoo's DQN row (rl-baselines3-zoo hyperparams/dqn.yml, tuned for v2; their
 # published 154.4 +- 79.2 at 100k steps is one run of v2), in dqnrepro's terms, plus Double DQN. 100k
 # steps is short of solving: `lunarlander_200k` aims at 200. Needs the `box2d` extra (make install).
+# No search of its own: checked as it is on seeds 200-204 (five seeds in one process, 10 greedy eval
+# episodes): evals 131.3, 191.7, 197.4, 178.6, 101.3, IQM 167.2 (RL Zoo's one run of v2: 154.4), none
+# at 200; ~21 min for the five on one core of this CPU while two other jobs ran. `make zoo` checks
+# it on ten more seeds (1000-1009).
 #   python -m dqnrepro.train +experiment=lunarlander num_seeds=10
 defaults:
   - override /network: mlp

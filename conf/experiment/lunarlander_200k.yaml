@@ -1,6 +1,7 @@
 # @package _global_
 # LunarLander-v3 for 200k env steps, aiming at 200 (Gymnasium's "solved"): the `lunarlander` preset
-# with twice the budget and its exploration and replay scaled with it.
+# with twice the budget and its exploration and replay scaled with it. Not checked on any seed yet
+# (`make zoo` trains it on seeds 1000-1009).
 #   python -m dqnrepro.train +experiment=lunarlander_200k num_seeds=10
 defaults:
   - lunarlander

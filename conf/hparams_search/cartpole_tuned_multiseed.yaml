@@ -6,6 +6,8 @@
 # that fewer settings saturate the objective at 500 and the kept one has a margin at 50k.
 #   python -m dqnrepro.train -m +experiment=cartpole_tuned +hparams_search=cartpole_tuned_multiseed
 # The winner is then checked on 20 seeds no trial used (cartpole_tuned.yaml says which and how many).
+# A trial's `replay=` choice loads that option whole, so its capacity is the option's 100k (the whole
+# budget), not the preset's.
 defaults:
   - override /hydra/sweeper: optuna_search
 
