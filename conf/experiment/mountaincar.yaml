@@ -30,7 +30,7 @@ network:
 
 replay:
   capacity: 10_000            # RL Zoo: buffer_size
-  n_step: 3                   # the reward at the flag reaches back 3 steps per update (RL Zoo: 1)
+  n_step: 3                   # reaching the flag (the episode's end) propagates 3 steps per update (RL Zoo: 1)
 
 exploration:                  # RL Zoo: 1.0 -> 0.07 over exploration_fraction 0.2 of 120k steps
   start: 1.0
