@@ -10,8 +10,8 @@ SOLVED = 475  # Gymnasium's reward_threshold for CartPole-v1
 
 @pytest.mark.slow
 def test_cartpole_tuned_solves_with_fixed_seeds(train, client):
-    # Seeds 5 and 6 solve; the preset solves about half of all seeds (its YAML header has the counts).
-    result = train(["+experiment=cartpole_tuned", "num_seeds=2", "seed=5"])
+    # Seed 400 solves, as did every seed of its check (the YAML header has the counts).
+    result = train(["+experiment=cartpole_tuned", "seed=400"])
     for agent in result.agents:
         assert agent.final_eval_mean >= SOLVED, (agent.seed, agent.final_eval_mean)
         assert client.get_run(agent.run_id).data.metrics["summary/solved"] == 1.0

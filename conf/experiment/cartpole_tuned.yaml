@@ -5,8 +5,11 @@
 # steps each, objective the mean of the five final greedy evals; this is trial 11, one of the two at
 # 500.0, the lr rounded to 1.11e-3), trained here for 50k env steps.
 #   python -m dqnrepro.train +experiment=cartpole_tuned num_seeds=10
-# Checked on 20 seeds no trial used (400-419): see the counts below (greedy eval >= 475 within 50k env
-# steps).
+# Checked on 20 seeds no trial used, 400-419 (two processes of ten, 50k env steps, 10 greedy eval
+# episodes each): 20/20 solved, every final eval 500.0 (95% Wilson interval for the solve rate:
+# 84-100%). The preset it replaces (DQN, 64x64, 25k env steps) solved 5/10 of seeds 0-9 and 5/10 of
+# seeds 10-19. A C51 update on 128x128 costs more than that DQN's on 64x64: ten seeds take ~16 min on
+# one core of this CPU (one process, K = 10).
 defaults:
   - override /network: mlp
   - override /replay: uniform
