@@ -37,27 +37,16 @@ from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime, timezone
 from pathlib import Path
 
+from zoo import RL_ZOO  # benchmarks/ is this script's folder, so its first import path
+
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 ROOT = Path(__file__).resolve().parents[1]
 SOLVED = 475.0
 
 # The seed paper's cadence, for both sides.
 PAPER = dict(lr=1e-4, weight_decay=0.01, gamma=0.95, buffer=1000, batch=128, starts=128, tau=0.005)
-# RL Baselines3 Zoo 2.9.2, hyperparams/dqn.yml, CartPole-v1.
-ZOO = dict(
-    n_timesteps=50_000,
-    learning_rate=2.3e-3,
-    batch_size=64,
-    buffer_size=100_000,
-    learning_starts=1000,
-    gamma=0.99,
-    target_update_interval=10,
-    train_freq=256,
-    gradient_steps=128,
-    exploration_fraction=0.16,
-    exploration_final_eps=0.04,
-    policy_kwargs=dict(net_arch=[256, 256]),
-)
+# RL Baselines3 Zoo's CartPole-v1 settings (hyperparams/dqn.yml), as `make zoo` runs them.
+ZOO = RL_ZOO["dqn"]["CartPole-v1"]
 
 
 def peak_rss_mib() -> float:

@@ -8,8 +8,8 @@
 # Checked on 20 seeds no trial used, 400-419 (two processes of ten, 50k env steps, 10 greedy eval
 # episodes each): 20/20 solved, every final eval 500.0 (95% Wilson interval for the solve rate:
 # 84-100%). The preset it replaces (DQN, 64x64, 25k env steps) solved 5/10 of seeds 0-9 and 5/10 of
-# seeds 10-19. A C51 update on 128x128 costs more than that DQN's on 64x64: ten seeds take ~16 min on
-# one core of this CPU (one process, K = 10).
+# seeds 10-19. A C51 update on 128x128 costs more than that DQN's on 64x64: ten seeds (400-409, one
+# process, K = 10, MLflow on) took 9 min 18 s on one core of this CPU while another job ran on the other.
 defaults:
   - override /network: mlp
   - override /replay: uniform

@@ -55,7 +55,8 @@ class EnvSpec:
     def make(self, render_mode: str | None = None) -> gym.Env:
         if render_mode == "rgb_array":  # off-screen: pygame's SDL needs no display (and says so otherwise)
             os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-        rendering = {"render_mode": render_mode} if render_mode else {}  # an env may take no render_mode
+        # only when recording: an env registered without a render_mode argument must still work
+        rendering: dict[str, Any] = {"render_mode": render_mode} if render_mode else {}
         env = gym.make(self.id, max_episode_steps=self.max_episode_steps, **rendering, **self.kwargs)
         check_spaces(self.id, env.observation_space, env.action_space)
         return env
@@ -161,7 +162,7 @@ class AtariSpec(EnvSpec):
     def make(self, render_mode: str | None = None) -> gym.Env:
         # the wrapper repeats actions itself, so ALE must not (frameskip=1); render_mode="rgb_array"
         # renders the game's own 210x160 colour screen, not the agent's 84x84 grey frames
-        rendering = {"render_mode": render_mode} if render_mode else {}
+        rendering: dict[str, Any] = {"render_mode": render_mode} if render_mode else {}
         env = gym.make(
             self.id, max_episode_steps=self.max_episode_steps, frameskip=1, **rendering, **self.kwargs
         )
