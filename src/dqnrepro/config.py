@@ -234,6 +234,29 @@ def check_device(device: str) -> torch.device:
     return dev
 
 
+def _check_eval(e: EvalSettings) -> None:
+    """The eval section: episodes, epsilon, periodic evaluation and the video settings."""
+    _require(e.episodes >= 0, "eval.episodes", e.episodes, "must be >= 0")
+    _require(0.0 <= e.epsilon <= 1.0, "eval.epsilon", e.epsilon, "must be in [0, 1]")
+    _require(
+        e.every_env_steps is None or e.every_env_steps >= 1,
+        "eval.every_env_steps",
+        e.every_env_steps,
+        "must be >= 1 or null",
+    )
+    _require(
+        1 <= e.video_episodes <= max(e.episodes, 1),
+        "eval.video_episodes",
+        e.video_episodes,
+        f"must be >= 1 and at most eval.episodes ({e.episodes}): only evaluation episodes are recorded",
+    )
+    _require(not e.video or e.episodes >= 1, "eval.video", e.video, "needs eval.episodes >= 1")
+    _require(e.video_max_frames >= 1, "eval.video_max_frames", e.video_max_frames, "must be >= 1")
+    _require(
+        16 <= e.video_max_width <= 1920, "eval.video_max_width", e.video_max_width, "must be in [16, 1920]"
+    )
+
+
 def validate(cfg: DictConfig) -> TopLevel:
     """Check the composed config; return the plain sections as typed settings."""
     missing = [g for g in COMPONENT_GROUPS if g not in cfg or cfg[g] is None]
@@ -276,26 +299,7 @@ def validate(cfg: DictConfig) -> TopLevel:
     for key in ("grad_clip_value", "grad_clip_norm"):
         v = getattr(a, key)
         _require(v is None or v > 0, f"agent.{key}", v, "must be > 0 or null (no clipping)")
-    e = top.eval
-    _require(e.episodes >= 0, "eval.episodes", e.episodes, "must be >= 0")
-    _require(0.0 <= e.epsilon <= 1.0, "eval.epsilon", e.epsilon, "must be in [0, 1]")
-    _require(
-        e.every_env_steps is None or e.every_env_steps >= 1,
-        "eval.every_env_steps",
-        e.every_env_steps,
-        "must be >= 1 or null",
-    )
-    _require(
-        1 <= e.video_episodes <= max(e.episodes, 1),
-        "eval.video_episodes",
-        e.video_episodes,
-        f"must be >= 1 and at most eval.episodes ({e.episodes}): only evaluation episodes are recorded",
-    )
-    _require(not e.video or e.episodes >= 1, "eval.video", e.video, "needs eval.episodes >= 1")
-    _require(e.video_max_frames >= 1, "eval.video_max_frames", e.video_max_frames, "must be >= 1")
-    _require(
-        16 <= e.video_max_width <= 1920, "eval.video_max_width", e.video_max_width, "must be in [16, 1920]"
-    )
+    _check_eval(top.eval)
     lg = top.logging
     _require(
         lg.train_every_env_steps >= 1,
