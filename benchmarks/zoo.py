@@ -374,45 +374,49 @@ def train_dqnrepro(
     return time.perf_counter() - start
 
 
-def report_label(overrides: list[str]) -> str:
-    """The report's name for a variant: its preset, then its other overrides sorted (as the variant tag)."""
-    preset = next(o.split("=", 1)[1] for o in overrides if o.lstrip("+").startswith("experiment="))
-    return " ".join([preset, *sorted(o for o in overrides if not o.lstrip("+").startswith("experiment="))])
+def trained_seeds(store: str, study: str, variant: str) -> set[int]:
+    """Seeds of ``variant`` already FINISHED in ``study``: a rerun of `make zoo` reuses them."""
+    import mlflow
+
+    client = mlflow.MlflowClient(store)
+    experiments = [e.experiment_id for e in client.search_experiments()]
+    runs = client.search_runs(
+        experiments,
+        f"tags.study = '{study}' and tags.variant = '{variant}' and attributes.status = 'FINISHED'",
+        max_results=50_000,
+    )
+    return {int(r.data.tags["seed"]) for r in runs if r.data.tags.get("seed", "").isdigit()}
+
+
+def variant_tag(overrides: list[str]) -> str:
+    """The ``variant`` tag dqnrepro.train gives these overrides' runs (job.variant_of)."""
+    sys.path.insert(0, str(ROOT / "src"))
+    from dqnrepro.job import variant_of
+
+    return variant_of(overrides)
 
 
 # ---------------------------------------------------------------- docs/zoo.md
-def write_page(tasks: list[Task], prefix: str, store: str, walls: dict, seeds: list[int], out: Path) -> Path:
+def write_page(
+    tasks: list[Task], prefix: str, store: str, seeds: list[int], steps: int | None, out: Path
+) -> Path:
+    """docs/zoo.md from the store alone, so variants trained by earlier invocations count too."""
     sys.path.insert(0, str(ROOT))
     import matplotlib.pyplot as plt
     import mlflow
-    import numpy as np
 
     from analysis import figures
-    from analysis.report import analyse, median_run  # noqa: F401 (median_run: the report's own choice)
+    from analysis.report import analyse
     from analysis.runs import load_study
     from analysis.statistics import bootstrap_ci, iqm, wilson_interval
 
     client = mlflow.MlflowClient(store)
-    lines = [
-        "# The classic-control zoo: dqnrepro beside Stable-Baselines3 with RL Zoo's settings",
-        "",
-        f"Written by `make zoo` ({'quick mode, ' if 'quick' in prefix else ''}{len(seeds)} seeds, "
-        f"{seeds[0]}-{seeds[-1]}, disjoint from every search's seeds) on {cpu_name()}, 2 cores. "
-        "Both sides train the same seeds and budgets on this machine and evaluate the greedy policy for "
-        f"{EVAL_EPISODES} episodes at the end. Solved: final eval >= Gymnasium's reward_threshold, with a "
-        "95% Wilson interval. RL Zoo's published numbers (benchmark.md of rl-baselines3-zoo) are one "
-        "run each, mean +- std of its evaluation episodes; LunarLander's are for v2, here v3.",
-        "",
-        f"dqnrepro's side took {walls.get('dqnrepro_total', float('nan')) / 60:.1f} min in all (each "
-        "variant two processes of half the seeds each, at once); the peer's "
-        f"{walls.get('peer_total', float('nan')) / 60:.1f} min in this invocation (two runs at once; "
-        "runs found in the store from an earlier invocation are reused and cost nothing here).",
-        "",
-    ]
+    sections: list[str] = []
+    own_total = peer_total = 0.0
     for task in tasks:
         study = f"{prefix}{task.name}"
         s = analyse(load_study(client, study))
-        lines += [
+        sections += [
             f"## {task.env_id}",
             "",
             f"`make report STUDY={study}` draws every figure of the study.",
@@ -428,7 +432,13 @@ def write_page(tasks: list[Task], prefix: str, store: str, walls: dict, seeds: l
             algo = "qrdqn" if ("qr" in label.split() or "learner=qr" in label or "qrdqn" in label) else "dqn"
             peer = label.startswith("sb3_")
             iqm_value = float(iqm(final))
-            wall = float(d["wall_time_s"].sum()) if peer else walls.get(f"{task.name}:{label}", float("nan"))
+            # the peer: the sum of its one-core runs; dqnrepro: its two processes ran at once, so the
+            # slower one's training time
+            wall = float(d["wall_time_s"].sum() if peer else d["wall_time_s"].max())
+            if peer:
+                peer_total += wall
+            else:
+                own_total += wall
             rows.append(
                 {
                     "variant": label,
@@ -438,27 +448,68 @@ def write_page(tasks: list[Task], prefix: str, store: str, walls: dict, seeds: l
                     "mean": f"{final.mean():.1f}",
                     "RL Zoo published": task.published[algo],
                     "IQM - RL Zoo": f"{iqm_value - task.published_mean[algo]:+.1f}",
-                    "wall (s)": f"{wall:.0f}" + (" (sum of runs, 1 core each)" if peer else " (2 cores)"),
+                    "wall (s)": f"{wall:.0f}" + (" (sum of runs, 1 core each)" if peer else " (2 at once)"),
                 }
             )
-        lines += [_md(rows), ""]
+        sections += [_md(rows), ""]
+        missing = not_in_store(task, prefix, store, seeds, steps)
+        if missing:
+            sections += [
+                "Not in the store yet (`make zoo ARGS=--tasks="
+                + task.name
+                + "` trains them): "
+                + ", ".join(missing)
+                + ".",
+                "",
+            ]
         fig = figures.performance_profiles(
             s.profiles, figures.palette(s.labels), f"final eval ({task.env_id})"
         )
-        name = f"zoo_{task.name}_profile.png"
+        name = f"{prefix}{task.name}_profile.png"
         fig.savefig(out.parent / name, dpi=100)
         plt.close(fig)
-        lines += [f"![Performance profile on {task.env_id}]({name})", ""]
-    lines += [
-        "Wall times: dqnrepro's, the elapsed time of the variant's two processes (both cores); the "
-        "peer's, the sum of its runs' training times, each on one core (so half of it is the "
-        "elapsed time on two cores). Columns from the MLflow store through `analysis/` (the report's "
-        "code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it.",
+        sections += [f"![Performance profile on {task.env_id}]({name})", ""]
+    header = [
+        "# The classic-control zoo: dqnrepro beside Stable-Baselines3 with RL Zoo's settings",
+        "",
+        f"Written by `make zoo` ({'quick mode, ' if 'quick' in prefix else ''}{len(seeds)} seeds, "
+        f"{seeds[0]}-{seeds[-1]}, disjoint from every search's seeds) on {cpu_name()}, 2 cores. "
+        "Both sides train the same seeds and budgets on this machine and evaluate the greedy policy for "
+        f"{EVAL_EPISODES} episodes at the end. Solved: final eval >= Gymnasium's reward_threshold, with a "
+        "95% Wilson interval. RL Zoo's published numbers (benchmark.md of rl-baselines3-zoo) are one "
+        "run each, mean +- std of its evaluation episodes; LunarLander's are for v2, here v3.",
+        "",
+        f"Training time of the variants below: dqnrepro {own_total / 60:.1f} min on 2 cores (each variant "
+        "two processes of half the seeds, at once); the peer "
+        f"{peer_total / 60:.1f} core-minutes (one run per core, two at a time: about "
+        f"{peer_total / 120:.1f} min on 2 cores). Start-up and evaluation are not in these times.",
         "",
     ]
-    out.write_text("\n".join(lines) + "\n")
-    np.seterr(all="ignore")
+    footer = [
+        "Wall times: dqnrepro's, the training time of the slower of the variant's two processes (both "
+        "cores); the peer's, the sum of its runs' training times, each on one core (so half of it is "
+        "the elapsed time on two cores). Columns from the MLflow store through `analysis/` (the "
+        "report's code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it.",
+        "",
+    ]
+    out.write_text("\n".join(header + sections + footer) + "\n")
     return out
+
+
+def not_in_store(task: Task, prefix: str, store: str, seeds: list[int], steps: int | None) -> list[str]:
+    """The task's variants (dqnrepro's and the peer's) lacking some of ``seeds`` in the store."""
+    study = f"{prefix}{task.name}"
+    budget = [f"budget.env_steps={steps}"] if steps else []
+    missing = [
+        label
+        for label, overrides in task.variants
+        if not set(seeds) <= trained_seeds(store, study, variant_tag(overrides + budget))
+    ]
+    cached = cached_peer_runs(store, study)
+    for algo in ("dqn", "qrdqn"):
+        if any(peer_key(algo, task.env_id, seed, steps) not in cached for seed in seeds):
+            missing.append(f"sb3_{algo}")
+    return missing
 
 
 def _md(rows: list[dict]) -> str:
@@ -484,6 +535,9 @@ def main() -> None:
     )
     parser.add_argument("--quick", action="store_true", help="3 seeds: a look, not the table")
     parser.add_argument("--tasks", default=",".join(t.name for t in TASKS))
+    parser.add_argument(
+        "--variants", help="dqnrepro's variants to train (their labels, comma-separated); default all"
+    )
     parser.add_argument("--rerun-peer", action="store_true", help="train the peer's runs again")
     parser.add_argument("--skip-peer", action="store_true", help="dqnrepro's side only")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "zoo.md")
@@ -496,23 +550,32 @@ def main() -> None:
     if unknown:
         parser.error(f"--tasks: unknown {unknown}; choose from {sorted(known)}")
     tasks = [known[n] for n in args.tasks.split(",")]
+    labels = {label for t in tasks for label, _ in t.variants}
+    strange = sorted(set(args.variants.split(",")) - labels) if args.variants else []
+    if strange:
+        parser.error(f"--variants: unknown {strange}; the chosen tasks have {sorted(labels)}")
     seeds = SEEDS[:3] if args.quick else SEEDS
     prefix = "zoo-quick-" if args.quick else "zoo-"
     out = (
         args.out if not args.quick or args.out != ROOT / "docs" / "zoo.md" else ROOT / "docs" / "zoo_quick.md"
     )
+    out.parent.mkdir(parents=True, exist_ok=True)  # before any training: a bad --out fails at once
     work = Path(tempfile.mkdtemp(prefix="zoo-outputs-"))
-    walls: dict[str, float] = {}
+    wanted = set(args.variants.split(",")) if args.variants else None
 
     start = time.perf_counter()
     for task in tasks:
         for label, overrides in task.variants:
-            wall = train_dqnrepro(overrides, seeds, f"{prefix}{task.name}", args.store, work, args.steps)
+            if wanted is not None and label not in wanted:
+                continue
             budget = [f"budget.env_steps={args.steps}"] if args.steps else []
-            walls[f"{task.name}:{report_label(overrides + budget)}"] = wall
+            study = f"{prefix}{task.name}"
+            if set(seeds) <= trained_seeds(args.store, study, variant_tag(overrides + budget)):
+                print(f"dqnrepro {label}: in the store already, reused", flush=True)
+                continue
+            wall = train_dqnrepro(overrides, seeds, study, args.store, work, args.steps)
             print(f"dqnrepro {label}: {len(seeds)} seeds in {wall:.0f} s", flush=True)
-    walls["dqnrepro_total"] = time.perf_counter() - start
-    print(f"dqnrepro's side: {walls['dqnrepro_total'] / 60:.1f} min", flush=True)
+    print(f"dqnrepro's side: {(time.perf_counter() - start) / 60:.1f} min", flush=True)
 
     start = time.perf_counter()
     if not args.skip_peer:
@@ -529,8 +592,8 @@ def main() -> None:
         with ProcessPoolExecutor(max_workers=2) as pool:
             for what, wall in pool.map(_peer_job, jobs):
                 print(f"  peer {what}: {wall:.0f} s", flush=True)
-    walls["peer_total"] = time.perf_counter() - start
-    page = write_page(tasks, prefix, args.store, walls, seeds, out)
+        print(f"peer's side: {(time.perf_counter() - start) / 60:.1f} min", flush=True)
+    page = write_page(tasks, prefix, args.store, seeds, args.steps, out)
     print(f"-> {page}")
 
 
