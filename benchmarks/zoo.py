@@ -497,19 +497,18 @@ def write_page(
 
 
 def not_in_store(task: Task, prefix: str, store: str, seeds: list[int], steps: int | None) -> list[str]:
-    """The task's variants (dqnrepro's and the peer's) lacking some of ``seeds`` in the store."""
+    """The task's variants (dqnrepro's and the peer's) lacking some of ``seeds`` in the store, and how
+    many of them each has."""
     study = f"{prefix}{task.name}"
     budget = [f"budget.env_steps={steps}"] if steps else []
-    missing = [
-        label
+    have = {
+        label: len(set(seeds) & trained_seeds(store, study, variant_tag(overrides + budget)))
         for label, overrides in task.variants
-        if not set(seeds) <= trained_seeds(store, study, variant_tag(overrides + budget))
-    ]
+    }
     cached = cached_peer_runs(store, study)
-    for algo in ("dqn", "qrdqn"):
-        if any(peer_key(algo, task.env_id, seed, steps) not in cached for seed in seeds):
-            missing.append(f"sb3_{algo}")
-    return missing
+    for algo in RL_ZOO:
+        have[f"sb3_{algo}"] = sum(peer_key(algo, task.env_id, s, steps) in cached for s in seeds)
+    return [f"{label} ({n} of {len(seeds)} seeds)" for label, n in have.items() if n < len(seeds)]
 
 
 def _md(rows: list[dict]) -> str:
@@ -540,6 +539,14 @@ def main() -> None:
     )
     parser.add_argument("--rerun-peer", action="store_true", help="train the peer's runs again")
     parser.add_argument("--skip-peer", action="store_true", help="dqnrepro's side only")
+    parser.add_argument(
+        "--peer-seeds",
+        type=int,
+        help="train the peer on the first N seeds only (the rest later: runs in the store are reused)",
+    )
+    parser.add_argument(
+        "--peer-algos", default="dqn,qrdqn", help="the peer's algorithms (dqn, qrdqn), comma-separated"
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "zoo.md")
     parser.add_argument(
         "--steps", type=int, help="env steps per run instead of each budget: checks the script"
@@ -550,6 +557,13 @@ def main() -> None:
     if unknown:
         parser.error(f"--tasks: unknown {unknown}; choose from {sorted(known)}")
     tasks = [known[n] for n in args.tasks.split(",")]
+    algos = args.peer_algos.split(",")
+    if not set(algos) <= set(RL_ZOO):
+        parser.error(
+            f"--peer-algos: unknown {sorted(set(algos) - set(RL_ZOO))}; choose from {sorted(RL_ZOO)}"
+        )
+    if args.peer_seeds is not None and not 1 <= args.peer_seeds <= len(SEEDS):
+        parser.error(f"--peer-seeds: {args.peer_seeds}; give 1 to {len(SEEDS)}")
     labels = {label for t in tasks for label, _ in t.variants}
     strange = sorted(set(args.variants.split(",")) - labels) if args.variants else []
     if strange:
@@ -582,10 +596,10 @@ def main() -> None:
         jobs = []
         for task in tasks:
             done = set() if args.rerun_peer else cached_peer_runs(args.store, f"{prefix}{task.name}")
-            for algo in ("dqn", "qrdqn"):
+            for algo in algos:
                 jobs += [
                     (algo, task, s, f"{prefix}{task.name}", args.store, args.steps)
-                    for s in seeds
+                    for s in seeds[: args.peer_seeds]
                     if peer_key(algo, task.env_id, s, args.steps) not in done
                 ]
         print(f"peer: {len(jobs)} run(s) to train", flush=True)
