@@ -5,8 +5,9 @@
 # steps is short of solving: `lunarlander_200k` aims at 200. Needs the `box2d` extra (make install).
 # No search of its own: checked as it is on seeds 200-204 (five seeds in one process, 10 greedy eval
 # episodes): evals 131.3, 191.7, 197.4, 178.6, 101.3, IQM 167.2 (RL Zoo's one run of v2: 154.4), none
-# at 200; ~21 min for the five on one core of this CPU while two other jobs ran. `make zoo` checks
-# it on ten more seeds (1000-1009).
+# at 200; ~21 min for the five on one core of this CPU while two other jobs ran. `make zoo`'s check
+# on ten unseen seeds 1000-1009 (docs/zoo.md): IQM 191.6, mean 187.3, 4/10 at 200 (evals 244.3, 77.4,
+# 173.4, 278.9, 156.5, 154.8, 197.6, 223.8, 243.7, 123.1): at or above RL Zoo's 154.4, as the goal asks.
 #   python -m dqnrepro.train +experiment=lunarlander num_seeds=10
 defaults:
   - override /network: mlp
