@@ -540,6 +540,9 @@ def main() -> None:
     parser.add_argument("--rerun-peer", action="store_true", help="train the peer's runs again")
     parser.add_argument("--skip-peer", action="store_true", help="dqnrepro's side only")
     parser.add_argument(
+        "--page-only", action="store_true", help="train nothing: write the page from what the store holds"
+    )
+    parser.add_argument(
         "--peer-seeds",
         type=int,
         help="train the peer on the first N seeds only (the rest later: runs in the store are reused)",
@@ -580,7 +583,7 @@ def main() -> None:
     start = time.perf_counter()
     for task in tasks:
         for label, overrides in task.variants:
-            if wanted is not None and label not in wanted:
+            if args.page_only or (wanted is not None and label not in wanted):
                 continue
             budget = [f"budget.env_steps={args.steps}"] if args.steps else []
             study = f"{prefix}{task.name}"
@@ -592,7 +595,7 @@ def main() -> None:
     print(f"dqnrepro's side: {(time.perf_counter() - start) / 60:.1f} min", flush=True)
 
     start = time.perf_counter()
-    if not args.skip_peer:
+    if not (args.skip_peer or args.page_only):
         jobs = []
         for task in tasks:
             done = set() if args.rerun_peer else cached_peer_runs(args.store, f"{prefix}{task.name}")
