@@ -537,6 +537,12 @@ def main() -> None:
     parser.add_argument(
         "--variants", help="dqnrepro's variants to train (their labels, comma-separated); default all"
     )
+    parser.add_argument(
+        "--retrain",
+        action="store_true",
+        help="train dqnrepro's variants even where the store has them (after a preset changed; the "
+        "report counts the newest run of each seed)",
+    )
     parser.add_argument("--rerun-peer", action="store_true", help="train the peer's runs again")
     parser.add_argument("--skip-peer", action="store_true", help="dqnrepro's side only")
     parser.add_argument(
@@ -587,7 +593,9 @@ def main() -> None:
                 continue
             budget = [f"budget.env_steps={args.steps}"] if args.steps else []
             study = f"{prefix}{task.name}"
-            if set(seeds) <= trained_seeds(args.store, study, variant_tag(overrides + budget)):
+            if not args.retrain and set(seeds) <= trained_seeds(
+                args.store, study, variant_tag(overrides + budget)
+            ):
                 print(f"dqnrepro {label}: in the store already, reused", flush=True)
                 continue
             wall = train_dqnrepro(overrides, seeds, study, args.store, work, args.steps)
