@@ -2,12 +2,13 @@
 # MountainCar-v0 (drive an underpowered car up the right hill; -1 per step, 200 steps at most; solved:
 # greedy eval >= -110, Gymnasium's reward_threshold), 120k env steps: RL Zoo's tuned DQN settings for it
 # (rl-baselines3-zoo hyperparams/dqn.yml; their published -100.8 +- 9.9 at 120k steps is one run) in
-# dqnrepro's terms, plus Double DQN and 3-step returns. Every count is in env steps. No search of its
-# own; on seeds 200-204 (five seeds in one process, 10 greedy eval episodes) RL Zoo's settings with
-# Double DQN solved 3/5 (evals -100.7, -103.7, -98.8, -128.2, -120.3; IQM -108.2, below RL Zoo's one
-# run, -100.8), and with 3-step returns (this preset) 4/5 (-100.1, -177.8, -100.8, -98.6, -98.6; IQM
-# -99.8), ~13 min for the five on one core of this CPU while two other jobs ran. Those five seeds chose
-# between the two, so `make zoo`'s ten (1000-1009) are the check.
+# dqnrepro's terms, plus Double DQN and 3-step returns, then searched: the values marked "search" are
+# trial 4 of an 8-trial Optuna search around RL Zoo's values (conf/hparams_search/mountaincar_multiseed
+# .yaml: five seeds 500-504 per trial, 120k env steps, objective the mean final greedy eval; trial 4
+# got -100.7, trial 5 -100.8, the other six -112.8 to -200), the lr rounded to 1.74e-3.
+# Before the search, on seeds 200-204: RL Zoo's values with Double DQN solved 3/5 (IQM -108.2), with
+# 3-step returns 4/5 (IQM -99.8); on `make zoo`'s unseen seeds 1000-1009 the latter (256x256, lr 4e-3,
+# epsilon to 0.07, target every 600 steps) got IQM -106.6, 7/10 solved, below RL Zoo's -100.8.
 #   python -m dqnrepro.train +experiment=mountaincar num_seeds=10
 defaults:
   - override /network: mlp
@@ -26,7 +27,7 @@ budget:
   episodes: null
 
 network:
-  hidden_sizes: [256, 256]    # RL Zoo: net_arch [256, 256]
+  hidden_sizes: [128, 128]    # search (RL Zoo: net_arch [256, 256])
 
 replay:
   capacity: 10_000            # RL Zoo: buffer_size
@@ -34,16 +35,16 @@ replay:
 
 exploration:                  # RL Zoo: 1.0 -> 0.07 over exploration_fraction 0.2 of 120k steps
   start: 1.0
-  end: 0.07
+  end: 0.02                   # search (RL Zoo: 0.07)
   decay_steps: 24_000
   warmup_steps: 0
 
 target_update:
-  period: 600                 # RL Zoo: target_update_interval (env steps)
+  period: 300                 # search, env steps (RL Zoo: target_update_interval 600)
   unit: env_steps
 
 optimizer:
-  lr: 4.0e-3                  # RL Zoo: learning_rate
+  lr: 1.74e-3                 # search (RL Zoo: learning_rate 4e-3)
   eps: 1.0e-5                 # Stable-Baselines3's Adam eps
 
 agent:
