@@ -9,6 +9,9 @@
 # Before the search, on seeds 200-204: RL Zoo's values with Double DQN solved 3/5 (IQM -108.2), with
 # 3-step returns 4/5 (IQM -99.8); on `make zoo`'s unseen seeds 1000-1009 the latter (256x256, lr 4e-3,
 # epsilon to 0.07, target every 600 steps) got IQM -106.6, 7/10 solved, below RL Zoo's -100.8.
+# These settings on the same unseen seeds 1000-1009 (docs/zoo.md): IQM -100.3 (goal: at or above RL
+# Zoo's -100.8: met, by 0.5), mean -101.4, 9/10 solved (evals -100.2, -100.3, -105.7, -98.3, -100.6,
+# -100.5, -98.4, -96.4, -111.6, -101.6), 190 s for the ten on two cores (the 256x256 version: 449 s).
 #   python -m dqnrepro.train +experiment=mountaincar num_seeds=10
 defaults:
   - override /network: mlp
