@@ -449,6 +449,8 @@ def write_page(
                     "RL Zoo published": task.published[algo],
                     "IQM - RL Zoo": f"{iqm_value - task.published_mean[algo]:+.1f}",
                     "wall (s)": f"{wall:.0f}" + (" (sum of runs, 1 core each)" if peer else " (2 at once)"),
+                    # what a seed costs on one core: comparable when the two sides ran different counts
+                    "core-s per seed": f"{(wall if peer else 2 * wall) / max(len(d), 1):.0f}",
                 }
             )
         sections += [_md(rows), ""]
@@ -489,7 +491,8 @@ def write_page(
         "Wall times: dqnrepro's, the training time of the slower of the variant's two processes (both "
         "cores); the peer's, the sum of its runs' training times, each on one core (so half of it is "
         "the elapsed time on two cores). Columns from the MLflow store through `analysis/` (the "
-        "report's code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it.",
+        "report's code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it; "
+        "`core-s per seed` is the wall time times the cores it held, over the seeds it trained.",
         "",
     ]
     out.write_text("\n".join(header + sections + footer) + "\n")
