@@ -325,19 +325,21 @@ def _peer_job(args: tuple) -> tuple[str, float]:
     return f"{algo} {task.env_id} seed {seed}", time.perf_counter() - start
 
 
-def cached_peer_runs(store: str, study: str) -> set[str]:
+def finished_runs(store: str, study: str, where: str) -> list:
+    """The study's FINISHED runs that also match ``where`` (an MLflow filter), in every experiment."""
     import mlflow
 
     client = mlflow.MlflowClient(store)
-    experiments = [e.experiment_id for e in client.search_experiments() if e.name.startswith("sb3_")]
-    if not experiments:
-        return set()
-    runs = client.search_runs(
+    experiments = [e.experiment_id for e in client.search_experiments()]
+    return client.search_runs(
         experiments,
-        f"tags.study = '{study}' and tags.peer = 'sb3' and attributes.status = 'FINISHED'",
+        f"tags.study = '{study}' and {where} and attributes.status = 'FINISHED'",
         max_results=50_000,
     )
-    return {r.data.tags.get("peer_key", "") for r in runs}
+
+
+def cached_peer_runs(store: str, study: str) -> set[str]:
+    return {r.data.tags.get("peer_key", "") for r in finished_runs(store, study, "tags.peer = 'sb3'")}
 
 
 # ---------------------------------------------------------------- dqnrepro (two processes per variant)
@@ -376,15 +378,7 @@ def train_dqnrepro(
 
 def trained_seeds(store: str, study: str, variant: str) -> set[int]:
     """Seeds of ``variant`` already FINISHED in ``study``: a rerun of `make zoo` reuses them."""
-    import mlflow
-
-    client = mlflow.MlflowClient(store)
-    experiments = [e.experiment_id for e in client.search_experiments()]
-    runs = client.search_runs(
-        experiments,
-        f"tags.study = '{study}' and tags.variant = '{variant}' and attributes.status = 'FINISHED'",
-        max_results=50_000,
-    )
+    runs = finished_runs(store, study, f"tags.variant = '{variant}'")
     return {int(r.data.tags["seed"]) for r in runs if r.data.tags.get("seed", "").isdigit()}
 
 
