@@ -11,6 +11,11 @@ measured in the same run mean anything. Cases:
 - paper_k10: the same for 10 seeds, dqnrepro as one process (K = 10) against SB3 run seed after seed,
   aggregate agent-steps/s;
 - tracking: dqnrepro paper_k1 with MLflow logging on against logging.mlflow=false;
+- startup: the whole process of a 200-env-step CartPole job (`python -m dqnrepro.train
+  +experiment=cartpole_paper budget.env_steps=200`, greedy evaluation of 10 episodes) with MLflow on,
+  into a store that exists (a sweep's second trial onwards); the peer is the same job with
+  logging.mlflow=false. The first job into a new SQLite store also pays MLflow's table creation,
+  reported beside it;
 - tuned: cartpole_tuned for seeds 0-9 against SB3 with RL Baselines3 Zoo's CartPole-v1 settings on the
   same seeds, wall time to finish all ten and seeds whose greedy eval reaches 475. Both sides get the
   whole machine: dqnrepro as two multirun-style processes of five agents, SB3 as two worker processes
@@ -196,6 +201,35 @@ def dqnrepro_tuned(seeds: int, steps: int, store: str) -> dict:
     return {"wall_s": wall, "evals": evals, "solved": sum(e >= SOLVED for e in evals)}
 
 
+STARTUP_STEPS = 200
+
+
+def startup_wall(store: str, mlflow: bool = True, src: Path = ROOT / "src") -> dict:
+    """Wall seconds of one whole ``python -m dqnrepro.train`` process of a 200-env-step CartPole job
+    (the code under ``src``, so that revisions.py can time an older checkout)."""
+    out = Path(tempfile.mkdtemp(prefix="bench-startup-"))
+    args = [
+        sys.executable,
+        "-m",
+        "dqnrepro.train",
+        "+experiment=cartpole_paper",
+        f"budget.env_steps={STARTUP_STEPS}",
+        "budget.episodes=null",
+        "logging.progress=false",
+        f"logging.mlflow={str(mlflow).lower()}",
+        f"tracking_uri={store}",
+        f"hydra.run.dir={out}",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    start = time.perf_counter()
+    done = subprocess.run(args, env=env, capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - start
+    if done.returncode != 0:
+        raise RuntimeError(f"start-up job failed:\n{done.stderr[-3000:]}")
+    return {"wall_s": wall, "agent_steps": STARTUP_STEPS}
+
+
 CASES = {
     "dqnrepro_paper": lambda a: dqnrepro_paper(a.steps, a.seeds, a.mlflow, a.store),
     "sb3_paper": lambda a: sb3_paper(a.steps, a.seeds),
@@ -286,6 +320,26 @@ def main() -> None:
         0.95,
     )
     tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
+    print("start-up: the whole process of a 200-env-step job")
+    fresh = Path(tempfile.mkdtemp(prefix="bench-startup-store-"))
+    first = startup_wall(f"sqlite:///{fresh / 'mlflow.db'}")["wall_s"]  # creates the store's tables
+    on, off = [], []
+    for _ in range(reps + 1):  # A B A B
+        on.append(startup_wall(store)["wall_s"])
+        off.append(startup_wall(store, mlflow=False)["wall_s"])
+    rows.append(
+        {
+            "case": f"start-up: whole process of a {STARTUP_STEPS}-env-step CartPole job, MLflow on, s "
+            f"(peer: logging.mlflow=false); the first job into a new store {first:.1f} s",
+            "dqnrepro": f"{statistics.median(on):.2f}",
+            "peer": f"{statistics.median(off):.2f}",
+            "ratio": statistics.median(off) / statistics.median(on),
+            "target": "<= 4 s",
+            "met": statistics.median(on) <= 4.0,
+            "dqnrepro_peak_rss_mib": "",
+            "peer_peak_rss_mib": "",
+        }
+    )
     print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
     # Each side at its own budget: the preset's (steps=0) and the Zoo's 50k env steps per seed.
     seeds = 2 if args.quick else 10

@@ -5,8 +5,9 @@
 Each side runs bench.py's dqnrepro cases from its own checkout (a detached ``git worktree`` for a
 revision), every measurement in a fresh process, alternating old and new (A B A B, ``--pairs`` times),
 and reports the median of each side and new/old. Cases: the paper's cadence for one agent with MLflow
-on and with ``logging.mlflow=false``, for ten agents in one process, and ``cartpole_tuned`` on ten
-seeds in two processes (wall time). Writes ``benchmarks/results/revisions.md``.
+on and with ``logging.mlflow=false``, for ten agents in one process, the whole process of a
+200-env-step job with MLflow on (start-up), and ``cartpole_tuned`` on ten seeds in two processes (wall
+time); ``--cases`` picks some by a word of their names. Writes ``benchmarks/results/revisions.md``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench import ROOT, cpu_name, run_case  # noqa: E402
+from bench import ROOT, cpu_name, run_case, startup_wall  # noqa: E402
 
 
 def checkout(revision: str | None, parent: Path) -> Path:
@@ -43,6 +44,7 @@ CASES = {  # name -> (bench.py case, arguments, what is measured)
         dict(steps=20_000, seeds=10),
         "rate",
     ),
+    "start-up, a whole 200-env-step job with MLflow on: 1 / wall s": ("startup", {}, "wall"),
     "cartpole_tuned, 10 seeds in 2 processes: 1 / wall s": (
         "dqnrepro_tuned",
         dict(seeds=10, steps=0),
@@ -62,6 +64,7 @@ def main() -> None:
     parser.add_argument("--old", required=True)
     parser.add_argument("--new", default=None, help="default: the working tree")
     parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--cases", default="", help="comma-separated words: only the cases naming one")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "revisions.md")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench-revisions-"))
@@ -69,13 +72,20 @@ def main() -> None:
     store = f"sqlite:///{work / 'mlflow.db'}"
     rows = []
     try:
+        chosen = [w.strip() for w in args.cases.split(",") if w.strip()]
         for name, (case, kwargs, kind) in CASES.items():
+            if chosen and not any(word in name for word in chosen):
+                continue
             print(name, flush=True)
             speeds: dict[str, list[float]] = {"old": [], "new": []}
             for _ in range(args.pairs):
                 for side in ("old", "new"):  # A B A B
-                    script = str(trees[side] / "benchmarks" / "bench.py")
-                    speeds[side].append(speed(run_case(case, script, store=store, **kwargs), kind))
+                    if case == "startup":  # timed from here: the older bench.py may not have the case
+                        result = startup_wall(store, src=trees[side] / "src")
+                    else:
+                        script = str(trees[side] / "benchmarks" / "bench.py")
+                        result = run_case(case, script, store=store, **kwargs)
+                    speeds[side].append(speed(result, kind))
             old, new = statistics.median(speeds["old"]), statistics.median(speeds["new"])
             shown = (lambda v: f"{v:.0f}") if kind == "rate" else (lambda v: f"{1 / v:.1f} s")
             rows.append((name, shown(old), shown(new), new / old))

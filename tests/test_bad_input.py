@@ -91,7 +91,7 @@ BAD = [
     # component keys of the wrong type, refused from the constructor's annotations
     (
         ["optimizer.lr=abc"],
-        r"optimizer\.lr \('abc'\) must be float or Tensor \(the type of torch\.optim\.AdamW",
+        r"optimizer\.lr \('abc'\) must be float \(the type of dqnrepro\.optimizers\.AdamW",
     ),
     (["replay.capacity=abc"], r"replay\.capacity \('abc'\) must be int \(the type of .*UniformReplay's"),
     (["replay.capacity=1e5"], r"replay\.capacity \(100000\.0\) must be int"),
@@ -220,7 +220,7 @@ def test_unknown_key_without_plus_is_refused_by_composition():
 
 CLI_BAD = [
     ("agent.gamma=2", "agent.gamma (2.0) must be in [0, 1]"),
-    ("optimizer.lr=abc", "optimizer.lr ('abc') must be float or Tensor"),  # a component key
+    ("optimizer.lr=abc", "optimizer.lr ('abc') must be float (the type"),  # a component key
 ]
 
 

@@ -72,9 +72,12 @@ def test_option_composes_and_instantiates(group, option):
         assert component.num_agents == 2
         assert component.greedy_actions(torch.zeros(2, 4)).shape == (2,)
     if group == "optimizer":
-        net = build(cfg, "network", **RUNTIME["network"])
-        component = component(net.parameters())
+        flat = torch.zeros(2, 10, requires_grad=True)  # the learner's one flat parameter tensor
+        component = component([flat])
         assert isinstance(component, torch.optim.Optimizer)
+        flat.grad = torch.ones_like(flat)
+        component.step()
+        assert (flat < 0).all()
     if group == "lr_schedule":
         optimizer = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
         schedule = component(optimizer)
@@ -118,7 +121,7 @@ def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults()
         "target_update.period=7",
     ]
     cfg = apply_command_line_choices(compose_config(overrides), overrides)
-    assert cfg.optimizer._target_ == "torch.optim.RMSprop"
+    assert cfg.optimizer._target_ == "dqnrepro.optimizers.RMSprop"
     assert cfg.optimizer.lr == 2.5e-4  # rmsprop's own lr, not the paper's AdamW 1e-4
     assert "amsgrad" not in cfg.optimizer
     assert dict(cfg.target_update) == {

@@ -1,5 +1,5 @@
 # Adam (Kingma & Ba 2015).
-_target_: torch.optim.Adam
+_target_: dqnrepro.optimizers.Adam   # torch.optim.Adam, bit for bit, without its per-call overhead
 _partial_: true
 lr: 1.0e-3
 eps: 1.0e-8

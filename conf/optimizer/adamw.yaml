@@ -1,5 +1,5 @@
 # AdamW (Loshchilov & Hutter 2019); the seed paper's optimiser with amsgrad=true.
-_target_: torch.optim.AdamW
+_target_: dqnrepro.optimizers.AdamW   # torch.optim.AdamW, bit for bit, without its per-call overhead
 _partial_: true
 lr: 1.0e-4
 weight_decay: 0.01

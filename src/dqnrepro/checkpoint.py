@@ -127,7 +127,14 @@ def flat_config(config: dict, prefix: str = "") -> dict[str, Any]:
 
 
 # Components moved since format 1: a checkpoint's config naming the old place means the new one.
-MOVED_TARGETS = {"dqnrepro.agent.constant_lr": "dqnrepro.learners.constant_lr"}
+# Targets that name the same component under another name: an older checkpoint's, or torch.optim's
+# optimisers, which dqnrepro.optimizers reproduces bit for bit.
+MOVED_TARGETS = {
+    "dqnrepro.agent.constant_lr": "dqnrepro.learners.constant_lr",
+    "torch.optim.Adam": "dqnrepro.optimizers.Adam",
+    "torch.optim.AdamW": "dqnrepro.optimizers.AdamW",
+    "torch.optim.RMSprop": "dqnrepro.optimizers.RMSprop",
+}
 ABSENT = "<absent>"
 
 
@@ -145,9 +152,10 @@ def config_differences(
     from ``defaults``, so a new key left at its default never makes an older checkpoint incompatible.
     """
     a, b = flat_config(saved), flat_config(current)
-    for key, value in a.items():
-        if key.endswith("_target_") and value in MOVED_TARGETS:
-            a[key] = MOVED_TARGETS[value]
+    for flat in (a, b):
+        for key, value in flat.items():
+            if key.endswith("_target_") and value in MOVED_TARGETS:
+                flat[key] = MOVED_TARGETS[value]
     fill = flat_config(defaults or {})
     keys = sorted(k for k in set(a) | set(b) if not is_under(k, ignored))
     differences = []
