@@ -12,7 +12,8 @@
 # sigma0 0.1, 6/10; 0.05, 7/10 (6/10 of unseen seeds 110-119); sigma0 0.1 with lr 5e-4, 5/10; hard
 # target updates every 500 steps, 2/10; sigma0 0.02, 8/10; sigma0 0.05 with tau 0.01, 8/10; sigma0
 # 0.02 with tau 0.01, 8/10; sigma0 0.01 with tau 0.01 (these settings), 9/10 (mean 495.8); the same
-# with random actions for the first 1,000 steps, 7/10. The papers' sigma0 0.5 is far too much noise
+# with random actions for the first 1,000 steps, 7/10; two updates per env step (agent.gradient_steps=2),
+# 8/10 (and 7/10 of seeds 130-139, run beside it: not kept). The papers' sigma0 0.5 is far too much noise
 # here: 0.01 leaves exploration mostly to the learned noise scales. Ten seeds take ~15-18 min on one
 # core of this CPU.
 # What solved every seed tried: the earlier settings (sigma0 0.05, tau 0.005) minus noisy nets
