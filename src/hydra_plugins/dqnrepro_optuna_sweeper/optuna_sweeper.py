@@ -20,9 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import optuna
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, Override, RangeSweep
 from hydra.core.plugins import Plugins
@@ -32,9 +31,20 @@ from hydra.plugins.sweeper import Sweeper
 from hydra.types import HydraContext, TaskFunction
 from omegaconf import DictConfig
 
+if TYPE_CHECKING:
+    import optuna
+
 log = logging.getLogger(__name__)
 
-SAMPLERS = {"tpe": optuna.samplers.TPESampler, "random": optuna.samplers.RandomSampler}
+# Optuna is imported where a sweep uses it: Hydra imports every plugin module at every job's start,
+# and Optuna's import is ~0.15 s of a short job's few seconds.
+SAMPLERS = ("tpe", "random")
+
+
+def make_sampler(name: str, seed: int | None) -> optuna.samplers.BaseSampler:
+    import optuna
+
+    return {"tpe": optuna.samplers.TPESampler, "random": optuna.samplers.RandomSampler}[name](seed=seed)
 
 
 def _as_choice(value: Any) -> Any:
@@ -48,6 +58,8 @@ def _as_choice(value: Any) -> Any:
 
 def distribution(override: Override) -> optuna.distributions.BaseDistribution:
     """The Optuna distribution of one ``key=sweep`` override (choice, interval or range; tag 'log')."""
+    import optuna
+
     sweep = override.value()
     if isinstance(sweep, ChoiceSweep):
         return optuna.distributions.CategoricalDistribution([_as_choice(v) for v in sweep.list])
@@ -101,6 +113,8 @@ class OptunaSweeper(Sweeper):
         )
 
     def sweep(self, arguments: list[str]) -> None:
+        import optuna
+
         parser = OverridesParser.create()
         given = parser.parse_overrides(arguments)
         fixed = [str(o.input_line) for o in given if not o.is_sweep_override()]
@@ -111,7 +125,7 @@ class OptunaSweeper(Sweeper):
             study_name=self.study_name,
             storage=self.storage,
             direction="maximize" if self.direction == "maximize" else "minimize",
-            sampler=SAMPLERS[self.sampler](seed=self.seed),
+            sampler=make_sampler(self.sampler, self.seed),
             load_if_exists=True,
         )
         log.info(
