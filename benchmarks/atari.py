@@ -32,13 +32,15 @@ from bench import run_case  # noqa: E402  (the same fresh-process runner as make
 BUFFER = 20_000  # transitions on both sides (the replay's size does not change the step cost)
 
 
-def dqnrepro_side(steps: int, starts: int) -> dict:
+def dqnrepro_side(steps: int, starts: int, device: str = "cpu", seeds: int = 1) -> dict:
     from hydra import compose, initialize_config_dir
 
     from dqnrepro.train import run_training
 
     overrides = [
         "+experiment=nature_dqn",
+        f"num_seeds={seeds}",
+        f"device={device}",
         f"budget.env_steps={steps}",
         f"agent.learning_starts={starts}",
         f"replay.capacity={BUFFER}",
@@ -59,7 +61,7 @@ def dqnrepro_side(steps: int, starts: int) -> dict:
     return {"wall_s": result.wall_time_s, "bytes_per_transition": per_transition}
 
 
-def sb3_side(steps: int, starts: int) -> dict:
+def sb3_side(steps: int, starts: int, device: str = "cpu", seeds: int = 1) -> dict:
     import ale_py
     import gymnasium as gym
     import torch
@@ -93,7 +95,7 @@ def sb3_side(steps: int, starts: int) -> dict:
             optimizer_kwargs=dict(alpha=0.95, eps=0.01, centered=True),
         ),
         seed=0,
-        device="cpu",
+        device=device,
         verbose=0,
     )
     buffer = model.replay_buffer
@@ -126,10 +128,12 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=4_000, help="agent steps of the long run")
     parser.add_argument("--starts", type=int, default=1_000, help="agent steps of random play first")
     parser.add_argument("--reps", type=int, default=2)
+    parser.add_argument("--device", default="cpu", help="cpu, or cuda (benchmarks/gpu.py)")
+    parser.add_argument("--seeds", type=int, default=1, help="dqnrepro's population size K")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args()
     if args.case:  # inside the subprocess
-        result = SIDES[args.case](args.steps, args.starts)
+        result = SIDES[args.case](args.steps, args.starts, args.device, args.seeds)
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(json.dumps({**result, "peak_rss_mib": rss}))
         return

@@ -68,7 +68,7 @@ def cpu_name() -> str:
 
 
 # ---------------------------------------------------------------- the measured sides (in a subprocess)
-def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str) -> dict:
+def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str, device: str = "cpu") -> dict:
     sys.path.insert(0, str(ROOT / "src"))
     from hydra import compose, initialize_config_dir
 
@@ -80,6 +80,7 @@ def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str) -> dict
         "budget.episodes=null",
         f"num_seeds={num_seeds}",
         "eval.episodes=1",
+        f"device={device}",
         "logging.progress=false",
         f"logging.mlflow={str(mlflow).lower()}",
         f"tracking_uri={store}",
@@ -91,7 +92,7 @@ def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str) -> dict
     return {"wall_s": result.wall_time_s, "agent_steps": steps * num_seeds}
 
 
-def sb3_paper_model(seed: int, total_steps: int):
+def sb3_paper_model(seed: int, total_steps: int, device: str = "cpu"):
     import torch
     from stable_baselines3 import DQN
 
@@ -117,18 +118,18 @@ def sb3_paper_model(seed: int, total_steps: int):
             optimizer_kwargs=dict(amsgrad=True, weight_decay=PAPER["weight_decay"]),
         ),
         seed=seed,
-        device="cpu",
+        device=device,
         verbose=0,
     )
 
 
-def sb3_paper(steps: int, num_seeds: int) -> dict:
+def sb3_paper(steps: int, num_seeds: int, device: str = "cpu") -> dict:
     import torch
 
     torch.set_num_threads(1)
     wall = 0.0
     for seed in range(num_seeds):
-        model = sb3_paper_model(seed, steps)
+        model = sb3_paper_model(seed, steps, device)
         start = time.perf_counter()
         model.learn(total_timesteps=steps)
         wall += time.perf_counter() - start
@@ -231,8 +232,8 @@ def startup_wall(store: str, mlflow: bool = True, src: Path = ROOT / "src") -> d
 
 
 CASES = {
-    "dqnrepro_paper": lambda a: dqnrepro_paper(a.steps, a.seeds, a.mlflow, a.store),
-    "sb3_paper": lambda a: sb3_paper(a.steps, a.seeds),
+    "dqnrepro_paper": lambda a: dqnrepro_paper(a.steps, a.seeds, a.mlflow, a.store, a.device),
+    "sb3_paper": lambda a: sb3_paper(a.steps, a.seeds, a.device),
     "dqnrepro_tuned": lambda a: dqnrepro_tuned(a.seeds, a.steps, a.store),
     "sb3_zoo": lambda a: sb3_zoo(a.seeds, a.steps),
 }
@@ -264,6 +265,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--mlflow", type=lambda s: s == "True", default=True)
     parser.add_argument("--store", default="")
+    parser.add_argument("--device", default="cpu", help="cpu, or cuda (benchmarks/gpu.py)")
     parser.add_argument("--quick", action="store_true", help="short runs, one repetition: checks the script")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args()
