@@ -49,7 +49,7 @@ class FlatOptimizer(torch.optim.Optimizer):
 
     fused = False  # a fused step keeps its step count on the parameter's device, as torch's does
 
-    def __init__(self, params: Iterable[torch.Tensor], defaults: dict[str, Any]) -> None:  # noqa: D107
+    def __init__(self, params: Iterable[torch.Tensor], defaults: dict[str, Any]) -> None:
         self.param = _the_one_tensor(params)
         self.defaults = defaults
         self.param_groups = [{"params": [self.param], **defaults}]
