@@ -157,11 +157,11 @@ def test_manual_backward_equals_autograd():
             q_tm1 = net(b.obs).gather(-1, action).squeeze(-1)
             expected = torch.autograd.grad(loss(q_tm1, target).mean(-1).sum(), list(net.parameters()))
             flatten_parameters(net)
-            q, inputs = net.forward_with_activations(b.obs)
+            q, saved = net.forward_with_activations(b.obs)
             value, grad = loss.value_and_grad(q.gather(-1, action).squeeze(-1), target)
             torch.testing.assert_close(value, loss(q_tm1, target).detach())
             grad_q = torch.zeros_like(q).scatter_(-1, action, (grad / B).unsqueeze(-1))
-            net.backward_into_grads(inputs, grad_q)
+            net.backward_into_grads(saved, grad_q)
             for p, g in zip(net.parameters(), expected, strict=True):
                 torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-7)
 

@@ -152,6 +152,9 @@ class DebugSettings:
     nan_agent: int = 0  # (agent index); what a diverging agent looks like, for tests
 
 
+PRECISIONS = ("fp32", "bf16")  # the `precision` key's options
+
+
 @dataclass
 class TopLevel:
     experiment_name: str = "default"
@@ -161,6 +164,7 @@ class TopLevel:
     device: str = "cpu"
     torch_threads: int = 1
     flush_denormal: bool = True
+    precision: str = "fp32"  # bf16: the learner's matrix products in bfloat16 (opt-in; changes numerics)
     tracking_uri: str | None = None
     output_dir: str | None = None
     objective: str = "iqm"
@@ -275,6 +279,12 @@ def validate(cfg: DictConfig) -> TopLevel:
     )
     _require(top.num_seeds >= 1, "num_seeds", top.num_seeds, "must be >= 1 (agents trained in this process)")
     _require(top.torch_threads >= 1, "torch_threads", top.torch_threads, "must be >= 1")
+    _require(
+        top.precision in PRECISIONS,
+        "precision",
+        top.precision,
+        f"must be one of {', '.join(PRECISIONS)} (bf16: the learner's matrix products in bfloat16)",
+    )
     _require(top.objective in ("iqm", "mean"), "objective", top.objective, "must be 'iqm' or 'mean'")
     b = top.budget
     _require(
@@ -457,6 +467,7 @@ RUNTIME_ARGS = (
     "grad_clip_norm",
     "noise_generators",  # each agent's stream for a noisy network's noise
     "tau_generators",  # each agent's stream for IQN's sampled quantile fractions
+    "precision",  # the top-level key: the learner's products in float32 or bfloat16
     "tau_embedding_dim",  # IQN's embedding of those fractions, the learner's choice
     "atoms",  # a network's outputs per action, the learner's choice (learner.num_atoms, ...)
 )

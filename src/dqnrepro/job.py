@@ -187,6 +187,7 @@ def build_components(
             grad_clip_norm=agent.grad_clip_norm,
             noise_generators=torch_generators(seeds, "noise"),
             tau_generators=torch_generators(seeds, "taus"),
+            precision=settings.precision,
         )
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
         raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import nn
@@ -39,6 +39,13 @@ DERIVATIVES: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
     "relu": lambda grad, y: torch.ops.aten.threshold_backward(grad, y, 0),
     "tanh": lambda grad, y: torch.ops.aten.tanh_backward(grad, y),
 }
+
+
+class Activations(NamedTuple):
+    """What ``MLP.forward_with_activations`` keeps for its hand-written backward pass."""
+
+    inputs: list[torch.Tensor]  # each layer's input, the observations first
+    weights: list[torch.Tensor]  # each layer's weight as the products used it (a bf16 copy or itself)
 
 
 def _activation(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -394,6 +401,7 @@ class MLP(nn.Module):
             out = torch.baddbmm(self.head.bias, x, self.head.weight)
         else:
             out = self.head(x)
+        out = out.float()  # bfloat16 under precision=bf16's autocast; the losses work in float32
         if self.atoms > 1 and not self.dueling:
             return out.unflatten(-1, (self.n_actions, self.atoms))
         return out
@@ -410,30 +418,44 @@ class MLP(nn.Module):
         return plain and self.activation_name in DERIVATIVES
 
     @torch.no_grad()
-    def forward_with_activations(self, obs: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """Q-values and each layer's input (what the backward pass needs)."""
-        x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
-        inputs = [x]
-        for layer in self.trunk:
-            x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))
-            inputs.append(x)
+    def forward_with_activations(
+        self, obs: torch.Tensor, dtype: torch.dtype = torch.float32
+    ) -> tuple[torch.Tensor, Activations]:
+        """Q-values (float32) and what the backward pass needs: each layer's input and weights.
+        ``dtype`` bfloat16 (``precision=bf16``): the products in bfloat16, on one bfloat16 copy of each
+        weight made here and used again by the backward pass."""
+        x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float().to(dtype)
         assert isinstance(self.head, StackedLinear)
-        return torch.baddbmm(self.head.bias, x, self.head.weight), inputs
+        layers = [*self.trunk, self.head]
+        weights = [layer.weight.to(dtype) for layer in layers]  # the parameters themselves in fp32
+        inputs = [x]
+        for layer, weight in zip(self.trunk, weights[:-1], strict=True):
+            x = self.activation(torch.baddbmm(layer.bias.to(dtype), x, weight))
+            inputs.append(x)
+        q = torch.baddbmm(self.head.bias.to(dtype), x, weights[-1])
+        return q.float(), Activations(inputs, weights)
 
     @torch.no_grad()
-    def backward_into_grads(self, inputs: list[torch.Tensor], grad_q: torch.Tensor) -> None:
-        """Write d loss / d parameter into each parameter's ``.grad`` (allocated by flatten_parameters)."""
+    def backward_into_grads(self, saved: Activations, grad_q: torch.Tensor) -> None:
+        """Write d loss / d parameter into each parameter's ``.grad`` (allocated by flatten_parameters);
+        in bfloat16 if the forward pass was, each gradient then written to its float32 ``.grad``."""
         derivative = DERIVATIVES[self.activation_name]
         assert isinstance(self.head, StackedLinear)
         layers = [*self.trunk, self.head]
-        grad = grad_q
+        inputs, weights = saved
+        low = weights[0].dtype != torch.float32
+        grad = grad_q.to(weights[0].dtype)
         for j in reversed(range(len(layers))):
             layer = layers[j]
             assert layer.weight.grad is not None and layer.bias.grad is not None
-            torch.bmm(inputs[j].transpose(1, 2), grad, out=layer.weight.grad)
-            torch.sum(grad, dim=1, keepdim=True, out=layer.bias.grad)
+            if low:  # bf16 products, summed in fp32 into the fp32 gradients
+                layer.weight.grad.copy_(torch.bmm(inputs[j].transpose(1, 2), grad))
+                torch.sum(grad, dim=1, keepdim=True, dtype=torch.float32, out=layer.bias.grad)
+            else:
+                torch.bmm(inputs[j].transpose(1, 2), grad, out=layer.weight.grad)
+                torch.sum(grad, dim=1, keepdim=True, out=layer.bias.grad)
             if j:  # the observations need no gradient
-                grad = derivative(torch.bmm(grad, layer.weight.transpose(1, 2)), inputs[j])
+                grad = derivative(torch.bmm(grad, weights[j].transpose(1, 2)), inputs[j])
 
 
 class ConvQNetwork(nn.Module):
@@ -509,7 +531,7 @@ class ConvQNetwork(nn.Module):
         """Conv features ``[K, M, D]`` -> ``[K, M, n_actions]`` (or ``[K, M, n_actions, atoms]``)."""
         if not self.dueling:
             x = self.activation(self.hidden(x))
-        out = self.head(x)
+        out = self.head(x).float()  # bfloat16 under precision=bf16's autocast
         if self.atoms > 1 and not self.dueling:
             return out.unflatten(-1, (self.n_actions, self.atoms))
         return out

@@ -3,8 +3,8 @@
 Interface (``PopulationLearner``): built by ``conf/learner/<name>.yaml`` with Hydra's ``instantiate``;
 the loop passes the runtime facts and the shared ``agent.*`` settings as keyword arguments
 (``network``, ``make_optimizer``, ``make_lr_schedule``, ``loss``, ``gamma``, ``double_dqn``,
-``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``); the YAML holds only what is the
-learner's own. The loop calls:
+``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``, ``precision``); the YAML holds only
+what is the learner's own. The loop calls:
 
 - ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes (evaluation; a
   noisy network with its mean weights);
@@ -99,6 +99,7 @@ class PopulationLearner:
         grad_clip_norm: float | None = None,
         noise_generators: Sequence[torch.Generator] = (),
         tau_generators: Sequence[torch.Generator] = (),
+        precision: str = "fp32",
     ) -> None:
         self.online = network
         self.target = copy.deepcopy(network).requires_grad_(False)
@@ -112,6 +113,11 @@ class PopulationLearner:
         self.bootstrap_on_truncation = bootstrap_on_truncation
         self.grad_clip_value = grad_clip_value
         self.grad_clip_norm = grad_clip_norm
+        # precision=bf16: the update's matrix products in bfloat16 (autocast; the hand-written backward
+        # casts itself), the weights, gradients, optimiser and losses in float32
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision ({precision!r}) must be fp32 or bf16")
+        self.compute_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
         self.params = list(self.online.parameters())  # views of flat_online
         self.grads = self._grad_views()
         self.updates = 0  # gradient updates so far (the same for every agent)
@@ -260,7 +266,11 @@ class PopulationLearner:
         """One gradient step of every agent."""
         if self.noisy:
             self.sample_update_noise()
-        stats = self.compute_grads(batch)
+        if self.compute_dtype == torch.float32:
+            stats = self.compute_grads(batch)
+        else:
+            with torch.autocast(self.flat_online.device.type, dtype=self.compute_dtype):
+                stats = self.compute_grads(batch)
         grad = self.flat_online.grad
         assert grad is not None
         if self.grad_clip_value is not None:

@@ -48,13 +48,13 @@ class DQNLearner(PopulationLearner):
         if self.manual_backward:
             network = cast(MLP, self.online)
             with torch.no_grad():
-                q, inputs = network.forward_with_activations(batch.obs)
+                q, saved = network.forward_with_activations(batch.obs, self.compute_dtype)
                 q_tm1 = q.gather(-1, action).squeeze(-1)  # [K, B]
                 value, grad = self.loss.value_and_grad(q_tm1, target)
                 if batch.weights is not None:
                     value, grad = value * batch.weights, grad * batch.weights
                 grad_q = torch.zeros_like(q).scatter_(-1, action, grad.div_(q_tm1.shape[-1]).unsqueeze(-1))
-                network.backward_into_grads(inputs, grad_q)
+                network.backward_into_grads(saved, grad_q)
                 return value.mean(dim=-1), q_tm1, target
         q_tm1 = self.online(batch.obs).gather(-1, action).squeeze(-1)
         value = self.loss(q_tm1, target)
