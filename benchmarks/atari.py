@@ -8,12 +8,14 @@ Both sides play Pong with Nature DQN's preprocessing (no-op starts, frame skip 4
 fresh process: once for the replay start alone (``--starts`` agent steps of random play, no updates)
 and once for ``--steps`` agent steps; the difference is the learning phase, whose rate gives the cost
 of one million emulator frames (250,000 agent steps). Sides alternate A B A B and the medians are
-reported, with the replay memory per transition each side allocates.
+reported, with the replay memory per transition each side allocates. A third side is dqnrepro with
+``precision=bf16`` (opt-in: the learner's convolutions and products in bfloat16; everything else fp32).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import resource
@@ -32,7 +34,9 @@ from bench import run_case  # noqa: E402  (the same fresh-process runner as make
 BUFFER = 20_000  # transitions on both sides (the replay's size does not change the step cost)
 
 
-def dqnrepro_side(steps: int, starts: int, device: str = "cpu", seeds: int = 1) -> dict:
+def dqnrepro_side(
+    steps: int, starts: int, device: str = "cpu", seeds: int = 1, precision: str = "fp32"
+) -> dict:
     from hydra import compose, initialize_config_dir
 
     from dqnrepro.train import run_training
@@ -41,6 +45,7 @@ def dqnrepro_side(steps: int, starts: int, device: str = "cpu", seeds: int = 1) 
         "+experiment=nature_dqn",
         f"num_seeds={seeds}",
         f"device={device}",
+        f"precision={precision}",
         f"budget.env_steps={steps}",
         f"agent.learning_starts={starts}",
         f"replay.capacity={BUFFER}",
@@ -117,7 +122,12 @@ def sb3_side(steps: int, starts: int, device: str = "cpu", seeds: int = 1) -> di
     return {"wall_s": time.perf_counter() - start, "bytes_per_transition": per_transition}
 
 
-SIDES = {"dqnrepro": dqnrepro_side, "sb3": sb3_side}
+SIDES = {
+    "dqnrepro": dqnrepro_side,
+    # opt-in: the learner's convolutions and products in bfloat16 (AMX here); fp32 everything else
+    "dqnrepro_bf16": functools.partial(dqnrepro_side, precision="bf16"),
+    "sb3": sb3_side,
+}
 
 
 def main() -> None:
@@ -162,7 +172,12 @@ def main() -> None:
     for side in SIDES:
         r = statistics.median(rates[side])
         lines.append(f"| {side} | {r:.1f} | {minutes_per_million_frames[side]:.1f} | {memory[side]:,} |")
-    lines += ["", f"ratio dqnrepro / SB3 (agent steps/s): {ours / peer:.2f}"]
+    bf16 = statistics.median(rates["dqnrepro_bf16"])
+    lines += [
+        "",
+        f"ratio dqnrepro / SB3 (agent steps/s): {ours / peer:.2f}; "
+        f"with precision=bf16 (opt-in, changes numerics): {bf16 / peer:.2f}",
+    ]
     text = "\n".join(lines) + "\n"
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -9,7 +9,8 @@ measured in the same run mean anything. Cases:
 - paper_k1: the seed paper's cadence (1 update per env step, batch 128, MLP 128x128, replay 1000,
   soft target tau 0.005 every step, AdamW 1e-4 amsgrad, gamma 0.95), env steps/s of one agent;
 - paper_k10: the same for 10 seeds, dqnrepro as one process (K = 10) against SB3 run seed after seed,
-  aggregate agent-steps/s;
+  aggregate agent-steps/s; and the same with ``precision=bf16`` (the learner's products in bfloat16,
+  opt-in; what it costs in learning: benchmarks/precision.py);
 - tracking: dqnrepro paper_k1 with MLflow logging on against logging.mlflow=false;
 - startup: the whole process of a 200-env-step CartPole job (`python -m dqnrepro.train
   +experiment=cartpole_paper budget.env_steps=200`, greedy evaluation of 10 episodes) with MLflow on,
@@ -68,7 +69,9 @@ def cpu_name() -> str:
 
 
 # ---------------------------------------------------------------- the measured sides (in a subprocess)
-def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str, device: str = "cpu") -> dict:
+def dqnrepro_paper(
+    steps: int, num_seeds: int, mlflow: bool, store: str, device: str = "cpu", precision: str = "fp32"
+) -> dict:
     sys.path.insert(0, str(ROOT / "src"))
     from hydra import compose, initialize_config_dir
 
@@ -81,6 +84,7 @@ def dqnrepro_paper(steps: int, num_seeds: int, mlflow: bool, store: str, device:
         f"num_seeds={num_seeds}",
         "eval.episodes=1",
         f"device={device}",
+        f"precision={precision}",
         "logging.progress=false",
         f"logging.mlflow={str(mlflow).lower()}",
         f"tracking_uri={store}",
@@ -232,7 +236,7 @@ def startup_wall(store: str, mlflow: bool = True, src: Path = ROOT / "src") -> d
 
 
 CASES = {
-    "dqnrepro_paper": lambda a: dqnrepro_paper(a.steps, a.seeds, a.mlflow, a.store, a.device),
+    "dqnrepro_paper": lambda a: dqnrepro_paper(a.steps, a.seeds, a.mlflow, a.store, a.device, a.precision),
     "sb3_paper": lambda a: sb3_paper(a.steps, a.seeds, a.device),
     "dqnrepro_tuned": lambda a: dqnrepro_tuned(a.seeds, a.steps, a.store),
     "sb3_zoo": lambda a: sb3_zoo(a.seeds, a.steps),
@@ -266,6 +270,7 @@ def main() -> None:
     parser.add_argument("--mlflow", type=lambda s: s == "True", default=True)
     parser.add_argument("--store", default="")
     parser.add_argument("--device", default="cpu", help="cpu, or cuda (benchmarks/gpu.py)")
+    parser.add_argument("--precision", default="fp32", help="fp32 or bf16 (the learner's products)")
     parser.add_argument("--quick", action="store_true", help="short runs, one repetition: checks the script")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args()
@@ -311,6 +316,13 @@ def main() -> None:
     pair(
         "paper cadence K=10 in one process: agent-steps/s (peer: SB3, 10 seeds one after another)",
         ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store)),
+        ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
+        6.0,
+    )
+    print("paper cadence, ten agents, precision=bf16")
+    pair(
+        "paper cadence K=10 in one process, precision=bf16: agent-steps/s (peer: SB3 fp32, as above)",
+        ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store, precision="bf16")),
         ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
         8.0,
     )

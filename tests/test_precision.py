@@ -57,8 +57,7 @@ def test_bf16_gradients_by_hand_equal_autograd_under_autocast_and_round_the_fp32
     by_hand, by_autograd = _grads(torch.bfloat16, manual=True), _grads(torch.bfloat16, manual=False)
     for e, h, a in zip(exact, by_hand, by_autograd, strict=True):
         assert h.dtype == a.dtype == torch.float32
-        # the same bfloat16 products (the biases' sums accumulate in float32 by hand: ~2e-3 apart)
-        assert _relative_error(h, exact=a) < 5e-3
+        torch.testing.assert_close(h, a, rtol=1e-3, atol=1e-7)  # the same bfloat16 products and sums
         # bfloat16 keeps 8 significant bits; through three layers the first one's gradient is ~5% off
         assert _relative_error(h, exact=e) < 1e-1
         assert not torch.equal(h, e)  # the products did run in bfloat16

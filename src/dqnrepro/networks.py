@@ -448,9 +448,9 @@ class MLP(nn.Module):
         for j in reversed(range(len(layers))):
             layer = layers[j]
             assert layer.weight.grad is not None and layer.bias.grad is not None
-            if low:  # bf16 products, summed in fp32 into the fp32 gradients
+            if low:  # bf16 products (fp32 accumulation inside), each written to its fp32 gradient
                 layer.weight.grad.copy_(torch.bmm(inputs[j].transpose(1, 2), grad))
-                torch.sum(grad, dim=1, keepdim=True, dtype=torch.float32, out=layer.bias.grad)
+                layer.bias.grad.copy_(torch.sum(grad, dim=1, keepdim=True))  # as autograd under autocast
             else:
                 torch.bmm(inputs[j].transpose(1, 2), grad, out=layer.weight.grad)
                 torch.sum(grad, dim=1, keepdim=True, out=layer.bias.grad)
