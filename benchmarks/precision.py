@@ -2,6 +2,10 @@
 
     python benchmarks/precision.py [--seed 200] [--seeds 20] [--out benchmarks/results]
     python benchmarks/precision.py --analyse OUT_FP32 OUT_BF16     # only the table, from two job folders
+    # the MinAtar proxy for the convolutional networks (Atari's bf16 cannot be checked on 20 seeds here):
+    python benchmarks/precision.py --experiment minatar_dqn --seed 300 --seeds 20 --threshold 3 \
+        --overrides budget.env_steps=20000 exploration.decay_steps=8000 exploration.warmup_steps=1000 \
+        agent.learning_starts=1000 target_update.period=500 optimizer=adam optimizer.lr=1e-3 eval.episodes=20
 
 Both sides train the same seeds, each as one process of K = 20 agents (MLflow off), the two processes
 side by side (one core each). A job's folder holds `result.json` (each seed's final greedy evaluation,
@@ -32,10 +36,13 @@ from analysis.statistics import bootstrap_ci, iqm, probability_of_improvement  #
 THRESHOLD, WINDOW = 475.0, 100
 
 
-def train(precision: str, seed: int, seeds: int, out: Path) -> subprocess.Popen:
+def train(
+    precision: str, seed: int, seeds: int, out: Path, experiment: str = "cartpole", extra: tuple = ()
+) -> subprocess.Popen:
     """One job of ``seeds`` agents in its own process; its folder gets result.json at the end."""
     overrides = [
-        "+experiment=cartpole",
+        f"+experiment={experiment}",
+        *extra,
         f"precision={precision}",
         f"seed={seed}",
         f"num_seeds={seeds}",
@@ -59,7 +66,7 @@ def train(precision: str, seed: int, seeds: int, out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", code], env={"PYTHONPATH": str(ROOT / "src")})
 
 
-def per_seed(folder: Path) -> pd.DataFrame:
+def per_seed(folder: Path, threshold: float = THRESHOLD) -> pd.DataFrame:
     """One row per seed: final eval, area under the training curve, env steps to a 100-episode 475."""
     result = json.loads((folder / "result.json").read_text())
     budget = int(result["env_steps"])
@@ -69,7 +76,7 @@ def per_seed(folder: Path) -> pd.DataFrame:
         returns, lengths = episodes["return"].to_numpy(), episodes["length"].to_numpy()
         auc = float((returns * lengths).sum() / lengths.sum())  # each env step weighs its episode's return
         trailing = episodes["return"].rolling(WINDOW).mean().to_numpy()
-        reached = np.flatnonzero(trailing >= THRESHOLD)
+        reached = np.flatnonzero(trailing >= threshold)
         steps = int(episodes["env_step"].iloc[reached[0]]) if reached.size else budget
         rows.append(
             {
@@ -84,22 +91,22 @@ def per_seed(folder: Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def table(fp32: pd.DataFrame, bf16: pd.DataFrame) -> str:
+def table(fp32: pd.DataFrame, bf16: pd.DataFrame, threshold: float = THRESHOLD) -> str:
     lines = [
         "| measure | fp32 [95% CI] | bf16 [95% CI] | P(bf16 > fp32) [95% CI] |",
         "|:--|--:|--:|--:|",
     ]
     measures = [
         ("final greedy eval, IQM", "final", iqm, 1),
-        ("final greedy eval, seeds >= 475", "final", None, 1),
+        (f"final greedy eval, seeds >= {threshold:g}", "final", None, 1),
         ("area under the training curve, IQM", "auc", iqm, 1),
         ("best 100-episode training mean, IQM", "best100", iqm, 1),
-        ("env steps to a 100-episode mean of 475, IQM (fewer is better)", "steps", iqm, -1),
+        (f"env steps to a 100-episode mean of {threshold:g}, IQM (fewer is better)", "steps", iqm, -1),
     ]
     for label, column, statistic, sign in measures:
         x, y = bf16[column].to_numpy(float), fp32[column].to_numpy(float)
         if statistic is None:
-            solved = [f"{int((v >= THRESHOLD).sum())}/{v.size}" for v in (y, x)]
+            solved = [f"{int((v >= threshold).sum())}/{v.size}" for v in (y, x)]
             lines.append(f"| {label} | {solved[0]} | {solved[1]} | |")
             continue
         cells = []
@@ -112,7 +119,8 @@ def table(fp32: pd.DataFrame, bf16: pd.DataFrame) -> str:
     never = [f"{name} {int((~df['reached']).sum())}" for name, df in (("fp32", fp32), ("bf16", bf16))]
     lines.append("")
     lines.append(
-        f"Seeds whose 100-episode mean never reached 475 (counted at the budget): {', '.join(never)}."
+        f"Seeds whose 100-episode mean never reached {threshold:g} (counted at the budget): "
+        f"{', '.join(never)}."
     )
     return "\n".join(lines)
 
@@ -124,6 +132,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=200)
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    parser.add_argument("--experiment", default="cartpole", help="the preset both sides train")
+    parser.add_argument("--overrides", nargs="*", default=[], help="more overrides for both sides")
+    parser.add_argument("--threshold", type=float, default=THRESHOLD, help="the score counted as solved")
     parser.add_argument("--analyse", nargs=2, type=Path, metavar=("FP32_DIR", "BF16_DIR"))
     args = parser.parse_args()
     if args.analyse:
@@ -131,13 +142,18 @@ def main() -> None:
     else:
         base = Path(tempfile.mkdtemp(prefix="precision-"))
         folders = [base / "fp32", base / "bf16"]
-        jobs = [train(p, args.seed, args.seeds, f) for p, f in zip(("fp32", "bf16"), folders, strict=True)]
+        jobs = [
+            train(p, args.seed, args.seeds, f, args.experiment, tuple(args.overrides))
+            for p, f in zip(("fp32", "bf16"), folders, strict=True)
+        ]
         if any(job.wait() != 0 for job in jobs):
             sys.exit("a training job failed")
-    text = table(per_seed(folders[0]), per_seed(folders[1]))
+    fp32, bf16 = (per_seed(f, args.threshold) for f in folders)
+    text = table(fp32, bf16, args.threshold)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "precision.md").write_text(text + "\n")
+    name = "precision.md" if args.experiment == "cartpole" else f"precision_{args.experiment}.md"
+    (args.out / name).write_text(text + "\n")
 
 
 if __name__ == "__main__":
