@@ -41,6 +41,7 @@ from dqnrepro.networks import clear_noise, flatten_parameters, noisy_layers, sam
 from dqnrepro.replay import Batch
 
 LRSchedule = torch.optim.lr_scheduler.LRScheduler
+COMPUTE_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}  # the `precision` key's options
 MakeOptimizer = Callable[[list[nn.Parameter]], torch.optim.Optimizer]
 MakeLRSchedule = Callable[[torch.optim.Optimizer], LRSchedule | None]
 
@@ -115,9 +116,9 @@ class PopulationLearner:
         self.grad_clip_norm = grad_clip_norm
         # precision=bf16: the update's matrix products in bfloat16 (autocast; the hand-written backward
         # casts itself), the weights, gradients, optimiser and losses in float32
-        if precision not in ("fp32", "bf16"):
-            raise ValueError(f"precision ({precision!r}) must be fp32 or bf16")
-        self.compute_dtype = torch.bfloat16 if precision == "bf16" else torch.float32
+        if precision not in COMPUTE_DTYPES:
+            raise ValueError(f"precision ({precision!r}) must be one of {', '.join(COMPUTE_DTYPES)}")
+        self.compute_dtype = COMPUTE_DTYPES[precision]
         self.params = list(self.online.parameters())  # views of flat_online
         self.grads = self._grad_views()
         self.updates = 0  # gradient updates so far (the same for every agent)
