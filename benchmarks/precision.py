@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -63,7 +64,7 @@ def train(
         f"open({str(out / 'result.json')!r}, 'w').write(json.dumps("
         "{'evals': evals, 'wall_s': r.wall_time_s, 'env_steps': r.env_steps}))\n"
     )
-    return subprocess.Popen([sys.executable, "-c", code], env={"PYTHONPATH": str(ROOT / "src")})
+    return subprocess.Popen([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
 
 
 def per_seed(folder: Path, threshold: float = THRESHOLD) -> pd.DataFrame:
