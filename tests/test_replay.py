@@ -151,6 +151,44 @@ def test_n_step_windows_wrap_around_the_ring_and_one_step_is_unchanged():
     assert one.n_steps is None and one.reward[0].tolist() == [1.0, 3.0, 5.0]
 
 
+def _n_step_reference(replay, k, t):
+    """Agent k's n-step transition from slot t, step by step in plain Python."""
+    reward, steps, slot = 0.0, 0, t
+    newest = (replay.pos - 1) % replay.capacity
+    for j in range(replay.n_step):
+        slot = (t + j) % replay.capacity
+        reward += replay.gamma**j * float(replay.reward[k, slot])
+        steps += 1
+        if replay.terminated[k, slot] or replay.truncated[k, slot] or slot == newest:
+            break
+    return reward, steps, slot
+
+
+def test_n_step_windows_of_every_agent_match_a_step_by_step_reference():
+    # three agents with different episode ends on a wrapped ring; then with the middle agent dropped
+    g = np.random.default_rng(7)
+    replay = UniformReplay(11, 3, (2,), n_step=4, gamma=0.9)
+    for _ in range(30):
+        obs = g.random((3, 2), dtype=np.float32)
+        ends = g.random((2, 3)) < 0.2
+        replay.add(obs, g.integers(0, 4, 3), g.random(3), obs + 1, ends[0], ends[1] & ~ends[0])
+    for agents in ([0, 1, 2], [2, 0]):
+        if len(agents) == 2:
+            replay.keep_agents(np.array(agents))
+        indices = np.stack([np.arange(11)] * len(agents))
+        batch = replay.gather(indices)
+        for row in range(len(agents)):
+            for t in range(11):
+                reward, steps, last = _n_step_reference(replay, row, t)
+                assert batch.reward[row, t].item() == pytest.approx(reward, rel=1e-6)
+                assert batch.n_steps[row, t].item() == steps
+                assert torch.equal(batch.obs[row, t], replay.observations.obs[row, t])
+                assert batch.action[row, t] == replay.action[row, t]
+                assert torch.equal(batch.next_obs[row, t], replay.observations.next_obs[row, last])
+                assert batch.terminated[row, t] == replay.terminated[row, last]
+                assert batch.truncated[row, t] == replay.truncated[row, last]
+
+
 def test_the_learner_discounts_an_n_step_bootstrap_by_gamma_to_the_n():
     from dqnrepro.learners.dqn import DQNLearner
     from dqnrepro.losses import HuberLoss

@@ -267,6 +267,9 @@ class UniformReplay:
         self.reward = torch.zeros(shape, dtype=torch.float32, device=self.device)
         self.terminated = torch.zeros(shape, dtype=torch.bool, device=self.device)
         self.truncated = torch.zeros(shape, dtype=torch.bool, device=self.device)
+        # an n-step window's steps 0, 1, ..., n-1 and their discounts 1, gamma, ..., as [n, 1, 1]
+        self._window_offsets = torch.arange(self.n_step, device=self.device).view(-1, 1, 1)
+        self._window_discounts = self.gamma ** self._window_offsets.to(torch.float32)
         self._index_agents()
         self.pos = 0  # next slot to write
         self.size = 0
@@ -277,6 +280,8 @@ class UniformReplay:
         self._views = (
             {name: t.numpy() for name, t in self._fields().items()} if self.device.type == "cpu" else None
         )
+        # where each agent's ring starts in the flattened [K * capacity] storage, as [K, 1]
+        self._ring_starts = (torch.arange(self.num_agents, device=self.device) * self.capacity).unsqueeze(-1)
 
     def keep_agents(self, index: np.ndarray) -> None:
         """Keep the agents at positions ``index`` (in that order): their transitions and generators."""
@@ -348,25 +353,35 @@ class UniformReplay:
         )
 
     def _gather_n_step(self, indices: np.ndarray) -> Batch:
-        n = self.n_step
-        ahead = (indices[..., None] + np.arange(n)) % self.capacity  # [K, B, n]: t, t+1, ..., t+n-1
-        stored = (self.pos - 1 - indices) % self.capacity + 1  # steps from t to the newest, t included
-        reward = _gather(self.reward, ahead)
-        ends = _gather(self.terminated, ahead) | _gather(self.truncated, ahead)
-        offsets = torch.arange(n, device=self.device)
+        # Torch ops on [n, K, B] tensors (the window's step first, so each op runs over contiguous rows)
+        # and one flat index per window step, computed once and used for every field.
+        n, capacity, (agents, batch) = self.n_step, self.capacity, indices.shape
+        start = torch.from_numpy(indices).to(self.device)  # [K, B]: the sampled step t
+        ahead = start + self._window_offsets  # [n, K, B]: t, t+1, ..., t+n-1, around the ring
+        ahead = torch.where(ahead >= capacity, ahead - capacity, ahead)
+        flat = ahead + self._ring_starts  # the same slots in the flattened storage
+        reward, terminated, truncated = (
+            buffer.view(-1).index_select(0, flat.view(-1)).view(n, agents, batch)
+            for buffer in (self.reward, self.terminated, self.truncated)
+        )
         # step t+j counts if it is stored and no earlier step of the window ended the episode
-        ended_before = (ends.long().cumsum(-1) - ends.long()) > 0
-        counted = (offsets < torch.from_numpy(stored).to(self.device)[..., None]) & ~ended_before
-        n_steps = counted.sum(-1)  # >= 1: step t itself always counts
-        discounts = self.gamma ** offsets.to(torch.float32)
-        last = np.take_along_axis(ahead, (n_steps - 1).cpu().numpy()[..., None], -1)[..., 0]
+        ends = (terminated | truncated).long()
+        stored = (self.pos - 1 - start) % capacity + 1  # steps from t to the newest, t included
+        counted = (self._window_offsets < stored) & (ends.cumsum(0) == ends)
+        n_steps = counted.sum(0)  # >= 1: step t itself always counts
+        discounted = reward * counted * self._window_discounts
+        last_step = (n_steps - 1).unsqueeze(0)
+        last, flat_last = (ahead.gather(0, last_step)[0], flat.gather(0, last_step).view(-1))
         return Batch(
-            obs=self.observations.observations(indices),
-            action=_gather(self.action, indices),
-            reward=(reward * counted * discounts).sum(-1),
-            next_obs=self.observations.next_observations(last, (self.pos - 1) % self.capacity),
-            terminated=_gather(self.terminated, last),
-            truncated=_gather(self.truncated, last),
+            obs=self.observations.observations(indices, flat[0].view(-1)),
+            action=self.action.view(-1).index_select(0, flat[0].view(-1)).view(agents, batch),
+            # summed in [K, B, n] order, as a sum over a contiguous last axis rounds
+            reward=discounted.permute(1, 2, 0).contiguous().sum(-1),
+            next_obs=self.observations.next_observations(
+                last.cpu().numpy(), (self.pos - 1) % capacity, flat_last
+            ),
+            terminated=terminated.gather(0, last_step)[0],
+            truncated=truncated.gather(0, last_step)[0],
             n_steps=n_steps,
         )
 
