@@ -7,7 +7,8 @@ revision), every measurement in a fresh process, alternating old and new (A B A 
 and reports the median of each side and new/old. Cases: the paper's cadence for one agent with MLflow
 on and with ``logging.mlflow=false``, for ten agents in one process, the whole process of a
 200-env-step job with MLflow on (start-up), and ``cartpole_tuned`` on ten seeds in two processes (wall
-time); ``--cases`` picks some by a word of their names. Writes ``benchmarks/results/revisions.md``.
+time; also for 10k env steps, a shorter look at the distributional, n-step path); ``--cases`` picks some
+by a word of their names. Writes ``benchmarks/results/revisions.md``.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ CASES = {  # name -> (bench.py case, arguments, what is measured)
     "cartpole_tuned, 10 seeds in 2 processes: 1 / wall s": (
         "dqnrepro_tuned",
         dict(seeds=10, steps=0),
+        "wall",
+    ),
+    "cartpole_tuned (C51, 3-step replay), 10 seeds in 2 processes, 10k env steps: 1 / wall s": (
+        "dqnrepro_tuned",
+        dict(seeds=10, steps=10_000),
         "wall",
     ),
 }
