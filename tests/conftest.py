@@ -166,7 +166,21 @@ class MlflowServer:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
+        if self.proc is not None:  # its workers can outlive it: none may be left holding the port
+            deadline = time.time() + 10
+            while _group_alive(self.proc.pid) and time.time() < deadline + 5:
+                if time.time() > deadline:
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                time.sleep(0.1)
         self.proc = None
+
+
+def _group_alive(group: int) -> bool:
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 @pytest.fixture
