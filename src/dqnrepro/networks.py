@@ -289,13 +289,17 @@ def _add_tau_embedding(
         network.tau_embedding = linear_layer(num_agents, int(dim), features, noisy, sigma0)
 
 
-def quantile_values(network: nn.Module, obs: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
+def quantile_values(
+    network: nn.Module, obs: torch.Tensor, taus: torch.Tensor, features: torch.Tensor | None = None
+) -> torch.Tensor:
     """IQN's Z_tau(s, a) (Dabney et al. 2018b eq. 4): obs ``[K, B, *obs_shape]``, taus ``[K, B, T]``
     -> ``[K, B, n_actions, T]``. The torso's features psi(s) are multiplied element-wise by the
-    embedding phi(tau) = ReLU(sum_i cos(pi i tau) w_i + b), i = 0..n-1, then the head maps each."""
+    embedding phi(tau) = ReLU(sum_i cos(pi i tau) w_i + b), i = 0..n-1, then the head maps each.
+    ``features``: psi(obs) of this network if already computed (the torso then does not run again)."""
     k, b, t = taus.shape
     net: Any = network  # an MLP or ConvQNetwork built with tau_embedding_dim
-    features = net.features(obs)  # [K, B, D]
+    if features is None:
+        features = net.features(obs)  # [K, B, D]
     i = torch.arange(net.tau_embedding_dim, device=taus.device, dtype=taus.dtype)
     cosines = torch.cos(math.pi * i * taus.unsqueeze(-1)).reshape(k, b * t, -1)  # [K, B*T, n]
     phi = torch.relu(net.tau_embedding(cosines)).view(k, b, t, -1)

@@ -101,9 +101,14 @@ class IQNLearner(PopulationLearner):
     ) -> torch.Tensor:
         """[K, B, N']: r + discount * Z_tau'_j(s', a*)."""
         with torch.no_grad():
-            quantiles_t = quantile_values(self.target, batch.next_obs, taus_prime)  # [K, B, A, N']
-            chooser = self.online if self.double_dqn else self.target
-            best = self.q_values(quantile_values(chooser, batch.next_obs, taus_select)).argmax(dim=-1)
+            target: Any = self.target  # an MLP or ConvQNetwork built with IQN's tau embedding
+            psi_next = target.features(batch.next_obs)  # the target torso runs once per update
+            quantiles_t = quantile_values(self.target, batch.next_obs, taus_prime, psi_next)  # [K, B, A, N']
+            if self.double_dqn:  # the online network picks a*
+                chooser = quantile_values(self.online, batch.next_obs, taus_select)
+            else:  # the target picks a* too, from the same features psi(s')
+                chooser = quantile_values(self.target, batch.next_obs, taus_select, psi_next)
+            best = self.q_values(chooser).argmax(dim=-1)
             return batch.reward.unsqueeze(-1) + self.bootstrap_discount(batch).unsqueeze(-1) * of_action(
                 quantiles_t, best
             )
