@@ -15,13 +15,14 @@
 # 120-129, 6/10 of seeds 140-149); the same with random actions for the first 1,000 steps, 7/10; two
 # updates per env step (agent.gradient_steps=2), 8/10 (and 7/10 of seeds 130-139: not kept); the lr
 # decaying to 10% instead of 1% (these settings), 9/10 (mean 496.2), kept because it did at least as
-# well on every seed set (unseen 120-149: 16/20 against 14/20). The papers' sigma0 0.5 is far too much
+# well on every seed set (unseen 120-149: 16/20 against 14/20). Then, on seeds 140-149 (7/10 with these
+# settings): sigma0 0.005, 6/10; batch 256, 7/10; neither kept. The papers' sigma0 0.5 is far too much
 # noise here: 0.01 leaves exploration mostly to the learned noise scales. Ten seeds take ~10-18 min on
 # one core of this CPU.
-# What solved every seed tried: the earlier settings (sigma0 0.05, tau 0.005) minus noisy nets
-# (epsilon-greedy 1.0 -> 0.05 over 10k steps instead, `+rainbow_ablation=no_noisy`), 10/10 of the
-# unseen seeds 110-119 at 500 and 5/5 of seeds 0-4 in the ablation (docs/ablation_rainbow_cartpole.md);
-# left as an option (with tau 0.01 now, not re-checked), since Rainbow has noisy nets.
+# What solved every seed tried: minus noisy nets (epsilon-greedy 1.0 -> 0.05 over 10k steps instead,
+# `+rainbow_ablation=no_noisy`): with the earlier settings (sigma0 0.05, tau 0.005) 10/10 of the unseen
+# seeds 110-119, and with these settings 5/5 of seeds 0-4 in the ablation, where the preset solved 4/5
+# (docs/ablation_rainbow_cartpole.md); left as an option, since Rainbow has noisy nets.
 defaults:
   - override /network: mlp
   - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, 3-step returns (Table 1)
