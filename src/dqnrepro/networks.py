@@ -33,11 +33,14 @@ ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "gelu": nn.functional.gelu,
     "silu": nn.functional.silu,
 }
-# d activation(x) / dx written in terms of the activation's output y, for the hand-written backward
-# (the kernels autograd itself calls).
+# The same activations in place, for outputs nobody else holds (a product's fresh result, with no
+# autograd graph): one [K, B, width] tensor fewer to allocate and write per layer.
+IN_PLACE: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"relu": torch.relu_, "tanh": torch.tanh_}
+# grad * d activation(x) / dx in terms of the activation's output y, for the hand-written backward:
+# the kernels autograd itself calls, written over ``grad`` (always a temporary there).
 DERIVATIVES: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
-    "relu": lambda grad, y: torch.ops.aten.threshold_backward(grad, y, 0),
-    "tanh": lambda grad, y: torch.ops.aten.tanh_backward(grad, y),
+    "relu": lambda grad, y: torch.ops.aten.threshold_backward.grad_input(grad, y, 0, grad_input=grad),
+    "tanh": lambda grad, y: torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=grad),
 }
 
 
@@ -392,11 +395,11 @@ class MLP(nn.Module):
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
-        for layer in self.trunk:
-            if self.noisy:
-                x = self.activation(layer(x))
-            else:  # layer(x), minus Module.__call__
-                x = self.activation(torch.baddbmm(layer.bias, x, layer.weight))
+        activation = self.activation
+        if self.activation_name in IN_PLACE and not torch.is_grad_enabled():  # acting, targets
+            activation = IN_PLACE[self.activation_name]
+        for layer in self.trunk:  # a plain layer(x) minus Module.__call__
+            x = activation(layer(x) if self.noisy else torch.baddbmm(layer.bias, x, layer.weight))
         return x
 
     def head_forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -433,8 +436,9 @@ class MLP(nn.Module):
         layers = [*self.trunk, self.head]
         weights = [layer.weight.to(dtype) for layer in layers]  # the parameters themselves in fp32
         inputs = [x]
+        activation = IN_PLACE.get(self.activation_name, self.activation)
         for layer, weight in zip(self.trunk, weights[:-1], strict=True):
-            x = self.activation(torch.baddbmm(layer.bias.to(dtype), x, weight))
+            x = activation(torch.baddbmm(layer.bias.to(dtype), x, weight))
             inputs.append(x)
         q = torch.baddbmm(self.head.bias.to(dtype), x, weights[-1])
         return q.float(), Activations(inputs, weights)
