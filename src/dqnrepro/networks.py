@@ -57,6 +57,12 @@ def _activation(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
     return ACTIVATIONS[name]
 
 
+def _torso_activation(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The activation a torso applies to each layer's fresh output: in place where no autograd graph
+    is being built (acting, target values), else out of place."""
+    return IN_PLACE[name] if name in IN_PLACE and not torch.is_grad_enabled() else ACTIVATIONS[name]
+
+
 def _check_atoms(atoms: int) -> int:
     if int(atoms) < 1:
         raise ValueError(f"atoms ({atoms}) must be >= 1")
@@ -395,9 +401,7 @@ class MLP(nn.Module):
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
-        activation = self.activation
-        if self.activation_name in IN_PLACE and not torch.is_grad_enabled():  # acting, targets
-            activation = IN_PLACE[self.activation_name]
+        activation = _torso_activation(self.activation_name)
         for layer in self.trunk:  # a plain layer(x) minus Module.__call__
             x = activation(layer(x) if self.noisy else torch.baddbmm(layer.bias, x, layer.weight))
         return x
@@ -501,7 +505,7 @@ class ConvQNetwork(nn.Module):
         if not conv_layers or any(len(layer) != 3 or min(layer) < 1 for layer in conv_layers):
             raise ValueError(f"conv_layers ({conv_layers}) must list [out_channels, kernel, stride] >= 1")
         _check_sizes([hidden_size], "hidden_size")
-        self.activation = _activation(activation)
+        self.activation, self.activation_name = _activation(activation), activation
         self.input_scale, self.channels_last = float(input_scale), channels_last
         channels, height, width = (obs_shape[2], *obs_shape[:2]) if channels_last else obs_shape
         convs = []
@@ -552,10 +556,10 @@ class ConvQNetwork(nn.Module):
             x = x * self.input_scale
         if self.channels_last:
             x = x.permute(0, 1, 4, 2, 3)
-        features = []
+        features, activation = [], _torso_activation(self.activation_name)
         for agent in range(k):
             h = x[agent].contiguous(memory_format=torch.channels_last)
             for conv in self.convs:
-                h = self.activation(conv(h, agent))
+                h = activation(conv(h, agent))
             features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order, whatever the memory layout
         return torch.stack(features)  # [K, B, features]
