@@ -6,7 +6,8 @@
 #   python -m dqnrepro.train +experiment=rainbow_cartpole num_seeds=10
 #   python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole   # minus each ingredient
 # Not quite the goal (greedy eval >= 475 on 9 of 10 unseen seeds): 9/10 of the unseen seeds 120-129
-# (329.7 short) but 7/10 of seeds 140-149 (352.5, 186.9 and 469.7 short): 16 of 20 unseen seeds, 80%.
+# (329.7 short) but 7/10 of seeds 140-149 (352.5, 186.9 and 469.7 short) and 7/10 of seeds 160-169,
+# never used before the final check (410.3, 396.7 and 109.9 short): 23 of 30 unseen seeds, 77%.
 # Chosen on seeds 100-109 (50k env steps, 10 greedy eval episodes each), one change at a time: the
 # cartpole preset's 128x128 and lr 5e-4 solved 1/10; 64x64, 4/10; lr 1e-3 decaying linearly to 1%,
 # 4/10; then noisy sigma0 0.1, 6/10; 0.05, 7/10 (6/10 of unseen seeds 110-119); sigma0 0.1 with lr
