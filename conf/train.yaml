@@ -80,6 +80,7 @@ logging:
   locked_store_wait_s: 60       # a local SQLite store locked by another process: retry this long, then stop
   progress: true                # progress bar
   mlflow: true                  # false: no MLflow runs at all (what benchmarks compare tracking against)
+  mlflow_process: auto          # separate: MLflow's client in a process of its own, imported while the job starts; inline; auto: separate unless MLflow is imported already
 
 hydra:
   callbacks:

@@ -79,6 +79,10 @@ BAD = [
     (["network=nature_cnn"], r"network\.obs_shape \(\(4,\)\) is not an image"),  # a CNN on CartPole's vector
     (["checkpoint.every_env_steps=0"], r"checkpoint\.every_env_steps \(0\) must be >= 1"),
     (["logging.server_wait_s=-1"], r"logging\.server_wait_s \(-1\.0\) must be >= 0"),
+    (
+        ["logging.mlflow_process=elsewhere"],
+        r"logging\.mlflow_process \('elsewhere'\) must be one of auto, separate, inline",
+    ),
     (["debug.nan_agent=3"], r"debug\.nan_agent \(3\) must be an agent index"),
     (
         ["env=minatar_breakout", "env.id=MinAtar/Pong-v1"],

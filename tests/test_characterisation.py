@@ -42,6 +42,9 @@ HERE = Path(__file__).resolve().parent / "fingerprints"
 FINGERPRINTS = HERE / "characterisation.json"
 OLD_CHECKPOINT = HERE / "old_checkpoint.pt"
 OLD_UNSENT = HERE / "old_unsent.json"
+# the CPU that wrote old_checkpoint.pt: its weights and replay are that CPU's kernels' results, so only
+# there does a job trained to env step 1500 reach the same state (elsewhere it must still resume)
+OLD_CHECKPOINT_CPU = "Intel(R) Xeon(R) Processor | flags fc7df03f53a7 |"
 RECORD = os.environ.get("DQNREPRO_RECORD_FINGERPRINTS") == "1"
 TIMING = ("train/sps", "summary/wall_time_s", "summary/env_steps_per_s")  # the clock's, not the agent's
 
@@ -226,7 +229,9 @@ def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_
     assert sorted(load_checkpoint(new_checkpoint)) == sorted(old)
     assert old["env_step"] == 1500 and old["format_version"] == 1
     _record_or_compare("resumed", found)  # skips (after the checks above) on a machine without an entry
-    assert _population_state(new_checkpoint) == _population_state(OLD_CHECKPOINT)
+    same_cpu = machine_key().startswith(OLD_CHECKPOINT_CPU)
+    if same_cpu:
+        assert _population_state(new_checkpoint) == _population_state(OLD_CHECKPOINT)
 
     job = tmp_path / "old-job"
     job.mkdir()
@@ -234,7 +239,14 @@ def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_
     # its MLflow runs live in the store that recorded it: resume without tracking
     resumed = train([*RESUMED, f"resume={job / 'checkpoint.pt'}", "logging.mlflow=false"], study="old")
     assert resumed.output_dir == job
-    assert fingerprint(resumed)["agents"] == found["agents"]
+    if same_cpu:
+        assert fingerprint(resumed)["agents"] == found["agents"]
+    else:  # another CPU continues the old state with its own kernels: it finishes, from where it left off
+        assert [a.seed for a in resumed.agents] == [a.seed for a in uninterrupted.agents]
+        for k, agent in enumerate(resumed.agents):
+            before = old["history"][k][:, 1].numpy()  # the returns of the episodes the old code played
+            assert agent.summary["env_steps"] == 3000 and len(agent.episode_returns) > len(before)
+            assert np.array_equal(np.asarray(agent.episode_returns[: len(before)], dtype=float), before)
 
 
 def test_an_unsent_file_of_the_old_code_still_imports(client, store_uri, tmp_path):

@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
@@ -165,13 +166,14 @@ def test_processes_creating_one_fresh_store_at_once_all_succeed(tmp_path):
 def test_the_null_tracker_has_every_method_of_the_tracker_interface():
     import inspect
 
+    from dqnrepro.tracker_process import TrackerProcess
     from dqnrepro.tracking import NullTracker, RunTracker, Tracker
 
     methods = [n for n, v in vars(RunTracker).items() if callable(v) and not n.startswith("_")]
     assert {"log_metrics", "end_run", "close", "attach"} <= set(methods)
     for name in methods:
         interface = list(inspect.signature(getattr(RunTracker, name)).parameters)
-        for cls in (Tracker, NullTracker):
+        for cls in (Tracker, TrackerProcess, NullTracker):
             assert list(inspect.signature(getattr(cls, name)).parameters) == interface, (cls, name)
     null = NullTracker()
     null.start_runs([7, 8], ["a/seed7", "a/seed8"], [{}, {}], {})
@@ -204,3 +206,90 @@ def test_every_kind_of_deferred_write_has_a_place_in_unsent_json():
         unsent_entry(record, {"run_id": "r1"})  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="no way to send a str"):
         send(None, "set_tag")  # type: ignore[arg-type]
+
+
+def _store_contents(client: MlflowClient, run_id: str) -> dict:
+    """What a run holds, less what differs between any two jobs (times, ids, folders, the tracker's key)."""
+    run = client.get_run(run_id)
+    metrics = {
+        key: [(m.step, m.value) for m in client.get_metric_history(run_id, key)] for key in run.data.metrics
+    }
+    timing = ("summary/wall_time_s", "summary/env_steps_per_s", "train/sps")
+    return {
+        "status": run.info.status,
+        "metrics": {k: v for k, v in metrics.items() if k not in timing},
+        "params": {
+            k: v
+            for k, v in run.data.params.items()
+            if k not in ("output_dir", "study", "logging.mlflow_process")
+        },
+        "tags": sorted(set(run.data.tags) - {"overrides"}),
+        "artifacts": sorted(a.path for a in client.list_artifacts(run_id)),
+    }
+
+
+def test_mlflow_in_a_process_of_its_own_logs_what_the_job_itself_logs(train, client):
+    common = ["+experiment=cartpole", "num_seeds=2", *SMOKE]
+    inline = train([*common, "logging.mlflow_process=inline"], study="inline")
+    separate = train([*common, "logging.mlflow_process=separate"], study="separate")
+    for a, b in zip(inline.agents, separate.agents, strict=True):
+        assert a.run_id != b.run_id
+        assert _store_contents(client, a.run_id) == _store_contents(client, b.run_id)
+        assert client.get_run(b.run_id).data.params["logging.mlflow_process"] == "separate"
+
+
+def test_the_mlflow_process_raises_its_errors_in_the_job(tmp_path):
+    from dqnrepro.config import ConfigError
+    from dqnrepro.tracker_process import TrackerProcess
+
+    not_a_store = tmp_path / "notes.db"
+    not_a_store.write_text("my notes")
+    with pytest.raises(ConfigError, match="is not an SQLite database"):
+        TrackerProcess(f"sqlite:///{not_a_store}", "x")
+    assert not_a_store.read_text() == "my notes"
+    tracker = TrackerProcess(f"sqlite:///{tmp_path / 'm.db'}", "x")
+    assert set(tracker.start_runs([3], ["x/seed3"], [{}], {"a": "1"})) == {3}
+    tracker.set_tags(4, {"k": "v"})  # no such agent: sent without waiting, so the next call raises
+    with pytest.raises(KeyError):
+        tracker.flush()
+    tracker.log_metrics(3, {"m": 2.0}, step=7)
+    tracker.end_run(3)
+    assert tracker.flush() and tracker.close(tmp_path / "unsent.json") is None
+    client = MlflowClient(f"sqlite:///{tmp_path / 'm.db'}")
+    run = client.get_run(tracker.runs[3])
+    assert run.info.status == "FINISHED" and [
+        (m.step, m.value) for m in client.get_metric_history(run.info.run_id, "m")
+    ] == [(7, 2.0)]
+
+
+def test_a_command_line_job_leaves_mlflow_to_its_own_process(tmp_path):
+    """The job's process never imports MLflow (its import overlaps the job's start-up elsewhere); the
+    runs are all there."""
+    env = subprocess_env()
+    env.pop("MLFLOW_TRACKING_URI", None)
+    out = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "dqnrepro.train", "+experiment=cartpole", *SMOKE,
+         "num_seeds=2", "logging.progress=false"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if "import time:" in line]
+    assert "torch" in imported and not [m for m in imported if m.split(".")[0] == "mlflow"]
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    assert len(runs) == 2 and {r.info.status for r in runs} == {"FINISHED"}
+    assert all("checkpoint.pt" in {a.path for a in client.list_artifacts(r.info.run_id)} for r in runs)
+
+
+def test_episodes_csv_is_what_pandas_wrote():
+    """episodes.csv is written without pandas (its import was ~0.4 s of every job): the same bytes."""
+    import pandas as pd
+
+    from dqnrepro.state import EPISODE_COLUMNS, EpisodeRecord, episodes_csv
+
+    returns = [13.0, -200.0, 0.1, -0.0, 1e-07, 2.5e16, 123456789.12345678, -1.2345678901234567, float("nan")]
+    returns += [float("inf"), float(np.float32(0.3)), 1 / 3]
+    records = [EpisodeRecord(i, r, 10 + i, 100 * (i + 1)) for i, r in enumerate(returns)]
+    for chosen in (records, records[:1], []):
+        expected = pd.DataFrame(chosen, columns=EPISODE_COLUMNS).to_csv(index=False)
+        assert episodes_csv(chosen) == expected

@@ -1,3 +1,9 @@
 """dqnrepro: replicate and study DQN with pluggable components, seed populations and MLflow."""
 
+import os
+
+# Nothing dqnrepro runs sends traffic off the machine: MLflow's usage telemetry is off unless a user
+# turns it on themselves (set before any part of dqnrepro imports MLflow; its processes inherit it).
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+
 __version__ = "0.1.0"

@@ -27,6 +27,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
+from dqnrepro.errors import ConfigError
+
 COMPONENT_GROUPS = (
     "network",
     "replay",
@@ -54,10 +56,6 @@ LIBRARY_TARGETS = (
     "torch.optim.SGD",
     "torch.optim.lr_scheduler.LinearLR",
 )
-
-
-class ConfigError(ValueError):
-    """A configuration value that cannot work; the message says which key and what is allowed."""
 
 
 def apply_command_line_choices(
@@ -132,6 +130,7 @@ class LoggingSettings:
     locked_store_wait_s: float = 60.0  # how long a write waits for a SQLite store another process locked
     progress: bool = True
     mlflow: bool = True
+    mlflow_process: str = "auto"  # where MLflow runs: MLFLOW_PROCESS below
 
 
 @dataclass
@@ -152,6 +151,9 @@ class DebugSettings:
     nan_agent: int = 0  # (agent index); what a diverging agent looks like, for tests
 
 
+# logging.mlflow_process: "separate", the job's MLflow client in a process of its own (its import overlaps
+# the job's start-up); "inline", in the job's process; "auto", separate unless MLflow is imported already
+MLFLOW_PROCESS = ("auto", "separate", "inline")
 PRECISIONS = ("fp32", "bf16")  # the `precision` key's options
 
 
@@ -238,6 +240,30 @@ def check_device(device: str) -> torch.device:
     return dev
 
 
+def _check_logging(lg: LoggingSettings) -> None:
+    """The logging section: intervals, waits and where MLflow runs."""
+    _require(
+        lg.train_every_env_steps >= 1,
+        "logging.train_every_env_steps",
+        lg.train_every_env_steps,
+        "must be >= 1",
+    )
+    _require(
+        lg.mlflow_process in MLFLOW_PROCESS,
+        "logging.mlflow_process",
+        lg.mlflow_process,
+        f"must be one of {', '.join(MLFLOW_PROCESS)}",
+    )
+    _require(lg.flush_every_s >= 0, "logging.flush_every_s", lg.flush_every_s, "must be >= 0")
+    _require(lg.server_wait_s >= 0, "logging.server_wait_s", lg.server_wait_s, "must be >= 0 seconds")
+    _require(
+        lg.locked_store_wait_s >= 0,
+        "logging.locked_store_wait_s",
+        lg.locked_store_wait_s,
+        "must be >= 0 seconds",
+    )
+
+
 def _check_eval(e: EvalSettings) -> None:
     """The eval section: episodes, epsilon, periodic evaluation and the video settings."""
     _require(e.episodes >= 0, "eval.episodes", e.episodes, "must be >= 0")
@@ -310,21 +336,7 @@ def validate(cfg: DictConfig) -> TopLevel:
         v = getattr(a, key)
         _require(v is None or v > 0, f"agent.{key}", v, "must be > 0 or null (no clipping)")
     _check_eval(top.eval)
-    lg = top.logging
-    _require(
-        lg.train_every_env_steps >= 1,
-        "logging.train_every_env_steps",
-        lg.train_every_env_steps,
-        "must be >= 1",
-    )
-    _require(lg.flush_every_s >= 0, "logging.flush_every_s", lg.flush_every_s, "must be >= 0")
-    _require(lg.server_wait_s >= 0, "logging.server_wait_s", lg.server_wait_s, "must be >= 0 seconds")
-    _require(
-        lg.locked_store_wait_s >= 0,
-        "logging.locked_store_wait_s",
-        lg.locked_store_wait_s,
-        "must be >= 0 seconds",
-    )
+    _check_logging(top.logging)
     check_device(top.device)
     _require(
         0 <= top.debug.nan_agent < top.num_seeds,

@@ -23,7 +23,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro import __version__
+from dqnrepro import __version__, tracker_process
 from dqnrepro.checkpoint import (
     POPULATION_CHECKPOINT,
     CheckpointError,
@@ -36,6 +36,7 @@ from dqnrepro.checkpoint import (
 )
 from dqnrepro.config import (
     ConfigError,
+    LoggingSettings,
     TopLevel,
     apply_command_line_choices,
     build,
@@ -309,11 +310,7 @@ def prepare_job(
         out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
         _check_output_folder(out, resolved, again=settings.resume == "auto")
     _check_writable(out)
-    tracker: RunTracker = (  # the store is opened (and checked) before the output folder is made
-        Tracker(tracking_uri, name, logging.flush_every_s, logging.server_wait_s, logging.locked_store_wait_s)
-        if logging.mlflow
-        else NullTracker()
-    )
+    tracker = _open_tracker(tracking_uri, name, logging)  # the store is checked before the folder is made
     _check_writable(out, make=True)
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
     job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
@@ -324,6 +321,18 @@ def prepare_job(
             job.agent_dir(seed, make=False)
     # a resumed job reopens its runs once its checkpoint has been loaded (job.reopen_runs)
     return job, components
+
+
+def _open_tracker(tracking_uri: str, name: str, logging: LoggingSettings) -> RunTracker:
+    """MLflow's client for the job's runs: in a process of its own (``tracker_process``) or in this one."""
+    if not logging.mlflow:
+        tracker_process.discard()  # one started before the config was read is not needed
+        return NullTracker()
+    args = (tracking_uri, name, logging.flush_every_s, logging.server_wait_s, logging.locked_store_wait_s)
+    if tracker_process.should_use(logging.mlflow_process):
+        return tracker_process.TrackerProcess(*args)
+    tracker_process.discard()
+    return Tracker(*args)
 
 
 HYDRA_OWN = (".hydra",)  # what Hydra writes in a job's folder before the job runs, besides its *.log

@@ -20,13 +20,18 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn
 
-import pandas as pd
 import torch
 
 from dqnrepro import __version__
-from dqnrepro.checkpoint import PopulationCheckpointer, agent_slice, atomic_write, save_checkpoint
+from dqnrepro.checkpoint import (
+    PopulationCheckpointer,
+    agent_slice,
+    atomic_write,
+    atomic_write_text,
+    save_checkpoint,
+)
 from dqnrepro.job import Job
-from dqnrepro.state import EPISODE_COLUMNS, AgentResult, LoopState
+from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
 from dqnrepro.video import write_gif
 
@@ -118,8 +123,7 @@ class AgentLifecycle:
             tracker.log_metrics(seed, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, env_step)
         tracker.log_metrics(seed, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
         agent_dir = job.agent_dir(seed)
-        episodes = pd.DataFrame(state.episodes.history[k], columns=EPISODE_COLUMNS)
-        atomic_write(agent_dir / "episodes.csv", lambda tmp: episodes.to_csv(tmp, index=False))
+        atomic_write_text(agent_dir / "episodes.csv", episodes_csv(state.episodes.history[k]))
         learned = c.learner.agent_state(row)
         atomic_write(agent_dir / "policy.pt", lambda tmp: torch.save(learned["online"], tmp))
         checkpoint = save_checkpoint(

@@ -39,6 +39,17 @@ class EpisodeRecord(NamedTuple):
 EPISODE_COLUMNS = ["episode", "return", "length", "env_step"]  # episodes.csv
 
 
+def episodes_csv(records: list[EpisodeRecord]) -> str:
+    """``episodes.csv``: a header and one line per episode, as pandas' ``to_csv`` writes them (integers
+    as integers, a return as the shortest text that reads back as the same float, NaN as an empty
+    field), without pandas' import (~0.4 s of every job's start-up)."""
+    lines = [",".join(EPISODE_COLUMNS)]
+    for r in records:
+        value = "" if r.episode_return != r.episode_return else repr(float(r.episode_return))
+        lines.append(f"{r.episode},{value},{r.length},{r.env_step}")
+    return "\n".join(lines) + "\n"
+
+
 @dataclass
 class Episodes:
     """Per agent: episodes finished, the running episode's return and length, and every record."""

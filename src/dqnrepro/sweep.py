@@ -17,15 +17,17 @@ import sys
 from dataclasses import asdict, dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from dqnrepro.summary import iqm
 from dqnrepro.tracking import Tracker, resolve_tracking_uri
+
+if TYPE_CHECKING:  # pandas is imported by the sweep's summary alone: a job does not need it
+    import pandas as pd
 
 ENV_VAR = "DQNREPRO_SWEEP"
 
@@ -71,6 +73,8 @@ def read_records(records_dir: str | Path) -> list[JobRecord]:
 
 def summarize(records: list[JobRecord]) -> pd.DataFrame:
     """One row per variant: jobs, agents, failures and the objective (IQM of all its agents' final evals)."""
+    import pandas as pd
+
     rows = []
     for variant in sorted({r.variant for r in records}):
         jobs = [r for r in records if r.variant == variant]
@@ -175,6 +179,8 @@ def format_summary(ctx: SweepContext, records: list[JobRecord], table: pd.DataFr
     shown = table.assign(
         variant=[" ".join(t for t in v.split() if t not in shared) or "-" for v in table["variant"]]
     )
+    import pandas as pd
+
     with pd.option_context("display.max_colwidth", 80, "display.width", 200):
         lines.append(shown.to_string(index=False, float_format=lambda v: f"{v:.1f}"))
     for r in records:

@@ -17,20 +17,19 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
-from mlflow.entities import Metric, Param, RunTag
-from mlflow.exceptions import MlflowException
-from mlflow.tracking import MlflowClient
-
-from dqnrepro.checkpoint import atomic_write_text
-from dqnrepro.config import ConfigError
+from dqnrepro.errors import ConfigError
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
 METRICS_PER_BATCH = 1000  # log_batch limits
 PARAMS_PER_BATCH = 100
 T = TypeVar("T")
+
+if TYPE_CHECKING:  # MLflow is imported where it is used: a job's own process may never need it
+    from mlflow.entities import Metric
+    from mlflow.tracking import MlflowClient
 
 
 SQLITE_PREFIX = "sqlite:///"
@@ -269,6 +268,8 @@ Write = TagsWrite | ArtifactWrite | RunEnd | EndJobRuns
 
 def send(client: MlflowClient, write: Write, patience_s: float = LOCKED_WAIT_S) -> None:
     """Perform one deferred write now (raises what the store raises)."""
+    from mlflow.entities import RunTag
+
     match write:
         case TagsWrite(run_id, tags):
             with_retry(
@@ -372,6 +373,8 @@ class Tracker:
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
         self.locked_wait_s = locked_wait_s
         check_local_store(tracking_uri)
+        from mlflow.tracking import MlflowClient
+
         try:
             with store_creation_lock(tracking_uri):  # the first use builds a fresh store's schema
                 self.client = MlflowClient(tracking_uri=tracking_uri)
@@ -391,6 +394,8 @@ class Tracker:
         return with_retry(fn, *args, patience_s=self.locked_wait_s, **kwargs)
 
     def _get_or_create_experiment(self, name: str) -> str:
+        from mlflow.exceptions import MlflowException
+
         found = self.client.get_experiment_by_name(name)
         if found is not None:
             return found.experiment_id
@@ -409,6 +414,8 @@ class Tracker:
     ) -> dict[int, str]:
         """One run per agent. If the store fails part-way, the runs already created are ended FAILED
         (now, or through ``close``'s unsent.json) and the error says what kind of failure it was."""
+        from mlflow.entities import Param
+
         param_list = [Param(k, v) for k, v in params.items()]
         try:
             for seed, name, run_tags in zip(seeds, run_names, tags, strict=True):
@@ -431,6 +438,8 @@ class Tracker:
     def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
         """Continue existing runs (a resumed population): the agents of seeds ``reopen`` go back to
         RUNNING, and for each of their metrics the steps already stored are not logged again."""
+        from mlflow.exceptions import MlflowException
+
         runs = {}
         for seed in reopen:  # every run looked at before any is changed
             run_id = run_ids[seed]
@@ -462,7 +471,13 @@ class Tracker:
                 self._call(self.client.delete_tag, run_id, "status_reason")
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
-        now = int(time.time() * 1000)
+        self.log_metrics_at(seed, metrics, step, int(time.time() * 1000))
+
+    def log_metrics_at(self, seed: int, metrics: Mapping[str, float], step: int, timestamp_ms: int) -> None:
+        """``log_metrics`` with the time the values were logged (ms since the epoch) given."""
+        from mlflow.entities import Metric
+
+        now = timestamp_ms
         run_id = self.runs[seed]
         pending = self._pending[run_id]
         if self._floor:  # resumed: what the killed process had already stored is not logged twice
@@ -538,6 +553,8 @@ class Tracker:
         record: dict[str, Any] = {"tracking_uri": self.tracking_uri, "runs": runs}
         for write in self._deferred:
             unsent_entry(record, write)
+        from dqnrepro.checkpoint import atomic_write_text  # (torch's import, paid only here)
+
         atomic_write_text(path, json.dumps(record))
         print(
             f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "
@@ -555,6 +572,9 @@ def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
     holds ``path``), artifacts must lie in that folder, and a run's status changes only from RUNNING or
     KILLED. What will change is printed first.
     """
+    from mlflow.entities import Metric, RunTag
+    from mlflow.tracking import MlflowClient
+
     path = Path(path).resolve()
     try:
         record = json.loads(path.read_text())
@@ -597,6 +617,8 @@ def _import_plan(client: MlflowClient, folder: Path, run_id: str, run: dict) -> 
 
     def refuse(why: str) -> NoReturn:
         raise ConfigError(f"import: run {run_id}: {why}; nothing was imported")
+
+    from mlflow.exceptions import MlflowException
 
     try:
         stored = client.get_run(run_id)

@@ -10,12 +10,22 @@ loop never branches on a variant's name. All K agents step in lockstep (one env 
 leading agent axis. The loop's state is one object (``state.LoopState``).
 """
 
+# ruff: noqa: E402  (a command-line job starts MLflow's process before the imports below)
 from __future__ import annotations
 
+import sys
+
+if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]):
+    # MLflow's import (longer than torch's) runs in that process while this one imports torch, composes
+    # and validates the config and builds the components; a sweep's launcher uses MLflow itself
+    from dqnrepro import tracker_process
+
+    tracker_process.prestart()
+
 import errno
+import gc
 import os
 import signal
-import sys
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -288,4 +298,9 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    finally:
+        # Everything is written by now; the interpreter's exit would walk torch's objects once more in
+        # its last garbage collection (~0.4 s here): frozen objects are left out of it.
+        gc.freeze()
