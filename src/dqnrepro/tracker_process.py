@@ -95,12 +95,17 @@ class _Worker:
             "what it had not yet written is lost"
         )
 
-    def stop(self, wait_s: float = 30.0) -> None:
-        """Close the pipe: the process finishes what it was asked and exits; one never used is killed."""
+    def release(self) -> None:
+        """Close the pipe: the process carries out what is left in it and exits; one never used is
+        killed (it holds nothing)."""
         if not self.used:
             self.proc.kill()
         with contextlib.suppress(OSError):
             self.requests.close()
+
+    def stop(self, wait_s: float = 30.0) -> None:
+        """``release``, then wait for the process to end."""
+        self.release()
         try:
             self.proc.wait(wait_s)
         except subprocess.TimeoutExpired:
@@ -130,10 +135,7 @@ def _at_exit() -> None:
     (not waited for: a job's last call, ``close``, waited for everything before it); one never used is
     killed."""
     if _worker is not None:
-        if not _worker.used:
-            _worker.proc.kill()
-        with contextlib.suppress(OSError):
-            _worker.requests.close()
+        _worker.release()
 
 
 def should_use(setting: str) -> bool:
@@ -210,13 +212,11 @@ class TrackerProcess:
 
     def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None:
         """``Tracker.close`` with its waiting done here, where ``give_up`` (a stop signal's flag) lives."""
-        deadline = time.monotonic() + self.give_up_after_s
-        while not self.flush():
-            if time.monotonic() > deadline or (give_up is not None and give_up()):
-                saved: Path = self._call("_save_unsent", unsent_path)
-                return saved
-            time.sleep(min(2.0, self.give_up_after_s / 10 or 0.1))
-        return None
+        from dqnrepro.tracking import flush_or_save  # (not at the top: prestart runs before anything)
+
+        return flush_or_save(
+            self.flush, lambda: self._call("_save_unsent", unsent_path), self.give_up_after_s, give_up
+        )
 
 
 def _reply(out: IO[bytes], number: int, kind: str, value: Any) -> None:

@@ -318,6 +318,22 @@ def unsent_entry(record: dict[str, Any], write: Write) -> None:
             raise TypeError(f"unsent.json has no place for a {type(write).__name__}")
 
 
+def flush_or_save(
+    flush: Callable[[], bool],
+    save_unsent: Callable[[], Path],
+    give_up_after_s: float,
+    give_up: Callable[[], bool] | None,
+) -> Path | None:
+    """A tracker's ``close``: flush until everything went, or until ``give_up_after_s`` seconds passed
+    or ``give_up()`` says so; then save what is left and return the file (None if nothing was left)."""
+    deadline = time.monotonic() + give_up_after_s
+    while not flush():
+        if time.monotonic() > deadline or (give_up is not None and give_up()):
+            return save_unsent()
+        time.sleep(min(2.0, give_up_after_s / 10 or 0.1))
+    return None
+
+
 class RunTracker(Protocol):
     """What the loop asks of tracking; ``Tracker`` (MLflow) and ``NullTracker`` (nothing) provide it.
     Runs are keyed by the agent's seed."""
@@ -477,12 +493,11 @@ class Tracker:
         """``log_metrics`` with the time the values were logged (ms since the epoch) given."""
         from mlflow.entities import Metric
 
-        now = timestamp_ms
         run_id = self.runs[seed]
         pending = self._pending[run_id]
         if self._floor:  # resumed: what the killed process had already stored is not logged twice
             metrics = {k: v for k, v in metrics.items() if step > self._floor.get((run_id, k), -1)}
-        pending.extend(Metric(k, float(v), now, int(step)) for k, v in metrics.items())
+        pending.extend(Metric(k, float(v), timestamp_ms, int(step)) for k, v in metrics.items())
 
     def maybe_flush(self) -> None:
         if time.monotonic() - self._last_flush >= self.flush_every_s:
@@ -538,12 +553,9 @@ class Tracker:
     def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None:
         """Training is over: retry for up to ``give_up_after_s`` seconds (or until ``give_up()`` says so:
         a stop signal leaves no time to wait), then save what is left."""
-        deadline = time.monotonic() + self.give_up_after_s
-        while not self.flush():
-            if time.monotonic() > deadline or (give_up is not None and give_up()):
-                return self._save_unsent(unsent_path)
-            time.sleep(min(2.0, self.give_up_after_s / 10 or 0.1))
-        return None
+        return flush_or_save(
+            self.flush, lambda: self._save_unsent(unsent_path), self.give_up_after_s, give_up
+        )
 
     def _save_unsent(self, path: Path) -> Path:
         runs = {
