@@ -21,6 +21,8 @@ experiment_name: default   # MLflow experiment; every preset sets its own
 study: null                # groups the runs of one launch; null: <experiment_name>-<YYYYmmdd-HHMMSS>
 seed: 0                    # root seed of the first agent; agent k uses seed + k
 num_seeds: 1               # K independent agents trained together in this process
+population_size: null      # S <= K trained at once (null: all K); when one finishes, the next seed takes its
+                           # row, so every row stays busy to the end (each agent on its own clocks)
 device: cpu                # cpu | cuda | cuda:N
 torch_threads: 1           # 1 is fastest for small networks on a few cores (2 threads: 2.6x slower here)
 flush_denormal: true       # CPU: treat floats below 1e-38 as 0; Adam's tiny second moments otherwise slow

@@ -337,7 +337,7 @@ class PopulationCheckpointer:
         return self.path
 
     def run_ids(self) -> list[str]:
-        return [self.job.tracker.runs[s] for s in self.job.seeds]
+        return [self.job.tracker.runs.get(s, "") for s in self.job.seeds]  # "": a queued seed, no run yet
 
     def write_metadata(self, finished: bool, env_step: int) -> None:
         write_population_metadata(

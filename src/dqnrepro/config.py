@@ -163,6 +163,7 @@ class TopLevel:
     study: str | None = None
     seed: int = 0
     num_seeds: int = 1
+    population_size: int | None = None  # rows trained at once (null: num_seeds); the rest queue for a row
     device: str = "cpu"
     torch_threads: int = 1
     flush_denormal: bool = True
@@ -180,6 +181,11 @@ class TopLevel:
     checkpoint: CheckpointSettings = field(default_factory=CheckpointSettings)
     divergence: DivergenceSettings = field(default_factory=DivergenceSettings)
     debug: DebugSettings = field(default_factory=DebugSettings)
+
+    @property
+    def rows(self) -> int:
+        """S, the agents trained at once: ``population_size``, or every seed."""
+        return self.num_seeds if self.population_size is None else self.population_size
 
 
 def check_name(key: str, value: str, what: str = "a name") -> None:
@@ -304,6 +310,12 @@ def validate(cfg: DictConfig) -> TopLevel:
         "must be in (0, 1]: the share of the available memory a job may plan to use",
     )
     _require(top.num_seeds >= 1, "num_seeds", top.num_seeds, "must be >= 1 (agents trained in this process)")
+    _require(
+        top.population_size is None or 1 <= top.population_size <= top.num_seeds,
+        "population_size",
+        top.population_size,
+        f"must be null or in [1, num_seeds = {top.num_seeds}] (rows trained at once; the other seeds queue)",
+    )
     _require(top.torch_threads >= 1, "torch_threads", top.torch_threads, "must be >= 1")
     _require(
         top.precision in PRECISIONS,
@@ -369,6 +381,14 @@ def validate(cfg: DictConfig) -> TopLevel:
     for key in ("eps", "weight_decay", "momentum", "alpha"):
         v = cfg.optimizer.get(key)
         _require(v is None or v >= 0, f"optimizer.{key}", v, "must be >= 0")
+    target = str(cfg.optimizer.get("_target_"))
+    if top.rows < top.num_seeds and not target.startswith("dqnrepro.optimizers."):
+        raise ConfigError(
+            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}) hands rows to new "
+            f"agents, which needs one optimiser step count per row: optimizer._target_ ({target}) must be "
+            "one of dqnrepro.optimizers (Adam, AdamW, RMSprop; the optimizer group's options), or leave "
+            "population_size at null"
+        )
     return top
 
 

@@ -74,11 +74,13 @@ class ConstantEpsilon:
 
 
 def epsilon_greedy(
-    greedy: np.ndarray, epsilon: float, n_actions: int, rngs: list[np.random.Generator]
+    greedy: np.ndarray, epsilon: float | list[float], n_actions: int, rngs: list[np.random.Generator]
 ) -> np.ndarray:
-    """Per agent: with probability ``epsilon`` a uniform random action, drawn from that agent's generator."""
+    """Per agent: with probability ``epsilon`` (one for all, or one per agent) a uniform random action,
+    drawn from that agent's generator."""
     actions = greedy.copy()
-    for k, rng in enumerate(rngs):
-        if rng.random() < epsilon:
+    each = epsilon if isinstance(epsilon, list) else [epsilon] * len(rngs)
+    for k, (rng, eps) in enumerate(zip(rngs, each, strict=True)):
+        if rng.random() < eps:
             actions[k] = rng.integers(n_actions)
     return actions

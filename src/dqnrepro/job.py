@@ -12,7 +12,8 @@ import itertools
 import json
 import os
 import sys
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
@@ -48,6 +49,7 @@ from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ExplorationSchedule
 from dqnrepro.learners import PopulationLearner
 from dqnrepro.memory import check_memory
+from dqnrepro.networks import flatten_parameters
 from dqnrepro.replay import ReplayMemory
 from dqnrepro.reward_clip import RewardTransform
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
@@ -75,10 +77,21 @@ BOOKKEEPING_KEYS = (
     "eval.video_max_frames",
     "eval.video_max_width",
 )
-# Overrides left out of the `variant` tag: the bookkeeping, the seeds and flush_denormal.
-NON_VARIANT_KEYS = ("seed", "num_seeds", "flush_denormal", *BOOKKEEPING_KEYS)
+# Overrides left out of the `variant` tag: the bookkeeping, the seeds (and how many train at once) and
+# flush_denormal.
+NON_VARIANT_KEYS = ("seed", "num_seeds", "population_size", "flush_denormal", *BOOKKEEPING_KEYS)
 # What a resumed run may change.
 RESUME_MAY_DIFFER = (*BOOKKEEPING_KEYS, "hydra")
+
+
+@dataclass
+class Newcomer:
+    """What a queued seed starts from when it takes a row: exactly what it would be built with alone."""
+
+    online: torch.Tensor  # its initial weights, one flat row of the learner
+    noise_generator: torch.Generator | None  # a noisy network's stream
+    tau_generator: torch.Generator | None  # IQN's sampled fractions' stream
+    replay_generator: np.random.Generator  # its replay's sampling stream
 
 
 @dataclass
@@ -96,6 +109,7 @@ class Components:
     explore_rngs: list[np.random.Generator]
     evaluator: Evaluator
     device: torch.device
+    newcomer: Callable[[int], Newcomer]  # seed -> what it starts from in a refilled row
 
 
 @dataclass
@@ -111,6 +125,7 @@ class Job:
     out: Path  # absolute
     tracker: RunTracker
     resumed: dict | None = None  # the population checkpoint this job continues
+    run_tags: dict[int, dict[str, str]] = field(default_factory=dict)  # seed -> its run's tags, to start it
 
     def agent_dir(self, seed: int, make: bool = True) -> Path:
         """``<out>/seed<N>``, made if missing. A link there is refused, never followed: the folder may have
@@ -126,13 +141,31 @@ class Job:
         return folder
 
     def reopen_runs(self) -> None:
-        """A resumed job continues its agents' MLflow runs: the unfinished ones go back to RUNNING."""
+        """A resumed job continues its agents' MLflow runs: the unfinished ones go back to RUNNING (a
+        queued seed has no run yet: it starts when the seed takes a row)."""
         assert self.resumed is not None
         done = {int(k) for k in self.resumed["results"]} | {int(k) for k in self.resumed["failed_agents"]}
+        started = {s: r for s, r in zip(self.seeds, self.resumed["run_ids"], strict=True) if r}
         self.tracker.attach(
-            dict(zip(self.seeds, self.resumed["run_ids"], strict=True)),
-            reopen=[s for k, s in enumerate(self.seeds) if k not in done],
+            started, reopen=[s for k, s in enumerate(self.seeds) if k not in done and s in started]
         )
+
+    def start_agent_runs(self, seeds: list[int]) -> None:
+        """Start the MLflow runs of ``seeds`` (tagged, with every parameter and the config files)."""
+        names = [f"{self.name}/seed{s}" for s in seeds]
+        try:
+            self.tracker.start_runs(seeds, names, [self.run_tags[s] for s in seeds], flatten(self.resolved))
+        except ConfigError as err:  # the runs already created end FAILED, now or through unsent.json
+            unsent = self.tracker.close(self.out / "unsent.json", give_up=lambda: True)
+            where = (
+                f"; the runs already started are marked FAILED in {unsent} (import it later)"
+                if unsent
+                else ""
+            )
+            raise ConfigError(f"{err}{where}") from None
+        for seed in seeds:
+            self.tracker.log_artifact(seed, self.out / "config.yaml")
+            self.tracker.log_artifact(seed, self.out / "overrides.yaml")
 
     @property
     def checkpoint_path(self) -> Path:
@@ -146,8 +179,11 @@ def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
 def build_components(
     cfg: DictConfig, settings: TopLevel, seeds: list[int], device: torch.device
 ) -> Components:
-    """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments."""
-    K, agent = len(seeds), settings.agent
+    """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments.
+    Envs, evaluation envs and exploration streams are one per seed; the learner and the replay hold the
+    ``settings.rows`` first seeds' rows (the others take a row when one is free: ``newcomer``)."""
+    K, agent, rows = len(seeds), settings.agent, settings.rows
+    first = seeds[:rows]
     spec: EnvSpec = build(cfg, "env")
     render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
     probe = spec.make(
@@ -164,15 +200,19 @@ def build_components(
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
     assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
     obs_shape, n_actions = tuple(obs_space.shape), int(action_space.n)
-    network = build(
-        cfg,
-        "network",
-        obs_shape=obs_shape,
-        n_actions=n_actions,
-        num_agents=K,
-        init_generators=torch_generators(seeds, "network"),
-        **head,
-    ).to(device)
+
+    def make_network(agent_seeds: list[int]) -> torch.nn.Module:
+        return build(
+            cfg,
+            "network",
+            obs_shape=obs_shape,
+            n_actions=n_actions,
+            num_agents=len(agent_seeds),
+            init_generators=torch_generators(agent_seeds, "network"),
+            **head,
+        ).to(device)
+
+    network = make_network(first)
     try:
         learner = build(
             cfg,
@@ -186,8 +226,8 @@ def build_components(
             bootstrap_on_truncation=agent.bootstrap_on_truncation,
             grad_clip_value=agent.grad_clip_value,
             grad_clip_norm=agent.grad_clip_norm,
-            noise_generators=torch_generators(seeds, "noise"),
-            tau_generators=torch_generators(seeds, "taus"),
+            noise_generators=torch_generators(first, "noise"),
+            tau_generators=torch_generators(first, "taus"),
             precision=settings.precision,
         )
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
@@ -195,11 +235,11 @@ def build_components(
     replay = build(
         cfg,
         "replay",
-        num_agents=K,
+        num_agents=rows,
         obs_shape=obs_shape,
         obs_dtype=_torch_dtype(obs_space.dtype),
         device=device,
-        sample_generators=numpy_generators(seeds, "replay"),
+        sample_generators=numpy_generators(first, "replay"),
         gamma=agent.gamma,
         frame_stack=spec.frame_stack,
     )
@@ -223,6 +263,12 @@ def build_components(
         numpy_generators(seeds, "exploration"),
         evaluator,
         device,
+        lambda seed: Newcomer(
+            flatten_parameters(make_network([seed])).detach()[0],
+            torch_generators([seed], "noise")[0],
+            torch_generators([seed], "taus")[0],
+            numpy_generators([seed], "replay")[0],
+        ),
     )
 
 
@@ -314,8 +360,9 @@ def prepare_job(
     _check_writable(out, make=True)
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
     job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
+    job.run_tags = _run_tags(job, [o for o in overrides if not o.startswith("resume=")], sweep, job_num)
     if resumed is None:
-        _start_runs(job, overrides, sweep, job_num)
+        _start_runs(job, overrides)
     else:
         for seed in seeds:  # links planted in the folder are refused before any run reopens
             job.agent_dir(seed, make=False)
@@ -377,17 +424,17 @@ def _check_writable(folder: Path, make: bool = False) -> None:
         ) from None
 
 
-def _start_runs(job: Job, overrides: list[str], sweep: SweepContext | None, job_num: int | None) -> None:
-    """Write the job's config files and start one run per agent, tagged and with every parameter."""
-    atomic_write_text(job.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
-    atomic_write_text(job.out / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
+def _run_tags(
+    job: Job, overrides: list[str], sweep: SweepContext | None, job_num: int | None
+) -> dict[int, dict[str, str]]:
+    """Per seed, the tags its run starts with."""
     extra = {"mlflow.parentRunId": sweep.parent_run_id} if sweep else {}
     if job_num is not None:
         extra["hydra.job.num"] = str(job_num)
     extra["resume_checkpoint"] = str(job.checkpoint_path)
     source = git_state()
-    tags = [
-        {
+    return {
+        s: {
             "study": job.study,
             "variant": job.variant,
             "seed": str(s),
@@ -399,19 +446,15 @@ def _start_runs(job: Job, overrides: list[str], sweep: SweepContext | None, job_
             **extra,
         }
         for k, s in enumerate(job.seeds)
-    ]
-    names = [f"{job.name}/seed{s}" for s in job.seeds]
-    try:
-        job.tracker.start_runs(job.seeds, names, tags, flatten(job.resolved))
-    except ConfigError as err:  # the runs already created end FAILED, now or through unsent.json
-        unsent = job.tracker.close(job.out / "unsent.json", give_up=lambda: True)
-        where = (
-            f"; the runs already started are marked FAILED in {unsent} (import it later)" if unsent else ""
-        )
-        raise ConfigError(f"{err}{where}") from None
-    for seed in job.seeds:
-        job.tracker.log_artifact(seed, job.out / "config.yaml")
-        job.tracker.log_artifact(seed, job.out / "overrides.yaml")
+    }
+
+
+def _start_runs(job: Job, overrides: list[str]) -> None:
+    """Write the job's config files and start the runs of the agents that hold a row from the start
+    (a queued seed's run starts when it takes one)."""
+    atomic_write_text(job.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
+    atomic_write_text(job.out / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
+    job.start_agent_runs(job.seeds[: job.settings.rows])
 
 
 def load_resume(

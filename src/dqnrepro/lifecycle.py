@@ -1,5 +1,7 @@
 """How an agent leaves the population, and how the job stops.
 
+- ``refill``: a queued seed takes the row of an agent that finished or failed (fresh weights, optimiser
+  state, replay row and streams from that seed; its MLflow run starts now).
 - ``finish``: its budget is spent: final evaluation, summary, ``seed<N>/`` files (episodes.csv,
   policy.pt, checkpoint.pt), its run FINISHED.
 - ``fail``: its numbers stopped being finite: its run FAILED with the reason, its last good
@@ -20,6 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn
 
+import numpy as np
 import torch
 
 from dqnrepro import __version__
@@ -31,6 +34,7 @@ from dqnrepro.checkpoint import (
     save_checkpoint,
 )
 from dqnrepro.job import Job
+from dqnrepro.seeding import stream_seed
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
 from dqnrepro.video import write_gif
@@ -74,16 +78,44 @@ class AgentLifecycle:
         self.max_episodes = budget.episodes
 
     def finish_spent(self, any_episode_ended: bool) -> None:
-        """Finish the agents whose budget is spent (checked only at an episode's end or the step limit)."""
+        """Finish the agents whose budget is spent (checked only at an episode's end or the step limit),
+        each on its own clock."""
         state, limit = self.state, self.max_env_steps
-        at_limit = limit is not None and state.env_step >= limit
-        if not (any_episode_ended or at_limit):
+        steps = state.agent_steps()
+        at_limit = limit is not None and np.asarray(steps >= limit)
+        if not (any_episode_ended or np.any(at_limit)):
             return
         spent = state.population.active & (
             at_limit | (self.max_episodes is not None and state.episodes.done >= self.max_episodes)
         )
         for k in spent.nonzero()[0].tolist():
             self.finish(k)
+
+    def refill(self, holders: list) -> None:
+        """Each row whose agent retired during this env step goes to the next queued seed, which starts
+        there afresh: its initial weights, an empty replay row, its own streams, a fresh episode."""
+        population = self.state.population
+        queued = population.queued()
+        if not queued:
+            return
+        for row in population.retired_rows():
+            if not queued:
+                return
+            self.enter(queued.pop(0), row, holders)
+
+    def enter(self, k: int, row: int, holders: list) -> None:
+        job, state, c = self.job, self.state, self.state.components
+        seed = job.seeds[k]
+        newcomer = c.newcomer(seed)
+        c.learner.reset_row(row, newcomer.online, newcomer.noise_generator, newcomer.tau_generator)
+        c.replay.reset_row(row, newcomer.replay_generator)
+        state.window.reset_row(row)
+        state.population.enter(k, row, state.env_step)
+        state.episodes.start(k)
+        state.entered_s[k] = state.elapsed_s
+        env = c.envs.envs[k]  # type: ignore[attr-defined]
+        state.obs[k], _ = env.reset(seed=stream_seed(seed, "env"))
+        job.start_agent_runs([seed])
 
     def write_videos(self, k: int, agent_dir: Path) -> list[Path]:
         """Agent k's recorded evaluation episodes as GIFs: eval_video.gif, then eval_video_1.gif, ..."""
@@ -99,8 +131,9 @@ class AgentLifecycle:
     def finish(self, k: int) -> None:
         """Agent k's budget is spent: evaluate it, summarise, write its files, close its run."""
         job, state, c = self.job, self.state, self.state.components
-        seed, row, tracker, env_step = job.seeds[k], state.population.row(k), job.tracker, state.env_step
-        wall = state.elapsed_s
+        seed, row, tracker = job.seeds[k], state.population.row(k), job.tracker
+        env_step = state.population.agent_clock(k, state.env_step)  # its own env steps
+        wall = state.agent_elapsed_s(k)
         settings = job.settings.eval
         record = settings.video_episodes if settings.video else 0
         ret = c.evaluator.run(
@@ -115,7 +148,7 @@ class AgentLifecycle:
             final_eval_std=eval_std,
             wall_time_s=wall,
             env_steps=env_step,
-            updates=c.learner.updates,
+            updates=int(c.learner.updates[row]),
             env_steps_per_s=env_step / max(wall, 1e-9),
             solved=float(eval_mean >= c.spec.solved_score),
         )
@@ -135,7 +168,7 @@ class AgentLifecycle:
                 "run_id": tracker.runs[seed],
                 "env_step": env_step,
                 "episodes": int(state.episodes.done[k]),
-                "updates": c.learner.updates,
+                "updates": int(c.learner.updates[row]),
                 **learned,  # online, target, optimizer, lr_schedule: this agent's, per layer
                 "replay": agent_slice(c.replay.state_dict(), row, c.learner.num_agents),
                 "exploration_rng": state.population.explore_rngs[k].bit_generator.state,

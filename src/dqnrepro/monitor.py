@@ -5,6 +5,10 @@ One host sync per logging window: the training statistics are summed on the devi
 and read here once per ``logging.train_every_env_steps``. Divergence is checked on its own cadence
 (``divergence.check_every_env_steps``: the weights of every agent), or, by default, at each logging
 window on the window's mean loss and Q-value.
+
+In a refilling population (``population_size`` < ``num_seeds``) each agent's metrics are at its own env
+steps: evaluation on its own cadence, the logging window at the loop's (its means over the updates
+each row's agent made in it).
 """
 
 from __future__ import annotations
@@ -30,8 +34,12 @@ class Monitor:
         self.bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
         self.max_episodes = budget.episodes or 0
         self.show_progress = settings.logging.progress
+        # env steps: the loop's, over as many rounds of rows as the seeds need
+        rounds = -(-len(job.seeds) // settings.rows)
         self.bar = tqdm(
-            total=len(job.seeds) * self.max_episodes if self.bar_counts_episodes else budget.env_steps,
+            total=len(job.seeds) * self.max_episodes
+            if self.bar_counts_episodes
+            else (budget.env_steps or 0) * rounds,
             unit="ep" if self.bar_counts_episodes else "step",
             desc=job.name,
             dynamic_ncols=True,
@@ -43,7 +51,7 @@ class Monitor:
         """Count the step in every agent's episode and log the episodes that ended; returns per agent the
         index of the episode that just ended, or -1 (what episode-period target updates read)."""
         state = self.state
-        ends, ended = state.episodes.step(reward, done, state.env_step, state.population.active)
+        ends, ended = state.episodes.step(reward, done, state.agent_steps(), state.population.active)
         for k, record in ended:
             self.job.tracker.log_metrics(
                 self.job.seeds[k],
@@ -56,54 +64,64 @@ class Monitor:
             )
         return ends
 
-    def log(self, epsilon: float) -> None:
-        """The step's reporting: divergence on its own cadence, the logging window, periodic evaluation."""
+    def log(self, epsilon: float | list[float], clock: int | np.ndarray) -> None:
+        """The step's reporting: divergence on its own cadence, the logging window, periodic evaluation
+        (on each agent's own clock, ``clock``, of the rows)."""
         env_step = self.state.env_step
         if self.divergence_every is not None and env_step % self.divergence_every == 0:
             self.lifecycle.fail_nonfinite_weights()
         if env_step % self.log_every == 0:
             self.log_window(epsilon)
-        if self.eval_every and env_step % self.eval_every == 0:
-            self.evaluate()
+        if self.eval_every:
+            if isinstance(clock, int):
+                if clock % self.eval_every == 0:
+                    self.evaluate(self.state.population.active_agents())
+            elif (due := clock % self.eval_every == 0).any():
+                live = self.state.population.live[due]
+                self.evaluate([int(k) for k in live if self.state.population.active[k]])
 
-    def log_window(self, epsilon: float) -> None:
+    def log_window(self, epsilon: float | list[float]) -> None:
         state, window, learner = self.state, self.state.window, self.state.components.learner
         env_step, now = state.env_step, time.perf_counter()
         sps = (env_step - window.start_step) / max(now - window.started, 1e-9)
         losses, qs = window.means()
         extras = window.extra_means()
-        lr = learner.lr
+        row_updates = window.row_updates()
         for k in state.population.active_agents():
             row = state.population.row(k)
             loss, q = losses[row], qs[row]
             nonfinite = not (np.isfinite(loss) and np.isfinite(q))
-            if self.divergence_every is None and window.updates and nonfinite:
+            if self.divergence_every is None and row_updates[row] and nonfinite:
                 self.lifecycle.fail(k, f"non-finite loss ({loss}) or Q-value ({q}) by env step {env_step}")
                 continue
             metrics = {
-                "train/epsilon": epsilon,
+                "train/epsilon": epsilon[row] if isinstance(epsilon, list) else epsilon,
                 "train/sps": sps,
-                "train/updates": learner.updates,
-                "train/lr": lr,
+                "train/updates": int(learner.updates[row]),
+                "train/lr": learner.row_lr(row),
             }
-            if window.updates:
+            if row_updates[row]:
                 metrics.update({"train/loss": loss, "train/q_mean": q})
                 metrics.update({f"train/{name}": values[row] for name, values in extras.items()})
-            self.job.tracker.log_metrics(self.job.seeds[k], metrics, step=env_step)
+            own_step = state.population.agent_clock(k, env_step)
+            self.job.tracker.log_metrics(self.job.seeds[k], metrics, step=own_step)
         window.restart(env_step, now)
 
-    def evaluate(self) -> None:
+    def evaluate(self, agents: list[int]) -> None:
         state, settings = self.state, self.job.settings.eval
-        agents = state.population.active_agents()
+        if not agents:
+            return
         rows = state.population.rows(agents)
         returns = state.components.evaluator.run(
             state.components.learner, agents, rows, settings.episodes, settings.epsilon
         )
         for k, ret in returns.items():
             metrics = {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}
-            self.job.tracker.log_metrics(self.job.seeds[k], metrics, state.env_step)
+            self.job.tracker.log_metrics(
+                self.job.seeds[k], metrics, state.population.agent_clock(k, state.env_step)
+            )
 
-    def progress(self, epsilon: float) -> None:
+    def progress(self, epsilon: float | list[float]) -> None:
         """The progress bar, redrawn at most twice a second (and once at the end)."""
         if not self.show_progress:
             return
@@ -112,14 +130,14 @@ class Monitor:
             return
         self.last_bar = now
         recent = [h[-1].episode_return for h in state.episodes.history if h]
-        done = state.episodes.done
+        done = state.episodes.done * (state.population.entered_at >= 0)  # a queued agent's env only idles
         if self.max_episodes:
             done = np.minimum(done, self.max_episodes)
         self.bar.n = int(done.sum()) if self.bar_counts_episodes else state.env_step
         self.bar.set_postfix(
             step=str(state.env_step),
             episodes=int(done.mean()),
-            eps=f"{epsilon:.3f}",
+            eps=f"{np.mean(epsilon):.3f}",
             ret=f"{np.mean(recent):.1f}" if recent else "-",
             sps=f"{state.env_step / max(state.elapsed_s, 1e-9):.0f}",
             refresh=False,

@@ -11,7 +11,11 @@ Why not torch.optim's own classes: the learner makes one optimiser call per upda
 switches, grouping tensors by device and dtype, an ``import torch._dynamo`` and two graph breaks), a
 tenth of a paper-cadence update at K = 1; and the first use of any of them imports ``torch._dynamo``,
 about a second of every job's start-up. These classes call the same kernels with the same arguments in
-the same order, so the numbers are bit-identical to torch.optim's (tests/test_optimizers.py). The math
+the same order, so the numbers are bit-identical to torch.optim's (tests/test_optimizers.py).
+``per_row_steps = True`` (a refilling population, whose rows hold agents that began at different
+times) keeps one step count per row and adds ``step_rows(rows, lrs)``: a step of only those rows, each
+with its own lr, as the same kernels over the rows' views (the learner pads each row to a multiple of
+the vector width, so a row computes alike whether it is stepped alone or with the others). The math
 is torch's: Adam (Kingma & Ba 2015), AdamW (Loshchilov & Hutter 2019), RMSprop (Tieleman & Hinton 2012;
 centered as Graves 2013).
 """
@@ -48,6 +52,7 @@ class FlatOptimizer(torch.optim.Optimizer):
     here instead."""
 
     fused = False  # a fused step keeps its step count on the parameter's device, as torch's does
+    per_row_steps = False  # one step count per row ([K]) instead of one for the tensor
 
     def __init__(self, params: Iterable[torch.Tensor], defaults: dict[str, Any]) -> None:
         self.param = _the_one_tensor(params)
@@ -110,8 +115,36 @@ class FlatOptimizer(torch.optim.Optimizer):
         with torch.no_grad():
             self._step(self.param_groups[0], self.state[self.param], grad)
 
+    def _init_state(self, group: dict[str, Any], state: dict[str, Any]) -> None:
+        raise NotImplementedError
+
     def _step(self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor) -> None:
         raise NotImplementedError
+
+    def step_rows(self, rows: list[int], lrs: list[float]) -> None:
+        """Step only ``rows`` of the parameter, row ``rows[i]`` with lr ``lrs[i]`` (rows with the same lr
+        in one call); needs ``per_row_steps``."""
+        assert self.per_row_steps, "step_rows needs per_row_steps"
+        grad = self.param.grad
+        if grad is None or not rows:
+            return
+        group, state = self.param_groups[0], self.state[self.param]
+        with torch.no_grad():
+            if not state:
+                self._init_state(group, state)
+            for lr in dict.fromkeys(lrs):
+                same = [r for r, row_lr in zip(rows, lrs, strict=True) if row_lr == lr]
+                self._step_rows({**group, "lr": lr}, state, grad, same)
+
+    def _step_rows(
+        self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor, rows: list[int]
+    ) -> None:
+        raise NotImplementedError
+
+    def _new_step_count(self, **like: Any) -> torch.Tensor:
+        """A zero step count: one per row with ``per_row_steps``, else one for the tensor."""
+        shape = (self.param.shape[0],) if self.per_row_steps else ()
+        return torch.zeros(shape, **like)
 
 
 class Adam(FlatOptimizer):
@@ -162,7 +195,9 @@ class Adam(FlatOptimizer):
         """As torch's ``Adam._init_group`` (fused: a float32 step count on the parameter's device)."""
         p = self.param
         state["step"] = (
-            torch.zeros((), dtype=torch.float32, device=p.device) if self.fused else torch.tensor(0.0)
+            self._new_step_count(dtype=torch.float32, device=p.device)
+            if self.fused
+            else self._new_step_count(dtype=torch.get_default_dtype())
         )
         state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
         state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
@@ -172,9 +207,35 @@ class Adam(FlatOptimizer):
     def _step(self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor) -> None:
         if not state:
             self._init_state(group, state)
+        if self.per_row_steps:
+            self._step_rows(group, state, grad, list(range(self.param.shape[0])))
+            return
+        keys = ("exp_avg", "exp_avg_sq", *(("max_exp_avg_sq",) if group["amsgrad"] else ()))
+        self._adam(group, [self.param], [grad], {k: [state[k]] for k in keys}, [state["step"]])
+
+    def _step_rows(
+        self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor, rows: list[int]
+    ) -> None:
+        keys = ("exp_avg", "exp_avg_sq", *(("max_exp_avg_sq",) if group["amsgrad"] else ()))
+        steps = state["step"]
+        self._adam(
+            group,
+            [self.param[r] for r in rows],
+            [grad[r] for r in rows],
+            {k: [state[k][r] for r in rows] for k in keys},
+            [steps[r] for r in rows],
+        )
+
+    def _adam(
+        self,
+        group: dict[str, Any],
+        params: list[torch.Tensor],
+        grads: list[torch.Tensor],
+        buffers: dict[str, list[torch.Tensor]],
+        steps: list[torch.Tensor],
+    ) -> None:
         beta1, beta2 = group["betas"]
-        max_exp_avg_sqs = [state["max_exp_avg_sq"]] if group["amsgrad"] else []
-        steps = [state["step"]]
+        max_exp_avg_sqs = buffers.get("max_exp_avg_sq", [])
         common = dict(
             amsgrad=group["amsgrad"],
             lr=group["lr"],
@@ -188,10 +249,10 @@ class Adam(FlatOptimizer):
         )
         if not self.fused:
             torch_adam(
-                [self.param],
-                [grad],
-                [state["exp_avg"]],
-                [state["exp_avg_sq"]],
+                params,
+                grads,
+                buffers["exp_avg"],
+                buffers["exp_avg_sq"],
                 max_exp_avg_sqs,
                 steps,
                 foreach=group["foreach"],
@@ -206,9 +267,7 @@ class Adam(FlatOptimizer):
         # torch's _fused_adam, minus its grouping by device (one tensor) and its grad-scaler branches
         torch._foreach_add_(steps, 1)
         kernel = torch._fused_adamw_ if self.decoupled_weight_decay else torch._fused_adam_
-        kernel(
-            [self.param], [grad], [state["exp_avg"]], [state["exp_avg_sq"]], max_exp_avg_sqs, steps, **common
-        )
+        kernel(params, grads, buffers["exp_avg"], buffers["exp_avg_sq"], max_exp_avg_sqs, steps, **common)
 
 
 class AdamW(Adam):
@@ -278,7 +337,7 @@ class RMSprop(FlatOptimizer):
     def _init_state(self, group: dict[str, Any], state: dict[str, Any]) -> None:
         """As torch's ``RMSprop._init_group`` (the step count a float32 scalar on the CPU)."""
         p = self.param
-        state["step"] = torch.zeros((), dtype=torch.float32)
+        state["step"] = self._new_step_count(dtype=torch.float32)
         state["square_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
         if group["momentum"] > 0:
             state["momentum_buffer"] = torch.zeros_like(p, memory_format=torch.preserve_format)
@@ -291,13 +350,36 @@ class RMSprop(FlatOptimizer):
             self._init_state(group, state)
         if self._denominator is None or self._denominator.shape != self.param.shape:
             self._denominator = torch.empty_like(self.param)
-        alpha, eps, lr = group["alpha"], group["eps"], group["lr"]
         state["step"].add_(1.0)
+        self._rmsprop(
+            group, self.param, grad, {k: v for k, v in state.items() if k != "step"}, self._denominator
+        )
+
+    def _step_rows(
+        self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor, rows: list[int]
+    ) -> None:
+        """The same ops, row by row (torch has no fused RMSprop to take a list at once)."""
+        if self._denominator is None or self._denominator.shape != self.param.shape:
+            self._denominator = torch.empty_like(self.param)
+        for r in rows:
+            state["step"][r].add_(1.0)
+            buffers = {k: v[r] for k, v in state.items() if k != "step"}
+            self._rmsprop(group, self.param[r], grad[r], buffers, self._denominator[r])
+
+    @staticmethod
+    def _rmsprop(
+        group: dict[str, Any],
+        param: torch.Tensor,
+        grad: torch.Tensor,
+        state: dict[str, torch.Tensor],
+        avg: torch.Tensor,
+    ) -> None:
+        alpha, eps, lr = group["alpha"], group["eps"], group["lr"]
         if group["maximize"]:
             grad = grad.neg()
         if group["weight_decay"] != 0:
-            grad = grad.add(self.param, alpha=group["weight_decay"])
-        square_avg, avg = state["square_avg"], self._denominator
+            grad = grad.add(param, alpha=group["weight_decay"])
+        square_avg = state["square_avg"]
         square_avg.mul_(alpha).addcmul_(grad, grad, value=1 - alpha)
         if group["centered"]:
             grad_avg = state["grad_avg"]
@@ -309,6 +391,6 @@ class RMSprop(FlatOptimizer):
         if group["momentum"] > 0:
             buf = state["momentum_buffer"]
             buf.mul_(group["momentum"]).addcdiv_(grad, avg)
-            self.param.add_(buf, alpha=-lr)
+            param.add_(buf, alpha=-lr)
         else:
-            self.param.addcdiv_(grad, avg, value=-lr)
+            param.addcdiv_(grad, avg, value=-lr)

@@ -7,8 +7,13 @@ agent that finished costs no compute while the others go on. Dropping agents has
 by the loop and by a resume alike.
 
 An agent is *active* while it is within its budget (it learns and logs); it stays *live* (holding its
-row) until the end of the env step in which it finished or failed, when ``drop_retired`` gives up its
-row.
+row) until the end of the env step in which it finished or failed, when its row goes to the next
+queued agent (``enter``) or, once the queue is empty, is given up (``drop_retired``).
+
+A job may hold more seeds than rows (``population_size`` < ``num_seeds``): the first S agents take the
+rows, the others wait in the queue, in seed order. A row handed to a queued agent starts it afresh, so
+each agent keeps its own clock: ``clock(env_step)`` is the env steps each row's agent has taken, one
+number while every live agent began together (``lockstep``), else one per row.
 """
 
 from __future__ import annotations
@@ -36,13 +41,50 @@ class Population:
         explore_rngs: Sequence[np.random.Generator],
         n_actions: int,
         device: torch.device,
+        rows: int | None = None,
     ) -> None:
         self.seeds = list(seeds)
         self.explore_rngs = list(explore_rngs)  # by agent
         self.n_actions = n_actions
         self.device = device
-        self.active = np.ones(len(self.seeds), dtype=bool)  # within budget: learns and logs
-        self._set_live(np.arange(len(self.seeds)))
+        self.num_rows = len(self.seeds) if rows is None else rows  # S, the rows trained at once
+        self.active = np.zeros(len(self.seeds), dtype=bool)  # within budget: learns and logs
+        self.active[: self.num_rows] = True
+        # the loop's env step at which each agent took its row (-1: still queued)
+        self.entered_at = np.full(len(self.seeds), -1, dtype=np.int64)
+        self.entered_at[: self.num_rows] = 0
+        self.lockstep = True  # every live agent took its row at the same env step
+        self._set_live(np.arange(self.num_rows))
+
+    @property
+    def refills(self) -> bool:
+        """The job holds more seeds than rows: rows are handed on, so each keeps its own clock."""
+        return self.num_rows < len(self.seeds)
+
+    def queued(self) -> list[int]:
+        """The agents still waiting for a row, in the order they take one."""
+        return np.flatnonzero(self.entered_at < 0).tolist()
+
+    def clock(self, env_step: int) -> int | np.ndarray:
+        """The env steps each row's agent has taken when the loop has taken ``env_step``: one number
+        while the live agents began together, else ``[rows]``."""
+        if self.lockstep:
+            return env_step - int(self.entered_at[self.live[0]]) if self.live.size else env_step
+        return env_step - self.entered_at[self.live]
+
+    def agent_clock(self, agent: int, env_step: int) -> int:
+        return env_step - int(self.entered_at[agent])
+
+    def enter(self, agent: int, row: int, env_step: int) -> None:
+        """Queued ``agent`` takes ``row`` (whose agent retired) at the loop's ``env_step``; the row's
+        holders are reset by the caller."""
+        assert self.entered_at[agent] < 0 and not self.active[self.live[row]]
+        live = self.live.copy()
+        live[row] = agent
+        self.entered_at[agent] = env_step
+        self.active[agent] = True
+        self._set_live(live)
+        self.lockstep = bool((self.entered_at[live] == self.entered_at[live[0]]).all())
 
     @property
     def size(self) -> int:
@@ -77,7 +119,7 @@ class Population:
         """The rows of a per-agent array ``[K, ...]`` that belong to live agents, in row order."""
         return values if self.all_live else values[self.live]
 
-    def act(self, learner: PopulationLearner, obs: np.ndarray, epsilon: float) -> np.ndarray:
+    def act(self, learner: PopulationLearner, obs: np.ndarray, epsilon: float | list[float]) -> np.ndarray:
         """Epsilon-greedy actions ``[K]`` on the online network, each live agent with its own stream;
         the envs of agents that left the population idle along with action 0."""
         net_obs = self.live_part(obs)
@@ -94,13 +136,17 @@ class Population:
         step's end (``drop_retired``)."""
         self.active[agent] = False
 
+    def retired_rows(self) -> list[int]:
+        """Rows whose agent retired during this env step."""
+        return np.flatnonzero(~self.active[self.live]).tolist()
+
     def drop_retired(self, holders: Sequence[HoldsRows]) -> None:
         """Give up the rows of agents that retired, if any agent is still active."""
         if self.active.any() and self.active.sum() < self.live.size:
-            self.keep_live(np.flatnonzero(self.active), holders)
+            self.keep_live(self.live[self.active[self.live]], holders)
 
     def keep_live(self, agents: np.ndarray, holders: Sequence[HoldsRows]) -> None:
-        """Keep the rows of ``agents`` (a subset of the live ones, in agent order) and drop the rest."""
+        """Keep the rows of ``agents`` (a subset of the live ones, in row order) and drop the rest."""
         if agents.size == self.live.size:
             return
         keep = np.array(self.rows(agents.tolist()))
@@ -109,10 +155,21 @@ class Population:
         self._set_live(agents)
 
     def state_dict(self) -> dict:
-        return {"active": torch.from_numpy(self.active.copy()), "live": torch.from_numpy(self.live.copy())}
+        state = {"active": torch.from_numpy(self.active.copy()), "live": torch.from_numpy(self.live.copy())}
+        if self.refills:
+            state["entered_at"] = torch.from_numpy(self.entered_at.copy())
+        return state
 
     def load_state_dict(self, state: dict, holders: Sequence[HoldsRows]) -> None:
         """Back to a checkpoint's population: the holders, still full-sized, lose the rows of agents
         that had left it (call before loading the holders' own state)."""
         self.active[:] = state["active"].numpy()
-        self.keep_live(state["live"].numpy().copy(), holders)
+        live = state["live"].numpy().copy()
+        if "entered_at" in state:  # a refilling population: its rows may hold any agents, in any order
+            self.entered_at[:] = state["entered_at"].numpy()
+            if live.size < self.live.size:
+                self.keep_live(self.live[: live.size], holders)
+            self._set_live(live)
+            self.lockstep = bool((self.entered_at[live] == self.entered_at[live[0]]).all())
+            return
+        self.keep_live(live, holders)

@@ -1,8 +1,14 @@
 """Replay memories for a population of K agents.
 
 Interface: ``add(obs, action, reward, next_obs, terminated, truncated)`` stores one transition per
-agent (numpy arrays with a leading agent axis); ``sample(batch_size)`` returns a ``Batch`` of tensors
-``[K, B, ...]`` on the replay's device; ``state_dict()`` / ``load_state_dict()`` for checkpoints.
+agent (numpy arrays with a leading agent axis); ``sample(batch_size, rows)`` returns a ``Batch`` of tensors
+``[K, B, ...]`` on the replay's device (``rows``: only those rows draw; the others get placeholder
+transitions and their generators do not move); ``state_dict()`` / ``load_state_dict()`` for checkpoints.
+
+A refilling population hands a row to a new agent mid-job (``reset_row``): the row keeps the shared
+write pointer but remembers where its agent's ring starts (``offsets``) and how many transitions it
+has written (``row_sizes``), so its slots are the agent's own ring rotated, and it samples exactly the
+transitions it would have sampled alone.
 
 ``terminated`` and ``truncated`` are stored apart: the learner decides whether a time-limit cut ends
 bootstrapping (it should not, except in the paper's faithful preset). ``episode_end`` (default:
@@ -54,11 +60,17 @@ class ReplayMemory(Protocol):
         episode_end: np.ndarray | None = None,
     ) -> None: ...
 
-    def sample(self, batch_size: int) -> Batch: ...
+    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch: ...
+
+    def row_sizes(self) -> np.ndarray: ...
 
     def keep_agents(self, index: np.ndarray) -> None: ...
 
-    def update_priorities(self, batch: Batch, priority: torch.Tensor | None) -> None: ...
+    def reset_row(self, row: int, sample_generator: np.random.Generator) -> None: ...
+
+    def update_priorities(
+        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
+    ) -> None: ...
 
     def state_dict(self) -> dict: ...
 
@@ -106,6 +118,9 @@ class WholeObservations:
         return _gather(self.next_obs, indices, flat)
 
     def keep_agents(self, index: np.ndarray) -> None:
+        pass
+
+    def reset_row(self, row: int) -> None:
         pass
 
     def extra_state(self) -> dict:
@@ -180,6 +195,14 @@ class StackedFrames:
         for k, b in zip(*np.nonzero(ended), strict=True):
             following[k, b] = self.final_frames[k][int(indices[k, b])]
         return torch.cat([stacks[:, :, 1:], following.unsqueeze(2)], 2)
+
+    def reset_row(self, row: int) -> None:
+        """A new agent's row: no episode under way, no final frames, no stale episode flags."""
+        self.first[row] = False
+        self.ended[row] = False
+        self.latest_next[row] = 0
+        self.next_is_first[row] = True
+        self.final_frames[row] = {}
 
     def keep_agents(self, index: np.ndarray) -> None:
         rows = torch.as_tensor(index, dtype=torch.long, device=self.device)
@@ -273,6 +296,12 @@ class UniformReplay:
         self._index_agents()
         self.pos = 0  # next slot to write
         self.size = 0
+        self.written = 0  # add() calls so far
+        # per row: `pos` and `written` when its agent's ring began (0: at the start, as every row until a
+        # refilling population hands one to a new agent)
+        self.offsets = np.zeros(num_agents, dtype=np.int64)
+        self.starts = np.zeros(num_agents, dtype=np.int64)
+        self.refilled = False  # some row holds an agent that began after the others
 
     def _index_agents(self) -> None:
         # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
@@ -292,10 +321,23 @@ class UniformReplay:
         self.observations.keep_agents(index)
         self.rngs = [self.rngs[i] for i in index]
         self.num_agents = len(index)
+        self.offsets, self.starts = self.offsets[index], self.starts[index]
         self._index_agents()
+
+    def reset_row(self, row: int, sample_generator: np.random.Generator) -> None:
+        """Row ``row`` now holds a new agent: an empty ring of its own that begins at the write pointer,
+        sampled from ``sample_generator``. The old agent's slots stay until overwritten, never sampled."""
+        self.offsets[row], self.starts[row] = self.pos, self.written
+        self.rngs[row] = sample_generator
+        self.observations.reset_row(row)
+        self.refilled = True
 
     def __len__(self) -> int:
         return self.size
+
+    def row_sizes(self) -> np.ndarray:
+        """Transitions each row's agent has stored, up to the capacity ``[K]``."""
+        return np.minimum(self.written - self.starts, self.capacity)
 
     def _fields(self) -> dict[str, torch.Tensor]:
         return {
@@ -323,20 +365,35 @@ class UniformReplay:
                 getattr(self, name)[:, self.pos] = torch.as_tensor(value, device=self.device)
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+        self.written += 1
 
     @property
     def sampleable(self) -> int:
         """Slots that can be sampled: all stored ones, less the observation store's history in a full ring."""
         return self.size - (self.observations.history if self.size == self.capacity else 0)
 
-    def sample_indices(self, batch_size: int) -> np.ndarray:
-        """Per-agent uniform indices ``[K, B]`` into the filled part of the ring."""
-        if self.sampleable <= 0:
-            raise RuntimeError("cannot sample from an empty replay memory")
-        draws = np.stack([rng.integers(0, self.sampleable, batch_size) for rng in self.rngs])
-        if self.sampleable < self.size:  # skip the oldest slots, which follow the write pointer
-            return (draws + self.pos + self.observations.history) % self.capacity
-        return draws
+    def sample_indices(self, batch_size: int, rows: np.ndarray | None = None) -> np.ndarray:
+        """Per-agent uniform indices ``[K, B]`` into the filled part of the ring (``rows``: only they draw;
+        the other rows get slot indices that are valid but meaningless)."""
+        if not self.refilled and rows is None:
+            if self.sampleable <= 0:
+                raise RuntimeError("cannot sample from an empty replay memory")
+            draws = np.stack([rng.integers(0, self.sampleable, batch_size) for rng in self.rngs])
+            if self.sampleable < self.size:  # skip the oldest slots, which follow the write pointer
+                return (draws + self.pos + self.observations.history) % self.capacity
+            return draws
+        indices = np.zeros((self.num_agents, batch_size), dtype=np.int64)
+        sizes, history = self.row_sizes(), self.observations.history
+        for r in range(self.num_agents) if rows is None else rows.tolist():
+            # row r's own ring: the same draw as alone, rotated to where its ring begins
+            full = sizes[r] == self.capacity
+            sampleable = sizes[r] - (history if full else 0)
+            if sampleable <= 0:
+                raise RuntimeError(f"cannot sample from row {r}: its replay memory is empty")
+            draws = self.rngs[r].integers(0, sampleable, batch_size)
+            base = self.pos + history if full and history else self.offsets[r]
+            indices[r] = (draws + base) % self.capacity
+        return indices
 
     def gather(self, indices: np.ndarray) -> Batch:
         if self.n_step > 1:
@@ -385,10 +442,12 @@ class UniformReplay:
             n_steps=n_steps,
         )
 
-    def sample(self, batch_size: int) -> Batch:
-        return self.gather(self.sample_indices(batch_size))
+    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch:
+        return self.gather(self.sample_indices(batch_size, rows))
 
-    def update_priorities(self, batch: Batch, priority: torch.Tensor | None) -> None:
+    def update_priorities(
+        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
+    ) -> None:
         """Uniform sampling keeps no priorities."""
 
     def state_dict(self) -> dict:
@@ -398,6 +457,14 @@ class UniformReplay:
             "pos": self.pos,
             "size": self.size,
             "rng_states": [rng.bit_generator.state for rng in self.rngs],
+            **(self._row_state() if self.refilled else {}),
+        }
+
+    def _row_state(self) -> dict:
+        return {
+            "written": self.written,
+            "row_offsets": torch.from_numpy(self.offsets.copy()),
+            "row_starts": torch.from_numpy(self.starts.copy()),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -407,6 +474,11 @@ class UniformReplay:
         self.pos, self.size = int(state["pos"]), int(state["size"])
         for rng, rng_state in zip(self.rngs, state["rng_states"], strict=True):
             rng.bit_generator.state = rng_state
+        # a checkpoint without rows of their own (no row was handed over): every ring began at slot 0
+        self.written = int(state.get("written", state.get("env_steps", self.size)))
+        self.offsets = state["row_offsets"].numpy().copy() if "row_offsets" in state else self.offsets * 0
+        self.starts = state["row_starts"].numpy().copy() if "row_starts" in state else self.starts * 0
+        self.refilled = "row_offsets" in state
 
 
 class SumTree:
@@ -425,15 +497,15 @@ class SumTree:
     def leaves(self, leaves: np.ndarray) -> np.ndarray:
         return self.nodes[self._rows, leaves + self.size]
 
-    def update(self, leaves: np.ndarray, values: np.ndarray) -> None:
-        """Set leaves ``[K, M]`` to ``values``, then recompute their ancestors (repeated leaves are fine)."""
+    def update(self, leaves: np.ndarray, values: np.ndarray, trees: np.ndarray | None = None) -> None:
+        """Set leaves ``[K, M]`` to ``values``, then recompute their ancestors (repeated leaves are fine);
+        ``trees``: only these trees, ``leaves`` and ``values`` then ``[len(trees), M]``."""
+        rows = self._rows if trees is None else np.asarray(trees).reshape(-1, 1)
         node = leaves + self.size
-        self.nodes[self._rows, node] = values
+        self.nodes[rows, node] = values
         for _ in range(self.depth):
             node = node // 2
-            self.nodes[self._rows, node] = (
-                self.nodes[self._rows, 2 * node] + self.nodes[self._rows, 2 * node + 1]
-            )
+            self.nodes[rows, node] = self.nodes[rows, 2 * node] + self.nodes[rows, 2 * node + 1]
 
     def find(self, prefix: np.ndarray) -> np.ndarray:
         """Per tree, the leaf where the running sum of leaves passes ``prefix`` ``[K, B]``."""
@@ -492,44 +564,93 @@ class PrioritizedReplay(UniformReplay):
     def beta(self) -> float:
         return self.beta_start + (1.0 - self.beta_start) * min(1.0, self.env_steps / self.beta_steps)
 
+    def row_beta(self, row: int) -> float:
+        """beta on row ``row``'s own clock (its agent's env steps)."""
+        steps = self.written - int(self.starts[row])
+        return self.beta_start + (1.0 - self.beta_start) * min(1.0, steps / self.beta_steps)
+
+    def _local(self, slots: np.ndarray) -> np.ndarray:
+        """Physical slots ``[K, M]`` -> each row's own ring positions (the sum trees are kept in those,
+        so a row's tree is exactly the one its agent would have alone)."""
+        return (slots - self.offsets[:, None]) % self.capacity if self.refilled else slots
+
     def add(self, obs, action, reward, next_obs, terminated, truncated, episode_end=None) -> None:
-        slot = np.full((self.num_agents, 1), self.pos)
+        slot = self._local(np.full((self.num_agents, 1), self.pos))
         super().add(obs, action, reward, next_obs, terminated, truncated, episode_end)
         self.tree.update(slot, self.max_priority[:, None] ** self.alpha)
         history = self.observations.history
-        if history and self.size == self.capacity:  # the oldest slots lost part of their frame stack
-            oldest = (self.pos + np.arange(history)) % self.capacity
+        if history and not self.refilled and self.size == self.capacity:  # the oldest slots lost part
+            oldest = (self.pos + np.arange(history)) % self.capacity  # of their frame stack
             self.tree.update(
                 np.broadcast_to(oldest, (self.num_agents, history)), np.zeros((self.num_agents, history))
             )
+        elif history and self.refilled:  # the same, for the rows whose own ring is full
+            full = np.flatnonzero(self.row_sizes() == self.capacity)
+            if full.size:
+                oldest = (self.pos + np.arange(history) - self.offsets[full, None]) % self.capacity
+                self.tree.update(oldest, np.zeros(oldest.shape), trees=full)
         self.env_steps += 1
 
-    def sample_indices(self, batch_size: int) -> np.ndarray:
+    def sample_indices(self, batch_size: int, rows: np.ndarray | None = None) -> np.ndarray:
+        """Physical slots ``[K, B]``; ``self._sampled_local`` keeps the same draws in ring positions."""
         if self.size == 0:
             raise RuntimeError("cannot sample from an empty replay memory")
-        u = np.stack([rng.random(batch_size) for rng in self.rngs])
-        prefix = (np.arange(batch_size) + u) / batch_size * self.tree.total()[:, None]
-        return np.minimum(self.tree.find(prefix), self.size - 1)  # float round-off at the very end
+        if not self.refilled and rows is None:
+            u = np.stack([rng.random(batch_size) for rng in self.rngs])
+            prefix = (np.arange(batch_size) + u) / batch_size * self.tree.total()[:, None]
+            local = np.minimum(self.tree.find(prefix), self.size - 1)  # float round-off at the very end
+            self._sampled_local = local
+            return local
+        # rows that do not learn now keep their generators still (prefix 0: leaf 0, never used)
+        prefix = np.zeros((self.num_agents, batch_size))
+        learning = range(self.num_agents) if rows is None else rows.tolist()
+        for r in learning:
+            u = self.rngs[r].random(batch_size)
+            prefix[r] = (np.arange(batch_size) + u) / batch_size * self.tree.total()[r]
+        local = np.minimum(self.tree.find(prefix), np.maximum(self.row_sizes(), 1)[:, None] - 1)
+        self._sampled_local = local
+        return (local + self.offsets[:, None]) % self.capacity
 
-    def importance_weights(self, indices: np.ndarray) -> np.ndarray:
-        """(N P(i))^-beta for the sampled slots ``[K, B]``, divided by each agent's largest in the batch."""
+    def importance_weights(self, indices: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """(N P(i))^-beta for the sampled ring positions ``[K, B]``, divided by each agent's largest in
+        the batch; on each row's own clock once rows hold agents that began at different times."""
         probs = self.tree.leaves(indices) / self.tree.total()[:, None]
-        weights = (self.size * probs) ** -self.beta
-        return weights / weights.max(axis=1, keepdims=True)
+        if not self.refilled and rows is None:
+            weights = (self.size * probs) ** -self.beta
+            return weights / weights.max(axis=1, keepdims=True)
+        weights = np.ones_like(probs)  # rows that do not learn now: unused
+        sizes = self.row_sizes()
+        for r in range(self.num_agents) if rows is None else rows.tolist():
+            row = (sizes[r] * probs[r : r + 1]) ** -self.row_beta(r)  # as [1, B], as an agent alone
+            weights[r] = (row / row.max(axis=1, keepdims=True))[0]
+        return weights
 
-    def sample(self, batch_size: int) -> Batch:
-        indices = self.sample_indices(batch_size)
-        weights = self.importance_weights(indices)
+    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch:
+        indices = self.sample_indices(batch_size, rows)
+        local = self._sampled_local
+        weights = self.importance_weights(local, rows)
         return self.gather(indices)._replace(
-            weights=torch.as_tensor(weights, dtype=torch.float32, device=self.device), indices=indices
+            weights=torch.as_tensor(weights, dtype=torch.float32, device=self.device), indices=local
         )
 
-    def update_priorities(self, batch: Batch, priority: torch.Tensor | None) -> None:
+    def update_priorities(
+        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
+    ) -> None:
+        """New priorities of the sampled ring positions, for every row or only ``rows``."""
         if batch.indices is None or priority is None:
             return
         new = priority.detach().abs().cpu().double().numpy() + self.eps
-        self.tree.update(batch.indices, new**self.alpha)
-        self.max_priority = np.maximum(self.max_priority, new.max(axis=1))
+        if rows is None:
+            self.tree.update(batch.indices, new**self.alpha)
+            self.max_priority = np.maximum(self.max_priority, new.max(axis=1))
+            return
+        self.tree.update(batch.indices[rows], new[rows] ** self.alpha, trees=rows)
+        self.max_priority[rows] = np.maximum(self.max_priority[rows], new[rows].max(axis=1))
+
+    def reset_row(self, row: int, sample_generator: np.random.Generator) -> None:
+        super().reset_row(row, sample_generator)
+        self.tree.nodes[row] = 0.0
+        self.max_priority[row] = 1.0
 
     def keep_agents(self, index: np.ndarray) -> None:
         super().keep_agents(index)

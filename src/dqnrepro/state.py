@@ -73,10 +73,11 @@ class Episodes:
         )
 
     def step(
-        self, reward: np.ndarray, done: np.ndarray, env_step: int, active: np.ndarray
+        self, reward: np.ndarray, done: np.ndarray, env_step: int | np.ndarray, active: np.ndarray
     ) -> tuple[np.ndarray, list[tuple[int, EpisodeRecord]]]:
         """Count one env step of every agent. Returns, per agent, the index of the episode that just
-        ended (-1 if none), and the records of the active agents whose episode ended."""
+        ended (-1 if none), and the records of the active agents whose episode ended. ``env_step``:
+        the agents' own env steps, one number for all or one per agent."""
         self.running_return += reward
         self.running_length += 1
         if not done.any():
@@ -84,14 +85,20 @@ class Episodes:
         ends = np.where(done, self.done, -1)
         ended = []
         for k in np.flatnonzero(done & active).tolist():
+            own_step = env_step if isinstance(env_step, int) else int(env_step[k])
             record = EpisodeRecord(
-                int(self.done[k]), float(self.running_return[k]), int(self.running_length[k]), env_step
+                int(self.done[k]), float(self.running_return[k]), int(self.running_length[k]), own_step
             )
             self.history[k].append(record)
             ended.append((k, record))
         self.done += done
         self.running_return[done], self.running_length[done] = 0.0, 0
         return ends, ended
+
+    def start(self, agent: int) -> None:
+        """``agent`` takes a row: no episodes yet (its env idled while it waited)."""
+        self.done[agent], self.running_return[agent], self.running_length[agent] = 0, 0.0, 0
+        self.history[agent] = []
 
     def returns(self, agent: int) -> np.ndarray:
         return np.array([r.episode_return for r in self.history[agent]])
@@ -108,12 +115,18 @@ class LogWindow:
     start_step: int = 0
     started: float = field(default_factory=time.perf_counter)
     extra_sum: dict[str, torch.Tensor] = field(default_factory=dict)  # a learner's own statistics, [rows]
+    # per row, the window's updates it sat out (its agent not learning yet); None: every row learned in each
+    missed: np.ndarray | None = None
 
     @classmethod
     def empty(cls, rows: int, device: torch.device) -> LogWindow:
         return cls(torch.zeros(rows, device=device), torch.zeros(rows, device=device))
 
-    def add(self, stats: UpdateStats) -> None:
+    def add(self, stats: UpdateStats, rows: np.ndarray | None = None) -> None:
+        """An update's statistics, of every row or only of ``rows`` (the others learned nothing)."""
+        if rows is not None:
+            self._add_rows(stats, rows)
+            return
         self.loss_sum += stats.loss
         self.q_sum += stats.q_mean
         for name, value in stats.extra.items():
@@ -123,13 +136,38 @@ class LogWindow:
                 self.extra_sum[name] = value.clone()
         self.updates += 1
 
+    def _add_rows(self, stats: UpdateStats, rows: np.ndarray) -> None:
+        learned = torch.zeros(self.loss_sum.shape[0], dtype=torch.bool, device=self.loss_sum.device)
+        learned[torch.as_tensor(rows, device=learned.device)] = True
+        zero = torch.zeros((), device=learned.device)
+        self.loss_sum += torch.where(learned, stats.loss, zero)
+        self.q_sum += torch.where(learned, stats.q_mean, zero)
+        for name, value in stats.extra.items():
+            kept = torch.where(learned, value, zero)
+            self.extra_sum[name] = self.extra_sum[name] + kept if name in self.extra_sum else kept
+        if self.missed is None:
+            self.missed = np.zeros(self.loss_sum.shape[0], dtype=np.int64)
+        self.missed[~learned.cpu().numpy()] += 1
+        self.updates += 1
+
+    def row_updates(self) -> np.ndarray:
+        """Per row, the updates its agent made in this window."""
+        every = np.full(self.loss_sum.shape[0], self.updates, dtype=np.int64)
+        return every - self.missed if self.missed is not None else every
+
+    def _divisor(self) -> float | torch.Tensor:
+        if self.missed is None:
+            return max(self.updates, 1)
+        counts = np.maximum(self.updates - self.missed, 1)
+        return torch.as_tensor(counts, dtype=self.loss_sum.dtype, device=self.loss_sum.device)
+
     def extra_means(self) -> dict[str, list[float]]:
-        n = max(self.updates, 1)
+        n = self._divisor()
         return {name: (total / n).tolist() for name, total in self.extra_sum.items()}
 
     def means(self) -> tuple[list[float], list[float]]:
         """Per row: the window's mean loss and mean Q(s, a)."""
-        n = max(self.updates, 1)
+        n = self._divisor()
         return (self.loss_sum / n).tolist(), (self.q_sum / n).tolist()
 
     def restart(self, env_step: int, now: float) -> None:
@@ -138,11 +176,23 @@ class LogWindow:
         for total in self.extra_sum.values():
             total.zero_()
         self.updates, self.started, self.start_step = 0, now, env_step
+        self.missed = None
 
     def keep_agents(self, rows: np.ndarray) -> None:
         index = torch.as_tensor(rows, device=self.loss_sum.device)
         self.loss_sum, self.q_sum = self.loss_sum[index], self.q_sum[index]
         self.extra_sum = {name: total[index] for name, total in self.extra_sum.items()}
+        if self.missed is not None:
+            self.missed = self.missed[rows]
+
+    def reset_row(self, row: int) -> None:
+        """A new agent's row: it learned nothing in this window yet."""
+        self.loss_sum[row], self.q_sum[row] = 0.0, 0.0
+        for total in self.extra_sum.values():
+            total[row] = 0.0
+        if self.missed is None:
+            self.missed = np.zeros(self.loss_sum.shape[0], dtype=np.int64)
+        self.missed[row] = self.updates
 
 
 @dataclass
@@ -194,10 +244,22 @@ class LoopState:
     started: float = field(default_factory=time.perf_counter)  # wall clock, less any time before a resume
     results: dict[int, AgentResult] = field(default_factory=dict)  # seed -> result, agents that finished
     failures: dict[int, str] = field(default_factory=dict)  # seed -> why its agent stopped
+    # per agent, the job's elapsed seconds when it took its row (a refilling population's wall times)
+    entered_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def elapsed_s(self) -> float:
         return time.perf_counter() - self.started
+
+    def agent_elapsed_s(self, agent: int) -> float:
+        """Seconds since ``agent`` took its row."""
+        entered = float(self.entered_s[agent]) if self.entered_s.size else 0.0
+        return self.elapsed_s - entered
+
+    def agent_steps(self) -> int | np.ndarray:
+        """Each agent's own env steps, by agent (one number while no row was handed on)."""
+        pop = self.population
+        return self.env_step if not pop.refills else self.env_step - np.maximum(pop.entered_at, 0)
 
     def holders(self) -> list:
         """Everything with one row per live agent."""
@@ -217,6 +279,12 @@ class LoopState:
             "q_sum": self.window.q_sum.cpu(),
             "window_updates": self.window.updates,
             "window_step": self.window.start_step,
+            **(
+                {"window_missed": torch.from_numpy(self.window.missed.copy())}
+                if self.window.missed is not None
+                else {}
+            ),
+            **({"entered_s": torch.from_numpy(self.entered_s.copy())} if pop.refills else {}),
             **(
                 {"window_extra": {k: v.cpu() for k, v in self.window.extra_sum.items()}}
                 if self.window.extra_sum
@@ -250,6 +318,9 @@ class LoopState:
         self.window.q_sum = state["q_sum"].to(c.device)
         self.window.updates, self.window.start_step = int(state["window_updates"]), int(state["window_step"])
         self.window.extra_sum = {k: v.to(c.device) for k, v in state.get("window_extra", {}).items()}
+        self.window.missed = state["window_missed"].numpy().copy() if "window_missed" in state else None
+        if "entered_s" in state:
+            self.entered_s = state["entered_s"].numpy().copy()
         self.results = {seeds[int(k)]: AgentResult.from_state(v) for k, v in state["results"].items()}
         self.failures = {int(s): str(reason) for s, reason in state["failures"].items()}
         c.learner.load_state_dict(state["learner"])

@@ -1,7 +1,8 @@
 """Target-network update rules, applied in place on stacked parameters (no state_dict round trips).
 
 Interface: ``maybe_update(env_step, episode_ends, online, target)``, called once per env step after
-learning. ``env_step`` counts env steps taken per agent (1 after the first step); ``episode_ends`` is an
+learning. ``env_step`` counts env steps taken per agent (1 after the first step): one number while every
+row's agent began together, else one per row ``[K]`` (a refilling population); ``episode_ends`` is an
 array ``[K]`` holding, for each agent, the index (0-based) of the episode that ended on this step, or
 -1 if none did. Agents end episodes at different times, so episode-based rules update only the
 agents whose episode just ended.
@@ -21,8 +22,19 @@ PERIOD_UNITS = ("env_steps", "episodes")
 
 class TargetUpdate(Protocol):
     def maybe_update(
-        self, env_step: int, episode_ends: np.ndarray, online: nn.Module, target: nn.Module
+        self, env_step: int | np.ndarray, episode_ends: np.ndarray, online: nn.Module, target: nn.Module
     ) -> None: ...
+
+
+def due_rows(env_step: int | np.ndarray, every: int) -> bool | np.ndarray:
+    """Whether an every-``every``-steps rule is due: for all rows (True / False), or for some rows only
+    (their indices), when each row keeps its own clock."""
+    if isinstance(env_step, int):
+        return env_step % every == 0
+    due = env_step % every == 0
+    if due.all():
+        return True
+    return np.flatnonzero(due) if due.any() else False
 
 
 class _ParamLists:
@@ -55,9 +67,16 @@ def hard_copy(params: _ParamLists, agents: np.ndarray | None = None) -> None:
 
 
 @torch.no_grad()
-def polyak(params: _ParamLists, tau: float) -> None:
-    """target <- tau * online + (1 - tau) * target, one fused call over all tensors."""
-    torch._foreach_lerp_(params.target, params.online, tau)
+def polyak(params: _ParamLists, tau: float, agents: np.ndarray | None = None) -> None:
+    """target <- tau * online + (1 - tau) * target, one fused call over all tensors (or over the rows
+    ``agents`` of each)."""
+    if agents is None:
+        torch._foreach_lerp_(params.target, params.online, tau)
+        return
+    rows = agents.tolist()
+    torch._foreach_lerp_(
+        [t[r] for t in params.target for r in rows], [o[r] for o in params.online for r in rows], tau
+    )
 
 
 def _check_period(period: int, unit: str) -> None:
@@ -89,8 +108,11 @@ class HardUpdate:
 
     def maybe_update(self, env_step, episode_ends, online, target) -> None:
         if self.unit == "env_steps":
-            if env_step % self.period == 0:
+            due = due_rows(env_step, self.period)
+            if due is True:
                 hard_copy(self.params(online, target))
+            elif due is not False:
+                hard_copy(self.params(online, target), due)
             return
         due = np.flatnonzero((episode_ends >= 0) & (episode_ends % self.period == 0))
         if due.size:
@@ -107,8 +129,11 @@ class SoftUpdate:
         self.params = _ParamLists()
 
     def maybe_update(self, env_step, episode_ends, online, target) -> None:
-        if env_step % self.every_env_steps == 0:
+        due = due_rows(env_step, self.every_env_steps)
+        if due is True:
             polyak(self.params(online, target), self.tau)
+        elif due is not False:
+            polyak(self.params(online, target), self.tau, due)
 
 
 class SoftAndHardUpdate:

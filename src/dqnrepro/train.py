@@ -39,6 +39,7 @@ from omegaconf import DictConfig
 from dqnrepro.checkpoint import CheckpointError, PopulationCheckpointer
 from dqnrepro.config import AgentSettings, ConfigError
 from dqnrepro.envs import final_observations
+from dqnrepro.exploration import ExplorationSchedule
 from dqnrepro.job import Components, Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
@@ -106,10 +107,16 @@ def run_training(
 
 
 def initial_state(job: Job, components: Components) -> LoopState:
-    K = len(job.seeds)
-    population = Population(job.seeds, components.explore_rngs, components.n_actions, components.device)
-    window = LogWindow.empty(K, components.device)
-    return LoopState(components, population, Episodes.empty(K), window, obs=np.zeros(0))
+    K, rows = len(job.seeds), job.settings.rows
+    population = Population(
+        job.seeds, components.explore_rngs, components.n_actions, components.device, rows=rows
+    )
+    window = LogWindow.empty(rows, components.device)
+    state = LoopState(components, population, Episodes.empty(K), window, obs=np.zeros(0))
+    if population.refills:  # rows are handed on: each keeps its own clock
+        components.learner.enable_agent_clocks()
+        state.entered_s = np.zeros(K)
+    return state
 
 
 def restore(job: Job, state: LoopState) -> None:
@@ -137,21 +144,23 @@ def train_loop(
     inject_faults = FaultInjection(job)
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
-        epsilon = c.exploration.epsilon(state.env_step)
+        epsilon = epsilons(c.exploration, population.clock(state.env_step))
         actions = population.act(c.learner, state.obs, epsilon)
         next_obs, reward, terminated, truncated, info = c.envs.step(actions)
         state.env_step += 1
+        clock = population.clock(state.env_step)  # each row's agent's own env steps
         done = terminated | truncated
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
         episode_ends = monitor.count_episodes(reward, done)
         state.obs = next_obs
-        learn(state, agent)
+        learn(state, agent, clock)
         c.target_update.maybe_update(
-            state.env_step, population.live_part(episode_ends), c.learner.online, c.learner.target
+            clock, population.live_part(episode_ends), c.learner.online, c.learner.target
         )
         inject_faults(state)
-        monitor.log(epsilon)
+        monitor.log(epsilon, clock)
         lifecycle.finish_spent(any_episode_ended=bool(done.any()))
+        lifecycle.refill(holders)  # a queued seed takes the row of each agent that finished
         population.drop_retired(holders)
         job.tracker.maybe_flush()
         if stop and population.active.any():
@@ -187,19 +196,37 @@ def store(
     c.replay.add(*(population.live_part(x) for x in transition))
 
 
-def learn(state: LoopState, agent: AgentSettings) -> None:
-    """``agent.gradient_steps`` updates every ``agent.train_every`` env steps, once learning started."""
+def epsilons(exploration: ExplorationSchedule, clock: int | np.ndarray) -> float | list[float]:
+    """Epsilon at the agents' own env steps: one for all rows, or one per row."""
+    if isinstance(clock, int):
+        return exploration.epsilon(clock)
+    return [exploration.epsilon(int(t)) for t in clock]
+
+
+def learn(state: LoopState, agent: AgentSettings, clock: int | np.ndarray) -> None:
+    """``agent.gradient_steps`` updates every ``agent.train_every`` env steps, once learning started:
+    on each agent's own clock (rows whose agent is not due sit the update out)."""
     replay, learner = state.components.replay, state.components.learner
-    if (
-        state.env_step >= agent.learning_starts
-        and len(replay) >= agent.batch_size
-        and state.env_step % agent.train_every == 0
-    ):
-        for _ in range(agent.gradient_steps):
-            batch = replay.sample(agent.batch_size)
-            stats = learner.update(batch)
-            replay.update_priorities(batch, stats.priority)  # prioritized replay only
-            state.window.add(stats)
+    if isinstance(clock, int):
+        stored = int(replay.row_sizes().min()) if state.population.refills else len(replay)
+        due = clock >= agent.learning_starts and stored >= agent.batch_size
+        if not (due and clock % agent.train_every == 0):
+            return
+        rows = None
+    else:
+        learning = (
+            (clock >= agent.learning_starts)
+            & (replay.row_sizes() >= agent.batch_size)
+            & (clock % agent.train_every == 0)
+        )
+        if not learning.any():
+            return
+        rows = None if learning.all() else np.flatnonzero(learning)
+    for _ in range(agent.gradient_steps):
+        batch = replay.sample(agent.batch_size, rows)
+        stats = learner.update(batch, rows)
+        replay.update_priorities(batch, stats.priority, rows)  # prioritized replay only
+        state.window.add(stats, rows)
 
 
 def result_of(job: Job, state: LoopState) -> TrainResult:

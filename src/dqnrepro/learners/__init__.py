@@ -9,9 +9,12 @@ what is the learner's own. The loop calls:
 - ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes (evaluation; a
   noisy network with its mean weights);
 - ``behaviour_actions(obs) -> [K]``: the actions training takes before epsilon (fresh noise if noisy);
-- ``update(batch) -> UpdateStats``: one gradient step of every agent (loss, mean Q, PER's priorities,
-  the learner's own statistics);
+- ``update(batch, rows=None) -> UpdateStats``: one gradient step of every agent, or only of ``rows``
+  (loss, mean Q, PER's priorities, the learner's own statistics; the other rows' are meaningless);
 - ``keep_agents(rows)``: keep only these rows (agents that finished cost nothing afterwards);
+- ``enable_agent_clocks()`` then ``reset_row(row, ...)``: a refilling population, whose rows hold agents
+  that began at different times: the optimiser's step count, the lr schedule and the update count
+  become each row's own, and a row can be handed to a new agent (fresh weights and streams);
 - ``state_dict()`` / ``load_state_dict()``: the population's rows, for its checkpoint;
 - ``agent_state(row)``: one agent's part, in the per-layer format of ``seed<N>/checkpoint.pt``.
 
@@ -26,8 +29,10 @@ element-wise over the stacked parameters, i.e. K independent optimisers.
 
 from __future__ import annotations
 
+import contextlib
 import copy
-from collections.abc import Callable, Sequence
+from collections import OrderedDict, defaultdict
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
@@ -38,6 +43,7 @@ from torch import nn
 from dqnrepro.checkpoint import agent_slice
 from dqnrepro.losses import Loss, discount
 from dqnrepro.networks import clear_noise, flatten_parameters, noisy_layers, sample_noise, select_agents_
+from dqnrepro.optimizers import FlatOptimizer
 from dqnrepro.replay import Batch
 
 LRSchedule = torch.optim.lr_scheduler.LRScheduler
@@ -78,6 +84,50 @@ def constant_lr(optimizer: torch.optim.Optimizer) -> None:
     return None
 
 
+class RowLR(torch.optim.Optimizer):
+    """One row's lr, for one row's own lr schedule (torch's schedulers drive an optimiser's param group):
+    a param group without parameters; ``step`` does nothing (the learner's optimiser steps the row)."""
+
+    def __init__(self, defaults: dict[str, Any]) -> None:  # no super().__init__: there are no parameters
+        self.defaults = dict(defaults)
+        self.param_groups = [{"params": [], **defaults}]
+        self.state = defaultdict(dict)
+        for hooks in ("_optimizer_step_pre_hooks", "_optimizer_step_post_hooks"):
+            setattr(self, hooks, OrderedDict())
+
+    def step(self, closure: Callable[[], float] | None = None) -> None:  # type: ignore[override]
+        return None
+
+    @property
+    def lr(self) -> float:
+        return float(self.param_groups[0]["lr"])
+
+
+class RowSchedule:
+    """A row's lr schedule on its own count of updates (``make_lr_schedule`` over a ``RowLR``)."""
+
+    def __init__(self, make_lr_schedule: MakeLRSchedule, defaults: dict[str, Any]) -> None:
+        self.holder = RowLR(defaults)
+        self.schedule = make_lr_schedule(self.holder)
+
+    @property
+    def lr(self) -> float:
+        return self.holder.lr
+
+    def step(self) -> None:
+        if self.schedule is not None:
+            self.holder.step()  # what torch's scheduler checks was called first
+            self.schedule.step()
+
+    def state_dict(self) -> dict | None:
+        return self.schedule.state_dict() if self.schedule is not None else None
+
+    def load_state_dict(self, state: dict | None) -> None:
+        if self.schedule is not None and state is not None:
+            self.schedule.load_state_dict(state)
+            self.holder.param_groups[0]["lr"] = self.schedule.get_last_lr()[0]
+
+
 class PopulationLearner:
     """Owns the online and target networks and the optimiser of a population.
 
@@ -107,7 +157,9 @@ class PopulationLearner:
         self.flat_online = flatten_parameters(self.online)
         self.flat_target = flatten_parameters(self.target)
         self.optimizer = make_optimizer([self.flat_online])
+        self.make_lr_schedule = make_lr_schedule
         self.lr_schedule = make_lr_schedule(self.optimizer)
+        self.row_schedules: list[RowSchedule] | None = None  # enable_agent_clocks: one per row
         self.loss = loss
         self.gamma = gamma
         self.double_dqn = double_dqn
@@ -121,7 +173,7 @@ class PopulationLearner:
         self.compute_dtype = COMPUTE_DTYPES[precision]
         self.params = list(self.online.parameters())  # views of flat_online
         self.grads = self._grad_views()
-        self.updates = 0  # gradient updates so far (the same for every agent)
+        self.updates = np.zeros(self.num_agents, dtype=np.int64)  # gradient updates so far, per row
         # noisy networks: each agent's noise from its own stream, drawn at each act step and update
         self.noisy = bool(noisy_layers(self.online))
         self.noise_generators = list(noise_generators)
@@ -175,6 +227,51 @@ class PopulationLearner:
     def lr(self) -> float:
         return float(self.optimizer.param_groups[0]["lr"])
 
+    def row_lr(self, row: int) -> float:
+        """Row ``row``'s lr now (its own schedule's, with agent clocks)."""
+        return self.row_schedules[row].lr if self.row_schedules is not None else self.lr
+
+    @property
+    def agent_clocks(self) -> bool:
+        return self.row_schedules is not None
+
+    def enable_agent_clocks(self) -> None:
+        """From now on each row keeps its own optimiser step count, lr schedule and update count, so a
+        row can be handed to an agent that starts later (before the first update: there is no state yet)."""
+        if self.optimizer.state or self.updates.any():
+            raise RuntimeError("agent clocks are chosen before the first update")
+        if not isinstance(self.optimizer, FlatOptimizer):
+            raise TypeError(f"agent clocks need an optimizer of dqnrepro.optimizers, not {self.optimizer!r}")
+        self.optimizer.per_row_steps = True
+        defaults = {k: v for k, v in self.optimizer.param_groups[0].items() if k != "params"}
+        defaults["lr"] = self.optimizer.defaults["lr"]
+        self._row_defaults = defaults
+        self.row_schedules = [RowSchedule(self.make_lr_schedule, defaults) for _ in range(self.num_agents)]
+
+    def reset_row(
+        self,
+        row: int,
+        online: torch.Tensor,
+        noise_generator: torch.Generator | None,
+        tau_generator: torch.Generator | None,
+    ) -> None:
+        """Row ``row`` now holds a new agent: its initial weights ``online`` (one flat row, the target a
+        copy), no optimiser state, a fresh lr schedule, no updates, and its own random streams."""
+        assert self.row_schedules is not None, "reset_row needs enable_agent_clocks"
+        with torch.no_grad():
+            self.flat_online[row] = online.to(self.flat_online.device)
+            self.flat_target[row] = online.to(self.flat_target.device)
+        for state in self.optimizer.state.values():
+            for value in state.values():
+                if isinstance(value, torch.Tensor) and value.dim() >= 1:
+                    value[row] = 0
+        self.row_schedules[row] = RowSchedule(self.make_lr_schedule, self._row_defaults)
+        self.updates[row] = 0
+        for streams, new in ((self.noise_generators, noise_generator), (self.tau_generators, tau_generator)):
+            if streams:
+                assert new is not None
+                streams[row] = new
+
     def keep_agents(self, rows: Sequence[int] | np.ndarray | torch.Tensor) -> None:
         """Keep the agents at positions ``rows`` (in that order) and drop the others: networks,
         optimiser state and gradients. Agents that finished their budget then cost no compute."""
@@ -188,6 +285,9 @@ class PopulationLearner:
         self.grads = self._grad_views()
         for streams in self.random_streams().values():
             streams[:] = [streams[int(r)] for r in index.tolist()]
+        self.updates = self.updates[index.cpu().numpy()]
+        if self.row_schedules is not None:
+            self.row_schedules = [self.row_schedules[int(r)] for r in index.tolist()]
 
     def state_dict(self) -> dict:
         """Everything an update depends on, for the population's checkpoint (its live agents' rows)."""
@@ -196,8 +296,11 @@ class PopulationLearner:
             "target": self.flat_target.detach().cpu().clone(),
             "optimizer": self.optimizer.state_dict(),
             "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule is not None else None,
-            "updates": self.updates,
+            # one count for the population, as before agent clocks, while the rows agree
+            "updates": int(self.updates[0]) if self._one_clock() else torch.from_numpy(self.updates.copy()),
         }
+        if self.row_schedules is not None:
+            state["row_lr_schedules"] = [r.state_dict() for r in self.row_schedules]
         for key, streams in self.random_streams().items():
             state[key] = [g.get_state() for g in streams]
         return state
@@ -209,7 +312,13 @@ class PopulationLearner:
         self.optimizer.load_state_dict(state["optimizer"])
         if self.lr_schedule is not None and state["lr_schedule"] is not None:
             self.lr_schedule.load_state_dict(state["lr_schedule"])
-        self.updates = int(state["updates"])
+        saved = state["updates"]
+        self.updates = (
+            saved.numpy().copy() if isinstance(saved, torch.Tensor) else np.full(self.num_agents, int(saved))
+        )
+        if self.row_schedules is not None:
+            for schedule, saved_schedule in zip(self.row_schedules, state["row_lr_schedules"], strict=True):
+                schedule.load_state_dict(saved_schedule)
         for key, streams in self.random_streams().items():
             if len(state[key]) != len(streams):
                 raise ValueError(f"{key} holds {len(state[key])} streams, not {self.num_agents}")
@@ -219,12 +328,23 @@ class PopulationLearner:
     def agent_state(self, row: int) -> dict:
         """Row ``row``'s networks and optimiser state, per layer, each tensor cut to ``[1, ...]``."""
         rows = self.num_agents
+        optimizer = agent_slice(self.optimizer.state_dict(), row, rows)
+        if self.row_schedules is not None:  # the row's own step count and lr, as an agent alone keeps them
+            for saved in optimizer["state"].values():
+                saved["step"] = saved["step"].reshape(())
+            own = self.row_schedules[row].holder.param_groups[0]
+            for group in optimizer["param_groups"]:
+                group.update({k: own[k] for k in ("lr", "initial_lr") if k in own})
+        schedule = self.row_schedules[row] if self.row_schedules is not None else self.lr_schedule
         return {
             "online": agent_slice(self.online.state_dict(), row, rows),
             "target": agent_slice(self.target.state_dict(), row, rows),
-            "optimizer": agent_slice(self.optimizer.state_dict(), row, rows),
-            "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule else None,
+            "optimizer": optimizer,
+            "lr_schedule": schedule.state_dict() if schedule else None,
         }
+
+    def _one_clock(self) -> bool:
+        return self.row_schedules is None
 
     def finite_rows(self) -> list[bool]:
         """Per row: are all of its online weights finite (one host sync)."""
@@ -263,23 +383,54 @@ class PopulationLearner:
         statistics, detached (``priority`` only when the batch carries importance weights: PER)."""
         raise NotImplementedError
 
-    def update(self, batch: Batch) -> UpdateStats:
-        """One gradient step of every agent."""
-        if self.noisy:
-            self.sample_update_noise()
-        if self.compute_dtype == torch.float32:
-            stats = self.compute_grads(batch)
-        else:
-            with torch.autocast(self.flat_online.device.type, dtype=self.compute_dtype):
+    def update(self, batch: Batch, rows: np.ndarray | None = None) -> UpdateStats:
+        """One gradient step of every agent, or only of ``rows`` (with agent clocks): the other rows'
+        gradients are computed and thrown away, and their random streams are not drawn from."""
+        with self._streams_held(rows):
+            if self.noisy:
+                self.sample_update_noise()
+            if self.compute_dtype == torch.float32:
                 stats = self.compute_grads(batch)
+            else:
+                with torch.autocast(self.flat_online.device.type, dtype=self.compute_dtype):
+                    stats = self.compute_grads(batch)
         grad = self.flat_online.grad
         assert grad is not None
         if self.grad_clip_value is not None:
             grad.clamp_(-self.grad_clip_value, self.grad_clip_value)
         if self.grad_clip_norm is not None:
             clip_grad_norm_per_agent_([self.flat_online], self.grad_clip_norm)
-        self.optimizer.step()
-        if self.lr_schedule is not None:
-            self.lr_schedule.step()
-        self.updates += 1
+        if self.row_schedules is None:
+            assert rows is None, "a step of some rows only needs enable_agent_clocks"
+            self.optimizer.step()
+            if self.lr_schedule is not None:
+                self.lr_schedule.step()
+            self.updates += 1
+            return stats
+        stepped = list(range(self.num_agents)) if rows is None else rows.tolist()
+        assert isinstance(self.optimizer, FlatOptimizer)
+        self.optimizer.step_rows(stepped, [self.row_schedules[r].lr for r in stepped])
+        for r in stepped:
+            self.row_schedules[r].step()
+        self.updates[stepped] += 1
         return stats
+
+    @contextlib.contextmanager
+    def _streams_held(self, rows: np.ndarray | None) -> Iterator[None]:
+        """While inside, the rows not in ``rows`` draw their noise and fractions from a stand-in stream,
+        so their own streams stay where their agents left them."""
+        streams = list(self.random_streams().values())
+        if rows is None or not streams:
+            yield
+            return
+        saved = [list(s) for s in streams]
+        idle = np.setdiff1d(np.arange(self.num_agents), rows).tolist()
+        stand_in = torch.Generator()  # the streams are CPU generators
+        for s in streams:
+            for r in idle:
+                s[r] = stand_in
+        try:
+            yield
+        finally:
+            for s, own in zip(streams, saved, strict=True):
+                s[:] = own
