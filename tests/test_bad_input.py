@@ -83,6 +83,12 @@ BAD = [
         ["logging.mlflow_process=elsewhere"],
         r"logging\.mlflow_process \('elsewhere'\) must be one of auto, separate, inline",
     ),
+    (["num_seeds=3", "population_size=4"], r"population_size \(4\) must be null or in \[1, num_seeds = 3\]"),
+    (["num_seeds=3", "population_size=0"], r"population_size \(0\) must be null or in \[1, num_seeds = 3\]"),
+    (
+        ["num_seeds=3", "population_size=2", "optimizer._target_=torch.optim.Adam"],
+        r"population_size \(2\) < num_seeds \(3\) hands rows to new agents.*dqnrepro\.optimizers",
+    ),
     (["debug.nan_agent=3"], r"debug\.nan_agent \(3\) must be an agent index"),
     (
         ["env=minatar_breakout", "env.id=MinAtar/Pong-v1"],

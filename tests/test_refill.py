@@ -6,6 +6,7 @@ a row from the start or entered a refilled one."""
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,6 @@ from mlflow.tracking import MlflowClient
 
 from conftest import SMOKE, subprocess_env
 from dqnrepro.checkpoint import load_checkpoint
-from test_resume import _finish, _wait_for_glob
 
 
 def _same_agent(population, k, alone) -> None:
@@ -85,6 +85,22 @@ def _train(args: list[str], cwd: Path) -> subprocess.Popen:
     return subprocess.Popen(
         command, cwd=cwd, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
+
+
+def _finish(proc: subprocess.Popen, expect: int = 0) -> str:
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == expect, out[-3000:]
+    return out
+
+
+def _wait_for_glob(root: Path, pattern: str, proc: subprocess.Popen) -> list[Path]:
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if found := list(root.glob(pattern)):
+            return found
+        assert proc.poll() is None, proc.communicate()[0][-3000:]
+        time.sleep(0.02)
+    raise AssertionError(f"nothing matched {pattern}")
 
 
 def _runs(client: MlflowClient, study: str) -> dict:
