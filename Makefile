@@ -49,23 +49,27 @@ report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., e
 		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
 
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
-# the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. Each
-# preset runs as two jobs of five agents. The paper's sweep runs in the background while the two short
-# ones run: its rounds end at different times, and a round that has played its 1000 episodes leaves
-# its population, so near the end one core would otherwise idle.
+# the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. The
+# paper's sweep (two jobs of five agents: its rounds end at different times, and a round that has played
+# its 1000 episodes leaves its population) runs in the background while the two short presets train in
+# the foreground, one job each: ten seeds on five rows (population_size=5: five rows of these networks
+# run fastest per agent step on this machine's CPU, docs/performance.md), the second five taking the
+# rows when the first five finish.
 study: STUDY := $(or $(STUDY),paper10)
 study: export MLFLOW_TRACKING_URI := $(STORE)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
 	@mkdir -p $(REPORTS)/$(STUDY)
-	@# create the store once, before three sweeps open it at the same time
+	@# create the store once, before the jobs open it at the same time
 	$(BIN)/python -c "import mlflow; mlflow.MlflowClient('$(STORE)').search_experiments()"
 	@set -e; start=$$(date +%s); paper_log=$(REPORTS)/$(STUDY)/cartpole_paper.log; \
 	echo "cartpole_paper: 10 rounds x 1000 episodes in the background, log in $$paper_log"; \
 	$(BIN)/python -m dqnrepro.train -m +experiment=cartpole_paper study=$(STUDY) num_seeds=5 seed=0,5 \
 		logging.progress=false > $$paper_log 2>&1 & paper=$$!; \
 	trap 'kill $$paper 2>/dev/null || true' EXIT; \
-	$(BIN)/python -m dqnrepro.train -m +experiment=cartpole study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false; \
-	$(BIN)/python -m dqnrepro.train -m +experiment=cartpole_tuned study=$(STUDY) num_seeds=5 seed=0,5 logging.progress=false; \
+	for preset in cartpole cartpole_tuned; do \
+		$(BIN)/python -m dqnrepro.train +experiment=$$preset study=$(STUDY) num_seeds=10 population_size=5 \
+			logging.progress=false; \
+	done; \
 	echo "waiting for cartpole_paper ($$(( $$(date +%s) - start )) s so far)"; \
 	wait $$paper || { tail -n 40 $$paper_log; exit 1; }; \
 	tail -n 30 $$paper_log; echo "all three presets trained in $$(( $$(date +%s) - start )) s"

@@ -188,7 +188,7 @@ class AgentLifecycle:
         """Agent k diverged: its run is FAILED with the reason; the other agents go on. The last
         population checkpoint, written while its weights were still finite, is kept for it."""
         seed, tracker = self.job.seeds[k], self.job.tracker
-        tags = {"failed_at_env_step": str(self.state.env_step)}
+        tags = {"failed_at_env_step": str(self.state.population.agent_clock(k, self.state.env_step))}
         last_good = self.checkpointer.keep_last_good(seed)
         if last_good is not None:
             tags["last_good_checkpoint"] = str(last_good)

@@ -7,7 +7,10 @@ restores a checkpoint if resuming, runs the loop, and returns the result. The lo
 reads top to bottom in the order an agent lives each env step: act, step, store, learn, update the
 target, log, finish, checkpoint; every decision is a call to a component built from ``conf/``, and the
 loop never branches on a variant's name. All K agents step in lockstep (one env each); tensors carry a
-leading agent axis. The loop's state is one object (``state.LoopState``).
+leading agent axis. With ``population_size`` S < K, S rows train at once and a queued seed takes the
+row of each agent that finishes; every per-agent decision (epsilon, learning, target updates, budget)
+then reads that agent's own clock (``population.clock``). The loop's state is one object
+(``state.LoopState``).
 """
 
 # ruff: noqa: E402  (a command-line job starts MLflow's process before the imports below)
@@ -62,7 +65,7 @@ class TrainResult:
     experiment_id: str
     output_dir: Path
     wall_time_s: float
-    env_steps: int  # per agent (the loop's steps)
+    env_steps: int  # per agent (the loop's steps; with population_size < num_seeds the longest agent's)
     agents: list[AgentResult] = field(default_factory=list)  # the agents that finished their budget
     failed: dict[int, str] = field(default_factory=dict)  # seed -> reason, for agents that diverged
     objective_name: str = "iqm"
@@ -242,7 +245,9 @@ def result_of(job: Job, state: LoopState) -> TrainResult:
         job.tracker.experiment_id,
         job.out,
         state.elapsed_s,
-        state.env_step,
+        max(int(r.summary["env_steps"]) for r in state.results.values())
+        if state.population.refills
+        else state.env_step,
         [state.results[s] for s in sorted(state.results)],
         dict(state.failures),
         job.settings.objective,

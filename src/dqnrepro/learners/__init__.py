@@ -297,7 +297,9 @@ class PopulationLearner:
             "optimizer": self.optimizer.state_dict(),
             "lr_schedule": self.lr_schedule.state_dict() if self.lr_schedule is not None else None,
             # one count for the population, as before agent clocks, while the rows agree
-            "updates": int(self.updates[0]) if self._one_clock() else torch.from_numpy(self.updates.copy()),
+            "updates": int(self.updates[0])
+            if not self.agent_clocks
+            else torch.from_numpy(self.updates.copy()),
         }
         if self.row_schedules is not None:
             state["row_lr_schedules"] = [r.state_dict() for r in self.row_schedules]
@@ -342,9 +344,6 @@ class PopulationLearner:
             "optimizer": optimizer,
             "lr_schedule": schedule.state_dict() if schedule else None,
         }
-
-    def _one_clock(self) -> bool:
-        return self.row_schedules is None
 
     def finite_rows(self) -> list[bool]:
         """Per row: are all of its online weights finite (one host sync)."""
