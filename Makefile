@@ -49,30 +49,39 @@ report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., e
 		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
 
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
-# the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. The
-# paper's sweep (two jobs of five agents: its rounds end at different times, and a round that has played
-# its 1000 episodes leaves its population) runs in the background while the two short presets train in
-# the foreground, one job each: ten seeds on five rows (population_size=5: five rows of these networks
-# run fastest per agent step on this machine's CPU, docs/performance.md), the second five taking the
-# rows when the first five finish.
+# the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. Two
+# lanes, one per core, so no two jobs share a core (time-sliced jobs evict each other's cache: a
+# 5-row CartPole job costs ~40% more per agent step beside two others): each lane trains five of the
+# paper's rounds (a round that has played its 1000 episodes leaves the population), then takes the
+# next short preset still untaken (the first lane free takes the costlier cartpole_tuned), one job of
+# ten seeds on five rows (population_size=5: the second five take the rows when the first five
+# finish; five rows run fastest per agent step on this machine's CPU, docs/performance.md).
 study: STUDY := $(or $(STUDY),paper10)
 study: export MLFLOW_TRACKING_URI := $(STORE)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
 	@mkdir -p $(REPORTS)/$(STUDY)
 	@# create the store once, before the jobs open it at the same time
 	$(BIN)/python -c "import mlflow; mlflow.MlflowClient('$(STORE)').search_experiments()"
-	@set -e; start=$$(date +%s); paper_log=$(REPORTS)/$(STUDY)/cartpole_paper.log; \
-	echo "cartpole_paper: 10 rounds x 1000 episodes in the background, log in $$paper_log"; \
-	$(BIN)/python -m dqnrepro.train -m +experiment=cartpole_paper study=$(STUDY) num_seeds=5 seed=0,5 \
-		logging.progress=false > $$paper_log 2>&1 & paper=$$!; \
-	trap 'kill $$paper 2>/dev/null || true' EXIT; \
-	for preset in cartpole cartpole_tuned; do \
-		$(BIN)/python -m dqnrepro.train +experiment=$$preset study=$(STUDY) num_seeds=10 population_size=5 \
-			logging.progress=false; \
-	done; \
-	echo "waiting for cartpole_paper ($$(( $$(date +%s) - start )) s so far)"; \
-	wait $$paper || { tail -n 40 $$paper_log; exit 1; }; \
-	tail -n 30 $$paper_log; echo "all three presets trained in $$(( $$(date +%s) - start )) s"
+	@set -e; start=$$(date +%s); logs=$(REPORTS)/$(STUDY); claims=$$(mktemp -d); \
+	out=$(CURDIR)/outputs/study-$(STUDY)-$$(date +%Y%m%d-%H%M%S); \
+	train() { $(BIN)/python -m dqnrepro.train study=$(STUDY) logging.progress=false hydra.run.dir=$$out/$$1 "$${@:2}"; }; \
+	lane() { \
+		train cartpole_paper-seed$$1 +experiment=cartpole_paper num_seeds=5 seed=$$1; \
+		for preset in cartpole_tuned cartpole; do \
+			if mkdir "$$claims/$$preset" 2>/dev/null; then \
+				train $$preset +experiment=$$preset num_seeds=10 population_size=5; \
+			fi; \
+		done; \
+		echo "lane $$1 done at $$(( $$(date +%s) - start )) s"; \
+	}; \
+	echo "two lanes, logs in $$logs/lane0.log and $$logs/lane5.log"; \
+	lane 0 > $$logs/lane0.log 2>&1 & first=$$!; \
+	lane 5 > $$logs/lane5.log 2>&1 & second=$$!; \
+	trap 'kill $$first $$second 2>/dev/null || true; rm -rf $$claims' EXIT; \
+	failed=0; wait $$first || failed=1; wait $$second || failed=1; \
+	tail -n 4 $$logs/lane0.log $$logs/lane5.log; \
+	if [ $$failed = 1 ]; then tail -n 40 $$logs/lane0.log $$logs/lane5.log; exit 1; fi; \
+	echo "all three presets trained in $$(( $$(date +%s) - start )) s"
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
 
 zoo: install ## classic-control presets vs SB3 DQN / QR-DQN with RL Zoo's settings, 10 seeds -> docs/zoo.md (ARGS=--quick)

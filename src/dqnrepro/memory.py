@@ -78,7 +78,7 @@ def check_memory(
     frames: int,
     head: Mapping[str, int] | None = None,
 ) -> None:
-    K = settings.num_seeds
+    K = settings.rows  # the rows held at once (population_size; the other seeds queue)
     replay = replay_bytes(cfg, K, obs_shape, np.dtype(obs_dtype).itemsize, frames)
     learner = LEARNER_COPIES * 4 * K * network_parameters(cfg, obs_shape, n_actions, head)
     checkpoint_copy = replay // K if K > 1 else 0
@@ -89,8 +89,9 @@ def check_memory(
         gib = 2**30
         raise ConfigError(
             f"this job needs about {needed / gib:.1f} GiB (replay {replay / gib:.1f} GiB: replay.capacity "
-            f"{cfg.replay.get('capacity')} x num_seeds {K}; networks and optimiser {learner / gib:.1f} GiB: "
-            f"network.* x num_seeds) but {device.type} has {have / gib:.1f} GiB available and "
-            f"max_memory_fraction is {settings.max_memory_fraction}: lower replay.capacity, num_seeds or the "
-            "network's size, or raise max_memory_fraction if you know better"
+            f"{cfg.replay.get('capacity')} x {K} rows; networks and optimiser {learner / gib:.1f} GiB: "
+            f"network.* x {K} rows) but {device.type} has {have / gib:.1f} GiB available and "
+            f"max_memory_fraction is {settings.max_memory_fraction}: lower replay.capacity, num_seeds, "
+            "population_size (rows trained at once; the other seeds queue) or the network's size, or raise "
+            "max_memory_fraction if you know better"
         )

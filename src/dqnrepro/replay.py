@@ -614,14 +614,14 @@ class PrioritizedReplay(UniformReplay):
     def importance_weights(self, indices: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """(N P(i))^-beta for the sampled ring positions ``[K, B]``, divided by each agent's largest in
         the batch; on each row's own clock once rows hold agents that began at different times."""
-        probs = self.tree.leaves(indices) / self.tree.total()[:, None]
         if not self.refilled and rows is None:
+            probs = self.tree.leaves(indices) / self.tree.total()[:, None]
             weights = (self.size * probs) ** -self.beta
             return weights / weights.max(axis=1, keepdims=True)
-        weights = np.ones_like(probs)  # rows that do not learn now: unused
-        sizes = self.row_sizes()
+        weights = np.ones(indices.shape)  # rows that do not learn now: unused
+        leaves, totals, sizes = self.tree.leaves(indices), self.tree.total(), self.row_sizes()
         for r in range(self.num_agents) if rows is None else rows.tolist():
-            row = (sizes[r] * probs[r : r + 1]) ** -self.row_beta(r)  # as [1, B], as an agent alone
+            row = (sizes[r] * (leaves[r : r + 1] / totals[r])) ** -self.row_beta(r)  # [1, B], as alone
             weights[r] = (row / row.max(axis=1, keepdims=True))[0]
         return weights
 
