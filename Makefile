@@ -50,12 +50,11 @@ report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., e
 
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
 # the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. Two
-# lanes, one per core, so no two jobs share a core (time-sliced jobs evict each other's cache: a
-# 5-row CartPole job costs ~40% more per agent step beside two others): each lane trains five of the
-# paper's rounds (a round that has played its 1000 episodes leaves the population), then takes the
-# next short preset still untaken (the first lane free takes the costlier cartpole_tuned), one job of
-# ten seeds on five rows (population_size=5: the second five take the rows when the first five
-# finish; five rows run fastest per agent step on this machine's CPU, docs/performance.md).
+# lanes, one per core: each trains five of the paper's rounds (a round that has played its 1000
+# episodes leaves the population), then takes the next short preset still untaken (the first lane free
+# takes the costlier cartpole_tuned) as two jobs of five seeds, one after the other. (Ten seeds on five
+# rows, population_size=5, trains each seed identically but cost 1.27x as much for cartpole here: the
+# five waiting or finished agents' envs are stepped too. docs/performance.md has the timings.)
 study: STUDY := $(or $(STUDY),paper10)
 study: export MLFLOW_TRACKING_URI := $(STORE)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
@@ -69,7 +68,7 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 		train cartpole_paper-seed$$1 +experiment=cartpole_paper num_seeds=5 seed=$$1; \
 		for preset in cartpole_tuned cartpole; do \
 			if mkdir "$$claims/$$preset" 2>/dev/null; then \
-				train $$preset +experiment=$$preset num_seeds=10 population_size=5; \
+				for seed in 0 5; do train $$preset-seed$$seed +experiment=$$preset num_seeds=5 seed=$$seed; done; \
 			fi; \
 		done; \
 		echo "lane $$1 done at $$(( $$(date +%s) - start )) s"; \

@@ -123,7 +123,10 @@ BAD = [
     (["seed=-1"], r"seed \(-1\) must be >= 0"),
     # memory estimated before anything is allocated (each far beyond any machine's)
     (["replay.capacity=1000000000000"], r"needs about \d+\.\d GiB \(replay .*replay\.capacity 1000000000000"),
-    (["num_seeds=100000"], r"needs about .* x 100000 rows.*lower replay\.capacity, num_seeds, population_size"),
+    (
+        ["num_seeds=100000"],
+        r"needs about .* x 100000 rows.*lower replay\.capacity, num_seeds, population_size",
+    ),
     (["network.hidden_sizes=[10000000000]"], r"needs about .*networks and optimiser \d+\.\d GiB"),
     (["max_memory_fraction=0"], r"max_memory_fraction \(0\.0\) must be in \(0, 1\]"),
     (

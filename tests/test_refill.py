@@ -80,6 +80,15 @@ def test_a_seed_trains_the_same_alone_as_in_a_refilled_row(train, preset):
         _same_agent(refilled, k, alone)
 
 
+def test_a_refilling_job_without_mlflow_finishes_every_seed(train):
+    result = train(
+        [*SMOKE, "+experiment=cartpole", "num_seeds=3", "population_size=2", "logging.mlflow=false"]
+    )
+    assert [a.seed for a in result.agents] == [0, 1, 2]
+    assert len({a.run_id for a in result.agents}) == 3
+    assert result.env_steps == 300  # each agent's own budget, not the loop's 600 steps
+
+
 def _train(args: list[str], cwd: Path) -> subprocess.Popen:
     command = [sys.executable, "-m", "dqnrepro.train", *args]
     return subprocess.Popen(

@@ -665,7 +665,8 @@ class NullTracker:
     def start_runs(
         self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
     ) -> dict[int, str]:
-        self.runs = {seed: f"offline-{k}" for k, seed in enumerate(seeds)}
+        # added to: a refilling population starts a queued seed's run when it takes a row
+        self.runs.update({seed: f"offline-{len(self.runs) + k}" for k, seed in enumerate(seeds)})
         return self.runs
 
     def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
