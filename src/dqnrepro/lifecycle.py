@@ -82,9 +82,14 @@ class AgentLifecycle:
         each on its own clock."""
         state, limit = self.state, self.max_env_steps
         steps = state.agent_steps()
-        at_limit = limit is not None and np.asarray(steps >= limit)
-        if not (any_episode_ended or np.any(at_limit)):
-            return
+        if isinstance(steps, int):  # every agent on the loop's clock: one comparison
+            at_limit: bool | np.ndarray = limit is not None and steps >= limit
+            if not (any_episode_ended or at_limit):
+                return
+        else:
+            at_limit = np.asarray(steps >= limit) if limit is not None else False
+            if not (any_episode_ended or np.any(at_limit)):
+                return
         spent = state.population.active & (
             at_limit | (self.max_episodes is not None and state.episodes.done >= self.max_episodes)
         )
@@ -95,6 +100,8 @@ class AgentLifecycle:
         """Each row whose agent retired during this env step goes to the next queued seed, which starts
         there afresh: its initial weights, an empty replay row, its own streams, a fresh episode."""
         population = self.state.population
+        if not population.refills:
+            return
         queued = population.queued()
         if not queued:
             return

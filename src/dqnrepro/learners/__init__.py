@@ -385,14 +385,11 @@ class PopulationLearner:
     def update(self, batch: Batch, rows: np.ndarray | None = None) -> UpdateStats:
         """One gradient step of every agent, or only of ``rows`` (with agent clocks): the other rows'
         gradients are computed and thrown away, and their random streams are not drawn from."""
-        with self._streams_held(rows):
-            if self.noisy:
-                self.sample_update_noise()
-            if self.compute_dtype == torch.float32:
-                stats = self.compute_grads(batch)
-            else:
-                with torch.autocast(self.flat_online.device.type, dtype=self.compute_dtype):
-                    stats = self.compute_grads(batch)
+        if rows is None:
+            stats = self._gradient(batch)
+        else:
+            with self._streams_held(rows):
+                stats = self._gradient(batch)
         grad = self.flat_online.grad
         assert grad is not None
         if self.grad_clip_value is not None:
@@ -413,6 +410,15 @@ class PopulationLearner:
             self.row_schedules[r].step()
         self.updates[stepped] += 1
         return stats
+
+    def _gradient(self, batch: Batch) -> UpdateStats:
+        """Fresh noise (a noisy network), then every row's gradient into ``flat_online.grad``."""
+        if self.noisy:
+            self.sample_update_noise()
+        if self.compute_dtype == torch.float32:
+            return self.compute_grads(batch)
+        with torch.autocast(self.flat_online.device.type, dtype=self.compute_dtype):
+            return self.compute_grads(batch)
 
     @contextlib.contextmanager
     def _streams_held(self, rows: np.ndarray | None) -> Iterator[None]:
