@@ -96,7 +96,7 @@ class AgentLifecycle:
         for k in spent.nonzero()[0].tolist():
             self.finish(k)
 
-    def refill(self, holders: list) -> None:
+    def refill(self) -> None:
         """Each row whose agent retired during this env step goes to the next queued seed, which starts
         there afresh: its initial weights, an empty replay row, its own streams, a fresh episode."""
         population = self.state.population
@@ -108,9 +108,9 @@ class AgentLifecycle:
         for row in population.retired_rows():
             if not queued:
                 return
-            self.enter(queued.pop(0), row, holders)
+            self.enter(queued.pop(0), row)
 
-    def enter(self, k: int, row: int, holders: list) -> None:
+    def enter(self, k: int, row: int) -> None:
         job, state, c = self.job, self.state, self.state.components
         seed = job.seeds[k]
         newcomer = c.newcomer(seed)

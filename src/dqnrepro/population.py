@@ -75,6 +75,11 @@ class Population:
     def agent_clock(self, agent: int, env_step: int) -> int:
         return env_step - int(self.entered_at[agent])
 
+    def agent_clocks(self, env_step: int) -> int | np.ndarray:
+        """Every agent's own env steps, by agent (one number in a job that does not refill; a queued
+        agent's entry is meaningless)."""
+        return env_step if not self.refills else env_step - np.maximum(self.entered_at, 0)
+
     def enter(self, agent: int, row: int, env_step: int) -> None:
         """Queued ``agent`` takes ``row`` (whose agent retired) at the loop's ``env_step``; the row's
         holders are reset by the caller."""

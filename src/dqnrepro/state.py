@@ -258,8 +258,7 @@ class LoopState:
 
     def agent_steps(self) -> int | np.ndarray:
         """Each agent's own env steps, by agent (one number while no row was handed on)."""
-        pop = self.population
-        return self.env_step if not pop.refills else self.env_step - np.maximum(pop.entered_at, 0)
+        return self.population.agent_clocks(self.env_step)
 
     def holders(self) -> list:
         """Everything with one row per live agent."""

@@ -163,7 +163,7 @@ def train_loop(
         inject_faults(state)
         monitor.log(epsilon, clock)
         lifecycle.finish_spent(any_episode_ended=bool(done.any()))
-        lifecycle.refill(holders)  # a queued seed takes the row of each agent that finished
+        lifecycle.refill()  # a queued seed takes the row of each agent that finished
         population.drop_retired(holders)
         job.tracker.maybe_flush()
         if stop and population.active.any():
