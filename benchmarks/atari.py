@@ -23,6 +23,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -130,6 +131,22 @@ SIDES = {
 }
 
 
+def learning_rates(
+    sides: Iterable[str], steps: int, starts: int, reps: int
+) -> tuple[dict[str, list[float]], dict[str, int]]:
+    """Agent steps/s of each side's learning phase (a ``steps`` run less a ``starts``-only run, each
+    in a fresh process), sides alternating A B A B; and each side's replay bytes per transition."""
+    rates: dict[str, list[float]] = {side: [] for side in sides}
+    memory: dict[str, int] = {}
+    for _ in range(reps):
+        for side in rates:
+            short = run_case(side, __file__, steps=starts, starts=starts)
+            long = run_case(side, __file__, steps=steps, starts=starts)
+            rates[side].append((steps - starts) / max(long["wall_s"] - short["wall_s"], 1e-9))
+            memory[side] = long["bytes_per_transition"]
+    return rates, memory
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -149,14 +166,7 @@ def main() -> None:
         return
 
     learn_steps = args.steps - args.starts
-    rates: dict[str, list[float]] = {side: [] for side in SIDES}
-    memory: dict[str, int] = {}
-    for _ in range(args.reps):
-        for side in SIDES:  # A B A B
-            short = run_case(side, __file__, steps=args.starts, starts=args.starts)
-            long = run_case(side, __file__, steps=args.steps, starts=args.starts)
-            rates[side].append(learn_steps / max(long["wall_s"] - short["wall_s"], 1e-9))
-            memory[side] = long["bytes_per_transition"]
+    rates, memory = learning_rates(SIDES, args.steps, args.starts, args.reps)
     ours, peer = statistics.median(rates["dqnrepro"]), statistics.median(rates["sb3"])
     minutes_per_million_frames = {s: 250_000 / statistics.median(r) / 60 for s, r in rates.items()}
     lines = [

@@ -20,7 +20,9 @@ measured in the same run mean anything. Cases:
 - tuned: cartpole_tuned for seeds 0-9 against SB3 with RL Baselines3 Zoo's CartPole-v1 settings on the
   same seeds, wall time to finish all ten and seeds whose greedy eval reaches 475. Both sides get the
   whole machine: dqnrepro as two multirun-style processes of five agents, SB3 as two worker processes
-  of five seeds.
+  of five seeds;
+- atari: Pong with Nature DQN's preprocessing and network against SB3's DQN on the same settings
+  (benchmarks/atari.py's sides, without its bf16 side): agent steps/s of the learning phase.
 
 SB3 cannot clip gradients by value, so its side clips the norm at 10 where the paper clips values at
 5; everything else is the same setting.
@@ -370,6 +372,25 @@ def main() -> None:
             "met": ratio >= 8 and tuned["solved"] == seeds,
             "dqnrepro_peak_rss_mib": tuned["peak_rss_mib"],
             "peer_peak_rss_mib": zoo["peak_rss_mib"],
+        }
+    )
+    print("Atari: Pong, Nature DQN, the learning phase's agent steps/s")
+    from atari import learning_rates  # its sides run benchmarks/atari.py in fresh processes
+
+    starts, steps = (200, 400) if args.quick else (1_000, 4_000)
+    atari, _ = learning_rates(("dqnrepro", "sb3"), steps, starts, reps)
+    ours, peer = statistics.median(atari["dqnrepro"]), statistics.median(atari["sb3"])
+    rows.append(
+        {
+            "case": f"Atari Pong, Nature DQN, update every 4: agent steps/s of {steps - starts} learning "
+            f"steps after {starts} random (peer: SB3 DQN, same settings)",
+            "dqnrepro": f"{ours:.1f}",
+            "peer": f"{peer:.1f}",
+            "ratio": ours / peer,
+            "target": ">= 1.5",
+            "met": ours / peer >= 1.5,
+            "dqnrepro_peak_rss_mib": "",
+            "peer_peak_rss_mib": "",
         }
     )
     write(rows, args.out, args.quick)
