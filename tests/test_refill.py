@@ -16,6 +16,7 @@ from mlflow.tracking import MlflowClient
 
 from conftest import SMOKE, subprocess_env
 from dqnrepro.checkpoint import load_checkpoint
+from dqnrepro.envs import EnvSpec, step_only_active
 
 
 def _same_agent(population, k, alone) -> None:
@@ -87,6 +88,24 @@ def test_a_refilling_job_without_mlflow_finishes_every_seed(train):
     assert [a.seed for a in result.agents] == [0, 1, 2]
     assert len({a.run_id for a in result.agents}) == 3
     assert result.env_steps == 300  # each agent's own budget, not the loop's 600 steps
+
+
+def test_only_active_agents_envs_step():
+    envs = EnvSpec("CartPole-v1", success_score=500, solved_score=475).make_vector(3)
+    active = np.array([True, False, True])  # agent 1 waits for a row (or has finished)
+    step_only_active(envs, active)
+    envs.reset(seed=[1, 2, 3])
+    states = lambda: [e.unwrapped.state.copy() for e in envs.envs]  # noqa: E731
+    after_reset, actions = states(), np.zeros(3, dtype=np.int64)
+    for _ in range(20):  # action 0 ends CartPole's episodes within ~10 steps: the active envs reset too
+        obs, reward, terminated, truncated, _ = envs.step(actions)
+        assert not obs[1].any() and reward[1] == 0 and not (terminated[1] or truncated[1])
+    now = states()
+    np.testing.assert_array_equal(now[1], after_reset[1])  # agent 1's env never stepped
+    assert not np.array_equal(now[0], after_reset[0]) and not np.array_equal(now[2], after_reset[2])
+    active[1] = True  # the population's own array: agent 1 took a row
+    envs.step(actions)
+    assert not np.array_equal(states()[1], after_reset[1])
 
 
 def _train(args: list[str], cwd: Path) -> subprocess.Popen:

@@ -1,7 +1,8 @@
 """Environments: a Gymnasium env spec per option, and a vector env of one copy per agent.
 
 Interface: ``EnvSpec.make_vector(num_envs)`` -> a Gymnasium vector env with same-step autoreset, so
-the true final observation of every episode reaches the replay (``info["final_obs"]``);
+the true final observation of every episode reaches the replay (``info["final_obs"]``), whose envs
+``step_only_active`` makes skip agents that are not training;
 ``EnvSpec.make(render_mode)`` -> one env, for evaluation (``"rgb_array"`` when its episodes are
 recorded; ``video_fps`` -> their frame rate); ``frame_stack`` -> how many frames each observation
 stacks (0: none; the replay then keeps one frame per transition); ``learning_terminated(terminated,
@@ -13,6 +14,7 @@ Options: Gymnasium's classic control (``EnvSpec``), MinAtar (``MinAtarSpec``, op
 
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 from collections import deque
@@ -65,9 +67,12 @@ class EnvSpec:
         """Frames per second of a recorded episode (one frame per agent step): the env's own rate."""
         return float(env.metadata.get("render_fps") or 30)
 
+    def training_env(self, agent: int) -> gym.Env:
+        return StepsWhileActive(self.make(), agent)
+
     def make_vector(self, num_envs: int) -> gym.vector.VectorEnv:
         envs = gym.vector.SyncVectorEnv(
-            [self.make for _ in range(num_envs)],
+            [functools.partial(self.training_env, k) for k in range(num_envs)],
             autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
         )
         return envs
@@ -210,6 +215,34 @@ class LifeLossSignal(gym.Wrapper):
         return obs, reward, terminated, truncated, {**info, "life_lost": lost}
 
 
+class StepsWhileActive(gym.Wrapper):
+    """Steps agent ``agent``'s env only while the agent is active (``active[agent]``: the
+    population's own array, bound by ``step_only_active``). The env of an agent that waits for a row or
+    has finished answers at once instead: a zero observation, no reward, no episode end, all of which
+    the loop ignores (nothing of that agent is stored, learnt or logged). A queued agent's env is reset
+    with its seed when it takes its row. Not part of the checkpointed env state (the population's
+    ``active`` is)."""
+
+    def __init__(self, env: gym.Env, agent: int) -> None:
+        super().__init__(env)
+        self.agent = agent
+        self.active: np.ndarray | None = None  # unbound: always steps
+        space = env.observation_space
+        assert isinstance(space, gym.spaces.Box)
+        self._idle_obs = np.zeros(space.shape, dtype=space.dtype)
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        if self.active is None or self.active[self.agent]:
+            return self.env.step(action)
+        return self._idle_obs, 0.0, False, False, {}
+
+
+def step_only_active(envs: gym.vector.VectorEnv, active: np.ndarray) -> None:
+    """From now on each of ``envs`` (from ``make_vector``) steps only while ``active[agent]``."""
+    for env in envs.envs:  # type: ignore[attr-defined]
+        env.active = active
+
+
 def check_spaces(env_id: str, observation_space: gym.Space, action_space: gym.Space) -> None:
     if not isinstance(action_space, gym.spaces.Discrete):
         raise EnvError(
@@ -333,7 +366,7 @@ def _restore_attributes(obj: Any, state: dict[str, Any]) -> None:
 
 
 def _layers(env: gym.Env) -> list[Any]:
-    layers = [env]
+    layers = [env.env if isinstance(env, StepsWhileActive) else env]  # the population holds its state
     while isinstance(layers[-1], gym.Wrapper):
         layers.append(layers[-1].env)
     return layers

@@ -126,7 +126,7 @@ class Population:
 
     def act(self, learner: PopulationLearner, obs: np.ndarray, epsilon: float | list[float]) -> np.ndarray:
         """Epsilon-greedy actions ``[K]`` on the online network, each live agent with its own stream;
-        the envs of agents that left the population idle along with action 0."""
+        action 0 for the others, whose envs do not step (``envs.step_only_active``)."""
         net_obs = self.live_part(obs)
         greedy = learner.behaviour_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
         actions = epsilon_greedy(greedy, epsilon, self.n_actions, self._live_rngs)

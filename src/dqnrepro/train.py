@@ -41,7 +41,7 @@ from omegaconf import DictConfig
 
 from dqnrepro.checkpoint import CheckpointError, PopulationCheckpointer
 from dqnrepro.config import AgentSettings, ConfigError
-from dqnrepro.envs import final_observations
+from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.exploration import ExplorationSchedule
 from dqnrepro.job import Components, Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
@@ -116,6 +116,7 @@ def initial_state(job: Job, components: Components) -> LoopState:
     )
     window = LogWindow.empty(rows, components.device)
     state = LoopState(components, population, Episodes.empty(K), window, obs=np.zeros(0))
+    step_only_active(components.envs, population.active)  # waiting and finished agents' envs idle
     if population.refills:  # rows are handed on: each keeps its own clock
         components.learner.enable_agent_clocks()
         state.entered_s = np.zeros(K)
