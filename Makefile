@@ -61,25 +61,31 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 	@mkdir -p $(REPORTS)/$(STUDY)
 	@# create the store once, before the jobs open it at the same time
 	$(BIN)/python -c "import mlflow; mlflow.MlflowClient('$(STORE)').search_experiments()"
+	@# Five jobs, each taken by the first of two lanes (one per core) to come free: the paper's ten
+	@# rounds as one job on five rows (a finished round's row goes to the next seed), then each short
+	@# preset as two jobs of five seeds. Every seed trains bit for bit as it does alone.
 	@set -e; start=$$(date +%s); logs=$(REPORTS)/$(STUDY); claims=$$(mktemp -d); \
 	out=$(CURDIR)/outputs/study-$(STUDY)-$$(date +%Y%m%d-%H%M%S); \
-	train() { $(BIN)/python -m dqnrepro.train study=$(STUDY) logging.progress=false hydra.run.dir=$$out/$$1 "$${@:2}"; }; \
+	jobs=("cartpole_paper 0 num_seeds=10 population_size=5" "cartpole_tuned 0 num_seeds=5" \
+		"cartpole_tuned 5 num_seeds=5" "cartpole 0 num_seeds=5" "cartpole 5 num_seeds=5"); \
 	lane() { \
-		train cartpole_paper-seed$$1 +experiment=cartpole_paper num_seeds=5 seed=$$1; \
-		for preset in cartpole_tuned cartpole; do \
-			if mkdir "$$claims/$$preset" 2>/dev/null; then \
-				for seed in 0 5; do train $$preset-seed$$seed +experiment=$$preset num_seeds=5 seed=$$seed; done; \
+		for job in "$${jobs[@]}"; do \
+			set -- $$job; \
+			if mkdir "$$claims/$$1-seed$$2" 2>/dev/null; then \
+				echo "lane $$lane at $$(( $$(date +%s) - start )) s: $$1, seeds from $$2 ($${*:3})"; \
+				$(BIN)/python -m dqnrepro.train study=$(STUDY) logging.progress=false \
+					hydra.run.dir=$$out/$$1-seed$$2 +experiment=$$1 seed=$$2 "$${@:3}"; \
 			fi; \
 		done; \
-		echo "lane $$1 done at $$(( $$(date +%s) - start )) s"; \
+		echo "lane $$lane done at $$(( $$(date +%s) - start )) s"; \
 	}; \
-	echo "two lanes, logs in $$logs/lane0.log and $$logs/lane5.log"; \
-	lane 0 > $$logs/lane0.log 2>&1 & first=$$!; \
-	lane 5 > $$logs/lane5.log 2>&1 & second=$$!; \
+	echo "two lanes, logs in $$logs/lane1.log and $$logs/lane2.log"; \
+	lane=1 lane > $$logs/lane1.log 2>&1 & first=$$!; \
+	lane=2 lane > $$logs/lane2.log 2>&1 & second=$$!; \
 	trap 'kill $$first $$second 2>/dev/null || true; rm -rf $$claims' EXIT; \
 	failed=0; wait $$first || failed=1; wait $$second || failed=1; \
-	tail -n 4 $$logs/lane0.log $$logs/lane5.log; \
-	if [ $$failed = 1 ]; then tail -n 40 $$logs/lane0.log $$logs/lane5.log; exit 1; fi; \
+	grep -h "^lane" $$logs/lane1.log $$logs/lane2.log; \
+	if [ $$failed = 1 ]; then tail -n 40 $$logs/lane1.log $$logs/lane2.log; exit 1; fi; \
 	echo "all three presets trained in $$(( $$(date +%s) - start )) s"
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
 
