@@ -1,6 +1,7 @@
 """dqnrepro against Stable-Baselines3's DQN on this machine, side by side, as ratios.
 
     make bench                       # or: python benchmarks/bench.py [--quick] [--out benchmarks/results]
+    python benchmarks/bench.py --cases tracking,startup    # some rows only -> bench_tracking_startup.md
 
 Every measurement runs in a fresh subprocess (so its peak RSS is its own) and the two sides
 alternate, A B A B, with the median reported: the machine is shared and noisy, so only ratios
@@ -10,7 +11,8 @@ measured in the same run mean anything. Cases:
   soft target tau 0.005 every step, AdamW 1e-4 amsgrad, gamma 0.95), env steps/s of one agent;
 - paper_k10: the same for 10 seeds, dqnrepro as one process (K = 10) against SB3 run seed after seed,
   aggregate agent-steps/s; and the same with ``precision=bf16`` (the learner's products in bfloat16,
-  opt-in; what it costs in learning: benchmarks/precision.py);
+  opt-in; what it costs in learning: benchmarks/precision.py), on a CPU with bfloat16 matrix
+  instructions only (elsewhere bf16 is emulated: the row says so);
 - tracking: dqnrepro paper_k1 with MLflow logging on against logging.mlflow=false;
 - startup: the whole process of a 200-env-step CartPole job (`python -m dqnrepro.train
   +experiment=cartpole_paper budget.env_steps=200`, greedy evaluation of 10 episodes) with MLflow on,
@@ -61,6 +63,13 @@ def peak_rss_mib() -> float:
     """The largest resident set of this process or any child it waited for (the tuned cases fork)."""
     usage = (resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
     return max(usage) / 1024
+
+
+def bf16_matrix_units() -> bool:
+    """Whether this CPU multiplies bfloat16 matrices in hardware (AVX512-BF16 or AMX); without them
+    torch emulates bf16 products, far slower than fp32 ones."""
+    flags = Path("/proc/cpuinfo").read_text().split() if Path("/proc/cpuinfo").exists() else []
+    return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
 def cpu_name() -> str:
@@ -244,6 +253,9 @@ CASES = {
     "sb3_zoo": lambda a: sb3_zoo(a.seeds, a.steps),
 }
 
+# the table's rows, in order (``--cases`` picks a subset: a subset's table is bench_<cases>.md)
+TABLE_CASES = ("k1", "k10", "bf16", "tracking", "startup", "tuned", "atari")
+
 
 def run_case(case: str, script: str = __file__, **kwargs) -> dict:
     """One measurement in a fresh Python process (``script --case <case> --<key> <value> ...``);
@@ -274,6 +286,11 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu, or cuda (benchmarks/gpu.py)")
     parser.add_argument("--precision", default="fp32", help="fp32 or bf16 (the learner's products)")
     parser.add_argument("--quick", action="store_true", help="short runs, one repetition: checks the script")
+    parser.add_argument(
+        "--cases",
+        default=",".join(TABLE_CASES),
+        help=f"comma-separated subset of the table's cases, in its order ({','.join(TABLE_CASES)})",
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = parser.parse_args()
     if args.case:  # inside the subprocess
@@ -281,6 +298,10 @@ def main() -> None:
         print(json.dumps({**result, "peak_rss_mib": peak_rss_mib()}))
         return
 
+    wanted = [c for c in args.cases.split(",") if c]
+    if unknown := sorted(set(wanted) - set(TABLE_CASES)):
+        parser.error(f"--cases: unknown {', '.join(unknown)}; choose from {','.join(TABLE_CASES)}")
+    partial = wanted if wanted != list(TABLE_CASES) else []  # a subset is written beside the table
     reps = 1 if args.quick else 2
     k1_steps, k10_steps, sb3_k10_steps = (2_000, 1_000, 500) if args.quick else (20_000, 20_000, 5_000)
     store_dir = Path(tempfile.mkdtemp(prefix="bench-store-"))
@@ -307,96 +328,112 @@ def main() -> None:
         rows.append(row)
         return row
 
-    print("paper cadence, one agent")
-    pair(
-        "paper cadence K=1: env steps/s (peer: SB3 DQN)",
-        ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store)),
-        ("sb3_paper", dict(steps=k1_steps, seeds=1)),
-        2.0,
-    )
-    print("paper cadence, ten agents")
-    pair(
-        "paper cadence K=10 in one process: agent-steps/s (peer: SB3, 10 seeds one after another)",
-        ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store)),
-        ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
-        6.0,
-    )
-    print("paper cadence, ten agents, precision=bf16")
-    pair(
-        "paper cadence K=10 in one process, precision=bf16: agent-steps/s (peer: SB3 fp32, as above)",
-        ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store, precision="bf16")),
-        ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
-        8.0,
-    )
-    print("tracking overhead")
-    tracking = pair(
-        "MLflow logging on: env steps/s (peer: the same run with logging.mlflow=false)",
-        ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=True)),
-        ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=False)),
-        0.95,
-    )
-    tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
-    print("start-up: the whole process of a 200-env-step job")
-    fresh = Path(tempfile.mkdtemp(prefix="bench-startup-store-"))
-    first = startup_wall(f"sqlite:///{fresh / 'mlflow.db'}")["wall_s"]  # creates the store's tables
-    on, off = [], []
-    for _ in range(reps + 1):  # A B A B
-        on.append(startup_wall(store)["wall_s"])
-        off.append(startup_wall(store, mlflow=False)["wall_s"])
-    rows.append(
-        {
-            "case": f"start-up: whole process of a {STARTUP_STEPS}-env-step CartPole job, MLflow on, s "
-            f"(peer: logging.mlflow=false); the first job into a new store {first:.1f} s",
-            "dqnrepro": f"{statistics.median(on):.2f}",
-            "peer": f"{statistics.median(off):.2f}",
-            "ratio": statistics.median(off) / statistics.median(on),
-            "target": "<= 4 s",
-            "met": statistics.median(on) <= 4.0,
-            "dqnrepro_peak_rss_mib": "",
-            "peer_peak_rss_mib": "",
-        }
-    )
-    print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
-    # Each side at its own budget: the preset's (steps=0) and the Zoo's 50k env steps per seed.
-    seeds = 2 if args.quick else 10
-    tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=3_000 if args.quick else 0, store=store)
-    zoo = run_case("sb3_zoo", seeds=seeds, steps=3_000 if args.quick else ZOO["n_timesteps"])
-    ratio = zoo["wall_s"] / tuned["wall_s"]
-    rows.append(
-        {
-            "case": f"cartpole_tuned, {seeds} seeds: wall s (solved) (peer: SB3 with the Zoo's settings)",
-            "dqnrepro": f"{tuned['wall_s']:.1f} ({tuned['solved']}/{seeds})",
-            "peer": f"{zoo['wall_s']:.1f} ({zoo['solved']}/{seeds})",
-            "ratio": ratio,
-            "target": f">= 8, {seeds}/{seeds} solved",
-            "met": ratio >= 8 and tuned["solved"] == seeds,
-            "dqnrepro_peak_rss_mib": tuned["peak_rss_mib"],
-            "peer_peak_rss_mib": zoo["peak_rss_mib"],
-        }
-    )
-    print("Atari: Pong, Nature DQN, the learning phase's agent steps/s")
-    from atari import learning_rates  # its sides run benchmarks/atari.py in fresh processes
+    if "k1" in wanted:
+        print("paper cadence, one agent")
+        pair(
+            "paper cadence K=1: env steps/s (peer: SB3 DQN)",
+            ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store)),
+            ("sb3_paper", dict(steps=k1_steps, seeds=1)),
+            2.0,
+        )
+    if "k10" in wanted:
+        print("paper cadence, ten agents")
+        pair(
+            "paper cadence K=10 in one process: agent-steps/s (peer: SB3, 10 seeds one after another)",
+            ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store)),
+            ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
+            6.0,
+        )
+    if "bf16" in wanted and not bf16_matrix_units():
+        rows.append(
+            {
+                "case": "paper cadence K=10 in one process, precision=bf16: not measured, this CPU has no "
+                "bfloat16 matrix instructions (AVX512-BF16 or AMX), so bf16 is emulated and slower than fp32",
+                "target": ">= 8",
+                "met": False,
+            }
+        )
+    elif "bf16" in wanted:
+        print("paper cadence, ten agents, precision=bf16")
+        pair(
+            "paper cadence K=10 in one process, precision=bf16: agent-steps/s (peer: SB3 fp32, as above)",
+            ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store, precision="bf16")),
+            ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
+            8.0,
+        )
+    if "tracking" in wanted:
+        print("tracking overhead")
+        tracking = pair(
+            "MLflow logging on: env steps/s (peer: the same run with logging.mlflow=false)",
+            ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=True)),
+            ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=False)),
+            0.95,
+        )
+        tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
+    if "startup" in wanted:
+        print("start-up: the whole process of a 200-env-step job")
+        fresh = Path(tempfile.mkdtemp(prefix="bench-startup-store-"))
+        first = startup_wall(f"sqlite:///{fresh / 'mlflow.db'}")["wall_s"]  # creates the store's tables
+        on, off = [], []
+        for _ in range(reps + 1):  # A B A B
+            on.append(startup_wall(store)["wall_s"])
+            off.append(startup_wall(store, mlflow=False)["wall_s"])
+        rows.append(
+            {
+                "case": f"start-up: whole process of a {STARTUP_STEPS}-env-step CartPole job, MLflow on, s "
+                f"(peer: logging.mlflow=false); the first job into a new store {first:.1f} s",
+                "dqnrepro": f"{statistics.median(on):.2f}",
+                "peer": f"{statistics.median(off):.2f}",
+                "ratio": statistics.median(off) / statistics.median(on),
+                "target": "<= 4 s",
+                "met": statistics.median(on) <= 4.0,
+                "dqnrepro_peak_rss_mib": "",
+                "peer_peak_rss_mib": "",
+            }
+        )
+    if "tuned" in wanted:
+        print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
+        # Each side at its own budget: the preset's (steps=0) and the Zoo's 50k env steps per seed.
+        seeds = 2 if args.quick else 10
+        tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=3_000 if args.quick else 0, store=store)
+        zoo = run_case("sb3_zoo", seeds=seeds, steps=3_000 if args.quick else ZOO["n_timesteps"])
+        ratio = zoo["wall_s"] / tuned["wall_s"]
+        rows.append(
+            {
+                "case": f"cartpole_tuned, {seeds} seeds: wall s (solved) (peer: SB3 with the Zoo's settings)",
+                "dqnrepro": f"{tuned['wall_s']:.1f} ({tuned['solved']}/{seeds})",
+                "peer": f"{zoo['wall_s']:.1f} ({zoo['solved']}/{seeds})",
+                "ratio": ratio,
+                "target": f">= 8, {seeds}/{seeds} solved",
+                "met": ratio >= 8 and tuned["solved"] == seeds,
+                "dqnrepro_peak_rss_mib": tuned["peak_rss_mib"],
+                "peer_peak_rss_mib": zoo["peak_rss_mib"],
+            }
+        )
+    if "atari" in wanted:
+        print("Atari: Pong, Nature DQN, the learning phase's agent steps/s")
+        from atari import learning_rates  # its sides run benchmarks/atari.py in fresh processes
 
-    starts, steps = (200, 400) if args.quick else (1_000, 4_000)
-    atari, _ = learning_rates(("dqnrepro", "sb3"), steps, starts, reps)
-    ours, peer = statistics.median(atari["dqnrepro"]), statistics.median(atari["sb3"])
-    rows.append(
-        {
-            "case": f"Atari Pong, Nature DQN, update every 4: agent steps/s of {steps - starts} learning "
-            f"steps after {starts} random (peer: SB3 DQN, same settings)",
-            "dqnrepro": f"{ours:.1f}",
-            "peer": f"{peer:.1f}",
-            "ratio": ours / peer,
-            "target": ">= 1.5",
-            "met": ours / peer >= 1.5,
-            "dqnrepro_peak_rss_mib": "",
-            "peer_peak_rss_mib": "",
-        }
-    )
-    write(rows, args.out, args.quick)
+        starts, steps = (200, 400) if args.quick else (1_000, 4_000)
+        atari, _ = learning_rates(("dqnrepro", "sb3"), steps, starts, reps)
+        ours, peer = statistics.median(atari["dqnrepro"]), statistics.median(atari["sb3"])
+        rows.append(
+            {
+                "case": f"Atari Pong, Nature DQN, update every 4: agent steps/s of {steps - starts} learning "
+                f"steps after {starts} random (peer: SB3 DQN, same settings)",
+                "dqnrepro": f"{ours:.1f}",
+                "peer": f"{peer:.1f}",
+                "ratio": ours / peer,
+                "target": ">= 1.5",
+                "met": ours / peer >= 1.5,
+                "dqnrepro_peak_rss_mib": "",
+                "peer_peak_rss_mib": "",
+            }
+        )
+    write(rows, args.out, "bench_quick" if args.quick else "bench" + "".join(f"_{c}" for c in partial))
 
 
-def write(rows: list[dict], out: Path, quick: bool) -> None:
+def write(rows: list[dict], out: Path, stem: str) -> None:
     import pandas as pd
     import torch
 
@@ -406,7 +443,6 @@ def write(rows: list[dict], out: Path, quick: bool) -> None:
         f"{cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"torch {torch.__version__} (threads 1), {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}"
     )
-    stem = "bench_quick" if quick else "bench"
     df.to_csv(out / f"{stem}.csv", index=False)
     text = f"# Benchmark\n\nMachine: {machine}\n\n{df.to_markdown(index=False, floatfmt='.2f')}\n"
     (out / f"{stem}.md").write_text(text)
