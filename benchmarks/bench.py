@@ -438,7 +438,9 @@ def write(rows: list[dict], out: Path, stem: str) -> None:
     import torch
 
     out.mkdir(parents=True, exist_ok=True)
-    df = pd.DataFrame(rows).fillna("")
+    columns = ["case", "dqnrepro", "peer", "ratio", "target", "met"]
+    columns += ["dqnrepro_peak_rss_mib", "peer_peak_rss_mib"]
+    df = pd.DataFrame(rows, columns=columns).astype(object).fillna("")  # a row may leave cells empty
     machine = (
         f"{cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"torch {torch.__version__} (threads 1), {datetime.now(timezone.utc):%Y-%m-%d %H:%M UTC}"
