@@ -24,7 +24,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test lint report study zoo bench bench-revisions bench-learners bench-atari bench-gpu ui server screenshot clean
+.PHONY: help install train test test-fast lint report study zoo bench bench-revisions bench-learners bench-atari bench-gpu ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -41,8 +41,14 @@ install: $(BIN)/.installed ## create .venv, install the project with the extras 
 train: install ## train DQN on CartPole, with a GIF of the greedy policy (EXPERIMENT=cartpole, ARGS="key=value ...")
 	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) eval.video=true $(ARGS)
 
-test: install ## run the whole test suite (learning tests included)
-	$(BIN)/python -m pytest $(ARGS)
+# the suite on every core (pytest-xdist; each test's folders, stores and ports are its own)
+TEST_WORKERS ?= auto
+
+test: install ## run the whole test suite on every core (learning tests included; ARGS="-k ...")
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal $(ARGS)
+
+test-fast: install ## the inner-loop subset (-m "not slow": no learning runs), on every core, ~2 min
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not slow" $(ARGS)
 
 report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
 	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \
