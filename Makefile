@@ -118,7 +118,8 @@ bench-atari: install ## what Atari costs here: nature_dqn vs SB3's DQN on Pong, 
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python benchmarks/atari.py $(ARGS)
 
-lint: install ## ruff and mypy
+lint: install ## ruff, mypy and the layers of src/dqnrepro (import-linter, pyproject.toml)
+	$(BIN)/lint-imports
 	$(BIN)/ruff check src tests analysis benchmarks
 	$(BIN)/ruff format --check src tests analysis benchmarks
 	$(BIN)/mypy

@@ -6,8 +6,8 @@ from mlflow.entities import RunStatus
 from omegaconf import OmegaConf
 
 from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
+from dqnrepro.build import learner_network_settings
 from dqnrepro.config import CONF_DIR, apply_command_line_choices, build, validate
-from dqnrepro.job import learner_network_settings
 from dqnrepro.seeding import numpy_generators, torch_generators
 
 RUNTIME = {

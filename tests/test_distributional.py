@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from conftest import SMALL_DISTRIBUTIONAL, SMOKE, compose_config
+from dqnrepro.build import learner_network_settings
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.config import apply_command_line_choices, build, validate
-from dqnrepro.job import learner_network_settings
 from dqnrepro.losses import categorical_projection, quantile_huber_loss, quantile_midpoints
 from dqnrepro.networks import (
     MLP,

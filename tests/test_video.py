@@ -90,8 +90,8 @@ def test_the_report_shows_each_variants_median_seed(train, store_uri, tmp_path):
 
 
 def test_video_keys_may_change_on_resume_and_stay_out_of_the_variant():
-    from dqnrepro.checkpoint import config_differences
-    from dqnrepro.job import RESUME_MAY_DIFFER, variant_of
+    from dqnrepro.job import variant_of
+    from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences
 
     saved = {"eval": {"episodes": 10, "video": False, "video_episodes": 1}, "agent": {"gamma": 0.99}}
     now = {"eval": {"episodes": 10, "video": True, "video_episodes": 2}, "agent": {"gamma": 0.99}}

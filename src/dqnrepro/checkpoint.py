@@ -1,88 +1,34 @@
-"""Checkpoints: one file per agent, written atomically, loadable with ``torch.load(weights_only=True)``.
+"""The checkpoint file format: one file per agent and one per population, written atomically and
+durably, loadable with ``torch.load(weights_only=True)``.
 
-A population trains with stacked tensors ``[K, ...]``; a checkpoint holds agent k's slice of every
-one of them (online and target weights, optimiser state, replay contents) plus its counters, RNG
-states and MLflow run id, so each agent's MLflow run carries a complete, self-contained checkpoint.
+A population trains with stacked tensors ``[K, ...]``; an agent's checkpoint holds agent k's slice of
+every one of them (online and target weights, optimiser state, replay contents) plus its counters, RNG
+states and MLflow run id, so each agent's MLflow run carries a complete, self-contained checkpoint. The
+population checkpoint (``checkpoint.pt`` in the job's folder, ``checkpoint.json`` beside it) holds the
+loop's whole state; what it must contain, by key, is ``POPULATION_KEYS``. When a checkpoint is written
+is the loop's business (``checkpointer.py``); whether a job may resume from one, the setup's
+(``resume.py``).
 """
 
 from __future__ import annotations
 
 import errno
 import json
-import os
-import secrets
 import shutil
-import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
-from dqnrepro import __version__
 from dqnrepro.config import ConfigError
-
-if TYPE_CHECKING:
-    from dqnrepro.job import Job
-    from dqnrepro.state import LoopState
+from dqnrepro.files import atomic_write, atomic_write_text
 
 FORMAT_VERSION = 1
+POPULATION_CHECKPOINT = "checkpoint.pt"  # in a job's output folder; per-agent ones live in seed<N>/
 
 
-def agent_slice(value: Any, agent: int, num_agents: int) -> Any:
-    """Agent ``agent``'s part of a (nested) state: tensors with a leading K axis are cut to ``[1, ...]``."""
-    if isinstance(value, torch.Tensor):
-        whole = value.untyped_storage().nbytes() == value.numel() * value.element_size()
-        if num_agents == 1 and whole:  # nothing to cut: no copy (a replay may be most of the memory)
-            return value.detach().cpu()
-        if value.dim() >= 1 and value.shape[0] == num_agents:
-            return value[agent : agent + 1].detach().cpu().clone()
-        return value.detach().cpu().clone()
-    if isinstance(value, dict):
-        return {k: agent_slice(v, agent, num_agents) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(agent_slice(v, agent, num_agents) for v in value)
-    return value
-
-
-def atomic_write(path: Path, write: Callable[[Path], Any], durable: bool = False) -> Path:
-    """``write(tmp)`` into a fresh temporary file beside ``path``, then rename it over ``path``: a kill
-    mid-write keeps the old file, and a symlink planted at ``path`` is replaced, never followed.
-    ``durable``: fsync the file and its folder (checkpoints), so a crash of the machine keeps it too."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _new_temporary(path)
-    try:
-        write(Path(tmp))
-        if durable:
-            with open(tmp, "rb") as f:
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-        if durable:
-            folder = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(folder)
-            finally:
-                os.close(folder)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def _new_temporary(path: Path) -> str:
-    """A new empty file beside ``path`` (O_EXCL: never an existing file or link), with the permissions
-    the user's umask gives (tempfile.mkstemp's are 0600, which would hide a job's files from its group)."""
-    while True:
-        tmp = str(path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp")
-        try:
-            os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-            return tmp
-        except FileExistsError:
-            continue
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    return atomic_write(path, lambda tmp: tmp.write_text(text))
+class CheckpointError(ConfigError):
+    """A checkpoint that cannot be resumed from; the message names the file and what to do."""
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
@@ -106,65 +52,6 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     return torch.load(path, map_location="cpu", weights_only=True)
-
-
-# --- resuming a population from its checkpoint (``resume=...``)
-POPULATION_CHECKPOINT = "checkpoint.pt"  # in a job's output folder; per-agent ones live in seed<N>/
-
-
-class CheckpointError(ConfigError):
-    """A checkpoint that cannot be resumed from; the message names the file and what to do."""
-
-
-def flat_config(config: dict, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in config.items():
-        if isinstance(value, dict) and value:
-            out.update(flat_config(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
-# Components moved since format 1: a checkpoint's config naming the old place means the new one.
-# Targets that name the same component under another name: an older checkpoint's, or torch.optim's
-# optimisers, which dqnrepro.optimizers reproduces bit for bit.
-MOVED_TARGETS = {
-    "dqnrepro.agent.constant_lr": "dqnrepro.learners.constant_lr",
-    "torch.optim.Adam": "dqnrepro.optimizers.Adam",
-    "torch.optim.AdamW": "dqnrepro.optimizers.AdamW",
-    "torch.optim.RMSprop": "dqnrepro.optimizers.RMSprop",
-}
-ABSENT = "<absent>"
-
-
-def is_under(key: str, sections: tuple[str, ...]) -> bool:
-    """``key`` (dotted) is one of ``sections`` or inside one: "logging.progress" is under "logging"."""
-    return any(key == s or key.startswith(f"{s}.") for s in sections)
-
-
-def config_differences(
-    saved: dict, current: dict, ignored: tuple[str, ...], defaults: dict | None = None
-) -> list[str]:
-    """Keys whose values differ between two resolved configs (keys under ``ignored`` skipped).
-
-    A key the saved config lacks (added to the project after it was written) counts as its default
-    from ``defaults``, so a new key left at its default never makes an older checkpoint incompatible.
-    """
-    a, b = flat_config(saved), flat_config(current)
-    for flat in (a, b):
-        for key, value in flat.items():
-            if key.endswith("_target_") and value in MOVED_TARGETS:
-                flat[key] = MOVED_TARGETS[value]
-    fill = flat_config(defaults or {})
-    keys = sorted(k for k in set(a) | set(b) if not is_under(k, ignored))
-    differences = []
-    for k in keys:
-        was = a[k] if k in a else fill.get(k, ABSENT)
-        if was != b.get(k, ABSENT):
-            shown = repr(was) if k in a or was == ABSENT else f"<absent: default {was!r}>"
-            differences.append(f"{k}: checkpoint {shown}, now {b.get(k, ABSENT)!r}")
-    return differences
 
 
 def read_population_checkpoint(path: Path, version: str) -> dict[str, Any]:
@@ -276,90 +163,20 @@ def write_population_metadata(path: Path, metadata: dict[str, Any]) -> None:
     atomic_write_text(path.with_suffix(".json"), json.dumps(metadata, default=str))
 
 
-def auto_checkpoint_candidates(
-    search_roots: list[Path], current: dict, ignored: tuple[str, ...], defaults: dict | None = None
-) -> list[Path]:
-    """The unfinished population checkpoints under ``search_roots`` whose ``checkpoint.json`` says they
-    were written with ``current``'s config, newest first. A .json that cannot be read or holds no config
-    is passed over (it is not this job's), never an error that would block every resume=auto."""
-    candidates = []
-    for root in search_roots:
-        if root.is_dir():
-            candidates += [p for p in root.rglob(POPULATION_CHECKPOINT) if p.with_suffix(".json").is_file()]
-    matching = []
-    for path in sorted(set(candidates), key=lambda p: p.stat().st_mtime, reverse=True):
-        try:
-            meta = json.loads(path.with_suffix(".json").read_text())
-        except (OSError, ValueError):
-            continue
-        if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict) or meta.get("finished"):
-            continue
-        if not config_differences(meta["config"], current, ignored, defaults):
-            matching.append(path)
-    return matching
-
-
-class PopulationCheckpointer:
-    """The job's population checkpoint, ``<output_dir>/checkpoint.pt`` with ``checkpoint.json`` beside
-    it: when one is due, writing it (the job's identity plus ``LoopState.state_dict()``), and keeping an
-    agent's last good one when it diverges."""
-
-    def __init__(self, job: Job, every_env_steps: int | None) -> None:
-        self.job = job
-        self.path = job.checkpoint_path
-        self.every = every_env_steps
-        self.write_stats: dict[str, float] = {}  # the last checkpoint's size and write time
-
-    def due(self, env_step: int) -> bool:
-        return self.every is not None and env_step % self.every == 0
-
-    def save(self, state: LoopState) -> Path:
-        """Everything needed to continue exactly, written atomically; metrics flushed first, so the
-        store holds every point up to this step."""
-        job = self.job
-        job.tracker.flush()
-        payload = {
-            "kind": "population",
-            "dqnrepro_version": __version__,
-            "config": job.resolved,
-            "study": job.study,
-            "run_ids": self.run_ids(),
-            "finished": False,
-            **state.state_dict(),
-        }
-        began = time.perf_counter()
-        save_checkpoint(self.path, payload)
-        self.write_stats = {
-            "bytes": self.path.stat().st_size,
-            "write_s": round(time.perf_counter() - began, 3),
-        }
-        self.write_metadata(False, state.env_step)
-        return self.path
-
-    def run_ids(self) -> list[str]:
-        return [self.job.tracker.runs.get(s, "") for s in self.job.seeds]  # "": a queued seed, no run yet
-
-    def write_metadata(self, finished: bool, env_step: int) -> None:
-        write_population_metadata(
-            self.path,
-            {
-                "config": self.job.resolved,
-                "finished": finished,
-                "env_step": env_step,
-                "run_ids": self.run_ids(),
-                **self.write_stats,
-            },
+def read_population_metadata(checkpoint: Path) -> dict:
+    """``checkpoint.json`` beside a population checkpoint ({} if there is none)."""
+    meta = checkpoint.with_suffix(".json")
+    if not meta.is_file():
+        return {}
+    try:
+        found = json.loads(meta.read_text())
+    except (OSError, ValueError) as err:
+        raise CheckpointError(
+            f"resume: {str(meta)!r} is not readable JSON ({err}): it is damaged; delete it (the checkpoint "
+            "beside it is read without it) or resume from another checkpoint"
+        ) from None
+    if not isinstance(found, dict):
+        raise CheckpointError(
+            f"resume: {str(meta)!r} holds a {type(found).__name__}, not checkpoint metadata"
         )
-
-    def keep_last_good(self, seed: int) -> Path | None:
-        """The newest population checkpoint, written while every agent's weights were still finite,
-        kept as ``seed<N>/last_good_checkpoint.pt`` (None if none was written yet)."""
-        if not self.path.is_file():
-            return None
-        last_good = self.job.agent_dir(seed) / "last_good_checkpoint.pt"
-        last_good.unlink(missing_ok=True)
-        try:
-            os.link(self.path, last_good)  # the next checkpoint replaces the name, not this file
-        except OSError:
-            shutil.copyfile(self.path, last_good)
-        return last_good
+    return found

@@ -58,6 +58,36 @@ LIBRARY_TARGETS = (
 )
 
 
+# Where a job runs and how it reports, never what it learns.
+BOOKKEEPING_KEYS = (
+    "study",
+    "tracking_uri",
+    "output_dir",
+    "device",
+    "torch_threads",
+    "objective",
+    "logging",
+    "resume",
+    "checkpoint",
+    "divergence",
+    "max_memory_fraction",
+    "ray_accept_exposure",
+    # videos of the final evaluation: what is recorded, never what is played
+    "eval.video",
+    "eval.video_episodes",
+    "eval.video_max_frames",
+    "eval.video_max_width",
+)
+# Overrides left out of the `variant` tag: the bookkeeping, the seeds (and how many train at once) and
+# flush_denormal.
+NON_VARIANT_KEYS = ("seed", "num_seeds", "population_size", "flush_denormal", *BOOKKEEPING_KEYS)
+
+
+def is_under(key: str, sections: tuple[str, ...]) -> bool:
+    """``key`` (dotted) is one of ``sections`` or inside one: "logging.progress" is under "logging"."""
+    return any(key == s or key.startswith(f"{s}.") for s in sections)
+
+
 def apply_command_line_choices(
     cfg: DictConfig, overrides: list[str], conf_dir: Path = CONF_DIR
 ) -> DictConfig:

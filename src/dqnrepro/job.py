@@ -1,5 +1,6 @@
-"""Preparing a job before its loop runs: validate the config, build every component, decide where
-things go, find the checkpoint to resume, and start (or reopen) one MLflow run per agent.
+"""Preparing a job before its loop runs: validate the config, build every component (``build.py``),
+decide where things go (the folder rules), find the checkpoint to resume (``resume.py``), and start
+(or reopen) one MLflow run per agent, tagged.
 
 Nothing is written and no run is touched until the config has been validated and every component
 built; a resumed job's checkpoint is checked against this config before its runs are reopened.
@@ -8,108 +9,30 @@ built; a resumed job's checkpoint is checked against this config before its runs
 from __future__ import annotations
 
 import errno
-import itertools
-import json
 import os
-import sys
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
 import torch
-from hydra.core.hydra_config import HydraConfig
-from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro import __version__, tracker_process
-from dqnrepro.checkpoint import (
-    POPULATION_CHECKPOINT,
-    CheckpointError,
-    atomic_write_text,
-    auto_checkpoint_candidates,
-    check_population_payload,
-    config_differences,
-    is_under,
-    read_population_checkpoint,
-)
+from dqnrepro.build import Components, build_components
+from dqnrepro.checkpoint import POPULATION_CHECKPOINT
 from dqnrepro.config import (
+    NON_VARIANT_KEYS,
     ConfigError,
     LoggingSettings,
     TopLevel,
     apply_command_line_choices,
-    build,
-    default_config,
+    is_under,
     validate,
 )
-from dqnrepro.envs import EnvSpec
-from dqnrepro.evaluation import Evaluator
-from dqnrepro.exploration import ExplorationSchedule
-from dqnrepro.learners import PopulationLearner
-from dqnrepro.memory import check_memory
-from dqnrepro.networks import flatten_parameters
-from dqnrepro.replay import ReplayMemory
-from dqnrepro.reward_clip import RewardTransform
-from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
+from dqnrepro.files import atomic_write_text
+from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
-from dqnrepro.target_update import TargetUpdate
 from dqnrepro.tracking import NullTracker, RunTracker, Tracker, flatten, git_state, resolve_tracking_uri
-
-# Where a job runs and how it reports, never what it learns.
-BOOKKEEPING_KEYS = (
-    "study",
-    "tracking_uri",
-    "output_dir",
-    "device",
-    "torch_threads",
-    "objective",
-    "logging",
-    "resume",
-    "checkpoint",
-    "divergence",
-    "max_memory_fraction",
-    "ray_accept_exposure",
-    # videos of the final evaluation: what is recorded, never what is played
-    "eval.video",
-    "eval.video_episodes",
-    "eval.video_max_frames",
-    "eval.video_max_width",
-)
-# Overrides left out of the `variant` tag: the bookkeeping, the seeds (and how many train at once) and
-# flush_denormal.
-NON_VARIANT_KEYS = ("seed", "num_seeds", "population_size", "flush_denormal", *BOOKKEEPING_KEYS)
-# What a resumed run may change.
-RESUME_MAY_DIFFER = (*BOOKKEEPING_KEYS, "hydra")
-
-
-@dataclass
-class Newcomer:
-    """What a queued seed starts from when it takes a row: exactly what it would be built with alone."""
-
-    online: torch.Tensor  # its initial weights, one flat row of the learner
-    noise_generator: torch.Generator | None  # a noisy network's stream
-    tau_generator: torch.Generator | None  # IQN's sampled fractions' stream
-    replay_generator: np.random.Generator  # its replay's sampling stream
-
-
-@dataclass
-class Components:
-    """Everything the loop calls, built from the config groups before any run starts."""
-
-    spec: EnvSpec
-    envs: gym.vector.VectorEnv
-    n_actions: int
-    learner: PopulationLearner
-    replay: ReplayMemory
-    exploration: ExplorationSchedule
-    target_update: TargetUpdate
-    reward_clip: RewardTransform
-    explore_rngs: list[np.random.Generator]
-    evaluator: Evaluator
-    device: torch.device
-    newcomer: Callable[[int], Newcomer]  # seed -> what it starts from in a refilled row
 
 
 @dataclass
@@ -170,141 +93,6 @@ class Job:
     @property
     def checkpoint_path(self) -> Path:
         return self.out / POPULATION_CHECKPOINT
-
-
-def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
-    return torch.from_numpy(np.zeros(0, dtype=np_dtype)).dtype
-
-
-def build_components(
-    cfg: DictConfig, settings: TopLevel, seeds: list[int], device: torch.device
-) -> Components:
-    """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments.
-    Envs, evaluation envs and exploration streams are one per seed; the learner and the replay hold the
-    ``settings.rows`` first seeds' rows (the others take a row when one is free: ``newcomer``)."""
-    K, agent, rows = len(seeds), settings.agent, settings.rows
-    first = seeds[:rows]
-    spec: EnvSpec = build(cfg, "env")
-    render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
-    probe = spec.make(
-        render_mode
-    )  # one env's spaces size the memory estimate before K envs and tensors exist
-    if render_mode:
-        check_rendering(probe, spec.id)
-    space = probe.observation_space
-    assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
-    head = learner_network_settings(cfg)  # a distributional learner's atoms, IQN's embedding
-    check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack, head)
-    probe.close()
-    envs = spec.make_vector(K)
-    obs_space, action_space = envs.single_observation_space, envs.single_action_space
-    assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
-    obs_shape, n_actions = tuple(obs_space.shape), int(action_space.n)
-
-    def make_network(agent_seeds: list[int]) -> torch.nn.Module:
-        return build(
-            cfg,
-            "network",
-            obs_shape=obs_shape,
-            n_actions=n_actions,
-            num_agents=len(agent_seeds),
-            init_generators=torch_generators(agent_seeds, "network"),
-            **head,
-        ).to(device)
-
-    network = make_network(first)
-    try:
-        learner = build(
-            cfg,
-            "learner",
-            network=network,
-            make_optimizer=build(cfg, "optimizer"),
-            loss=build(cfg, "loss"),
-            make_lr_schedule=build(cfg, "lr_schedule"),
-            gamma=agent.gamma,
-            double_dqn=agent.double_dqn,
-            bootstrap_on_truncation=agent.bootstrap_on_truncation,
-            grad_clip_value=agent.grad_clip_value,
-            grad_clip_norm=agent.grad_clip_norm,
-            noise_generators=torch_generators(first, "noise"),
-            tau_generators=torch_generators(first, "taus"),
-            precision=settings.precision,
-        )
-    except ConfigError as err:  # the optimiser and its schedule are built inside the learner
-        raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
-    replay = build(
-        cfg,
-        "replay",
-        num_agents=rows,
-        obs_shape=obs_shape,
-        obs_dtype=_torch_dtype(obs_space.dtype),
-        device=device,
-        sample_generators=numpy_generators(first, "replay"),
-        gamma=agent.gamma,
-        frame_stack=spec.frame_stack,
-    )
-    evaluator = Evaluator(
-        [spec.make(render_mode) for _ in range(K)],
-        [stream_seed(s, "eval") for s in seeds],
-        numpy_generators(seeds, "eval"),
-        obs_shape,
-        obs_space.dtype,
-        device,
-    )
-    return Components(
-        spec,
-        envs,
-        n_actions,
-        learner,
-        replay,
-        build(cfg, "exploration"),
-        build(cfg, "target_update"),
-        build(cfg, "reward_clip"),
-        numpy_generators(seeds, "exploration"),
-        evaluator,
-        device,
-        lambda seed: Newcomer(
-            flatten_parameters(make_network([seed])).detach()[0],
-            torch_generators([seed], "noise")[0],
-            torch_generators([seed], "taus")[0],
-            numpy_generators([seed], "replay")[0],
-        ),
-    )
-
-
-def check_rendering(env: gym.Env, env_id: str) -> None:
-    """eval.video needs the env to render: refused now, before any run starts, if it cannot."""
-    try:
-        env.reset(seed=0)
-        frame = env.render()
-    except gym.error.DependencyNotInstalled as err:
-        raise ConfigError(
-            f"eval.video (true): {env_id} cannot render ({err}); `make install` installs Gymnasium's "
-            "rendering extras, or set eval.video=false"
-        ) from None
-    if not isinstance(frame, np.ndarray) or frame.ndim != 3:
-        raise ConfigError(f"eval.video (true): {env_id} renders no RGB frames; set eval.video=false")
-
-
-def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
-    """What the learner needs of the network (``PopulationLearner.network_settings``): {} for one output
-    per action (the network is then built exactly as before distributional learners existed)."""
-    settings = OmegaConf.to_container(cfg.learner, resolve=True)
-    assert isinstance(settings, dict)
-    learner_class = get_class(str(settings.pop("_target_")))
-    if not (isinstance(learner_class, type) and issubclass(learner_class, PopulationLearner)):
-        raise ConfigError(f"learner._target_ ({learner_class!r}) is not a PopulationLearner")
-    try:
-        network_settings = learner_class.network_settings(**{str(k): v for k, v in settings.items()})
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"learner.{err}") from None
-    own_loss = getattr(learner_class, "OWN_LOSS", None)
-    if own_loss and OmegaConf.to_container(cfg.loss, resolve=True) != default_config()["loss"]:
-        raise ConfigError(
-            f"loss ({OmegaConf.to_container(cfg.loss)}) does not apply to learner {learner_class.__name__}, "
-            f"whose loss is its own ({own_loss}); leave the loss group at its default"
-        )
-    return network_settings
 
 
 def variant_of(overrides: list[str]) -> str:
@@ -455,118 +243,3 @@ def _start_runs(job: Job, overrides: list[str]) -> None:
     atomic_write_text(job.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
     atomic_write_text(job.out / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
     job.start_agent_runs(job.seeds[: job.settings.rows])
-
-
-def load_resume(
-    resume: str | None,
-    resolved: dict,
-    tracking_uri: str | None,
-    name: str,
-    num_agents: int,
-    output_dir: str | None = None,
-) -> dict | None:
-    """The population checkpoint ``resume`` names (a path, an MLflow run id or ``auto``), checked against
-    this config; None to start afresh."""
-    if not resume:
-        return None
-    defaults = default_config()
-    if resume != "auto":
-        if Path(resume).suffix == ".pt" or "/" in resume or Path(resume).exists():
-            path = Path(resume).expanduser().resolve()
-        else:
-            path = _checkpoint_of_run(resume, tracking_uri)
-        return _checked_resume(path, resolved, num_agents, defaults)
-    roots = auto_resume_roots(name, output_dir, resolved)
-    for path in auto_checkpoint_candidates(roots, resolved, RESUME_MAY_DIFFER, defaults):
-        try:
-            return _checked_resume(path, resolved, num_agents, defaults)
-        except CheckpointError as err:  # someone else's or a damaged file: it must not block every resume
-            print(f"dqnrepro: resume=auto passes over {path}: {err}", file=sys.stderr)
-    print(
-        "dqnrepro: resume=auto found no unfinished checkpoint of this config under "
-        f"{' or '.join(map(str, roots))}; starting afresh",
-        file=sys.stderr,
-    )
-    return None
-
-
-def _checked_resume(path: Path, resolved: dict, num_agents: int, defaults: dict) -> dict:
-    """A population checkpoint's payload, once its structure, its finished flag and its config check."""
-    payload = read_population_checkpoint(path, __version__)
-    check_population_payload(payload, path, num_agents)
-    if payload.get("finished") or _metadata(path).get("finished"):
-        raise CheckpointError(f"resume: the job of {str(path)!r} already finished; nothing to resume")
-    differences = config_differences(payload["config"], resolved, RESUME_MAY_DIFFER, defaults)
-    if differences:
-        raise CheckpointError(
-            f"resume: {str(path)!r} was written with a different config: "
-            + "; ".join(differences[:20])
-            + ". Resume with the checkpoint's settings (its config.yaml), or start afresh without resume"
-        )
-    payload["path"] = path
-    return payload
-
-
-def auto_resume_roots(name: str, output_dir: str | None, resolved: dict | None = None) -> list[Path]:
-    """Where resume=auto looks: the given output_dir; else outputs/<name>, multirun/<name> and the fixed
-    part (up to the first ``${now:...}``) of this launch's hydra.run.dir and hydra.sweep.dir."""
-    if output_dir:
-        return [Path(output_dir).resolve()]
-    roots = [Path.cwd() / "outputs" / name, Path.cwd() / "multirun" / name]
-    if HydraConfig.initialized():
-        hydra_node = OmegaConf.to_container(HydraConfig.get(), resolve=False)
-        assert isinstance(hydra_node, dict)
-        for template in (hydra_node["run"]["dir"], hydra_node["sweep"]["dir"]):
-            fixed = _fixed_prefix(str(template), {**(resolved or {}), "hydra": hydra_node})
-            if fixed is not None:
-                roots.append(fixed)
-    return list(dict.fromkeys(root.resolve() for root in roots))
-
-
-def _fixed_prefix(template: str, context: dict) -> Path | None:
-    """``runs/${experiment_name}/${now:%H-%M}`` -> ``runs/cartpole``: the folders every launch shares."""
-    fixed = list(itertools.takewhile(lambda part: "${now:" not in part, Path(template).parts))
-    if not fixed:
-        return None
-    probe = OmegaConf.create({**context, "_dqnrepro_root": str(Path(*fixed))})
-    try:
-        return Path(str(probe._dqnrepro_root))
-    except Exception:  # an interpolation only Hydra's job context resolves: not a place to search
-        return None
-
-
-def _metadata(checkpoint: Path) -> dict:
-    """``checkpoint.json`` beside a population checkpoint ({} if there is none)."""
-    meta = checkpoint.with_suffix(".json")
-    if not meta.is_file():
-        return {}
-    try:
-        found = json.loads(meta.read_text())
-    except (OSError, ValueError) as err:
-        raise CheckpointError(
-            f"resume: {str(meta)!r} is not readable JSON ({err}): it is damaged; delete it (the checkpoint "
-            "beside it is read without it) or resume from another checkpoint"
-        ) from None
-    if not isinstance(found, dict):
-        raise CheckpointError(
-            f"resume: {str(meta)!r} holds a {type(found).__name__}, not checkpoint metadata"
-        )
-    return found
-
-
-def _checkpoint_of_run(run_id: str, tracking_uri: str | None) -> Path:
-    """An MLflow run id: its job's checkpoint is in the run's tags."""
-    if tracking_uri is None:
-        raise ConfigError(f"resume ({run_id!r}) looks like a run id, but logging.mlflow=false; give a path")
-    from mlflow.tracking import MlflowClient
-
-    try:
-        tags = MlflowClient(tracking_uri).get_run(run_id).data.tags
-    except Exception as err:
-        raise ConfigError(
-            f"resume ({run_id!r}) is neither a checkpoint file nor a run in {tracking_uri} "
-            f"({str(err)[:120]}); give a checkpoint.pt path, a run id, or resume=auto"
-        ) from None
-    if "resume_checkpoint" not in tags:
-        raise ConfigError(f"resume: run {run_id} has no resume_checkpoint tag; give the checkpoint's path")
-    return Path(tags["resume_checkpoint"])

@@ -26,14 +26,11 @@ import numpy as np
 import torch
 
 from dqnrepro import __version__
-from dqnrepro.checkpoint import (
-    PopulationCheckpointer,
-    agent_slice,
-    atomic_write,
-    atomic_write_text,
-    save_checkpoint,
-)
+from dqnrepro.checkpoint import save_checkpoint
+from dqnrepro.checkpointer import PopulationCheckpointer
+from dqnrepro.files import atomic_write, atomic_write_text
 from dqnrepro.job import Job
+from dqnrepro.learners import agent_slice
 from dqnrepro.seeding import stream_seed
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
@@ -196,7 +193,7 @@ class AgentLifecycle:
         population checkpoint, written while its weights were still finite, is kept for it."""
         seed, tracker = self.job.seeds[k], self.job.tracker
         tags = {"failed_at_env_step": str(self.state.population.agent_clock(k, self.state.env_step))}
-        last_good = self.checkpointer.keep_last_good(seed)
+        last_good = self.checkpointer.keep_last_good(self.job.agent_dir(seed))
         if last_good is not None:
             tags["last_good_checkpoint"] = str(last_good)
         tracker.set_tags(seed, tags)

@@ -18,15 +18,24 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from dqnrepro.job import Job
+from dqnrepro.config import TopLevel
 from dqnrepro.lifecycle import AgentLifecycle
 from dqnrepro.state import LoopState
+from dqnrepro.tracking import RunTracker
 
 
 class Monitor:
-    def __init__(self, job: Job, state: LoopState, lifecycle: AgentLifecycle) -> None:
-        self.job, self.state, self.lifecycle = job, state, lifecycle
-        settings = job.settings
+    def __init__(
+        self,
+        tracker: RunTracker,
+        seeds: list[int],
+        name: str,
+        settings: TopLevel,
+        state: LoopState,
+        lifecycle: AgentLifecycle,
+    ) -> None:
+        self.tracker, self.seeds, self.state, self.lifecycle = tracker, seeds, state, lifecycle
+        self.eval_settings = settings.eval
         self.log_every = settings.logging.train_every_env_steps
         self.eval_every = settings.eval.every_env_steps
         self.divergence_every = settings.divergence.check_every_env_steps
@@ -35,13 +44,13 @@ class Monitor:
         self.max_episodes = budget.episodes or 0
         self.show_progress = settings.logging.progress
         # env steps: the loop's, over as many rounds of rows as the seeds need
-        rounds = -(-len(job.seeds) // settings.rows)
+        rounds = -(-len(seeds) // settings.rows)
         self.bar = tqdm(
-            total=len(job.seeds) * self.max_episodes
+            total=len(seeds) * self.max_episodes
             if self.bar_counts_episodes
             else (budget.env_steps or 0) * rounds,
             unit="ep" if self.bar_counts_episodes else "step",
-            desc=job.name,
+            desc=name,
             dynamic_ncols=True,
             disable=not self.show_progress,
         )
@@ -53,8 +62,8 @@ class Monitor:
         state = self.state
         ends, ended = state.episodes.step(reward, done, state.agent_steps(), state.population.active)
         for k, record in ended:
-            self.job.tracker.log_metrics(
-                self.job.seeds[k],
+            self.tracker.log_metrics(
+                self.seeds[k],
                 {
                     "episode/return": record.episode_return,
                     "episode/length": record.length,
@@ -104,11 +113,11 @@ class Monitor:
                 metrics.update({"train/loss": loss, "train/q_mean": q})
                 metrics.update({f"train/{name}": values[row] for name, values in extras.items()})
             own_step = state.population.agent_clock(k, env_step)
-            self.job.tracker.log_metrics(self.job.seeds[k], metrics, step=own_step)
+            self.tracker.log_metrics(self.seeds[k], metrics, step=own_step)
         window.restart(env_step, now)
 
     def evaluate(self, agents: list[int]) -> None:
-        state, settings = self.state, self.job.settings.eval
+        state, settings = self.state, self.eval_settings
         if not agents:
             return
         rows = state.population.rows(agents)
@@ -117,9 +126,7 @@ class Monitor:
         )
         for k, ret in returns.items():
             metrics = {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}
-            self.job.tracker.log_metrics(
-                self.job.seeds[k], metrics, state.population.agent_clock(k, state.env_step)
-            )
+            self.tracker.log_metrics(self.seeds[k], metrics, state.population.agent_clock(k, state.env_step))
 
     def progress(self, epsilon: float | list[float]) -> None:
         """The progress bar, redrawn at most twice a second (and once at the end)."""

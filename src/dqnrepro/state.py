@@ -24,7 +24,7 @@ from dqnrepro.population import Population
 from dqnrepro.seeding import global_rng_state, set_global_rng_state
 
 if TYPE_CHECKING:
-    from dqnrepro.job import Components
+    from dqnrepro.build import Components
 
 
 class EpisodeRecord(NamedTuple):

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
+from dqnrepro.files import atomic_write_text
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
@@ -565,8 +566,6 @@ class Tracker:
         record: dict[str, Any] = {"tracking_uri": self.tracking_uri, "runs": runs}
         for write in self._deferred:
             unsent_entry(record, write)
-        from dqnrepro.checkpoint import atomic_write_text  # (torch's import, paid only here)
-
         atomic_write_text(path, json.dumps(record))
         print(
             f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "

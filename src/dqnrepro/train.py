@@ -39,11 +39,13 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from dqnrepro.checkpoint import CheckpointError, PopulationCheckpointer
+from dqnrepro.build import Components
+from dqnrepro.checkpoint import CheckpointError
+from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.config import AgentSettings, ConfigError
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.exploration import ExplorationSchedule
-from dqnrepro.job import Components, Job, prepare_job, variant_of
+from dqnrepro.job import Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
 from dqnrepro.population import Population
@@ -87,9 +89,16 @@ def run_training(
     """Prepare the job, restore it if resuming, run the loop, return what the agents reached."""
     job, components = prepare_job(cfg, list(overrides or []), output_dir, sweep, job_num)
     state = initial_state(job, components)
-    checkpointer = PopulationCheckpointer(job, job.settings.checkpoint.every_env_steps)
+    checkpointer = PopulationCheckpointer(
+        job.checkpoint_path,
+        job.tracker,
+        job.seeds,
+        job.resolved,
+        job.study,
+        job.settings.checkpoint.every_env_steps,
+    )
     lifecycle = AgentLifecycle(job, state, checkpointer)
-    monitor = Monitor(job, state, lifecycle)
+    monitor = Monitor(job.tracker, job.seeds, job.name, job.settings, state, lifecycle)
     with stop_signals() as stop:
         try:
             env_seeds = [stream_seed(s, "env") for s in job.seeds]

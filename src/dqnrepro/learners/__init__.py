@@ -40,7 +40,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from dqnrepro.checkpoint import agent_slice
 from dqnrepro.losses import Loss, discount
 from dqnrepro.networks import clear_noise, flatten_parameters, noisy_layers, sample_noise, select_agents_
 from dqnrepro.optimizers import FlatOptimizer
@@ -50,6 +49,22 @@ LRSchedule = torch.optim.lr_scheduler.LRScheduler
 COMPUTE_DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}  # the `precision` key's options
 MakeOptimizer = Callable[[list[nn.Parameter]], torch.optim.Optimizer]
 MakeLRSchedule = Callable[[torch.optim.Optimizer], LRSchedule | None]
+
+
+def agent_slice(value: Any, agent: int, num_agents: int) -> Any:
+    """Agent ``agent``'s part of a (nested) state: tensors with a leading K axis are cut to ``[1, ...]``."""
+    if isinstance(value, torch.Tensor):
+        whole = value.untyped_storage().nbytes() == value.numel() * value.element_size()
+        if num_agents == 1 and whole:  # nothing to cut: no copy (a replay may be most of the memory)
+            return value.detach().cpu()
+        if value.dim() >= 1 and value.shape[0] == num_agents:
+            return value[agent : agent + 1].detach().cpu().clone()
+        return value.detach().cpu().clone()
+    if isinstance(value, dict):
+        return {k: agent_slice(v, agent, num_agents) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(agent_slice(v, agent, num_agents) for v in value)
+    return value
 
 
 @dataclass

@@ -1,0 +1,192 @@
+"""Building a job's components: every config group instantiated (``config.build``), runtime facts
+(spaces, K, device, each agent's RNG streams) passed as keyword arguments, never read from globals.
+
+``Components`` is everything the loop calls; nothing here writes a file or starts a run, so a job whose
+components cannot be built leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from hydra.utils import get_class
+from omegaconf import DictConfig, OmegaConf
+
+from dqnrepro.config import ConfigError, TopLevel, build, default_config
+from dqnrepro.envs import EnvSpec
+from dqnrepro.evaluation import Evaluator
+from dqnrepro.exploration import ExplorationSchedule
+from dqnrepro.learners import PopulationLearner
+from dqnrepro.memory import check_memory
+from dqnrepro.networks import flatten_parameters
+from dqnrepro.replay import ReplayMemory
+from dqnrepro.reward_clip import RewardTransform
+from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
+from dqnrepro.target_update import TargetUpdate
+
+
+@dataclass
+class Newcomer:
+    """What a queued seed starts from when it takes a row: exactly what it would be built with alone."""
+
+    online: torch.Tensor  # its initial weights, one flat row of the learner
+    noise_generator: torch.Generator | None  # a noisy network's stream
+    tau_generator: torch.Generator | None  # IQN's sampled fractions' stream
+    replay_generator: np.random.Generator  # its replay's sampling stream
+
+
+@dataclass
+class Components:
+    """Everything the loop calls, built from the config groups before any run starts."""
+
+    spec: EnvSpec
+    envs: gym.vector.VectorEnv
+    n_actions: int
+    learner: PopulationLearner
+    replay: ReplayMemory
+    exploration: ExplorationSchedule
+    target_update: TargetUpdate
+    reward_clip: RewardTransform
+    explore_rngs: list[np.random.Generator]
+    evaluator: Evaluator
+    device: torch.device
+    newcomer: Callable[[int], Newcomer]  # seed -> what it starts from in a refilled row
+
+
+def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
+    return torch.from_numpy(np.zeros(0, dtype=np_dtype)).dtype
+
+
+def build_components(
+    cfg: DictConfig, settings: TopLevel, seeds: list[int], device: torch.device
+) -> Components:
+    """Instantiate every group; runtime facts (spaces, K, device, RNG streams) passed as keyword arguments.
+    Envs, evaluation envs and exploration streams are one per seed; the learner and the replay hold the
+    ``settings.rows`` first seeds' rows (the others take a row when one is free: ``newcomer``)."""
+    K, agent, rows = len(seeds), settings.agent, settings.rows
+    first = seeds[:rows]
+    spec: EnvSpec = build(cfg, "env")
+    render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
+    probe = spec.make(
+        render_mode
+    )  # one env's spaces size the memory estimate before K envs and tensors exist
+    if render_mode:
+        check_rendering(probe, spec.id)
+    space = probe.observation_space
+    assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
+    head = learner_network_settings(cfg)  # a distributional learner's atoms, IQN's embedding
+    check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack, head)
+    probe.close()
+    envs = spec.make_vector(K)
+    obs_space, action_space = envs.single_observation_space, envs.single_action_space
+    assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
+    obs_shape, n_actions = tuple(obs_space.shape), int(action_space.n)
+
+    def make_network(agent_seeds: list[int]) -> torch.nn.Module:
+        return build(
+            cfg,
+            "network",
+            obs_shape=obs_shape,
+            n_actions=n_actions,
+            num_agents=len(agent_seeds),
+            init_generators=torch_generators(agent_seeds, "network"),
+            **head,
+        ).to(device)
+
+    network = make_network(first)
+    try:
+        learner = build(
+            cfg,
+            "learner",
+            network=network,
+            make_optimizer=build(cfg, "optimizer"),
+            loss=build(cfg, "loss"),
+            make_lr_schedule=build(cfg, "lr_schedule"),
+            gamma=agent.gamma,
+            double_dqn=agent.double_dqn,
+            bootstrap_on_truncation=agent.bootstrap_on_truncation,
+            grad_clip_value=agent.grad_clip_value,
+            grad_clip_norm=agent.grad_clip_norm,
+            noise_generators=torch_generators(first, "noise"),
+            tau_generators=torch_generators(first, "taus"),
+            precision=settings.precision,
+        )
+    except ConfigError as err:  # the optimiser and its schedule are built inside the learner
+        raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
+    replay = build(
+        cfg,
+        "replay",
+        num_agents=rows,
+        obs_shape=obs_shape,
+        obs_dtype=_torch_dtype(obs_space.dtype),
+        device=device,
+        sample_generators=numpy_generators(first, "replay"),
+        gamma=agent.gamma,
+        frame_stack=spec.frame_stack,
+    )
+    evaluator = Evaluator(
+        [spec.make(render_mode) for _ in range(K)],
+        [stream_seed(s, "eval") for s in seeds],
+        numpy_generators(seeds, "eval"),
+        obs_shape,
+        obs_space.dtype,
+        device,
+    )
+    return Components(
+        spec,
+        envs,
+        n_actions,
+        learner,
+        replay,
+        build(cfg, "exploration"),
+        build(cfg, "target_update"),
+        build(cfg, "reward_clip"),
+        numpy_generators(seeds, "exploration"),
+        evaluator,
+        device,
+        lambda seed: Newcomer(
+            flatten_parameters(make_network([seed])).detach()[0],
+            torch_generators([seed], "noise")[0],
+            torch_generators([seed], "taus")[0],
+            numpy_generators([seed], "replay")[0],
+        ),
+    )
+
+
+def check_rendering(env: gym.Env, env_id: str) -> None:
+    """eval.video needs the env to render: refused now, before any run starts, if it cannot."""
+    try:
+        env.reset(seed=0)
+        frame = env.render()
+    except gym.error.DependencyNotInstalled as err:
+        raise ConfigError(
+            f"eval.video (true): {env_id} cannot render ({err}); `make install` installs Gymnasium's "
+            "rendering extras, or set eval.video=false"
+        ) from None
+    if not isinstance(frame, np.ndarray) or frame.ndim != 3:
+        raise ConfigError(f"eval.video (true): {env_id} renders no RGB frames; set eval.video=false")
+
+
+def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
+    """What the learner needs of the network (``PopulationLearner.network_settings``): {} for one output
+    per action (the network is then built exactly as before distributional learners existed)."""
+    settings = OmegaConf.to_container(cfg.learner, resolve=True)
+    assert isinstance(settings, dict)
+    learner_class = get_class(str(settings.pop("_target_")))
+    if not (isinstance(learner_class, type) and issubclass(learner_class, PopulationLearner)):
+        raise ConfigError(f"learner._target_ ({learner_class!r}) is not a PopulationLearner")
+    try:
+        network_settings = learner_class.network_settings(**{str(k): v for k, v in settings.items()})
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"learner.{err}") from None
+    own_loss = getattr(learner_class, "OWN_LOSS", None)
+    if own_loss and OmegaConf.to_container(cfg.loss, resolve=True) != default_config()["loss"]:
+        raise ConfigError(
+            f"loss ({OmegaConf.to_container(cfg.loss)}) does not apply to learner {learner_class.__name__}, "
+            f"whose loss is its own ({own_loss}); leave the loss group at its default"
+        )
+    return network_settings

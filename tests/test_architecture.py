@@ -1,0 +1,73 @@
+"""The house holds its shape: imports run downward through the layers of pyproject.toml's import-linter
+contracts (type-only and function-level imports included), no modules import each other in a circle,
+and docs/architecture.md names exactly the modules that exist."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, subprocess_env
+
+SRC = ROOT / "src" / "dqnrepro"
+LINT_IMPORTS = Path(sys.executable).parent / "lint-imports"
+
+
+def lint_imports(src: Path) -> subprocess.CompletedProcess:
+    """import-linter over the package found in ``src`` (its parent on PYTHONPATH wins over the install)."""
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--config", str(ROOT / "pyproject.toml"), "--no-cache"],
+        cwd=ROOT,
+        env=subprocess_env(PYTHONPATH=str(src.parent)),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_imports_run_downward_through_the_layers_and_never_in_a_circle():
+    done = lint_imports(SRC)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
+    assert "5 kept, 0 broken" in done.stdout
+
+
+# An upward import of each kind the contract must see: the file format importing the setup's Job.
+UPWARD = {
+    "type-only": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from dqnrepro.job import Job\n",
+    "inside a function": "def _job():\n    from dqnrepro.job import Job\n    return Job\n",
+}
+
+
+@pytest.mark.parametrize("kind", sorted(UPWARD))
+def test_the_contract_refuses_an_upward_import_of_any_kind(tmp_path: Path, kind: str):
+    copy = tmp_path / "src" / "dqnrepro"
+    shutil.copytree(SRC, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    checkpoint = copy / "checkpoint.py"
+    checkpoint.write_text(checkpoint.read_text() + "\n\n" + UPWARD[kind])
+    done = lint_imports(copy)
+    assert done.returncode != 0
+    assert "layers: entry > loop" in done.stdout and "BROKEN" in done.stdout
+    assert "no import circle in dqnrepro BROKEN" in done.stdout  # job imports checkpoint: a circle too
+
+
+def _modules() -> set[str]:
+    """Every module of src/dqnrepro as architecture.md names it: ``name.py`` (a package's too), a package
+    as ``name/``."""
+    found = {p.name for p in SRC.rglob("*.py") if p.name != "__init__.py" and "__pycache__" not in p.parts}
+    found |= {f"{p.name}/" for p in SRC.iterdir() if p.is_dir() and (p / "__init__.py").is_file()}
+    return found
+
+
+def test_architecture_md_names_every_module_and_no_module_that_is_gone():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    table = text[text.index("## One line per module") :]
+    table = table[: table.index("\n## ", 1)]
+    named = set(re.findall(r"`([a-z0-9_]+\.py|[a-z0-9_]+/)`", table))
+    modules = _modules()
+    assert not modules - named, f"modules architecture.md does not describe: {sorted(modules - named)}"
+    assert not named - modules, f"architecture.md names modules that do not exist: {sorted(named - modules)}"
