@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from dqnrepro.clocks import Clock
 from dqnrepro.exploration import ConstantEpsilon, ExponentialDecay, LinearDecay, epsilon_greedy
 from dqnrepro.networks import MLP
 from dqnrepro.reward_clip import ClipReward, NoClip, SignReward
@@ -62,9 +63,9 @@ def _same(a, b, agent):
 def test_hard_update_in_env_steps():
     online, target = _pair()
     rule = HardUpdate(period=3, unit="env_steps")
-    rule.maybe_update(2, NO_EPISODE_END, online, target)
+    rule.maybe_update(Clock.of_rows([2] * 2), NO_EPISODE_END, online, target)
     assert not _same(online, target, 0)
-    rule.maybe_update(3, NO_EPISODE_END, online, target)
+    rule.maybe_update(Clock.of_rows([3] * 2), NO_EPISODE_END, online, target)
     assert _same(online, target, 0) and _same(online, target, 1)
 
 
@@ -72,11 +73,11 @@ def test_hard_update_in_episodes_copies_only_the_agents_whose_episode_index_is_d
     online, target = _pair()
     rule = HardUpdate(period=1000, unit="episodes")
     rule.maybe_update(
-        7, np.array([1000, 999]), online, target
+        Clock.of_rows([7] * 2), np.array([1000, 999]), online, target
     )  # agent 0 ended episode 1000, agent 1 ended 999
     assert _same(online, target, 0) and not _same(online, target, 1)
     rule.maybe_update(
-        8, np.array([-1, 0]), online, target
+        Clock.of_rows([8] * 2), np.array([-1, 0]), online, target
     )  # episode index 0 is a multiple of 1000 (the paper)
     assert _same(online, target, 1)
 
@@ -84,9 +85,9 @@ def test_hard_update_in_episodes_copies_only_the_agents_whose_episode_index_is_d
 def test_soft_update_hand_worked():
     online, target = _pair(1)
     before = [p.clone() for p in target.parameters()]
-    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(1, np.array([-1]), online, target)
+    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(Clock.of_rows([1]), np.array([-1]), online, target)
     assert all(torch.equal(p, b) for p, b in zip(target.parameters(), before, strict=True))  # not due
-    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(2, np.array([-1]), online, target)
+    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(Clock.of_rows([2]), np.array([-1]), online, target)
     for p, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
         torch.testing.assert_close(p, 0.25 * o + 0.75 * b)
 
@@ -95,10 +96,10 @@ def test_soft_and_hard_is_the_papers_rule():
     online, target = _pair(1)
     before = [p.clone() for p in target.parameters()]
     rule = SoftAndHardUpdate(tau=0.5, every_env_steps=1, period=1000, unit="episodes")
-    rule.maybe_update(1, np.array([-1]), online, target)
+    rule.maybe_update(Clock.of_rows([1]), np.array([-1]), online, target)
     for p, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
         torch.testing.assert_close(p, 0.5 * o + 0.5 * b)
-    rule.maybe_update(2, np.array([0]), online, target)
+    rule.maybe_update(Clock.of_rows([2]), np.array([0]), online, target)
     assert _same(online, target, 0)
 
 

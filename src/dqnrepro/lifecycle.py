@@ -22,7 +22,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn
 
-import numpy as np
 import torch
 
 from dqnrepro import __version__
@@ -77,16 +76,10 @@ class AgentLifecycle:
     def finish_spent(self, any_episode_ended: bool) -> None:
         """Finish the agents whose budget is spent (checked only at an episode's end or the step limit),
         each on its own clock."""
-        state, limit = self.state, self.max_env_steps
-        steps = state.agent_steps()
-        if isinstance(steps, int):  # every agent on the loop's clock: one comparison
-            at_limit: bool | np.ndarray = limit is not None and steps >= limit
-            if not (any_episode_ended or at_limit):
-                return
-        else:
-            at_limit = np.asarray(steps >= limit) if limit is not None else False
-            if not (any_episode_ended or np.any(at_limit)):
-                return
+        state, limit, clock = self.state, self.max_env_steps, self.state.clock()
+        if not (any_episode_ended or (limit is not None and clock.any_agent_reached(limit))):
+            return
+        at_limit = clock.agents_reached(limit) if limit is not None else False
         spent = state.population.active & (
             at_limit | (self.max_episodes is not None and state.episodes.done >= self.max_episodes)
         )
@@ -136,7 +129,7 @@ class AgentLifecycle:
         """Agent k's budget is spent: evaluate it, summarise, write its files, close its run."""
         job, state, c = self.job, self.state, self.state.components
         seed, row, tracker = job.seeds[k], state.population.row(k), job.tracker
-        env_step = state.population.agent_clock(k, state.env_step)  # its own env steps
+        env_step = state.clock().agent(k)  # its own env steps
         wall = state.agent_elapsed_s(k)
         settings = job.settings.eval
         record = settings.video_episodes if settings.video else 0
@@ -192,7 +185,7 @@ class AgentLifecycle:
         """Agent k diverged: its run is FAILED with the reason; the other agents go on. The last
         population checkpoint, written while its weights were still finite, is kept for it."""
         seed, tracker = self.job.seeds[k], self.job.tracker
-        tags = {"failed_at_env_step": str(self.state.population.agent_clock(k, self.state.env_step))}
+        tags = {"failed_at_env_step": str(self.state.clock().agent(k))}
         last_good = self.checkpointer.keep_last_good(self.job.agent_dir(seed))
         if last_good is not None:
             tags["last_good_checkpoint"] = str(last_good)

@@ -18,6 +18,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
+from dqnrepro.clocks import Clock
 from dqnrepro.config import TopLevel
 from dqnrepro.lifecycle import AgentLifecycle
 from dqnrepro.state import LoopState
@@ -60,7 +61,7 @@ class Monitor:
         """Count the step in every agent's episode and log the episodes that ended; returns per agent the
         index of the episode that just ended, or -1 (what episode-period target updates read)."""
         state = self.state
-        ends, ended = state.episodes.step(reward, done, state.agent_steps(), state.population.active)
+        ends, ended = state.episodes.step(reward, done, state.clock(), state.population.active)
         for k, record in ended:
             self.tracker.log_metrics(
                 self.seeds[k],
@@ -73,23 +74,22 @@ class Monitor:
             )
         return ends
 
-    def log(self, epsilon: float | list[float], clock: int | np.ndarray) -> None:
+    def log(self, epsilon: list[float], clock: Clock) -> None:
         """The step's reporting: divergence on its own cadence, the logging window, periodic evaluation
-        (on each agent's own clock, ``clock``, of the rows)."""
+        (on each row's agent's own clock)."""
         env_step = self.state.env_step
         if self.divergence_every is not None and env_step % self.divergence_every == 0:
             self.lifecycle.fail_nonfinite_weights()
         if env_step % self.log_every == 0:
-            self.log_window(epsilon)
-        if self.eval_every:
-            if isinstance(clock, int):
-                if clock % self.eval_every == 0:
-                    self.evaluate(self.state.population.active_agents())
-            elif (due := clock % self.eval_every == 0).any():
-                live = self.state.population.live[due]
-                self.evaluate([int(k) for k in live if self.state.population.active[k]])
+            self.log_window(epsilon, clock)
+        if self.eval_every and (due := clock.due(self.eval_every)):
+            population = self.state.population
+            if due.every:
+                self.evaluate(population.active_agents(), clock)
+            else:
+                self.evaluate([int(k) for k in population.live[due.index] if population.active[k]], clock)
 
-    def log_window(self, epsilon: float | list[float]) -> None:
+    def log_window(self, epsilon: list[float], clock: Clock) -> None:
         state, window, learner = self.state, self.state.window, self.state.components.learner
         env_step, now = state.env_step, time.perf_counter()
         sps = (env_step - window.start_step) / max(now - window.started, 1e-9)
@@ -104,7 +104,7 @@ class Monitor:
                 self.lifecycle.fail(k, f"non-finite loss ({loss}) or Q-value ({q}) by env step {env_step}")
                 continue
             metrics = {
-                "train/epsilon": epsilon[row] if isinstance(epsilon, list) else epsilon,
+                "train/epsilon": epsilon[row],
                 "train/sps": sps,
                 "train/updates": int(learner.updates[row]),
                 "train/lr": learner.row_lr(row),
@@ -112,11 +112,10 @@ class Monitor:
             if row_updates[row]:
                 metrics.update({"train/loss": loss, "train/q_mean": q})
                 metrics.update({f"train/{name}": values[row] for name, values in extras.items()})
-            own_step = state.population.agent_clock(k, env_step)
-            self.tracker.log_metrics(self.seeds[k], metrics, step=own_step)
+            self.tracker.log_metrics(self.seeds[k], metrics, step=clock.agent(k))
         window.restart(env_step, now)
 
-    def evaluate(self, agents: list[int]) -> None:
+    def evaluate(self, agents: list[int], clock: Clock) -> None:
         state, settings = self.state, self.eval_settings
         if not agents:
             return
@@ -126,9 +125,9 @@ class Monitor:
         )
         for k, ret in returns.items():
             metrics = {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}
-            self.tracker.log_metrics(self.seeds[k], metrics, state.population.agent_clock(k, state.env_step))
+            self.tracker.log_metrics(self.seeds[k], metrics, clock.agent(k))
 
-    def progress(self, epsilon: float | list[float]) -> None:
+    def progress(self, epsilon: list[float]) -> None:
         """The progress bar, redrawn at most twice a second (and once at the end)."""
         if not self.show_progress:
             return

@@ -12,8 +12,9 @@ queued agent (``enter``) or, once the queue is empty, is given up (``drop_retire
 
 A job may hold more seeds than rows (``population_size`` < ``num_seeds``): the first S agents take the
 rows, the others wait in the queue, in seed order. A row handed to a queued agent starts it afresh, so
-each agent keeps its own clock: ``clock(env_step)`` is the env steps each row's agent has taken, one
-number while every live agent began together (``lockstep``), else one per row.
+each agent keeps its own clock: ``clock(env_step)`` is a ``clocks.Clock``, the env steps each row's
+agent and each agent has taken, which answers the loop's questions (is a period due, has an agent
+reached N) whether or not the agents began together.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
+from dqnrepro.clocks import Clock
 from dqnrepro.exploration import epsilon_greedy
 from dqnrepro.learners import PopulationLearner
 
@@ -54,6 +56,7 @@ class Population:
         self.entered_at = np.full(len(self.seeds), -1, dtype=np.int64)
         self.entered_at[: self.num_rows] = 0
         self.lockstep = True  # every live agent took its row at the same env step
+        self.began_together = True  # no agent took its row after the loop began
         self._set_live(np.arange(self.num_rows))
 
     @property
@@ -65,20 +68,9 @@ class Population:
         """The agents still waiting for a row, in the order they take one."""
         return np.flatnonzero(self.entered_at < 0).tolist()
 
-    def clock(self, env_step: int) -> int | np.ndarray:
-        """The env steps each row's agent has taken when the loop has taken ``env_step``: one number
-        while the live agents began together, else ``[rows]``."""
-        if self.lockstep:
-            return env_step - int(self.entered_at[self.live[0]]) if self.live.size else env_step
-        return env_step - self.entered_at[self.live]
-
-    def agent_clock(self, agent: int, env_step: int) -> int:
-        return env_step - int(self.entered_at[agent])
-
-    def agent_clocks(self, env_step: int) -> int | np.ndarray:
-        """Every agent's own env steps, by agent (one number in a job that does not refill; a queued
-        agent's entry is meaningless)."""
-        return env_step if not self.refills else env_step - np.maximum(self.entered_at, 0)
+    def clock(self, env_step: int) -> Clock:
+        """Every row's and every agent's own env steps when the loop has taken ``env_step``."""
+        return Clock(env_step, self.entered_at, self.live, self.lockstep, self.began_together)
 
     def enter(self, agent: int, row: int, env_step: int) -> None:
         """Queued ``agent`` takes ``row`` (whose agent retired) at the loop's ``env_step``; the row's
@@ -86,10 +78,15 @@ class Population:
         assert self.entered_at[agent] < 0 and not self.active[self.live[row]]
         live = self.live.copy()
         live[row] = agent
+        self.entered_at = self.entered_at.copy()  # a clock already handed out keeps its moment
         self.entered_at[agent] = env_step
         self.active[agent] = True
         self._set_live(live)
-        self.lockstep = bool((self.entered_at[live] == self.entered_at[live[0]]).all())
+        self._clocks_changed()
+
+    def _clocks_changed(self) -> None:
+        self.lockstep = bool((self.entered_at[self.live] == self.entered_at[self.live[0]]).all())
+        self.began_together = not bool((self.entered_at > 0).any())
 
     @property
     def size(self) -> int:
@@ -171,10 +168,10 @@ class Population:
         self.active[:] = state["active"].numpy()
         live = state["live"].numpy().copy()
         if "entered_at" in state:  # a refilling population: its rows may hold any agents, in any order
-            self.entered_at[:] = state["entered_at"].numpy()
+            self.entered_at = state["entered_at"].numpy().copy()
             if live.size < self.live.size:
                 self.keep_live(self.live[: live.size], holders)
             self._set_live(live)
-            self.lockstep = bool((self.entered_at[live] == self.entered_at[live[0]]).all())
+            self._clocks_changed()
             return
         self.keep_live(live, holders)

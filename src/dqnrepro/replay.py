@@ -301,7 +301,6 @@ class UniformReplay:
         # refilling population hands one to a new agent)
         self.offsets = np.zeros(num_agents, dtype=np.int64)
         self.starts = np.zeros(num_agents, dtype=np.int64)
-        self.refilled = False  # some row holds an agent that began after the others
 
     def _index_agents(self) -> None:
         # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
@@ -330,7 +329,6 @@ class UniformReplay:
         self.offsets[row], self.starts[row] = self.pos, self.written
         self.rngs[row] = sample_generator
         self.observations.reset_row(row)
-        self.refilled = True
 
     def __len__(self) -> int:
         return self.size
@@ -373,26 +371,23 @@ class UniformReplay:
         return self.size - (self.observations.history if self.size == self.capacity else 0)
 
     def sample_indices(self, batch_size: int, rows: np.ndarray | None = None) -> np.ndarray:
-        """Per-agent uniform indices ``[K, B]`` into the filled part of the ring (``rows``: only they draw;
-        the other rows get slot indices that are valid but meaningless)."""
-        if not self.refilled and rows is None:
-            if self.sampleable <= 0:
-                raise RuntimeError("cannot sample from an empty replay memory")
-            draws = np.stack([rng.integers(0, self.sampleable, batch_size) for rng in self.rngs])
-            if self.sampleable < self.size:  # skip the oldest slots, which follow the write pointer
-                return (draws + self.pos + self.observations.history) % self.capacity
-            return draws
-        indices = np.zeros((self.num_agents, batch_size), dtype=np.int64)
+        """Per-agent uniform indices ``[K, B]`` into each row's own filled part of the ring (``rows``: only
+        they draw; the other rows get slot indices that are valid but meaningless). A row's ring begins at
+        its offset (0 unless a refilling population handed the row to a new agent), so each row draws
+        exactly what its agent would alone, rotated to where its ring begins."""
+        chosen = np.arange(self.num_agents) if rows is None else rows
         sizes, history = self.row_sizes(), self.observations.history
-        for r in range(self.num_agents) if rows is None else rows.tolist():
-            # row r's own ring: the same draw as alone, rotated to where its ring begins
-            full = sizes[r] == self.capacity
-            sampleable = sizes[r] - (history if full else 0)
-            if sampleable <= 0:
-                raise RuntimeError(f"cannot sample from row {r}: its replay memory is empty")
-            draws = self.rngs[r].integers(0, sampleable, batch_size)
-            base = self.pos + history if full and history else self.offsets[r]
-            indices[r] = (draws + base) % self.capacity
+        full = sizes == self.capacity
+        sampleable = sizes - np.where(full, history, 0)  # a full ring's oldest slots lost their history
+        if (sampleable[chosen] <= 0).any():
+            raise RuntimeError("cannot sample from an empty replay memory")
+        draws = np.stack([self.rngs[r].integers(0, sampleable[r], batch_size) for r in chosen.tolist()])
+        # the oldest slots of a full ring follow the write pointer; a row's ring begins at its offset
+        base = np.where(full & (history > 0), self.pos + history, self.offsets)
+        if rows is None:
+            return (draws + base[:, None]) % self.capacity
+        indices = np.zeros((self.num_agents, batch_size), dtype=np.int64)
+        indices[chosen] = (draws + base[chosen, None]) % self.capacity
         return indices
 
     def gather(self, indices: np.ndarray) -> Batch:
@@ -457,7 +452,7 @@ class UniformReplay:
             "pos": self.pos,
             "size": self.size,
             "rng_states": [rng.bit_generator.state for rng in self.rngs],
-            **(self._row_state() if self.refilled else {}),
+            **(self._row_state() if self.starts.any() or self.offsets.any() else {}),  # rows' own rings
         }
 
     def _row_state(self) -> dict:
@@ -478,7 +473,6 @@ class UniformReplay:
         self.written = int(state.get("written", state.get("env_steps", self.size)))
         self.offsets = state["row_offsets"].numpy().copy() if "row_offsets" in state else self.offsets * 0
         self.starts = state["row_starts"].numpy().copy() if "row_starts" in state else self.starts * 0
-        self.refilled = "row_offsets" in state
 
 
 class SumTree:
@@ -572,19 +566,14 @@ class PrioritizedReplay(UniformReplay):
     def _local(self, slots: np.ndarray) -> np.ndarray:
         """Physical slots ``[K, M]`` -> each row's own ring positions (the sum trees are kept in those,
         so a row's tree is exactly the one its agent would have alone)."""
-        return (slots - self.offsets[:, None]) % self.capacity if self.refilled else slots
+        return (slots - self.offsets[:, None]) % self.capacity
 
     def add(self, obs, action, reward, next_obs, terminated, truncated, episode_end=None) -> None:
         slot = self._local(np.full((self.num_agents, 1), self.pos))
         super().add(obs, action, reward, next_obs, terminated, truncated, episode_end)
         self.tree.update(slot, self.max_priority[:, None] ** self.alpha)
         history = self.observations.history
-        if history and not self.refilled and self.size == self.capacity:  # the oldest slots lost part
-            oldest = (self.pos + np.arange(history)) % self.capacity  # of their frame stack
-            self.tree.update(
-                np.broadcast_to(oldest, (self.num_agents, history)), np.zeros((self.num_agents, history))
-            )
-        elif history and self.refilled:  # the same, for the rows whose own ring is full
+        if history:  # in a row whose own ring is full, the oldest slots lost part of their frame stack
             full = np.flatnonzero(self.row_sizes() == self.capacity)
             if full.size:
                 oldest = (self.pos + np.arange(history) - self.offsets[full, None]) % self.capacity
@@ -595,34 +584,28 @@ class PrioritizedReplay(UniformReplay):
         """Physical slots ``[K, B]``; ``self._sampled_local`` keeps the same draws in ring positions."""
         if self.size == 0:
             raise RuntimeError("cannot sample from an empty replay memory")
-        if not self.refilled and rows is None:
-            u = np.stack([rng.random(batch_size) for rng in self.rngs])
-            prefix = (np.arange(batch_size) + u) / batch_size * self.tree.total()[:, None]
-            local = np.minimum(self.tree.find(prefix), self.size - 1)  # float round-off at the very end
-            self._sampled_local = local
-            return local
         # rows that do not learn now keep their generators still (prefix 0: leaf 0, never used)
+        chosen = np.arange(self.num_agents) if rows is None else rows
+        u = np.stack([self.rngs[r].random(batch_size) for r in chosen.tolist()])
         prefix = np.zeros((self.num_agents, batch_size))
-        learning = range(self.num_agents) if rows is None else rows.tolist()
-        for r in learning:
-            u = self.rngs[r].random(batch_size)
-            prefix[r] = (np.arange(batch_size) + u) / batch_size * self.tree.total()[r]
+        prefix[chosen] = (np.arange(batch_size) + u) / batch_size * self.tree.total()[chosen, None]
+        # (float round-off at the very end of a tree: never past the row's last stored slot)
         local = np.minimum(self.tree.find(prefix), np.maximum(self.row_sizes(), 1)[:, None] - 1)
         self._sampled_local = local
         return (local + self.offsets[:, None]) % self.capacity
 
     def importance_weights(self, indices: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """(N P(i))^-beta for the sampled ring positions ``[K, B]``, divided by each agent's largest in
-        the batch; on each row's own clock once rows hold agents that began at different times."""
-        if not self.refilled and rows is None:
-            probs = self.tree.leaves(indices) / self.tree.total()[:, None]
-            weights = (self.size * probs) ** -self.beta
-            return weights / weights.max(axis=1, keepdims=True)
+        the batch, each row on its own clock (N: its transitions; beta: at its agent's env steps). Rows
+        that share beta are computed together."""
+        chosen = np.arange(self.num_agents) if rows is None else rows
         weights = np.ones(indices.shape)  # rows that do not learn now: unused
-        leaves, totals, sizes = self.tree.leaves(indices), self.tree.total(), self.row_sizes()
-        for r in range(self.num_agents) if rows is None else rows.tolist():
-            row = (sizes[r] * (leaves[r : r + 1] / totals[r])) ** -self.row_beta(r)  # [1, B], as alone
-            weights[r] = (row / row.max(axis=1, keepdims=True))[0]
+        probs = self.tree.leaves(indices) / self.tree.total()[:, None]
+        sizes, betas = self.row_sizes(), [self.row_beta(r) for r in chosen.tolist()]
+        for beta in dict.fromkeys(betas):
+            group = chosen[[b == beta for b in betas]]
+            row = (sizes[group, None] * probs[group]) ** -beta
+            weights[group] = row / row.max(axis=1, keepdims=True)
         return weights
 
     def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import torch
 
+from dqnrepro.clocks import Clock
 from dqnrepro.envs import env_state, set_env_state
 from dqnrepro.learners import UpdateStats
 from dqnrepro.population import Population
@@ -73,11 +74,11 @@ class Episodes:
         )
 
     def step(
-        self, reward: np.ndarray, done: np.ndarray, env_step: int | np.ndarray, active: np.ndarray
+        self, reward: np.ndarray, done: np.ndarray, clock: Clock, active: np.ndarray
     ) -> tuple[np.ndarray, list[tuple[int, EpisodeRecord]]]:
         """Count one env step of every agent. Returns, per agent, the index of the episode that just
-        ended (-1 if none), and the records of the active agents whose episode ended. ``env_step``:
-        the agents' own env steps, one number for all or one per agent."""
+        ended (-1 if none), and the records of the active agents whose episode ended, each at its
+        agent's own env steps (``clock``)."""
         self.running_return += reward
         self.running_length += 1
         if not done.any():
@@ -85,9 +86,8 @@ class Episodes:
         ends = np.where(done, self.done, -1)
         ended = []
         for k in np.flatnonzero(done & active).tolist():
-            own_step = env_step if isinstance(env_step, int) else int(env_step[k])
             record = EpisodeRecord(
-                int(self.done[k]), float(self.running_return[k]), int(self.running_length[k]), own_step
+                int(self.done[k]), float(self.running_return[k]), int(self.running_length[k]), clock.agent(k)
             )
             self.history[k].append(record)
             ended.append((k, record))
@@ -256,9 +256,9 @@ class LoopState:
         entered = float(self.entered_s[agent]) if self.entered_s.size else 0.0
         return self.elapsed_s - entered
 
-    def agent_steps(self) -> int | np.ndarray:
-        """Each agent's own env steps, by agent (one number while no row was handed on)."""
-        return self.population.agent_clocks(self.env_step)
+    def clock(self) -> Clock:
+        """Each row's and each agent's own env steps now."""
+        return self.population.clock(self.env_step)
 
     def holders(self) -> list:
         """Everything with one row per live agent."""

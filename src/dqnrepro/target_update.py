@@ -1,11 +1,10 @@
 """Target-network update rules, applied in place on stacked parameters (no state_dict round trips).
 
-Interface: ``maybe_update(env_step, episode_ends, online, target)``, called once per env step after
-learning. ``env_step`` counts env steps taken per agent (1 after the first step): one number while every
-row's agent began together, else one per row ``[K]`` (a refilling population); ``episode_ends`` is an
-array ``[K]`` holding, for each agent, the index (0-based) of the episode that ended on this step, or
--1 if none did. Agents end episodes at different times, so episode-based rules update only the
-agents whose episode just ended.
+Interface: ``maybe_update(clock, episode_ends, online, target)``, called once per env step after
+learning. ``clock`` (``clocks.Clock``) counts the env steps each row's agent has taken (1 after its
+first step) and says which rows a period is due for; ``episode_ends`` is an array ``[K]`` holding, for
+each agent, the index (0-based) of the episode that ended on this step, or -1 if none did. Agents end
+episodes at different times, so episode-based rules update only the agents whose episode just ended.
 """
 
 from __future__ import annotations
@@ -16,25 +15,16 @@ import numpy as np
 import torch
 from torch import nn
 
+from dqnrepro.clocks import Clock
+
 PeriodUnit = Literal["env_steps", "episodes"]
 PERIOD_UNITS = ("env_steps", "episodes")
 
 
 class TargetUpdate(Protocol):
     def maybe_update(
-        self, env_step: int | np.ndarray, episode_ends: np.ndarray, online: nn.Module, target: nn.Module
+        self, clock: Clock, episode_ends: np.ndarray, online: nn.Module, target: nn.Module
     ) -> None: ...
-
-
-def due_rows(env_step: int | np.ndarray, every: int) -> bool | np.ndarray:
-    """Whether an every-``every``-steps rule is due: for all rows (True / False), or for some rows only
-    (their indices), when each row keeps its own clock."""
-    if isinstance(env_step, int):
-        return env_step % every == 0
-    due = env_step % every == 0
-    if due.all():
-        return True
-    return np.flatnonzero(due) if due.any() else False
 
 
 class _ParamLists:
@@ -106,13 +96,10 @@ class HardUpdate:
         self.unit = unit
         self.params = _ParamLists()
 
-    def maybe_update(self, env_step, episode_ends, online, target) -> None:
+    def maybe_update(self, clock, episode_ends, online, target) -> None:
         if self.unit == "env_steps":
-            due = due_rows(env_step, self.period)
-            if due is True:
-                hard_copy(self.params(online, target))
-            elif due is not False:
-                hard_copy(self.params(online, target), due)
+            if due := clock.due(self.period):
+                hard_copy(self.params(online, target), due.index)  # index None: every row
             return
         due = np.flatnonzero((episode_ends >= 0) & (episode_ends % self.period == 0))
         if due.size:
@@ -128,12 +115,9 @@ class SoftUpdate:
         self.every_env_steps = int(every_env_steps)
         self.params = _ParamLists()
 
-    def maybe_update(self, env_step, episode_ends, online, target) -> None:
-        due = due_rows(env_step, self.every_env_steps)
-        if due is True:
-            polyak(self.params(online, target), self.tau)
-        elif due is not False:
-            polyak(self.params(online, target), self.tau, due)
+    def maybe_update(self, clock, episode_ends, online, target) -> None:
+        if due := clock.due(self.every_env_steps):
+            polyak(self.params(online, target), self.tau, due.index)  # index None: every row
 
 
 class SoftAndHardUpdate:
@@ -145,6 +129,6 @@ class SoftAndHardUpdate:
         self.soft = SoftUpdate(tau, every_env_steps)
         self.hard = HardUpdate(period, unit)
 
-    def maybe_update(self, env_step, episode_ends, online, target) -> None:
-        self.soft.maybe_update(env_step, episode_ends, online, target)
-        self.hard.maybe_update(env_step, episode_ends, online, target)
+    def maybe_update(self, clock, episode_ends, online, target) -> None:
+        self.soft.maybe_update(clock, episode_ends, online, target)
+        self.hard.maybe_update(clock, episode_ends, online, target)

@@ -42,9 +42,9 @@ from omegaconf import DictConfig
 from dqnrepro.build import Components
 from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
+from dqnrepro.clocks import Clock, Rows
 from dqnrepro.config import AgentSettings, ConfigError
 from dqnrepro.envs import final_observations, step_only_active
-from dqnrepro.exploration import ExplorationSchedule
 from dqnrepro.job import Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
@@ -157,7 +157,7 @@ def train_loop(
     inject_faults = FaultInjection(job)
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
-        epsilon = epsilons(c.exploration, population.clock(state.env_step))
+        epsilon = population.clock(state.env_step).per_row(c.exploration.epsilon)  # one per row
         actions = population.act(c.learner, state.obs, epsilon)
         next_obs, reward, terminated, truncated, info = c.envs.step(actions)
         state.env_step += 1
@@ -209,32 +209,17 @@ def store(
     c.replay.add(*(population.live_part(x) for x in transition))
 
 
-def epsilons(exploration: ExplorationSchedule, clock: int | np.ndarray) -> float | list[float]:
-    """Epsilon at the agents' own env steps: one for all rows, or one per row."""
-    if isinstance(clock, int):
-        return exploration.epsilon(clock)
-    return [exploration.epsilon(int(t)) for t in clock]
-
-
-def learn(state: LoopState, agent: AgentSettings, clock: int | np.ndarray) -> None:
+def learn(state: LoopState, agent: AgentSettings, clock: Clock) -> None:
     """``agent.gradient_steps`` updates every ``agent.train_every`` env steps, once learning started:
     on each agent's own clock (rows whose agent is not due sit the update out)."""
     replay, learner = state.components.replay, state.components.learner
-    if isinstance(clock, int):
-        stored = int(replay.row_sizes().min()) if state.population.refills else len(replay)
-        due = clock >= agent.learning_starts and stored >= agent.batch_size
-        if not (due and clock % agent.train_every == 0):
-            return
-        rows = None
-    else:
-        learning = (
-            (clock >= agent.learning_starts)
-            & (replay.row_sizes() >= agent.batch_size)
-            & (clock % agent.train_every == 0)
-        )
-        if not learning.any():
-            return
-        rows = None if learning.all() else np.flatnonzero(learning)
+    due = clock.due(agent.train_every) & clock.reached(agent.learning_starts)
+    if not due:
+        return
+    due &= Rows.where(replay.row_sizes() >= agent.batch_size)
+    if not due:
+        return
+    rows = due.index  # None: every row
     for _ in range(agent.gradient_steps):
         batch = replay.sample(agent.batch_size, rows)
         stats = learner.update(batch, rows)
