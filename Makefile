@@ -55,44 +55,14 @@ report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., e
 		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
 
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
-# the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. Two
-# lanes, one per core: each trains five of the paper's rounds (a round that has played its 1000
-# episodes leaves the population), then takes the next short preset still untaken (the first lane free
-# takes the costlier cartpole_tuned) as two jobs of five seeds, one after the other. (Ten seeds on five
-# rows, population_size=5, trains each seed identically but cost 1.27x as much for cartpole here: the
-# five waiting or finished agents' envs are stepped too. docs/performance.md has the timings.)
+# the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. The jobs
+# queue on one lane per core (src/dqnrepro/study.py), each job's log in reports/<study>/.
 study: STUDY := $(or $(STUDY),paper10)
 study: export MLFLOW_TRACKING_URI := $(STORE)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
-	@mkdir -p $(REPORTS)/$(STUDY)
 	@# create the store once, before the jobs open it at the same time
 	$(BIN)/python -c "import mlflow; mlflow.MlflowClient('$(STORE)').search_experiments()"
-	@# Five jobs, each taken by the first of two lanes (one per core) to come free: the paper's ten
-	@# rounds as one job on five rows (a finished round's row goes to the next seed), then each short
-	@# preset as two jobs of five seeds. Every seed trains bit for bit as it does alone.
-	@set -e; start=$$(date +%s); logs=$(REPORTS)/$(STUDY); claims=$$(mktemp -d); \
-	out=$(CURDIR)/outputs/study-$(STUDY)-$$(date +%Y%m%d-%H%M%S); \
-	jobs=("cartpole_paper 0 num_seeds=10 population_size=5" "cartpole_tuned 0 num_seeds=5" \
-		"cartpole_tuned 5 num_seeds=5" "cartpole 0 num_seeds=5" "cartpole 5 num_seeds=5"); \
-	lane() { \
-		for job in "$${jobs[@]}"; do \
-			set -- $$job; \
-			if mkdir "$$claims/$$1-seed$$2" 2>/dev/null; then \
-				echo "lane $$lane at $$(( $$(date +%s) - start )) s: $$1, seeds from $$2 ($${*:3})"; \
-				$(BIN)/python -m dqnrepro.train study=$(STUDY) logging.progress=false \
-					hydra.run.dir=$$out/$$1-seed$$2 +experiment=$$1 seed=$$2 "$${@:3}"; \
-			fi; \
-		done; \
-		echo "lane $$lane done at $$(( $$(date +%s) - start )) s"; \
-	}; \
-	echo "two lanes, logs in $$logs/lane1.log and $$logs/lane2.log"; \
-	lane=1 lane > $$logs/lane1.log 2>&1 & first=$$!; \
-	lane=2 lane > $$logs/lane2.log 2>&1 & second=$$!; \
-	trap 'kill $$first $$second 2>/dev/null || true; rm -rf $$claims' EXIT; \
-	failed=0; wait $$first || failed=1; wait $$second || failed=1; \
-	grep -h "^lane" $$logs/lane1.log $$logs/lane2.log; \
-	if [ $$failed = 1 ]; then tail -n 40 $$logs/lane1.log $$logs/lane2.log; exit 1; fi; \
-	echo "all three presets trained in $$(( $$(date +%s) - start )) s"
+	$(BIN)/python -m dqnrepro.study --study "$(STUDY)" --logs "$(REPORTS)/$(STUDY)"
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
 
 zoo: install ## classic-control presets vs SB3 DQN / QR-DQN with RL Zoo's settings, 10 seeds -> docs/zoo.md (ARGS=--quick)
@@ -144,4 +114,4 @@ screenshot: install ## docs/mlflow_sweep.png: the newest sweep's run comparison 
 	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep.png
 
 clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache outputs multirun reports src/*.egg-info
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .import_linter_cache outputs multirun reports src/*.egg-info

@@ -36,6 +36,20 @@ def test_imports_run_downward_through_the_layers_and_never_in_a_circle():
     assert "5 kept, 0 broken" in done.stdout
 
 
+def test_every_module_has_its_place_in_the_layers():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        contracts = tomllib.load(f)["tool"]["importlinter"]["contracts"]
+    layers = next(c for c in contracts if c["type"] == "layers")["layers"]
+    placed = {m.strip() for layer in layers for m in re.split(r"[|:]", layer)}
+    modules = {
+        "dqnrepro." + ".".join(p.relative_to(SRC).with_suffix("").parts)
+        for p in SRC.glob("*.py")
+        if p.name != "__init__.py"
+    } | {f"dqnrepro.{p.name}" for p in SRC.iterdir() if (p / "__init__.py").is_file()}
+    assert modules == placed, {"not placed": sorted(modules - placed), "gone": sorted(placed - modules)}
+
+
 # An upward import of each kind the contract must see: the file format importing the setup's Job.
 UPWARD = {
     "type-only": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from dqnrepro.job import Job\n",
