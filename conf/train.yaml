@@ -24,11 +24,13 @@ num_seeds: 1               # K independent agents trained together in this proce
 population_size: null      # S <= K trained at once (null: all K); when one finishes, the next seed takes its
                            # row, so every row stays busy to the end (each agent on its own clocks)
 device: cpu                # cpu | cuda | cuda:N
-torch_threads: 1           # 1 is fastest for small networks on a few cores (2 threads: 2.6x slower here)
+torch_threads: 1           # 1 is fastest for small networks on a few cores (docs/performance.md)
 flush_denormal: true       # CPU: treat floats below 1e-38 as 0; Adam's tiny second moments otherwise slow
-                           # every op on them (paper cadence: K=1 +12%, K=10 +28% here); see docs/performance.md
+                           # every op on them (docs/performance.md measures it)
 precision: fp32            # fp32 | bf16: the learner's minibatch products in bfloat16 (AMX or AVX512-BF16 CPUs,
                            # GPUs), fp32 weights, optimiser and losses; opt-in: it changes what is learned
+fast_paths: true           # the hand-written backward, the flat optimisers and MLflow's own process
+                           # (src/dqnrepro/fast/); false: the plain torch / MLflow paths they are tested against
 tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
 output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
 objective: iqm             # what a job returns to a sweeper: iqm | mean of its seeds' final greedy evals

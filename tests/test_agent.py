@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from dqnrepro.fast import backward
 from dqnrepro.learners import clip_grad_norm_per_agent_
-from dqnrepro.learners.dqn import DQNLearner
+from dqnrepro.learners.dqn import DQNLearner, td_loss
 from dqnrepro.losses import HuberLoss, MSELoss
 from dqnrepro.networks import MLP, ConvQNetwork, flatten_parameters
 from dqnrepro.replay import Batch
@@ -109,7 +110,7 @@ def test_dueling_head_is_value_plus_centred_advantage():
     value = net.head.value(net.features(obs))
     q = net(obs)
     torch.testing.assert_close(q.mean(-1, keepdim=True), value)
-    assert not net.has_manual_backward  # the streams go through autograd
+    assert not backward.supports(net, HuberLoss())  # the streams go through autograd
 
 
 def _cnn(seeds, obs_shape=(4, 12, 12), **kwargs):
@@ -146,24 +147,26 @@ def test_conv_network_reads_channels_last_and_scales_input():
         ConvQNetwork((4,), A, 1)
 
 
-def test_manual_backward_equals_autograd():
+def test_the_hand_written_gradient_of_the_td_loss_equals_autograd_of_it():
+    """The fast path (dqnrepro.fast.backward) against the plain one: autograd of learners.dqn.td_loss,
+    with and without PER's importance weights."""
     for activation in ("relu", "tanh"):
         for loss in (HuberLoss(), MSELoss()):
-            gens = [torch.Generator().manual_seed(s) for s in range(K)]
-            net = MLP((OBS,), A, K, gens, [16, 16], activation)
-            b = _batch(3)
-            target = torch.randn(K, B) * 2  # errors both inside and outside Huber's [-1, 1]
-            action = b.action.unsqueeze(-1)
-            q_tm1 = net(b.obs).gather(-1, action).squeeze(-1)
-            expected = torch.autograd.grad(loss(q_tm1, target).mean(-1).sum(), list(net.parameters()))
-            flatten_parameters(net)
-            q, saved = net.forward_with_activations(b.obs)
-            value, grad = loss.value_and_grad(q.gather(-1, action).squeeze(-1), target)
-            torch.testing.assert_close(value, loss(q_tm1, target).detach())
-            grad_q = torch.zeros_like(q).scatter_(-1, action, (grad / B).unsqueeze(-1))
-            net.backward_into_grads(saved, grad_q)
-            for p, g in zip(net.parameters(), expected, strict=True):
-                torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-7)
+            for weights in (None, torch.rand(K, B) + 0.1):
+                gens = [torch.Generator().manual_seed(s) for s in range(K)]
+                net = MLP((OBS,), A, K, gens, [16, 16], activation)
+                assert backward.supports(net, loss)
+                b = _batch(3)
+                target = torch.randn(K, B) * 2  # errors both inside and outside Huber's [-1, 1]
+                q_tm1 = net(b.obs).gather(-1, b.action.unsqueeze(-1)).squeeze(-1)
+                plain = td_loss(q_tm1, target, loss, weights)
+                expected = torch.autograd.grad(plain.sum(), list(net.parameters()))
+                flatten_parameters(net)
+                value, fast_q = backward.td_loss_and_grads(net, b.obs, b.action, target, loss, weights)
+                torch.testing.assert_close(fast_q, q_tm1.detach())
+                torch.testing.assert_close(value, plain.detach())
+                for p, g in zip(net.parameters(), expected, strict=True):
+                    torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-7)
 
 
 def test_flat_parameters_are_the_layers_storage():
@@ -183,8 +186,8 @@ def test_flat_parameters_are_the_layers_storage():
 def test_manual_and_autograd_updates_train_the_same_weights():
     manual = _learner(MLP, [0, 1, 2])
     generic = _learner(MLP, [0, 1, 2])
-    generic.manual_backward = False
-    assert manual.manual_backward
+    generic.fast_backward = False
+    assert manual.fast_backward
     for step in range(10):
         a, g = manual.update(_batch(step)), generic.update(_batch(step))
         torch.testing.assert_close(a.loss, g.loss, rtol=1e-5, atol=1e-6)

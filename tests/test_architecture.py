@@ -42,11 +42,14 @@ def test_every_module_has_its_place_in_the_layers():
         contracts = tomllib.load(f)["tool"]["importlinter"]["contracts"]
     layers = next(c for c in contracts if c["type"] == "layers")["layers"]
     placed = {m.strip() for layer in layers for m in re.split(r"[|:]", layer)}
-    modules = {
-        "dqnrepro." + ".".join(p.relative_to(SRC).with_suffix("").parts)
-        for p in SRC.glob("*.py")
-        if p.name != "__init__.py"
-    } | {f"dqnrepro.{p.name}" for p in SRC.iterdir() if (p / "__init__.py").is_file()}
+    modules = {f"dqnrepro.{p.stem}" for p in SRC.glob("*.py") if p.name != "__init__.py"}
+    for package in (p for p in SRC.iterdir() if (p / "__init__.py").is_file()):
+        inner = {f"dqnrepro.{package.name}.{p.stem}" for p in package.glob("*.py") if p.name != "__init__.py"}
+        if f"dqnrepro.{package.name}" in placed:
+            modules.add(f"dqnrepro.{package.name}")
+        else:  # placed module by module, its __init__ importing nothing of the project (no layer of its own)
+            assert "from dqnrepro" not in (package / "__init__.py").read_text(), package
+            modules |= inner
     assert modules == placed, {"not placed": sorted(modules - placed), "gone": sorted(placed - modules)}
 
 

@@ -87,8 +87,13 @@ BAD = [
     (["num_seeds=3", "population_size=0"], r"population_size \(0\) must be null or in \[1, num_seeds = 3\]"),
     (
         ["num_seeds=3", "population_size=2", "optimizer._target_=torch.optim.Adam"],
-        r"population_size \(2\) < num_seeds \(3\) hands rows to new agents.*dqnrepro\.optimizers",
+        r"population_size \(2\) < num_seeds \(3\) hands rows to new agents.*dqnrepro\.fast\.optimizers",
     ),
+    (
+        ["num_seeds=3", "population_size=2", "fast_paths=false"],
+        r"population_size \(2\) < num_seeds \(3\) needs fast_paths=true",
+    ),
+    (["learner.fast_paths=false"], r"learner\.fast_paths is set by the loop at build time"),
     (["debug.nan_agent=3"], r"debug\.nan_agent \(3\) must be an agent index"),
     (
         ["env=minatar_breakout", "env.id=MinAtar/Pong-v1"],
@@ -101,7 +106,7 @@ BAD = [
     # component keys of the wrong type, refused from the constructor's annotations
     (
         ["optimizer.lr=abc"],
-        r"optimizer\.lr \('abc'\) must be float \(the type of dqnrepro\.optimizers\.AdamW",
+        r"optimizer\.lr \('abc'\) must be float \(the type of dqnrepro\.fast\.optimizers\.AdamW",
     ),
     (["replay.capacity=abc"], r"replay\.capacity \('abc'\) must be int \(the type of .*UniformReplay's"),
     (["replay.capacity=1e5"], r"replay\.capacity \(100000\.0\) must be int"),

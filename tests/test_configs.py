@@ -121,7 +121,7 @@ def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults()
         "target_update.period=7",
     ]
     cfg = apply_command_line_choices(compose_config(overrides), overrides)
-    assert cfg.optimizer._target_ == "dqnrepro.optimizers.RMSprop"
+    assert cfg.optimizer._target_ == "dqnrepro.fast.optimizers.RMSprop"
     assert cfg.optimizer.lr == 2.5e-4  # rmsprop's own lr, not the paper's AdamW 1e-4
     assert "amsgrad" not in cfg.optimizer
     assert dict(cfg.target_update) == {

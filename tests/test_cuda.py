@@ -11,8 +11,8 @@ import pytest
 import torch
 
 from conftest import SMOKE
-from dqnrepro import optimizers
 from dqnrepro.checkpoint import load_checkpoint
+from dqnrepro.fast import optimizers
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 

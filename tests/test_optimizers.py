@@ -1,4 +1,4 @@
-"""dqnrepro.optimizers against torch.optim: the same numbers bit for bit, the same checkpoint format."""
+"""dqnrepro.fast.optimizers against torch.optim: the same numbers bit for bit, the same checkpoint format."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.optim.lr_scheduler import LinearLR
 
-from dqnrepro import optimizers
+from dqnrepro.fast import optimizers
 
 CASES = [
     ("Adam", dict(lr=1e-3, fused=True)),

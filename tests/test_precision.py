@@ -14,6 +14,7 @@ import torch
 from conftest import SMOKE
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.config import ConfigError
+from dqnrepro.fast import backward
 from dqnrepro.job import variant_of
 from dqnrepro.losses import HuberLoss
 from dqnrepro.networks import MLP, flatten_parameters
@@ -34,12 +35,12 @@ def _grads(dtype: torch.dtype, manual: bool) -> list[torch.Tensor]:
     target = torch.randn(K, B, generator=data) * 2
     loss = HuberLoss()
     if manual:
-        q, saved = net.forward_with_activations(obs, dtype)
+        q, saved = backward.forward_with_activations(net, obs, dtype)
         assert q.dtype == torch.float32  # the loss always sees float32 values
         q_tm1 = q.gather(-1, action).squeeze(-1)
         _, grad = loss.value_and_grad(q_tm1, target)
         grad_q = torch.zeros_like(q).scatter_(-1, action, (grad / B).unsqueeze(-1))
-        net.backward_into_grads(saved, grad_q)
+        backward.backward_into_grads(net, saved, grad_q)
         return [p.grad.clone() for p in net.parameters()]
     with torch.autocast("cpu", dtype=dtype, enabled=dtype != torch.float32):
         q = net(obs)

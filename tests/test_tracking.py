@@ -166,7 +166,7 @@ def test_processes_creating_one_fresh_store_at_once_all_succeed(tmp_path):
 def test_the_null_tracker_has_every_method_of_the_tracker_interface():
     import inspect
 
-    from dqnrepro.tracker_process import TrackerProcess
+    from dqnrepro.fast.tracker_process import TrackerProcess
     from dqnrepro.tracking import NullTracker, RunTracker, Tracker
 
     methods = [n for n, v in vars(RunTracker).items() if callable(v) and not n.startswith("_")]
@@ -240,7 +240,7 @@ def test_mlflow_in_a_process_of_its_own_logs_what_the_job_itself_logs(train, cli
 
 def test_the_mlflow_process_raises_its_errors_in_the_job(tmp_path):
     from dqnrepro.config import ConfigError
-    from dqnrepro.tracker_process import TrackerProcess
+    from dqnrepro.fast.tracker_process import TrackerProcess
 
     not_a_store = tmp_path / "notes.db"
     not_a_store.write_text("my notes")

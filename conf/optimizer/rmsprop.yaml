@@ -1,5 +1,5 @@
 # RMSProp as DQN ports use it for Nature's settings (centered, lr 2.5e-4; alpha = squared-gradient momentum 0.95).
-_target_: dqnrepro.optimizers.RMSprop   # torch.optim.RMSprop, bit for bit, on a preallocated buffer
+_target_: dqnrepro.fast.optimizers.RMSprop   # torch.optim.RMSprop, bit for bit, on a preallocated buffer
 _partial_: true
 lr: 2.5e-4
 alpha: 0.95

@@ -20,6 +20,7 @@ from dqnrepro.config import ConfigError, TopLevel, build, default_config
 from dqnrepro.envs import EnvSpec
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ExplorationSchedule
+from dqnrepro.fast.optimizers import plain_optimizer
 from dqnrepro.learners import PopulationLearner
 from dqnrepro.memory import check_memory
 from dqnrepro.networks import flatten_parameters
@@ -98,12 +99,15 @@ def build_components(
         ).to(device)
 
     network = make_network(first)
+    make_optimizer = build(cfg, "optimizer")
+    if not settings.fast_paths:  # torch.optim's own class for the fast path's bit-identical one
+        make_optimizer = plain_optimizer(make_optimizer)
     try:
         learner = build(
             cfg,
             "learner",
             network=network,
-            make_optimizer=build(cfg, "optimizer"),
+            make_optimizer=make_optimizer,
             loss=build(cfg, "loss"),
             make_lr_schedule=build(cfg, "lr_schedule"),
             gamma=agent.gamma,
@@ -114,6 +118,7 @@ def build_components(
             noise_generators=torch_generators(first, "noise"),
             tau_generators=torch_generators(first, "taus"),
             precision=settings.precision,
+            fast_paths=settings.fast_paths,
         )
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
         raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None

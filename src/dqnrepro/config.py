@@ -78,9 +78,16 @@ BOOKKEEPING_KEYS = (
     "eval.video_max_frames",
     "eval.video_max_width",
 )
-# Overrides left out of the `variant` tag: the bookkeeping, the seeds (and how many train at once) and
-# flush_denormal.
-NON_VARIANT_KEYS = ("seed", "num_seeds", "population_size", "flush_denormal", *BOOKKEEPING_KEYS)
+# Overrides left out of the `variant` tag: the bookkeeping, the seeds (and how many train at once),
+# flush_denormal and fast_paths (how the same update is computed, not which).
+NON_VARIANT_KEYS = (
+    "seed",
+    "num_seeds",
+    "population_size",
+    "flush_denormal",
+    "fast_paths",
+    *BOOKKEEPING_KEYS,
+)
 
 
 def is_under(key: str, sections: tuple[str, ...]) -> bool:
@@ -198,6 +205,7 @@ class TopLevel:
     torch_threads: int = 1
     flush_denormal: bool = True
     precision: str = "fp32"  # bf16: the learner's matrix products in bfloat16 (opt-in; changes numerics)
+    fast_paths: bool = True  # false: the plain torch / MLflow paths the fast ones are tested against
     tracking_uri: str | None = None
     output_dir: str | None = None
     objective: str = "iqm"
@@ -412,12 +420,18 @@ def validate(cfg: DictConfig) -> TopLevel:
         v = cfg.optimizer.get(key)
         _require(v is None or v >= 0, f"optimizer.{key}", v, "must be >= 0")
     target = str(cfg.optimizer.get("_target_"))
-    if top.rows < top.num_seeds and not target.startswith("dqnrepro.optimizers."):
+    if top.rows < top.num_seeds and not target.startswith("dqnrepro.fast.optimizers."):
         raise ConfigError(
             f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}) hands rows to new "
             f"agents, which needs one optimiser step count per row: optimizer._target_ ({target}) must be "
-            "one of dqnrepro.optimizers (Adam, AdamW, RMSprop; the optimizer group's options), or leave "
-            "population_size at null"
+            "one of dqnrepro.fast.optimizers (Adam, AdamW, RMSprop; the optimizer group's options), or "
+            "leave population_size at null"
+        )
+    if top.rows < top.num_seeds and not top.fast_paths:
+        raise ConfigError(
+            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}) needs fast_paths=true: "
+            "a refilled row's optimiser steps on its own step count and lr, which only the fast path's "
+            "optimisers (dqnrepro.fast.optimizers) do; set fast_paths=true or leave population_size at null"
         )
     return top
 
@@ -530,6 +544,7 @@ RUNTIME_ARGS = (
     "noise_generators",  # each agent's stream for a noisy network's noise
     "tau_generators",  # each agent's stream for IQN's sampled quantile fractions
     "precision",  # the top-level key: the learner's products in float32 or bfloat16
+    "fast_paths",  # the top-level key: the hand-written backward where the network and loss offer it
     "tau_embedding_dim",  # IQN's embedding of those fractions, the learner's choice
     "atoms",  # a network's outputs per action, the learner's choice (learner.num_atoms, ...)
 )

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro import __version__, tracker_process
+from dqnrepro import __version__
 from dqnrepro.build import Components, build_components
 from dqnrepro.checkpoint import POPULATION_CHECKPOINT
 from dqnrepro.config import (
@@ -29,6 +29,7 @@ from dqnrepro.config import (
     is_under,
     validate,
 )
+from dqnrepro.fast import tracker_process
 from dqnrepro.files import atomic_write_text
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
@@ -144,7 +145,8 @@ def prepare_job(
         out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
         _check_output_folder(out, resolved, again=settings.resume == "auto")
     _check_writable(out)
-    tracker = _open_tracker(tracking_uri, name, logging)  # the store is checked before the folder is made
+    # the store is checked before the folder is made
+    tracker = _open_tracker(tracking_uri, name, logging, settings.fast_paths)
     _check_writable(out, make=True)
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
     job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
@@ -158,13 +160,16 @@ def prepare_job(
     return job, components
 
 
-def _open_tracker(tracking_uri: str, name: str, logging: LoggingSettings) -> RunTracker:
-    """MLflow's client for the job's runs: in a process of its own (``tracker_process``) or in this one."""
+def _open_tracker(
+    tracking_uri: str, name: str, logging: LoggingSettings, fast_paths: bool = True
+) -> RunTracker:
+    """MLflow's client for the job's runs: in a process of its own (``fast.tracker_process``) or in this
+    one."""
     if not logging.mlflow:
         tracker_process.discard()  # one started before the config was read is not needed
         return NullTracker()
     args = (tracking_uri, name, logging.flush_every_s, logging.server_wait_s, logging.locked_store_wait_s)
-    if tracker_process.should_use(logging.mlflow_process):
+    if tracker_process.should_use(logging.mlflow_process, fast_paths):
         return tracker_process.TrackerProcess(*args)
     tracker_process.discard()
     return Tracker(*args)

@@ -140,7 +140,7 @@ def quantile_huber_loss(
     if kappa < 0:
         raise ValueError(f"kappa ({kappa}) must be >= 0")
     # the pairs u_ij = T_j - theta_i as two broadcast views [..., N, M]; torch's fused Huber kernel
-    # (forward and backward in one pass each) is ~4x faster here than the formula written out
+    # (forward and backward in one pass each) is several times faster than the formula written out
     theta = quantiles.unsqueeze(-1).expand(*quantiles.shape, target.shape[-1])
     samples = target.unsqueeze(-2).expand_as(theta)
     if kappa == 0:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from typing import Any
 
 import torch
 from torch import nn
@@ -36,19 +36,6 @@ ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
 # The same activations in place, for outputs nobody else holds (a product's fresh result, with no
 # autograd graph): one [K, B, width] tensor fewer to allocate and write per layer.
 IN_PLACE: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {"relu": torch.relu_, "tanh": torch.tanh_}
-# grad * d activation(x) / dx in terms of the activation's output y, for the hand-written backward:
-# the kernels autograd itself calls, written over ``grad`` (always a temporary there).
-DERIVATIVES: dict[str, Callable[[torch.Tensor, torch.Tensor], torch.Tensor]] = {
-    "relu": lambda grad, y: torch.ops.aten.threshold_backward.grad_input(grad, y, 0, grad_input=grad),
-    "tanh": lambda grad, y: torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=grad),
-}
-
-
-class Activations(NamedTuple):
-    """What ``MLP.forward_with_activations`` keeps for its hand-written backward pass."""
-
-    inputs: list[torch.Tensor]  # each layer's input, the observations first
-    weights: list[torch.Tensor]  # each layer's weight as the products used it (a bf16 copy or itself)
 
 
 def _activation(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
@@ -192,8 +179,8 @@ class StackedConv2d(nn.Module):
 
     def forward(self, x: torch.Tensor, agent: int) -> torch.Tensor:
         """Agent ``agent``'s convolution of ``x`` ``[B, C, H, W]``. Channels-last (NHWC) tensors take
-        oneDNN's faster kernels on the CPU (Nature's network: forward and backward 25 -> 17 ms for a
-        batch of 32 here); one call per agent beats a grouped convolution over all K (52 vs 60 ms, K=4)."""
+        oneDNN's faster kernels on the CPU; one call per agent beats a grouped convolution over all K
+        (both measured in docs/performance.md)."""
         weight = self.weight[agent].contiguous(memory_format=torch.channels_last)
         return nn.functional.conv2d(x, weight, self.bias[agent], self.stride)
 
@@ -419,55 +406,6 @@ class MLP(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head_forward(self.features(obs))
-
-    # A hand-written backward pass: for networks this small, autograd's per-op bookkeeping costs more
-    # than the arithmetic (about half of an update at K = 1). Same maths and kernels; tests compare it
-    # with autograd.
-    @property
-    def has_manual_backward(self) -> bool:
-        plain = not (self.dueling or self.noisy) and self.atoms == 1
-        return plain and self.activation_name in DERIVATIVES
-
-    @torch.no_grad()
-    def forward_with_activations(
-        self, obs: torch.Tensor, dtype: torch.dtype = torch.float32
-    ) -> tuple[torch.Tensor, Activations]:
-        """Q-values (float32) and what the backward pass needs: each layer's input and weights.
-        ``dtype`` bfloat16 (``precision=bf16``): the products in bfloat16, on one bfloat16 copy of each
-        weight made here and used again by the backward pass."""
-        x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float().to(dtype)
-        assert isinstance(self.head, StackedLinear)
-        layers = [*self.trunk, self.head]
-        weights = [layer.weight.to(dtype) for layer in layers]  # the parameters themselves in fp32
-        inputs = [x]
-        activation = IN_PLACE.get(self.activation_name, self.activation)
-        for layer, weight in zip(self.trunk, weights[:-1], strict=True):
-            x = activation(torch.baddbmm(layer.bias.to(dtype), x, weight))
-            inputs.append(x)
-        q = torch.baddbmm(self.head.bias.to(dtype), x, weights[-1])
-        return q.float(), Activations(inputs, weights)
-
-    @torch.no_grad()
-    def backward_into_grads(self, saved: Activations, grad_q: torch.Tensor) -> None:
-        """Write d loss / d parameter into each parameter's ``.grad`` (allocated by flatten_parameters);
-        in bfloat16 if the forward pass was, each gradient then written to its float32 ``.grad``."""
-        derivative = DERIVATIVES[self.activation_name]
-        assert isinstance(self.head, StackedLinear)
-        layers = [*self.trunk, self.head]
-        inputs, weights = saved
-        low = weights[0].dtype != torch.float32
-        grad = grad_q.to(weights[0].dtype)
-        for j in reversed(range(len(layers))):
-            layer = layers[j]
-            assert layer.weight.grad is not None and layer.bias.grad is not None
-            if low:  # bf16 products (fp32 accumulation inside), each written to its fp32 gradient
-                layer.weight.grad.copy_(torch.bmm(inputs[j].transpose(1, 2), grad))
-                layer.bias.grad.copy_(torch.sum(grad, dim=1, keepdim=True))  # as autograd under autocast
-            else:
-                torch.bmm(inputs[j].transpose(1, 2), grad, out=layer.weight.grad)
-                torch.sum(grad, dim=1, keepdim=True, out=layer.bias.grad)
-            if j:  # the observations need no gradient
-                grad = derivative(torch.bmm(grad, weights[j].transpose(1, 2)), inputs[j])
 
 
 class ConvQNetwork(nn.Module):

@@ -303,8 +303,8 @@ class UniformReplay:
         self.starts = np.zeros(num_agents, dtype=np.int64)
 
     def _index_agents(self) -> None:
-        # On the CPU, numpy views of the same storage make a write a plain array copy (~1 us per
-        # field instead of ~10 us through torch.as_tensor and tensor indexing).
+        # On the CPU, numpy views of the same storage make a write a plain array copy, several times
+        # cheaper than torch.as_tensor and tensor indexing (docs/performance.md).
         self._views = (
             {name: t.numpy() for name, t in self._fields().items()} if self.device.type == "cpu" else None
         )

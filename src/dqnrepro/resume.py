@@ -42,12 +42,15 @@ def flat_config(config: dict, prefix: str = "") -> dict[str, Any]:
 
 # Components moved since format 1: a checkpoint's config naming the old place means the new one.
 # Targets that name the same component under another name: an older checkpoint's, or torch.optim's
-# optimisers, which dqnrepro.optimizers reproduces bit for bit.
+# optimisers, which dqnrepro.fast.optimizers reproduces bit for bit (moved there from dqnrepro.optimizers).
 MOVED_TARGETS = {
     "dqnrepro.agent.constant_lr": "dqnrepro.learners.constant_lr",
-    "torch.optim.Adam": "dqnrepro.optimizers.Adam",
-    "torch.optim.AdamW": "dqnrepro.optimizers.AdamW",
-    "torch.optim.RMSprop": "dqnrepro.optimizers.RMSprop",
+    "torch.optim.Adam": "dqnrepro.fast.optimizers.Adam",
+    "torch.optim.AdamW": "dqnrepro.fast.optimizers.AdamW",
+    "torch.optim.RMSprop": "dqnrepro.fast.optimizers.RMSprop",
+    "dqnrepro.optimizers.Adam": "dqnrepro.fast.optimizers.Adam",
+    "dqnrepro.optimizers.AdamW": "dqnrepro.fast.optimizers.AdamW",
+    "dqnrepro.optimizers.RMSprop": "dqnrepro.fast.optimizers.RMSprop",
 }
 ABSENT = "<absent>"
 

@@ -29,7 +29,7 @@ class TargetUpdate(Protocol):
 
 class _ParamLists:
     """The online and target parameters as two lists, built once: listing a module's parameters
-    costs more than the fused update itself (~20 us against ~6 us for a small MLP). The Parameter
+    costs more than the fused update itself for a small MLP (docs/performance.md). The Parameter
     objects stay valid when the learner drops finished agents (it swaps their data)."""
 
     def __init__(self) -> None:

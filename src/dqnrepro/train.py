@@ -18,10 +18,13 @@ from __future__ import annotations
 
 import sys
 
-if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]):
-    # MLflow's import (longer than torch's) runs in that process while this one imports torch, composes
-    # and validates the config and builds the components; a sweep's launcher uses MLflow itself
-    from dqnrepro import tracker_process
+from dqnrepro import fast
+
+if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]) and not fast.off_in(sys.argv[1:]):
+    # A fast path (dqnrepro.fast): MLflow's import (longer than torch's) runs in that process while this
+    # one imports torch, composes and validates the config and builds the components; a sweep's launcher
+    # uses MLflow itself
+    from dqnrepro.fast import tracker_process
 
     tracker_process.prestart()
 
@@ -329,5 +332,5 @@ if __name__ == "__main__":
         main()
     finally:
         # Everything is written by now; the interpreter's exit would walk torch's objects once more in
-        # its last garbage collection (~0.4 s here): frozen objects are left out of it.
+        # its last garbage collection: frozen objects are left out of it.
         gc.freeze()

@@ -1,7 +1,7 @@
 """Videos of greedy evaluation episodes: frames from ``env.render()`` (``render_mode="rgb_array"``)
 written as an animated GIF with Pillow, which every browser and MLflow's artifact viewer show.
 One palette of up to 256 colours, taken from frames spread over the episode, serves every frame
-(10x faster than a palette per frame, and these renders have few colours). GIF merges identical
+(much faster than a palette per frame, and these renders have few colours). GIF merges identical
 consecutive frames into one longer frame, so a file's frame count is its playing time over one
 frame's delay (``gif_frames``).
 

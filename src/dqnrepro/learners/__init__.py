@@ -3,8 +3,8 @@
 Interface (``PopulationLearner``): built by ``conf/learner/<name>.yaml`` with Hydra's ``instantiate``;
 the loop passes the runtime facts and the shared ``agent.*`` settings as keyword arguments
 (``network``, ``make_optimizer``, ``make_lr_schedule``, ``loss``, ``gamma``, ``double_dqn``,
-``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``, ``precision``); the YAML holds only
-what is the learner's own. The loop calls:
+``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``, ``precision``, ``fast_paths``);
+the YAML holds only what is the learner's own. The loop calls:
 
 - ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes (evaluation; a
   noisy network with its mean weights);
@@ -40,9 +40,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from dqnrepro.fast.optimizers import FlatOptimizer
 from dqnrepro.losses import Loss, discount
 from dqnrepro.networks import clear_noise, flatten_parameters, noisy_layers, sample_noise, select_agents_
-from dqnrepro.optimizers import FlatOptimizer
 from dqnrepro.replay import Batch
 
 LRSchedule = torch.optim.lr_scheduler.LRScheduler
@@ -166,8 +166,10 @@ class PopulationLearner:
         noise_generators: Sequence[torch.Generator] = (),
         tau_generators: Sequence[torch.Generator] = (),
         precision: str = "fp32",
+        fast_paths: bool = True,
     ) -> None:
         self.online = network
+        self.fast_paths = fast_paths  # a learner may take a fast path (dqnrepro.fast) where one exists
         self.target = copy.deepcopy(network).requires_grad_(False)
         self.flat_online = flatten_parameters(self.online)
         self.flat_target = flatten_parameters(self.target)
@@ -256,7 +258,9 @@ class PopulationLearner:
         if self.optimizer.state or self.updates.any():
             raise RuntimeError("agent clocks are chosen before the first update")
         if not isinstance(self.optimizer, FlatOptimizer):
-            raise TypeError(f"agent clocks need an optimizer of dqnrepro.optimizers, not {self.optimizer!r}")
+            raise TypeError(
+                f"agent clocks need an optimizer of dqnrepro.fast.optimizers, not {self.optimizer!r}"
+            )
         self.optimizer.per_row_steps = True
         defaults = {k: v for k, v in self.optimizer.param_groups[0].items() if k != "params"}
         defaults["lr"] = self.optimizer.defaults["lr"]

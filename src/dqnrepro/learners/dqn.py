@@ -12,22 +12,31 @@ from typing import cast
 
 import torch
 
+from dqnrepro.fast import backward
 from dqnrepro.learners import PopulationLearner, UpdateStats
-from dqnrepro.losses import double_q_learning_target, q_learning_target
+from dqnrepro.losses import Loss, double_q_learning_target, q_learning_target
 from dqnrepro.networks import MLP
 from dqnrepro.replay import Batch
 
 
-class DQNLearner(PopulationLearner):
-    """Expected-value Q-learning for a population; gradients by hand where the network offers it."""
+def td_loss(
+    q_tm1: torch.Tensor, target: torch.Tensor, loss: Loss, weights: torch.Tensor | None
+) -> torch.Tensor:
+    """Each agent's loss ``[K]``: the mean over its minibatch of w_b * loss(Q(s_b, a_b) - y_b), with
+    Q(s_b, a_b) ``q_tm1`` ``[K, B]``, the target y_b ``[K, B]`` held fixed, and w_b PER's importance
+    weights (1 without PER)."""
+    value = loss(q_tm1, target)
+    if weights is not None:
+        value = value * weights
+    return value.mean(dim=-1)
 
-    @functools.cached_property
-    def manual_backward(self) -> bool:
-        """The network and the loss both know their gradients: skip autograd (same numbers, faster)."""
-        network_can = bool(getattr(self.online, "has_manual_backward", False))
-        return network_can and hasattr(self.loss, "value_and_grad")
+
+class DQNLearner(PopulationLearner):
+    """Expected-value Q-learning for a population."""
 
     def td_target(self, batch: Batch) -> torch.Tensor:
+        """y = r + discount * max_a' Q_target(s', a') (Double DQN: Q_target(s', argmax_a' Q_online(s', a'))),
+        discount = gamma^n, or 0 where bootstrapping ends."""
         with torch.no_grad():
             discount_t = self.bootstrap_discount(batch)
             q_t = self.target(batch.next_obs)
@@ -36,30 +45,26 @@ class DQNLearner(PopulationLearner):
             return q_learning_target(batch.reward, discount_t, q_t)
 
     def compute_grads(self, batch: Batch) -> UpdateStats:
-        """Fill the gradient of every agent's mean loss (importance-weighted if the batch has weights)."""
-        loss, q_tm1, target = self._grads(batch)
-        priority = q_tm1 - target if batch.weights is not None else None
+        """Fill the gradient of every agent's ``td_loss``."""
+        target = self.td_target(batch)
+        if self.fast_backward:  # the same loss's gradient by hand (dqnrepro.fast.backward)
+            loss, q_tm1 = backward.td_loss_and_grads(
+                cast(MLP, self.online),
+                batch.obs,
+                batch.action,
+                target,
+                self.loss,
+                batch.weights,
+                self.compute_dtype,
+            )
+        else:
+            q_tm1 = self.online(batch.obs).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)  # [K, B]
+            loss = td_loss(q_tm1, target, self.loss, batch.weights)
+            self.apply_gradient(loss)
+            loss, q_tm1 = loss.detach(), q_tm1.detach()
+        priority = q_tm1 - target if batch.weights is not None else None  # PER ranks by the TD error
         return UpdateStats(loss, q_tm1.mean(dim=-1), priority)
 
-    def _grads(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(loss [K], Q(s, a) [K, B], target [K, B]), detached, with the gradient filled."""
-        target = self.td_target(batch)
-        action = batch.action.unsqueeze(-1)
-        if self.manual_backward:
-            network = cast(MLP, self.online)
-            with torch.no_grad():
-                q, saved = network.forward_with_activations(batch.obs, self.compute_dtype)
-                q_tm1 = q.gather(-1, action).squeeze(-1)  # [K, B]
-                value, grad = self.loss.value_and_grad(q_tm1, target)
-                if batch.weights is not None:
-                    value, grad = value * batch.weights, grad * batch.weights
-                grad_q = torch.zeros_like(q).scatter_(-1, action, grad.div_(q_tm1.shape[-1]).unsqueeze(-1))
-                network.backward_into_grads(saved, grad_q)
-                return value.mean(dim=-1), q_tm1, target
-        q_tm1 = self.online(batch.obs).gather(-1, action).squeeze(-1)
-        value = self.loss(q_tm1, target)
-        if batch.weights is not None:
-            value = value * batch.weights
-        per_agent_loss = value.mean(dim=-1)  # [K]
-        self.apply_gradient(per_agent_loss)
-        return per_agent_loss.detach(), q_tm1.detach(), target
+    @functools.cached_property
+    def fast_backward(self) -> bool:
+        return self.fast_paths and backward.supports(self.online, self.loss)

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 # Optuna is imported where a sweep uses it: Hydra imports every plugin module at every job's start,
-# and Optuna's import is ~0.15 s of a short job's few seconds.
+# and Optuna's import would be a noticeable part of a short job's start-up.
 SAMPLERS = ("tpe", "random")
 
 

@@ -1,6 +1,8 @@
-"""MLflow in a process of its own: the job's ``Tracker`` runs there, and the job talks to it through a pipe.
+"""A fast path (``dqnrepro.fast``; plain path: the ``Tracker`` in the job's own process, which
+``fast_paths=false`` or ``logging.mlflow_process=inline`` chooses). MLflow in a process of its own: the
+job's ``Tracker`` runs there, and the job talks to it through a pipe.
 
-Why: importing MLflow and its SQLAlchemy store takes longer than importing torch (a few seconds here),
+Why: importing MLflow and its SQLAlchemy store takes longer than importing torch (docs/performance.md),
 and a job needs neither until its runs start. A command-line job starts this process first thing, so
 MLflow's import runs on another core while the job imports torch, validates its config and builds its
 components; the job never imports MLflow itself.
@@ -45,13 +47,13 @@ class _Worker:
     interrupted the reading of is never taken for the next request's."""
 
     def __init__(self) -> None:
-        package_root = str(Path(__file__).resolve().parent.parent)  # the same dqnrepro as this process's
+        package_root = str(Path(__file__).resolve().parents[2])  # the same dqnrepro as this process's
         env = {
             **os.environ,
             "PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")])),
         }
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", "from dqnrepro.tracker_process import serve; serve()"],
+            [sys.executable, "-c", "from dqnrepro.fast.tracker_process import serve; serve()"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -138,10 +140,11 @@ def _at_exit() -> None:
         _worker.release()
 
 
-def should_use(setting: str) -> bool:
-    """``logging.mlflow_process``: ``auto`` uses the process unless this one has imported MLflow already
-    (a test session, a sweep's launcher: the import is paid, and the process would pay it again)."""
-    return setting == "separate" or (setting == "auto" and "mlflow" not in sys.modules)
+def should_use(setting: str, fast_paths: bool = True) -> bool:
+    """``logging.mlflow_process``: ``auto`` uses the process unless the fast paths are off or this one
+    has imported MLflow already (a test session, a sweep's launcher: the import is paid, and the process
+    would pay it again); ``separate`` always, ``inline`` never."""
+    return setting == "separate" or (setting == "auto" and fast_paths and "mlflow" not in sys.modules)
 
 
 class TrackerProcess:
@@ -248,7 +251,7 @@ def serve() -> None:
         try:
             number, request = pickle.load(requests)
         except EOFError:  # the job is gone; whoever waits for this process's output waits for its exit,
-            gc.freeze()  # which would otherwise walk MLflow's objects once more (~0.6 s here)
+            gc.freeze()  # which would otherwise walk MLflow's objects once more
             return
         try:
             if request[0] == "open":

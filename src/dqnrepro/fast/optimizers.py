@@ -1,4 +1,6 @@
-"""The ``optimizer`` group's classes: torch's Adam, AdamW and RMSprop for the learner's one flat tensor.
+"""A fast path (``dqnrepro.fast``; plain path: ``torch.optim``'s own classes, which ``fast_paths=false``
+builds instead, ``plain_optimizer``). The ``optimizer`` group's classes: torch's Adam, AdamW and RMSprop
+for the learner's one flat tensor.
 
 Interface (as ``torch.optim``'s): ``Adam(params, lr=..., ...)``, ``AdamW(...)``, ``RMSprop(...)`` over
 exactly one parameter tensor, the learner's ``[K, N]`` flat parameters, with ``step()``,
@@ -9,19 +11,20 @@ into them (and theirs into torch's).
 Why not torch.optim's own classes: the learner makes one optimiser call per update on one tensor, and
 ``torch.optim.Optimizer.step`` wraps its one fused kernel in per-call Python (step hooks, grad-mode
 switches, grouping tensors by device and dtype, an ``import torch._dynamo`` and two graph breaks), a
-tenth of a paper-cadence update at K = 1; and the first use of any of them imports ``torch._dynamo``,
-about a second of every job's start-up. These classes call the same kernels with the same arguments in
-the same order, so the numbers are bit-identical to torch.optim's (tests/test_optimizers.py).
-``per_row_steps = True`` (a refilling population, whose rows hold agents that began at different
-times) keeps one step count per row and adds ``step_rows(rows, lrs)``: a step of only those rows, each
-with its own lr, as the same kernels over the rows' views (the learner pads each row to a multiple of
-the vector width, so a row computes alike whether it is stepped alone or with the others). The math
-is torch's: Adam (Kingma & Ba 2015), AdamW (Loshchilov & Hutter 2019), RMSprop (Tieleman & Hinton 2012;
-centered as Graves 2013).
+visible part of a paper-cadence update at K = 1; and the first use of any of them imports
+``torch._dynamo``, a visible part of every job's start-up (docs/performance.md measures both). These
+classes call the same kernels with the same arguments in the same order, so the numbers are bit-identical
+to torch.optim's (tests/test_optimizers.py). ``per_row_steps = True`` (a refilling population, whose rows
+hold agents that began at different times) keeps one step count per row and adds ``step_rows(rows,
+lrs)``: a step of only those rows, each with its own lr, as the same kernels over the rows' views (the
+learner pads each row to a multiple of the vector width, so a row computes alike whether it is stepped
+alone or with the others). The math is torch's: Adam (Kingma & Ba 2015), AdamW (Loshchilov & Hutter
+2019), RMSprop (Tieleman & Hinton 2012; centered as Graves 2013).
 """
 
 from __future__ import annotations
 
+import functools
 from collections import OrderedDict, defaultdict
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -394,3 +397,17 @@ class RMSprop(FlatOptimizer):
             param.add_(buf, alpha=-lr)
         else:
             param.addcdiv_(grad, avg, value=-lr)
+
+
+# The plain path (``fast_paths=false``): torch.optim's own class for each of these, same settings.
+PLAIN = {Adam: torch.optim.Adam, AdamW: torch.optim.AdamW, RMSprop: torch.optim.RMSprop}
+
+
+def plain_optimizer(make_optimizer: Callable[..., Any]) -> Callable[..., Any]:
+    """The optimizer group's factory (a ``functools.partial``) with torch.optim's class in place of this
+    module's; any other factory as it is."""
+    func = getattr(make_optimizer, "func", None)
+    if func not in PLAIN:
+        return make_optimizer
+    assert isinstance(make_optimizer, functools.partial)
+    return functools.partial(PLAIN[func], *make_optimizer.args, **make_optimizer.keywords)
