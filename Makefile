@@ -47,8 +47,8 @@ TEST_WORKERS ?= auto
 test: install ## run the whole test suite on every core (learning tests included; ARGS="-k ...")
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal $(ARGS)
 
-test-fast: install ## the inner-loop subset (-m "not slow": no learning runs), on every core, ~2 min
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal -m "not slow" $(ARGS)
+test-fast: install ## the inner-loop subset (-m fast: tests/conftest.py's FAST_FILES), on every core, ~2 min
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal -m fast $(ARGS)
 
 report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
 	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \

@@ -40,6 +40,32 @@ def compose_config(overrides: list[str]) -> DictConfig:
         return compose("train", overrides=overrides)
 
 
+# `make test-fast` (-m fast): the inner-loop subset, within 2 minutes on two cores. The files of pure
+# functions and components on hand-worked numbers, the house's shape, and the short trainings that cover
+# the loop; a test marked slow never joins it. Every test still runs in `make test`.
+FAST_FILES = {
+    "test_agent.py",
+    "test_architecture.py",
+    "test_clocks.py",
+    "test_code_shape.py",
+    "test_fast_paths.py",
+    "test_frame_replay.py",
+    "test_losses.py",
+    "test_precision.py",
+    "test_prioritized.py",
+    "test_readme.py",
+    "test_replay.py",
+    "test_schedules.py",
+    "test_study.py",
+}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in FAST_FILES and item.get_closest_marker("slow") is None:
+            item.add_marker(pytest.mark.fast)
+
+
 @pytest.fixture(autouse=True)
 def _no_external_tracking_uri(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
