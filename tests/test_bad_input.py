@@ -93,7 +93,7 @@ BAD = [
         ["num_seeds=3", "population_size=2", "fast_paths=false"],
         r"population_size \(2\) < num_seeds \(3\) needs fast_paths=true",
     ),
-    (["learner.fast_paths=false"], r"learner\.fast_paths is set by the loop at build time"),
+    (["+learner.fast_paths=false"], r"learner\.fast_paths is set by the loop at build time"),
     (["debug.nan_agent=3"], r"debug\.nan_agent \(3\) must be an agent index"),
     (
         ["env=minatar_breakout", "env.id=MinAtar/Pong-v1"],

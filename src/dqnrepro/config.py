@@ -419,21 +419,26 @@ def validate(cfg: DictConfig) -> TopLevel:
     for key in ("eps", "weight_decay", "momentum", "alpha"):
         v = cfg.optimizer.get(key)
         _require(v is None or v >= 0, f"optimizer.{key}", v, "must be >= 0")
-    target = str(cfg.optimizer.get("_target_"))
-    if top.rows < top.num_seeds and not target.startswith("dqnrepro.fast.optimizers."):
-        raise ConfigError(
-            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}) hands rows to new "
-            f"agents, which needs one optimiser step count per row: optimizer._target_ ({target}) must be "
-            "one of dqnrepro.fast.optimizers (Adam, AdamW, RMSprop; the optimizer group's options), or "
-            "leave population_size at null"
-        )
-    if top.rows < top.num_seeds and not top.fast_paths:
-        raise ConfigError(
-            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}) needs fast_paths=true: "
-            "a refilled row's optimiser steps on its own step count and lr, which only the fast path's "
-            "optimisers (dqnrepro.fast.optimizers) do; set fast_paths=true or leave population_size at null"
-        )
+    if top.rows < top.num_seeds:
+        _check_refilling(top, str(cfg.optimizer.get("_target_")))
     return top
+
+
+def _check_refilling(top: TopLevel, optimizer: str) -> None:
+    """A refilled row's optimiser steps on its own step count and lr: only the fast path's optimisers
+    (``dqnrepro.fast.optimizers``) can."""
+    rows = f"population_size ({top.population_size}) < num_seeds ({top.num_seeds})"
+    if not optimizer.startswith("dqnrepro.fast.optimizers."):
+        raise ConfigError(
+            f"{rows} hands rows to new agents, which needs one optimiser step count per row: "
+            f"optimizer._target_ ({optimizer}) must be one of dqnrepro.fast.optimizers (Adam, AdamW, "
+            "RMSprop; the optimizer group's options), or leave population_size at null"
+        )
+    if not top.fast_paths:
+        raise ConfigError(
+            f"{rows} needs fast_paths=true: a refilled row's optimiser steps on its own step count and lr, "
+            "which only the fast path's optimisers do; set fast_paths=true or leave population_size at null"
+        )
 
 
 def _check_component_keys(cfg: DictConfig, group: str) -> None:
