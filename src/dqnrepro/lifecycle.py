@@ -20,20 +20,35 @@ import signal
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, Protocol
 
 import torch
 
 from dqnrepro import __version__
 from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.checkpointer import PopulationCheckpointer
+from dqnrepro.config import Budget, DebugSettings, EvalSettings
 from dqnrepro.files import atomic_write, atomic_write_text
-from dqnrepro.job import Job
 from dqnrepro.learners import agent_slice
 from dqnrepro.seeding import stream_seed
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
+from dqnrepro.tracking import RunTracker
 from dqnrepro.video import write_gif
+
+
+class AgentRecords(Protocol):
+    """Where an agent's end is written (``job.Job`` is one): its seed, its MLflow run (started when a
+    queued seed takes a row), the job's config, its ``seed<N>/`` folder, and the job's folder."""
+
+    seeds: list[int]
+    tracker: RunTracker
+    resolved: dict
+    out: Path
+
+    def agent_dir(self, seed: int, make: bool = True) -> Path: ...
+
+    def start_agent_runs(self, seeds: list[int]) -> None: ...
 
 
 class TrainingInterrupted(Exception):
@@ -67,9 +82,16 @@ def stop_signals() -> Iterator[list[str]]:
 
 
 class AgentLifecycle:
-    def __init__(self, job: Job, state: LoopState, checkpointer: PopulationCheckpointer) -> None:
-        self.job, self.state, self.checkpointer = job, state, checkpointer
-        budget = job.settings.budget
+    def __init__(
+        self,
+        records: AgentRecords,
+        budget: Budget,
+        eval_settings: EvalSettings,
+        state: LoopState,
+        checkpointer: PopulationCheckpointer,
+    ) -> None:
+        self.records, self.state, self.checkpointer = records, state, checkpointer
+        self.eval_settings = eval_settings
         self.max_env_steps = budget.env_steps  # None: no limit
         self.max_episodes = budget.episodes
 
@@ -101,8 +123,8 @@ class AgentLifecycle:
             self.enter(queued.pop(0), row)
 
     def enter(self, k: int, row: int) -> None:
-        job, state, c = self.job, self.state, self.state.components
-        seed = job.seeds[k]
+        records, state, c = self.records, self.state, self.state.components
+        seed = records.seeds[k]
         newcomer = c.newcomer(seed)
         c.learner.reset_row(row, newcomer.online, newcomer.noise_generator, newcomer.tau_generator)
         c.replay.reset_row(row, newcomer.replay_generator)
@@ -112,11 +134,11 @@ class AgentLifecycle:
         state.entered_s[k] = state.elapsed_s
         env = c.envs.envs[k]  # type: ignore[attr-defined]
         state.obs[k], _ = env.reset(seed=stream_seed(seed, "env"))
-        job.start_agent_runs([seed])
+        records.start_agent_runs([seed])
 
     def write_videos(self, k: int, agent_dir: Path) -> list[Path]:
         """Agent k's recorded evaluation episodes as GIFs: eval_video.gif, then eval_video_1.gif, ..."""
-        c, settings = self.state.components, self.job.settings.eval
+        c, settings = self.state.components, self.eval_settings
         paths = []
         for i, frames in enumerate(c.evaluator.recorded.get(k, [])):
             path = agent_dir / ("eval_video.gif" if i == 0 else f"eval_video_{i}.gif")
@@ -127,11 +149,11 @@ class AgentLifecycle:
 
     def finish(self, k: int) -> None:
         """Agent k's budget is spent: evaluate it, summarise, write its files, close its run."""
-        job, state, c = self.job, self.state, self.state.components
-        seed, row, tracker = job.seeds[k], state.population.row(k), job.tracker
+        records, state, c = self.records, self.state, self.state.components
+        seed, row, tracker = records.seeds[k], state.population.row(k), records.tracker
         env_step = state.clock().agent(k)  # its own env steps
         wall = state.agent_elapsed_s(k)
-        settings = job.settings.eval
+        settings = self.eval_settings
         record = settings.video_episodes if settings.video else 0
         ret = c.evaluator.run(
             c.learner, [k], [row], settings.episodes, settings.epsilon, record, settings.video_max_frames
@@ -152,7 +174,7 @@ class AgentLifecycle:
         if ret.size:
             tracker.log_metrics(seed, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, env_step)
         tracker.log_metrics(seed, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
-        agent_dir = job.agent_dir(seed)
+        agent_dir = records.agent_dir(seed)
         atomic_write_text(agent_dir / "episodes.csv", episodes_csv(state.episodes.history[k]))
         learned = c.learner.agent_state(row)
         atomic_write(agent_dir / "policy.pt", lambda tmp: torch.save(learned["online"], tmp))
@@ -160,7 +182,7 @@ class AgentLifecycle:
             agent_dir / "checkpoint.pt",
             {
                 "dqnrepro_version": __version__,
-                "config": job.resolved,
+                "config": records.resolved,
                 "seed": seed,
                 "run_id": tracker.runs[seed],
                 "env_step": env_step,
@@ -184,9 +206,9 @@ class AgentLifecycle:
     def fail(self, k: int, reason: str) -> None:
         """Agent k diverged: its run is FAILED with the reason; the other agents go on. The last
         population checkpoint, written while its weights were still finite, is kept for it."""
-        seed, tracker = self.job.seeds[k], self.job.tracker
+        seed, tracker = self.records.seeds[k], self.records.tracker
         tags = {"failed_at_env_step": str(self.state.clock().agent(k))}
-        last_good = self.checkpointer.keep_last_good(self.job.agent_dir(seed))
+        last_good = self.checkpointer.keep_last_good(self.records.agent_dir(seed))
         if last_good is not None:
             tags["last_good_checkpoint"] = str(last_good)
         tracker.set_tags(seed, tags)
@@ -213,9 +235,9 @@ class AgentLifecycle:
         path = self.checkpointer.save(self.state)
         reason = f"stopped by {signal_name} at env step {self.state.env_step}; resume with resume={path}"
         for k in self.state.population.active_agents():
-            self.job.tracker.end_run(self.job.seeds[k], "KILLED", reason)
+            self.records.tracker.end_run(self.records.seeds[k], "KILLED", reason)
         # no time to wait for an absent server (SLURM kills ~30 s after SIGTERM): one try, then the file
-        self.job.tracker.close(self.job.out / "unsent.json", give_up=lambda: True)
+        self.records.tracker.close(self.records.out / "unsent.json", give_up=lambda: True)
         raise TrainingInterrupted(signal_name, path)
 
     def abort(self, err: BaseException) -> None:
@@ -223,25 +245,27 @@ class AgentLifecycle:
         status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
         reason = "interrupted by the user" if status == "KILLED" else f"{type(err).__name__}: {err}"
         for k in self.state.population.active_agents():
-            if self.job.seeds[k] in self.job.tracker.runs:  # a resumed job's runs reopen after its load
-                self.job.tracker.end_run(self.job.seeds[k], status, reason)
-        self.job.tracker.close(self.job.out / "unsent.json", give_up=lambda: status == "KILLED")
+            if (
+                self.records.seeds[k] in self.records.tracker.runs
+            ):  # a resumed job's runs reopen after its load
+                self.records.tracker.end_run(self.records.seeds[k], status, reason)
+        self.records.tracker.close(self.records.out / "unsent.json", give_up=lambda: status == "KILLED")
 
     def close(self, stop: list[str]) -> None:
         """Every agent is done: ``resume=auto`` never picks this job again; what is unsent saved (at
         once if a stop signal arrives while waiting for an absent tracking server)."""
         if self.checkpointer.path.is_file():
             self.checkpointer.write_metadata(True, self.state.env_step)
-        self.job.tracker.close(self.job.out / "unsent.json", give_up=lambda: bool(stop))
+        self.records.tracker.close(self.records.out / "unsent.json", give_up=lambda: bool(stop))
 
 
 class FaultInjection:
     """Test-only: at env step ``debug.nan_weights_at_env_step``, agent ``debug.nan_agent``'s weights
     become NaN (what a diverging agent looks like). A no-op unless configured."""
 
-    def __init__(self, job: Job) -> None:
-        self.at_env_step = job.settings.debug.nan_weights_at_env_step
-        self.agent = job.settings.debug.nan_agent
+    def __init__(self, debug: DebugSettings) -> None:
+        self.at_env_step = debug.nan_weights_at_env_step
+        self.agent = debug.nan_agent
 
     def __call__(self, state: LoopState) -> None:
         if state.env_step == self.at_env_step and state.population.active[self.agent]:

@@ -100,7 +100,7 @@ def run_training(
         job.study,
         job.settings.checkpoint.every_env_steps,
     )
-    lifecycle = AgentLifecycle(job, state, checkpointer)
+    lifecycle = AgentLifecycle(job, job.settings.budget, job.settings.eval, state, checkpointer)
     monitor = Monitor(job.tracker, job.seeds, job.name, job.settings, state, lifecycle)
     with stop_signals() as stop:
         try:
@@ -157,7 +157,7 @@ def train_loop(
 ) -> None:
     """Every env step of every agent until each has spent its budget (or failed)."""
     c, population, agent = state.components, state.population, job.settings.agent
-    inject_faults = FaultInjection(job)
+    inject_faults = FaultInjection(job.settings.debug)
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
         epsilon = population.clock(state.env_step).per_row(c.exploration.epsilon)  # one per row
@@ -270,7 +270,8 @@ def report(result: TrainResult) -> str:
     lines.append(f"  final eval over seeds: IQM {iqm(evals):.1f}, mean {evals.mean():.1f}")
     lines.append(f"  MLflow store: {result.tracking_uri} (experiment id {result.experiment_id})")
     if sqlite_path(result.tracking_uri) is not None:
-        lines.append(f"  open it: mlflow ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
+        mlflow = Path(sys.executable).parent / "mlflow"  # the virtualenv's, which works without activating it
+        lines.append(f"  open it: {mlflow} ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
     lines.append(f"  checkpoints: {result.output_dir}/seed<N>/checkpoint.pt")
     return "\n".join(lines)
 
