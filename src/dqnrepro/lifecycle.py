@@ -27,6 +27,7 @@ import torch
 from dqnrepro import __version__
 from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.checkpointer import PopulationCheckpointer
+from dqnrepro.clocks import Clock
 from dqnrepro.config import Budget, DebugSettings, EvalSettings
 from dqnrepro.files import atomic_write, atomic_write_text
 from dqnrepro.learners import agent_slice
@@ -95,10 +96,10 @@ class AgentLifecycle:
         self.max_env_steps = budget.env_steps  # None: no limit
         self.max_episodes = budget.episodes
 
-    def finish_spent(self, any_episode_ended: bool) -> None:
+    def finish_spent(self, clock: Clock, any_episode_ended: bool) -> None:
         """Finish the agents whose budget is spent (checked only at an episode's end or the step limit),
         each on its own clock."""
-        state, limit, clock = self.state, self.max_env_steps, self.state.clock()
+        state, limit = self.state, self.max_env_steps
         if not (any_episode_ended or (limit is not None and clock.any_agent_reached(limit))):
             return
         at_limit = clock.agents_reached(limit) if limit is not None else False
@@ -244,12 +245,11 @@ class AgentLifecycle:
         """The loop raised: the active agents' runs end KILLED (Ctrl-C) or FAILED, nothing logged lost."""
         status = "KILLED" if isinstance(err, KeyboardInterrupt) else "FAILED"
         reason = "interrupted by the user" if status == "KILLED" else f"{type(err).__name__}: {err}"
+        tracker = self.records.tracker
         for k in self.state.population.active_agents():
-            if (
-                self.records.seeds[k] in self.records.tracker.runs
-            ):  # a resumed job's runs reopen after its load
-                self.records.tracker.end_run(self.records.seeds[k], status, reason)
-        self.records.tracker.close(self.records.out / "unsent.json", give_up=lambda: status == "KILLED")
+            if self.records.seeds[k] in tracker.runs:  # a resumed job's runs reopen after its load
+                tracker.end_run(self.records.seeds[k], status, reason)
+        tracker.close(self.records.out / "unsent.json", give_up=lambda: status == "KILLED")
 
     def close(self, stop: list[str]) -> None:
         """Every agent is done: ``resume=auto`` never picks this job again; what is unsent saved (at

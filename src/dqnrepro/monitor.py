@@ -57,11 +57,11 @@ class Monitor:
         )
         self.last_bar = 0.0
 
-    def count_episodes(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+    def count_episodes(self, reward: np.ndarray, done: np.ndarray, clock: Clock) -> np.ndarray:
         """Count the step in every agent's episode and log the episodes that ended; returns per agent the
         index of the episode that just ended, or -1 (what episode-period target updates read)."""
         state = self.state
-        ends, ended = state.episodes.step(reward, done, state.clock(), state.population.active)
+        ends, ended = state.episodes.step(reward, done, clock, state.population.active)
         for k, record in ended:
             self.tracker.log_metrics(
                 self.seeds[k],

@@ -167,7 +167,7 @@ def train_loop(
         clock = population.clock(state.env_step)  # each row's agent's own env steps
         done = terminated | truncated
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
-        episode_ends = monitor.count_episodes(reward, done)
+        episode_ends = monitor.count_episodes(reward, done, clock)
         state.obs = next_obs
         learn(state, agent, clock)
         c.target_update.maybe_update(
@@ -175,7 +175,7 @@ def train_loop(
         )
         inject_faults(state)
         monitor.log(epsilon, clock)
-        lifecycle.finish_spent(any_episode_ended=bool(done.any()))
+        lifecycle.finish_spent(clock, any_episode_ended=bool(done.any()))
         lifecycle.refill()  # a queued seed takes the row of each agent that finished
         population.drop_retired(holders)
         job.tracker.maybe_flush()
