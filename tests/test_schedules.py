@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from dqnrepro.clocks import Clock
+from dqnrepro.clocks import Clock, EpisodeEnds
 from dqnrepro.exploration import ConstantEpsilon, ExponentialDecay, LinearDecay, epsilon_greedy
 from dqnrepro.networks import MLP
 from dqnrepro.reward_clip import ClipReward, NoClip, SignReward
 from dqnrepro.target_update import HardUpdate, SoftAndHardUpdate, SoftUpdate
 
-NO_EPISODE_END = np.array([-1, -1])
+NO_EPISODE_END = EpisodeEnds.one_each([-1, -1])
 
 
 def test_exponential_is_the_papers_formula():
@@ -73,21 +73,34 @@ def test_hard_update_in_episodes_copies_only_the_agents_whose_episode_index_is_d
     online, target = _pair()
     rule = HardUpdate(period=1000, unit="episodes")
     rule.maybe_update(
-        Clock.of_rows([7] * 2), np.array([1000, 999]), online, target
+        Clock.of_rows([7] * 2), EpisodeEnds.one_each([1000, 999]), online, target
     )  # agent 0 ended episode 1000, agent 1 ended 999
     assert _same(online, target, 0) and not _same(online, target, 1)
     rule.maybe_update(
-        Clock.of_rows([8] * 2), np.array([-1, 0]), online, target
+        Clock.of_rows([8] * 2), EpisodeEnds.one_each([-1, 0]), online, target
     )  # episode index 0 is a multiple of 1000 (the paper)
     assert _same(online, target, 1)
+
+
+def test_hard_update_in_episodes_with_several_envs_per_agent_copies_when_any_ended_index_is_due():
+    # E = 2: up to two episodes of an agent end in one iteration; indices (999, 1000) and (1000, 1001)
+    # hold a multiple of 1000, (1001, 1002) and (998, 999) do not
+    ends = EpisodeEnds(np.array([1000, 1001, 1002, 999, -1]), np.array([2, 2, 2, 2, 0]))
+    assert ends.due(1000).tolist() == [True, True, False, False, False]
+    assert EpisodeEnds(np.array([0, 1]), np.array([1, 2])).due(1000).tolist() == [True, True]  # index 0
+    assert EpisodeEnds.one_each([4, 5, -1]).due(5).tolist() == [False, True, False]
 
 
 def test_soft_update_hand_worked():
     online, target = _pair(1)
     before = [p.clone() for p in target.parameters()]
-    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(Clock.of_rows([1]), np.array([-1]), online, target)
+    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(
+        Clock.of_rows([1]), EpisodeEnds.one_each([-1]), online, target
+    )
     assert all(torch.equal(p, b) for p, b in zip(target.parameters(), before, strict=True))  # not due
-    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(Clock.of_rows([2]), np.array([-1]), online, target)
+    SoftUpdate(tau=0.25, every_env_steps=2).maybe_update(
+        Clock.of_rows([2]), EpisodeEnds.one_each([-1]), online, target
+    )
     for p, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
         torch.testing.assert_close(p, 0.25 * o + 0.75 * b)
 
@@ -96,10 +109,10 @@ def test_soft_and_hard_is_the_papers_rule():
     online, target = _pair(1)
     before = [p.clone() for p in target.parameters()]
     rule = SoftAndHardUpdate(tau=0.5, every_env_steps=1, period=1000, unit="episodes")
-    rule.maybe_update(Clock.of_rows([1]), np.array([-1]), online, target)
+    rule.maybe_update(Clock.of_rows([1]), EpisodeEnds.one_each([-1]), online, target)
     for p, b, o in zip(target.parameters(), before, online.parameters(), strict=True):
         torch.testing.assert_close(p, 0.5 * o + 0.5 * b)
-    rule.maybe_update(Clock.of_rows([2]), np.array([0]), online, target)
+    rule.maybe_update(Clock.of_rows([2]), EpisodeEnds.one_each([0]), online, target)
     assert _same(online, target, 0)
 
 

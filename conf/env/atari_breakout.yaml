@@ -18,3 +18,4 @@ kwargs:
   repeat_action_probability: 0.0   # Machado et al. 2018 recommend 0.25 (sticky actions); Nature had none
   full_action_space: false
   max_num_frames_per_episode: 108_000
+num_envs: 1            # E, the envs each agent acts in at once (budgets and periods sum them)

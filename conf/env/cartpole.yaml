@@ -4,3 +4,4 @@ id: CartPole-v1
 success_score: 500     # an episode succeeds at the env's maximum score (the seed paper's "reached 500")
 solved_score: 475      # Gymnasium's reward_threshold for a greedy evaluation
 max_episode_steps: null
+num_envs: 1            # E, the envs each agent acts in at once (budgets and periods sum them)

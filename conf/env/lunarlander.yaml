@@ -7,3 +7,4 @@ id: LunarLander-v3
 success_score: 200     # Gymnasium's reward_threshold
 solved_score: 200
 max_episode_steps: null
+num_envs: 1            # E, the envs each agent acts in at once (budgets and periods sum them)

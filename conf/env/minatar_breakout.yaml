@@ -10,3 +10,4 @@ max_episode_steps: null   # MinAtar's own episode ends
 kwargs:
   sticky_action_prob: 0.1
   difficulty_ramping: true
+num_envs: 1            # E, the envs each agent acts in at once (budgets and periods sum them)

@@ -132,6 +132,7 @@ def build_components(
         sample_generators=numpy_generators(first, "replay"),
         gamma=agent.gamma,
         frame_stack=spec.frame_stack,
+        envs_per_agent=spec.num_envs,
     )
     evaluator = Evaluator(
         [spec.make(render_mode) for _ in range(K)],

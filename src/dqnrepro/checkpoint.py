@@ -102,8 +102,8 @@ POPULATION_KEYS: dict[str, tuple[type | tuple[type, ...], str | None]] = {
     "active": (torch.Tensor, "K"),
     "live": (torch.Tensor, None),
     "episodes_done": (torch.Tensor, "K"),
-    "episode_return": (torch.Tensor, "K"),
-    "episode_length": (torch.Tensor, "K"),
+    "episode_return": (torch.Tensor, "K x num_envs"),  # per env
+    "episode_length": (torch.Tensor, "K x num_envs"),
     "history": (list, "K"),
     "loss_sum": (torch.Tensor, "rows"),
     "q_sum": (torch.Tensor, "rows"),
@@ -112,17 +112,19 @@ POPULATION_KEYS: dict[str, tuple[type | tuple[type, ...], str | None]] = {
     "results": (dict, None),
     "failures": (dict, None),
     "failed_agents": (list, None),
-    "obs": (torch.Tensor, "K"),
+    "obs": (torch.Tensor, "K x num_envs"),
     "learner": (dict, None),
     "replay": (dict, None),
     "exploration_rngs": (list, "K"),
-    "envs": (list, "K"),
+    "envs": (list, "K x num_envs"),
     "evaluator": (dict, None),
     "rng": (dict, None),
 }
 
 
-def check_population_payload(payload: dict[str, Any], path: Path, num_agents: int) -> None:
+def check_population_payload(
+    payload: dict[str, Any], path: Path, num_agents: int, envs_per_agent: int = 1
+) -> None:
     """Refuse a population checkpoint whose structure cannot be this job's: a key missing or of the
     wrong type, per-agent values not one per agent, live rows that are not agents of the job."""
 
@@ -143,7 +145,7 @@ def check_population_payload(payload: dict[str, Any], path: Path, num_agents: in
     agents = live.tolist()
     if len(set(agents)) != len(agents) or not all(0 <= k < num_agents for k in agents):
         refuse(f"'live' ({agents}) are not distinct agents of this job's {num_agents}")
-    sizes = {"K": num_agents, "rows": len(agents)}
+    sizes = {"K": num_agents, "rows": len(agents), "K x num_envs": num_agents * envs_per_agent}
     for key, (_, length) in POPULATION_KEYS.items():
         if length is None:
             continue

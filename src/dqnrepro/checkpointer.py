@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 from dqnrepro import __version__
 from dqnrepro.checkpoint import save_checkpoint, write_population_metadata
+from dqnrepro.clocks import Clock
 from dqnrepro.tracking import RunTracker
 
 
@@ -46,8 +47,8 @@ class PopulationCheckpointer:
         self.every = every_env_steps
         self.write_stats: dict[str, float] = {}  # the last checkpoint's size and write time
 
-    def due(self, env_step: int) -> bool:
-        return self.every is not None and env_step % self.every == 0
+    def due(self, clock: Clock) -> bool:
+        return self.every is not None and clock.loop_due(self.every)
 
     def save(self, state: LoopSnapshot) -> Path:
         """Everything needed to continue exactly, written atomically; metrics flushed first, so the

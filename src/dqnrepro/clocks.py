@@ -5,18 +5,26 @@ Interface: ``Clock`` at one moment of the loop, made by ``Population.clock()``:
   iteration (learning every ``train_every``, target updates, periodic evaluation);
 - ``reached(n) -> Rows``: the rows whose agent has taken at least ``n`` env steps (``learning_starts``);
 - ``any_agent_reached(n)``, ``agents_reached(n)``: the same by agent (the budget);
-- ``row(r)``, ``agent(k)``: one row's or one agent's env steps; ``per_row(f)``: ``f`` at each row's.
+- ``row(r)``, ``agent(k)``: one row's or one agent's env steps; ``per_row(f)``: ``f`` at each row's;
+- ``loop_due(period)``: the same as ``due`` on the loop's own env steps (the job's cadences).
+
+With E envs per agent (``env.num_envs``) an iteration takes E env steps of each agent (``advanced``), so
+a period is due when the count crosses a multiple of it, and a limit is reached at the first iteration
+at or past it.
 
 An agent's clock starts when it takes a row: in a job that does not refill (every agent began with the
 loop) every clock is the loop's, so each question is one comparison of one number; a queued seed that
 takes a row later counts from there (``population_size`` < ``num_seeds``). ``Rows`` says which rows a
 question selected (every row, none, or some indices), so no caller branches on how the clocks differ.
+
+``EpisodeEnds``: the episodes that ended in one loop iteration, per agent (episode-period target
+updates ask it whether a multiple of their period ended).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 
@@ -142,6 +150,11 @@ class Clock:
             return EVERY_ROW if self._shared >= n else NO_ROW
         return Rows.where(self.rows() >= n)
 
+    def loop_due(self, period: int) -> bool:
+        """The loop's env steps reached a multiple of ``period`` in the last iteration (the logging
+        window, the checkpoint and divergence cadences, which are the job's, not an agent's)."""
+        return bool(_crossed(self.loop_step, self.advanced, period))
+
     # --- by agent (position in the job's seed list)
     def agents(self) -> np.ndarray:
         """``[K]`` each agent's env steps since it took its row (a queued agent's: the loop's)."""
@@ -168,3 +181,25 @@ def _crossed(steps: int | np.ndarray, advanced: int, period: int):  # -> bool | 
     if advanced == 1:
         return steps % period == 0
     return steps // period > (steps - advanced) // period
+
+
+class EpisodeEnds(NamedTuple):
+    """The episodes that ended in one loop iteration, per agent: ``last[k]`` the index of agent k's last
+    one (-1: none ended), ``count[k]`` how many (up to its E envs)."""
+
+    last: np.ndarray  # [K] int64
+    count: np.ndarray  # [K] int64
+
+    @classmethod
+    def one_each(cls, last: Sequence[int]) -> EpisodeEnds:
+        """At most one episode per agent: ``last[k]`` the index of the one that ended, or -1."""
+        ends = np.asarray(last, dtype=np.int64)
+        return cls(ends, (ends >= 0).astype(np.int64))
+
+    def due(self, period: int) -> np.ndarray:
+        """The agents one of whose ended episodes has an index that is a multiple of ``period``."""
+        first = self.last - self.count + 1
+        return (self.count > 0) & (self.last // period > (first - 1) // period)
+
+    def live_part(self, agents: np.ndarray | None) -> EpisodeEnds:
+        return self if agents is None else EpisodeEnds(self.last[agents], self.count[agents])

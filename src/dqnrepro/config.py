@@ -537,6 +537,7 @@ RUNTIME_ARGS = (
     "sample_generators",
     "gamma",
     "frame_stack",
+    "envs_per_agent",  # env.num_envs, for the replay's stretch per env
     # the learner's: built networks and optimiser factories, and the shared agent.* settings
     "network",
     "make_optimizer",

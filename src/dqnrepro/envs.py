@@ -1,8 +1,9 @@
-"""Environments: a Gymnasium env spec per option, and a vector env of one copy per agent.
+"""Environments: a Gymnasium env spec per option, and a vector env of ``num_envs`` copies per agent.
 
-Interface: ``EnvSpec.make_vector(num_envs)`` -> a Gymnasium vector env with same-step autoreset, so
-the true final observation of every episode reaches the replay (``info["final_obs"]``), whose envs
-``step_only_active`` makes skip agents that are not training;
+Interface: ``EnvSpec.make_vector(num_agents)`` -> a Gymnasium vector env of ``num_agents * num_envs``
+envs, agent k's E envs at ``k * E ... k * E + E - 1`` (``env_seeds`` seeds them from the agent's env
+stream), with same-step autoreset, so the true final observation of every episode reaches the replay
+(``info["final_obs"]``), whose envs ``step_only_active`` makes skip agents that are not training;
 ``EnvSpec.make(render_mode)`` -> one env, for evaluation (``"rgb_array"`` when its episodes are
 recorded; ``video_fps`` -> their frame rate); ``frame_stack`` -> how many frames each observation
 stacks (0: none; the replay then keeps one frame per transition); ``learning_terminated(terminated,
@@ -41,8 +42,14 @@ class EnvSpec:
     solved_score: float
     max_episode_steps: int | None = None  # None keeps the env's own time limit
     kwargs: dict[str, Any] = field(default_factory=dict)
+    # E, the envs each agent acts in at once: one forward per agent over its E observations, E
+    # transitions per loop iteration into its replay; every count (budget, periods) sums its E envs
+    num_envs: int = 1
 
     def __post_init__(self) -> None:
+        if int(self.num_envs) < 1:
+            raise EnvError(f"env.num_envs ({self.num_envs}) must be >= 1 (the envs each agent acts in)")
+        self.num_envs = int(self.num_envs)
         try:
             gym.spec(self.id)
         except gym.error.Error as err:
@@ -70,9 +77,11 @@ class EnvSpec:
     def training_env(self, agent: int) -> gym.Env:
         return StepsWhileActive(self.make(), agent)
 
-    def make_vector(self, num_envs: int) -> gym.vector.VectorEnv:
+    def make_vector(self, num_agents: int) -> gym.vector.VectorEnv:
+        """Agent k's ``num_envs`` envs at ``k * E`` to ``k * E + E - 1``."""
+        E = self.num_envs
         envs = gym.vector.SyncVectorEnv(
-            [functools.partial(self.training_env, k) for k in range(num_envs)],
+            [functools.partial(self.training_env, i // E) for i in range(num_agents * E)],
             autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
         )
         return envs
@@ -144,6 +153,7 @@ class AtariSpec(EnvSpec):
         solved_score: float,
         max_episode_steps: int | None = None,
         kwargs: dict[str, Any] | None = None,
+        num_envs: int = 1,
         noop_max: int = 30,
         frame_skip: int = 4,
         screen_size: int = 84,
@@ -162,7 +172,7 @@ class AtariSpec(EnvSpec):
         self.stack, self.terminal_on_life_loss = int(stack), bool(terminal_on_life_loss)
         self.ale = _require_package("ale_py", "atari", id)
         gym.register_envs(self.ale)
-        super().__init__(id, success_score, solved_score, max_episode_steps, dict(kwargs or {}))
+        super().__init__(id, success_score, solved_score, max_episode_steps, dict(kwargs or {}), num_envs)
 
     def make(self, render_mode: str | None = None) -> gym.Env:
         # the wrapper repeats actions itself, so ALE must not (frameskip=1); render_mode="rgb_array"

@@ -76,11 +76,19 @@ class ConstantEpsilon:
 def epsilon_greedy(
     greedy: np.ndarray, epsilon: float | list[float], n_actions: int, rngs: list[np.random.Generator]
 ) -> np.ndarray:
-    """Per agent: with probability ``epsilon`` (one for all, or one per agent) a uniform random action,
-    drawn from that agent's generator."""
+    """Per agent (``greedy`` ``[K]``, or ``[K, E]`` for its E envs, in env order): with probability
+    ``epsilon`` (one for all, or one per agent) a uniform random action, drawn from that agent's
+    generator."""
     actions = greedy.copy()
     each = epsilon if isinstance(epsilon, list) else [epsilon] * len(rngs)
+    if actions.ndim == 1 or actions.shape[1] == 1:  # one env per agent (the draws are the same)
+        flat = actions.reshape(-1)
+        for k, (rng, eps) in enumerate(zip(rngs, each, strict=True)):
+            if rng.random() < eps:
+                flat[k] = rng.integers(n_actions)
+        return actions
     for k, (rng, eps) in enumerate(zip(rngs, each, strict=True)):
-        if rng.random() < eps:
-            actions[k] = rng.integers(n_actions)
+        for e in range(actions.shape[1]):
+            if rng.random() < eps:
+                actions[k, e] = rng.integers(n_actions)
     return actions

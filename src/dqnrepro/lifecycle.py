@@ -31,7 +31,7 @@ from dqnrepro.clocks import Clock
 from dqnrepro.config import Budget, DebugSettings, EvalSettings
 from dqnrepro.files import atomic_write, atomic_write_text
 from dqnrepro.learners import agent_slice
-from dqnrepro.seeding import stream_seed
+from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
 from dqnrepro.tracking import RunTracker
@@ -133,8 +133,8 @@ class AgentLifecycle:
         state.population.enter(k, row, state.env_step)
         state.episodes.start(k)
         state.entered_s[k] = state.elapsed_s
-        env = c.envs.envs[k]  # type: ignore[attr-defined]
-        state.obs[k], _ = env.reset(seed=stream_seed(seed, "env"))
+        for i, env_seed in zip(state.population.envs_of(k), env_seeds(seed, c.spec.num_envs), strict=True):
+            state.obs[i], _ = c.envs.envs[i].reset(seed=env_seed)  # type: ignore[attr-defined]
         records.start_agent_runs([seed])
 
     def write_videos(self, k: int, agent_dir: Path) -> list[Path]:
@@ -224,10 +224,10 @@ class AgentLifecycle:
             if not finite[self.state.population.row(k)]:
                 self.fail(k, f"non-finite weights by env step {self.state.env_step}")
 
-    def checkpoint_if_due(self) -> None:
+    def checkpoint_if_due(self, clock: Clock) -> None:
         """A population checkpoint every ``checkpoint.every_env_steps``; never of a diverged agent as
         if it were good."""
-        if self.checkpointer.due(self.state.env_step) and self.state.population.active.any():
+        if self.checkpointer.due(clock) and self.state.population.active.any():
             self.fail_nonfinite_weights()
             self.checkpointer.save(self.state)
 
@@ -267,7 +267,9 @@ class FaultInjection:
         self.at_env_step = debug.nan_weights_at_env_step
         self.agent = debug.nan_agent
 
-    def __call__(self, state: LoopState) -> None:
-        if state.env_step == self.at_env_step and state.population.active[self.agent]:
+    def __call__(self, state: LoopState, clock: Clock) -> None:
+        at = self.at_env_step  # the iteration that takes the loop to or past it
+        reached = at is not None and clock.loop_step - clock.advanced < at <= clock.loop_step
+        if reached and state.population.active[self.agent]:
             with torch.no_grad():
                 state.components.learner.flat_online[state.population.row(self.agent)] = float("nan")

@@ -18,7 +18,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from dqnrepro.clocks import Clock
+from dqnrepro.clocks import Clock, EpisodeEnds
 from dqnrepro.config import TopLevel
 from dqnrepro.lifecycle import AgentLifecycle
 from dqnrepro.state import LoopState
@@ -57,9 +57,9 @@ class Monitor:
         )
         self.last_bar = 0.0
 
-    def count_episodes(self, reward: np.ndarray, done: np.ndarray, clock: Clock) -> np.ndarray:
-        """Count the step in every agent's episode and log the episodes that ended; returns per agent the
-        index of the episode that just ended, or -1 (what episode-period target updates read)."""
+    def count_episodes(self, reward: np.ndarray, done: np.ndarray, clock: Clock) -> EpisodeEnds:
+        """Count the step in every env's episode and log the episodes that ended; returns, per agent,
+        which episodes just ended (what episode-period target updates read)."""
         state = self.state
         ends, ended = state.episodes.step(reward, done, clock, state.population.active)
         for k, record in ended:
@@ -77,10 +77,9 @@ class Monitor:
     def log(self, epsilon: list[float], clock: Clock) -> None:
         """The step's reporting: divergence on its own cadence, the logging window, periodic evaluation
         (on each row's agent's own clock)."""
-        env_step = self.state.env_step
-        if self.divergence_every is not None and env_step % self.divergence_every == 0:
+        if self.divergence_every is not None and clock.loop_due(self.divergence_every):
             self.lifecycle.fail_nonfinite_weights()
-        if env_step % self.log_every == 0:
+        if clock.loop_due(self.log_every):
             self.log_window(epsilon, clock)
         if self.eval_every and (due := clock.due(self.eval_every)):
             population = self.state.population

@@ -15,6 +15,10 @@ rows, the others wait in the queue, in seed order. A row handed to a queued agen
 each agent keeps its own clock: ``clock(env_step)`` is a ``clocks.Clock``, the env steps each row's
 agent and each agent has taken, which answers the loop's questions (is a period due, has an agent
 reached N) whether or not the agents began together.
+
+Each agent acts in E envs of its own (``env.num_envs``; 1 by default): per-env arrays are ``[K * E,
+...]``, agent k's envs at ``k * E`` to ``k * E + E - 1``; each loop iteration takes E env steps of every
+agent, so its clock advances by E (``Clock.advanced``).
 """
 
 from __future__ import annotations
@@ -44,8 +48,10 @@ class Population:
         n_actions: int,
         device: torch.device,
         rows: int | None = None,
+        envs_per_agent: int = 1,
     ) -> None:
         self.seeds = list(seeds)
+        self.envs_per_agent = envs_per_agent  # E
         self.explore_rngs = list(explore_rngs)  # by agent
         self.n_actions = n_actions
         self.device = device
@@ -70,7 +76,9 @@ class Population:
 
     def clock(self, env_step: int) -> Clock:
         """Every row's and every agent's own env steps when the loop has taken ``env_step``."""
-        return Clock(env_step, self.entered_at, self.live, self.lockstep, self.began_together)
+        return Clock(
+            env_step, self.entered_at, self.live, self.lockstep, self.began_together, self.envs_per_agent
+        )
 
     def enter(self, agent: int, row: int, env_step: int) -> None:
         """Queued ``agent`` takes ``row`` (whose agent retired) at the loop's ``env_step``; the row's
@@ -99,6 +107,8 @@ class Population:
 
     def _set_live(self, agents: np.ndarray) -> None:
         self.live = agents
+        E = self.envs_per_agent
+        self.live_envs = (agents[:, None] * E + np.arange(E)).reshape(-1)  # their envs, in row order
         self._row = {int(k): r for r, k in enumerate(agents)}
         self._live_rngs = [self.explore_rngs[k] for k in agents]
 
@@ -117,20 +127,26 @@ class Population:
     def agent_of(self, seed: int) -> int:
         return self.seeds.index(seed)
 
-    def live_part(self, values: np.ndarray) -> np.ndarray:
-        """The rows of a per-agent array ``[K, ...]`` that belong to live agents, in row order."""
-        return values if self.all_live else values[self.live]
+    def live_envs_part(self, values: np.ndarray) -> np.ndarray:
+        """The rows of a per-env array ``[K * E, ...]`` that belong to live agents' envs, in row order."""
+        return values if self.all_live else values[self.live_envs]
+
+    def envs_of(self, agent: int) -> range:
+        """Agent ``agent``'s envs, as positions in a per-env array."""
+        return range(agent * self.envs_per_agent, (agent + 1) * self.envs_per_agent)
 
     def act(self, learner: PopulationLearner, obs: np.ndarray, epsilon: float | list[float]) -> np.ndarray:
-        """Epsilon-greedy actions ``[K]`` on the online network, each live agent with its own stream;
-        action 0 for the others, whose envs do not step (``envs.step_only_active``)."""
-        net_obs = self.live_part(obs)
+        """Epsilon-greedy actions ``[K * E]`` on the online network, one forward per live agent over its
+        E observations, each agent with its own stream; action 0 for the others, whose envs do not step
+        (``envs.step_only_active``)."""
+        net_obs = self.live_envs_part(obs)
+        net_obs = net_obs.reshape(self.live.size, self.envs_per_agent, *net_obs.shape[1:])
         greedy = learner.behaviour_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
-        actions = epsilon_greedy(greedy, epsilon, self.n_actions, self._live_rngs)
+        actions = epsilon_greedy(greedy, epsilon, self.n_actions, self._live_rngs).reshape(-1)
         if self.all_live:
             return actions
-        every = np.zeros(self.size, dtype=actions.dtype)
-        every[self.live] = actions
+        every = np.zeros(self.size * self.envs_per_agent, dtype=actions.dtype)
+        every[self.live_envs] = actions
         return every
 
     def retire(self, agent: int) -> None:

@@ -1,7 +1,7 @@
 """Replay memories for a population of K agents.
 
 Interface: ``add(obs, action, reward, next_obs, terminated, truncated)`` stores one transition per
-agent (numpy arrays with a leading agent axis); ``sample(batch_size, rows)`` returns a ``Batch`` of tensors
+env of every agent (numpy arrays ``[K * E, ...]``, agent k's E envs at ``k * E ...``); ``sample(batch_size, rows)`` returns a ``Batch`` of tensors
 ``[K, B, ...]`` on the replay's device (``rows``: only those rows draw; the others get placeholder
 transitions and their generators do not move); ``state_dict()`` / ``load_state_dict()`` for checkpoints.
 
@@ -14,6 +14,12 @@ transitions it would have sampled alone.
 bootstrapping (it should not, except in the paper's faithful preset). ``episode_end`` (default:
 terminated or truncated) is where the environment's own episode ended; it differs from ``terminated``
 when a lost life counts as terminal for learning while the game goes on (Atari).
+
+With E envs per agent (``env.num_envs``) each env keeps its own stretch of its agent's ring,
+interleaved: an ``add`` writes the E slots ``pos ... pos + E - 1``, so env e's consecutive steps lie E
+slots apart. An n-step window, a frame stack and an episode's end follow that stride and never mix two
+envs' steps; the sampler draws over all the agent's slots, whichever env wrote them. Capacities are in
+transitions (a multiple of E); ``pos``, ``size`` and ``written`` count slots.
 
 Observations are kept by an observation store: whole (``obs`` and ``next_obs`` per slot), or, for
 stacked frames (Atari), one frame per slot from which the stacks are rebuilt (``StackedFrames``).
@@ -102,12 +108,13 @@ class WholeObservations:
     def fields(self) -> dict[str, torch.Tensor]:
         return {"obs": self.obs, "next_obs": self.next_obs}
 
-    def write(self, pos: int, obs, next_obs, episode_end, views=None) -> None:
+    def write(self, slots: slice, obs, next_obs, episode_end, views=None) -> None:
+        """Observations ``[K, E, ...]`` into each agent's ``slots`` (its E envs' new ones)."""
         if views is not None:
-            views["obs"][:, pos], views["next_obs"][:, pos] = obs, next_obs
+            views["obs"][:, slots], views["next_obs"][:, slots] = obs, next_obs
         else:
-            self.obs[:, pos] = torch.as_tensor(obs, device=self.obs.device)
-            self.next_obs[:, pos] = torch.as_tensor(next_obs, device=self.obs.device)
+            self.obs[:, slots] = torch.as_tensor(obs, device=self.obs.device)
+            self.next_obs[:, slots] = torch.as_tensor(next_obs, device=self.obs.device)
 
     def observations(self, indices: np.ndarray, flat: torch.Tensor | None = None) -> torch.Tensor:
         return _gather(self.obs, indices, flat)
@@ -138,43 +145,48 @@ class StackedFrames:
     observation is the next slot's stack, except where an episode ended (its final frame is kept aside,
     one per episode end) and at the newest slot (its next frame is kept until the next write). So 1M
     uint8 Atari transitions take ~7 GB instead of 56 GB for obs and next_obs stacks. The S - 1 oldest
-    slots of a full ring lost a frame of their history and are not sampled.
+    slots of a full ring lost a frame of their history and are not sampled. With E envs per agent, a
+    slot's frame history lies E, 2E, ... slots back (its env's stretch).
     """
 
-    def __init__(self, num_agents: int, capacity: int, obs_shape, dtype, device) -> None:
+    def __init__(self, num_agents: int, capacity: int, obs_shape, dtype, device, envs_per_agent=1) -> None:
         self.stack = int(obs_shape[0])
         self.history = self.stack - 1
+        self.stride = int(envs_per_agent)  # E: an env's consecutive steps lie E slots apart
         self.device = torch.device(device)
         self.frames = torch.zeros((num_agents, capacity, *obs_shape[1:]), dtype=dtype, device=device)
         self.first = torch.zeros((num_agents, capacity), dtype=torch.bool, device=device)  # starts an episode
         self.ended = torch.zeros((num_agents, capacity), dtype=torch.bool, device=device)  # ends one
-        self.latest_next = torch.zeros((num_agents, *obs_shape[1:]), dtype=dtype, device=device)
-        self.next_is_first = np.ones(num_agents, dtype=bool)
+        E = self.stride  # per env: its newest next frame, and whether its next slot starts an episode
+        self.latest_next = torch.zeros((num_agents, E, *obs_shape[1:]), dtype=dtype, device=device)
+        self.next_is_first = np.ones((num_agents, E), dtype=bool)
         self.final_frames: list[dict[int, torch.Tensor]] = [{} for _ in range(num_agents)]
 
     def fields(self) -> dict[str, torch.Tensor]:
         return {"frames": self.frames, "first": self.first, "ended": self.ended}
 
-    def write(self, pos: int, obs, next_obs, episode_end, views=None) -> None:
+    def write(self, slots: slice, obs, next_obs, episode_end, views=None) -> None:
+        """Stacks ``[K, E, S, ...]`` into each agent's ``slots`` (its E envs' new ones)."""
         obs, next_obs = np.asarray(obs), np.asarray(next_obs)
         episode_end = np.asarray(episode_end, dtype=bool)
-        newest_next = torch.as_tensor(next_obs[:, -1], device=self.device)
-        self.frames[:, pos] = torch.as_tensor(obs[:, -1], device=self.device)
-        self.first[:, pos] = torch.as_tensor(self.next_is_first, device=self.device)
-        self.ended[:, pos] = torch.as_tensor(episode_end, device=self.device)
+        newest_next = torch.as_tensor(next_obs[:, :, -1], device=self.device)  # [K, E, *frame]
+        self.frames[:, slots] = torch.as_tensor(obs[:, :, -1], device=self.device)
+        self.first[:, slots] = torch.as_tensor(self.next_is_first, device=self.device)
+        self.ended[:, slots] = torch.as_tensor(episode_end, device=self.device)
         for k, finals in enumerate(self.final_frames):
-            finals.pop(pos, None)
-            if episode_end[k]:
-                finals[pos] = newest_next[k].clone()
+            for e, slot in enumerate(range(slots.start, slots.stop)):
+                finals.pop(slot, None)
+                if episode_end[k, e]:
+                    finals[slot] = newest_next[k, e].clone()
         self.latest_next.copy_(newest_next)
         self.next_is_first = episode_end.copy()
 
     def observations(self, indices: np.ndarray, flat: torch.Tensor | None = None) -> torch.Tensor:
-        capacity = self.frames.shape[1]
-        back = np.arange(self.stack - 1, -1, -1)  # frame j of a stack is `back[j]` slots before
+        capacity, E = self.frames.shape[1], self.stride
+        back = np.arange(self.stack - 1, -1, -1) * E  # frame j of a stack is `back[j]` slots before
         frames = _gather(self.frames, (indices[..., None] - back) % capacity)  # [K, B, S, *frame]
-        # the frame d slots back belongs to the episode if none of the d newer slots starts one
-        starts = _gather(self.first, (indices[..., None] - np.arange(self.history)) % capacity)
+        # the frame d steps back belongs to the episode if none of the d newer steps starts one
+        starts = _gather(self.first, (indices[..., None] - np.arange(self.history) * E) % capacity)
         blocked = torch.cat([torch.zeros_like(starts[..., :1]), starts.cumsum(-1) > 0], -1)  # by d
         keep = ~blocked.flip(-1)  # in stack order (oldest first)
         return frames * keep.view(*keep.shape, *[1] * (frames.dim() - keep.dim())).to(frames.dtype)
@@ -182,12 +194,12 @@ class StackedFrames:
     def next_observations(
         self, indices: np.ndarray, newest: int, flat: torch.Tensor | None = None
     ) -> torch.Tensor:
-        capacity = self.frames.shape[1]
+        capacity, E = self.frames.shape[1], self.stride
         stacks = self.observations(indices)
-        following = _gather(self.frames, (indices + 1) % capacity)  # the next slot's frame
-        is_newest = torch.from_numpy(indices == newest).to(self.device)
+        following = _gather(self.frames, (indices + E) % capacity)  # its env's next slot's frame
+        is_newest = torch.from_numpy((newest - indices) % capacity < E).to(self.device)  # the last write
         if is_newest.any():
-            latest = self.latest_next.unsqueeze(1).expand_as(following)
+            latest = _gather(self.latest_next, indices % E)  # [K, B, *frame]: each slot's env's
             following = torch.where(
                 is_newest.view(*is_newest.shape, *[1] * (following.dim() - 2)), latest, following
             )
@@ -218,16 +230,19 @@ class StackedFrames:
         for k, finals in enumerate(self.final_frames):
             for j, (slot, frame) in enumerate(sorted(finals.items())):
                 slots[k, j], frames[k, j] = slot, frame.cpu()
+        one_env = self.stride == 1  # kept as [K, ...], as before envs per agent
         return {
-            "latest_next": self.latest_next.cpu(),
-            "next_is_first": torch.from_numpy(self.next_is_first.copy()),
+            "latest_next": (self.latest_next[:, 0] if one_env else self.latest_next).cpu(),
+            "next_is_first": torch.from_numpy(
+                (self.next_is_first[:, 0] if one_env else self.next_is_first).copy()
+            ),
             "final_slots": slots,
             "final_frames": frames,
         }
 
     def load_extra_state(self, state: dict) -> None:
-        self.latest_next.copy_(state["latest_next"].to(self.device))
-        self.next_is_first = state["next_is_first"].numpy().copy()
+        self.latest_next.copy_(state["latest_next"].to(self.device).reshape(self.latest_next.shape))
+        self.next_is_first = state["next_is_first"].numpy().reshape(self.next_is_first.shape).copy()
         self.final_frames = [
             {int(slot): frame.to(self.device) for slot, frame in zip(slots, frames, strict=True) if slot >= 0}
             for slots, frames in zip(state["final_slots"], state["final_frames"], strict=True)
@@ -238,7 +253,8 @@ class UniformReplay:
     """FIFO ring buffer of the last ``capacity`` transitions per agent, sampled uniformly with replacement.
 
     Storage is preallocated once as ``[K, capacity, ...]`` tensors. All agents step in lockstep, so
-    one write pointer serves them all. Each agent samples its own indices from its own generator.
+    one write pointer serves them all; with ``envs_per_agent`` E each add writes E slots (one per env,
+    each env's steps E slots apart). Each agent samples its own indices from its own generator.
     ``frame_stack`` (from the env: its observations stack that many frames) keeps one frame per slot.
 
     ``n_step > 1`` returns n-step transitions (Sutton 1988; as in Rainbow, Hessel et al. 2018): from a
@@ -258,11 +274,20 @@ class UniformReplay:
         n_step: int = 1,
         gamma: float = 0.99,
         frame_stack: int = 0,
+        envs_per_agent: int = 1,
     ) -> None:
         if int(capacity) < 1:
             raise ValueError(f"capacity ({capacity}) must be a positive number of transitions")
         if int(n_step) < 1:
             raise ValueError(f"n_step ({n_step}) must be >= 1 (1: one-step transitions)")
+        E = int(envs_per_agent)
+        if E > 1 and (int(capacity) % E or int(capacity) < E * max(int(n_step), int(frame_stack))):
+            fits = max(E * max(int(n_step), int(frame_stack)), int(capacity) // E * E)
+            raise ValueError(
+                f"capacity ({capacity}) must be a multiple of env.num_envs ({E}), each env keeping an equal "
+                f"stretch of its agent's ring, of at least n_step x num_envs transitions: e.g. {fits}"
+            )
+        self.envs_per_agent = E
         self.capacity = int(capacity)
         self.n_step = int(n_step)
         self.gamma = float(gamma)
@@ -280,7 +305,7 @@ class UniformReplay:
                     f"obs_shape {tuple(obs_shape)} does not start with frame_stack ({frame_stack})"
                 )
             self.observations: WholeObservations | StackedFrames = StackedFrames(
-                num_agents, self.capacity, obs_shape, obs_dtype, self.device
+                num_agents, self.capacity, obs_shape, obs_dtype, self.device, E
             )
         else:
             self.observations = WholeObservations(
@@ -290,13 +315,16 @@ class UniformReplay:
         self.reward = torch.zeros(shape, dtype=torch.float32, device=self.device)
         self.terminated = torch.zeros(shape, dtype=torch.bool, device=self.device)
         self.truncated = torch.zeros(shape, dtype=torch.bool, device=self.device)
-        # an n-step window's steps 0, 1, ..., n-1 and their discounts 1, gamma, ..., as [n, 1, 1]
-        self._window_offsets = torch.arange(self.n_step, device=self.device).view(-1, 1, 1)
-        self._window_discounts = self.gamma ** self._window_offsets.to(torch.float32)
+        # an n-step window's steps 0, 1, ..., n-1, their slots E apart and their discounts 1, gamma, ...,
+        # as [n, 1, 1]
+        self._window_steps = torch.arange(self.n_step, device=self.device).view(-1, 1, 1)
+        self._window_offsets = self._window_steps * E
+        self._window_discounts = self.gamma ** self._window_steps.to(torch.float32)
+        self.history = self.observations.history * E  # slots at the old end of a full ring not sampled
         self._index_agents()
         self.pos = 0  # next slot to write
         self.size = 0
-        self.written = 0  # add() calls so far
+        self.written = 0  # slots written so far (E per add())
         # per row: `pos` and `written` when its agent's ring began (0: at the start, as every row until a
         # refilling population hands one to a new agent)
         self.offsets = np.zeros(num_agents, dtype=np.int64)
@@ -349,8 +377,14 @@ class UniformReplay:
     def add(self, obs, action, reward, next_obs, terminated, truncated, episode_end=None) -> None:
         if episode_end is None:
             episode_end = np.logical_or(terminated, truncated)
-        views = self._views
-        self.observations.write(self.pos, obs, next_obs, episode_end, views)
+        views, K, E = self._views, self.num_agents, self.envs_per_agent
+        slots = slice(self.pos, self.pos + E)
+
+        def by_agent(x):  # [K * E, ...] -> [K, E, ...]
+            x = np.asarray(x)
+            return x.reshape(K, E, *x.shape[1:])
+
+        self.observations.write(slots, by_agent(obs), by_agent(next_obs), by_agent(episode_end), views)
         for name, value in (
             ("action", action),
             ("reward", reward),
@@ -358,17 +392,17 @@ class UniformReplay:
             ("truncated", truncated),
         ):
             if views is not None:
-                views[name][:, self.pos] = value
+                views[name][:, slots] = by_agent(value)
             else:
-                getattr(self, name)[:, self.pos] = torch.as_tensor(value, device=self.device)
-        self.pos = (self.pos + 1) % self.capacity
-        self.size = min(self.size + 1, self.capacity)
-        self.written += 1
+                getattr(self, name)[:, slots] = torch.as_tensor(by_agent(value), device=self.device)
+        self.pos = (self.pos + E) % self.capacity
+        self.size = min(self.size + E, self.capacity)
+        self.written += E
 
     @property
     def sampleable(self) -> int:
         """Slots that can be sampled: all stored ones, less the observation store's history in a full ring."""
-        return self.size - (self.observations.history if self.size == self.capacity else 0)
+        return self.size - (self.history if self.size == self.capacity else 0)
 
     def sample_indices(self, batch_size: int, rows: np.ndarray | None = None) -> np.ndarray:
         """Per-agent uniform indices ``[K, B]`` into each row's own filled part of the ring (``rows``: only
@@ -376,7 +410,7 @@ class UniformReplay:
         its offset (0 unless a refilling population handed the row to a new agent), so each row draws
         exactly what its agent would alone, rotated to where its ring begins."""
         chosen = np.arange(self.num_agents) if rows is None else rows
-        sizes, history = self.row_sizes(), self.observations.history
+        sizes, history = self.row_sizes(), self.history
         full = sizes == self.capacity
         sampleable = sizes - np.where(full, history, 0)  # a full ring's oldest slots lost their history
         if (sampleable[chosen] <= 0).any():
@@ -418,8 +452,9 @@ class UniformReplay:
         )
         # step t+j counts if it is stored and no earlier step of the window ended the episode
         ends = (terminated | truncated).long()
-        stored = (self.pos - 1 - start) % capacity + 1  # steps from t to the newest, t included
-        counted = (self._window_offsets < stored) & (ends.cumsum(0) == ends)
+        # steps of t's env from t to its newest, t included (its slots lie E apart)
+        stored = (self.pos - 1 - start) % capacity // self.envs_per_agent + 1
+        counted = (self._window_steps < stored) & (ends.cumsum(0) == ends)
         n_steps = counted.sum(0)  # >= 1: step t itself always counts
         discounted = reward * counted * self._window_discounts
         last_step = (n_steps - 1).unsqueeze(0)
@@ -533,13 +568,23 @@ class PrioritizedReplay(UniformReplay):
         n_step: int = 1,
         gamma: float = 0.99,
         frame_stack: int = 0,
+        envs_per_agent: int = 1,
         alpha: float = 0.6,
         beta_start: float = 0.4,
         beta_steps: int = 100_000,
         eps: float = 1e-6,
     ) -> None:
         super().__init__(
-            capacity, num_agents, obs_shape, obs_dtype, device, sample_generators, n_step, gamma, frame_stack
+            capacity,
+            num_agents,
+            obs_shape,
+            obs_dtype,
+            device,
+            sample_generators,
+            n_step,
+            gamma,
+            frame_stack,
+            envs_per_agent,
         )
         if alpha < 0:
             raise ValueError(f"alpha ({alpha}) must be >= 0 (0: uniform sampling)")
@@ -552,7 +597,7 @@ class PrioritizedReplay(UniformReplay):
         self.alpha, self.beta_start, self.beta_steps, self.eps = alpha, beta_start, int(beta_steps), eps
         self.tree = SumTree(num_agents, self.capacity)
         self.max_priority = np.ones(num_agents)
-        self.env_steps = 0  # add() calls: one per env step
+        self.env_steps = 0  # env steps of each agent (E per add() call)
 
     @property
     def beta(self) -> float:
@@ -569,16 +614,17 @@ class PrioritizedReplay(UniformReplay):
         return (slots - self.offsets[:, None]) % self.capacity
 
     def add(self, obs, action, reward, next_obs, terminated, truncated, episode_end=None) -> None:
-        slot = self._local(np.full((self.num_agents, 1), self.pos))
+        E = self.envs_per_agent
+        slots = self._local(np.broadcast_to(self.pos + np.arange(E), (self.num_agents, E)))
         super().add(obs, action, reward, next_obs, terminated, truncated, episode_end)
-        self.tree.update(slot, self.max_priority[:, None] ** self.alpha)
-        history = self.observations.history
+        self.tree.update(slots, np.broadcast_to(self.max_priority[:, None] ** self.alpha, slots.shape))
+        history = self.history
         if history:  # in a row whose own ring is full, the oldest slots lost part of their frame stack
             full = np.flatnonzero(self.row_sizes() == self.capacity)
             if full.size:
                 oldest = (self.pos + np.arange(history) - self.offsets[full, None]) % self.capacity
                 self.tree.update(oldest, np.zeros(oldest.shape), trees=full)
-        self.env_steps += 1
+        self.env_steps += E
 
     def sample_indices(self, batch_size: int, rows: np.ndarray | None = None) -> np.ndarray:
         """Physical slots ``[K, B]``; ``self._sampled_local`` keeps the same draws in ring positions."""

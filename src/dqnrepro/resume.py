@@ -138,7 +138,8 @@ def load_resume(
 def _checked_resume(path: Path, resolved: dict, num_agents: int, defaults: dict) -> dict:
     """A population checkpoint's payload, once its structure, its finished flag and its config check."""
     payload = read_population_checkpoint(path, __version__)
-    check_population_payload(payload, path, num_agents)
+    envs_per_agent = int((resolved.get("env") or {}).get("num_envs", 1))
+    check_population_payload(payload, path, num_agents, envs_per_agent)
     if payload.get("finished") or read_population_metadata(path).get("finished"):
         raise CheckpointError(f"resume: the job of {str(path)!r} already finished; nothing to resume")
     differences = config_differences(payload["config"], resolved, RESUME_MAY_DIFFER, defaults)

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import torch
 
-from dqnrepro.clocks import Clock
+from dqnrepro.clocks import Clock, EpisodeEnds
 from dqnrepro.envs import env_state, set_env_state
 from dqnrepro.learners import UpdateStats
 from dqnrepro.population import Population
@@ -53,51 +53,63 @@ def episodes_csv(records: list[EpisodeRecord]) -> str:
 
 @dataclass
 class Episodes:
-    """Per agent: episodes finished, the running episode's return and length, and every record."""
+    """Per agent: episodes finished and every record; per env (an agent's E envs, ``[K * E]``): the
+    running episode's return and length."""
 
     done: np.ndarray  # [K] int64
-    running_return: np.ndarray  # [K] float64
-    running_length: np.ndarray  # [K] int64
+    running_return: np.ndarray  # [K * E] float64
+    running_length: np.ndarray  # [K * E] int64
     history: list[list[EpisodeRecord]]
-    no_ends: np.ndarray = field(init=False, repr=False)  # what ``step`` returns when no episode ended
+    envs_per_agent: int = 1
+    no_ends: EpisodeEnds = field(init=False, repr=False)  # what ``step`` returns when no episode ended
 
     def __post_init__(self) -> None:
-        self.no_ends = np.full(self.done.shape, -1, dtype=np.int64)
+        none = np.full(self.done.shape, -1, dtype=np.int64)
+        self.no_ends = EpisodeEnds(none, np.zeros_like(none))
 
     @classmethod
-    def empty(cls, num_agents: int) -> Episodes:
+    def empty(cls, num_agents: int, envs_per_agent: int = 1) -> Episodes:
+        num_envs = num_agents * envs_per_agent
         return cls(
             np.zeros(num_agents, dtype=np.int64),
-            np.zeros(num_agents),
-            np.zeros(num_agents, dtype=np.int64),
+            np.zeros(num_envs),
+            np.zeros(num_envs, dtype=np.int64),
             [[] for _ in range(num_agents)],
+            envs_per_agent,
         )
 
     def step(
         self, reward: np.ndarray, done: np.ndarray, clock: Clock, active: np.ndarray
-    ) -> tuple[np.ndarray, list[tuple[int, EpisodeRecord]]]:
-        """Count one env step of every agent. Returns, per agent, the index of the episode that just
-        ended (-1 if none), and the records of the active agents whose episode ended, each at its
-        agent's own env steps (``clock``)."""
+    ) -> tuple[EpisodeEnds, list[tuple[int, EpisodeRecord]]]:
+        """Count one env step of every env (``[K * E]``). Returns which episodes ended, per agent, and
+        the records of the active agents whose episode ended (an agent's envs in env order), each at
+        its agent's own env steps (``clock``)."""
         self.running_return += reward
         self.running_length += 1
         if not done.any():
             return self.no_ends, []
-        ends = np.where(done, self.done, -1)
+        E = self.envs_per_agent
+        per_agent = done.reshape(-1, E).sum(1) if E > 1 else done.astype(np.int64)
         ended = []
-        for k in np.flatnonzero(done & active).tolist():
+        for i in np.flatnonzero(done).tolist():
+            k = i // E
+            if not active[k]:
+                continue
+            index = len(self.history[k])  # an active agent's records are all its episodes
             record = EpisodeRecord(
-                int(self.done[k]), float(self.running_return[k]), int(self.running_length[k]), clock.agent(k)
+                index, float(self.running_return[i]), int(self.running_length[i]), clock.agent(k)
             )
             self.history[k].append(record)
             ended.append((k, record))
-        self.done += done
+        self.done += per_agent
+        ends = EpisodeEnds(np.where(per_agent > 0, self.done - 1, -1), per_agent)
         self.running_return[done], self.running_length[done] = 0.0, 0
         return ends, ended
 
     def start(self, agent: int) -> None:
-        """``agent`` takes a row: no episodes yet (its env idled while it waited)."""
-        self.done[agent], self.running_return[agent], self.running_length[agent] = 0, 0.0, 0
+        """``agent`` takes a row: no episodes yet (its envs idled while it waited)."""
+        envs = slice(agent * self.envs_per_agent, (agent + 1) * self.envs_per_agent)
+        self.done[agent], self.running_return[envs], self.running_length[envs] = 0, 0.0, 0
         self.history[agent] = []
 
     def returns(self, agent: int) -> np.ndarray:

@@ -2,9 +2,10 @@
 
 Interface: ``maybe_update(clock, episode_ends, online, target)``, called once per env step after
 learning. ``clock`` (``clocks.Clock``) counts the env steps each row's agent has taken (1 after its
-first step) and says which rows a period is due for; ``episode_ends`` is an array ``[K]`` holding, for
-each agent, the index (0-based) of the episode that ended on this step, or -1 if none did. Agents end
-episodes at different times, so episode-based rules update only the agents whose episode just ended.
+first step) and says which rows a period is due for; ``episode_ends`` (``clocks.EpisodeEnds``) says, per
+row, which episodes (0-based indices) ended on this step, ``due(period)`` the rows one of whose ended
+episodes has an index that is a multiple of the period. Agents end episodes at different times, so
+episode-based rules update only the agents whose episode just ended.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from dqnrepro.clocks import Clock
+from dqnrepro.clocks import Clock, EpisodeEnds
 
 PeriodUnit = Literal["env_steps", "episodes"]
 PERIOD_UNITS = ("env_steps", "episodes")
@@ -23,7 +24,7 @@ PERIOD_UNITS = ("env_steps", "episodes")
 
 class TargetUpdate(Protocol):
     def maybe_update(
-        self, clock: Clock, episode_ends: np.ndarray, online: nn.Module, target: nn.Module
+        self, clock: Clock, episode_ends: EpisodeEnds, online: nn.Module, target: nn.Module
     ) -> None: ...
 
 
@@ -87,7 +88,8 @@ class HardUpdate:
     """Copy the online weights every ``period`` env steps (Nature DQN) or episodes (the seed paper).
 
     In episodes, the copy happens when the episode with index e (0-based) ends and e % period == 0,
-    as in PyTorch's DQN tutorial, which the paper follows.
+    as in PyTorch's DQN tutorial, which the paper follows (with E envs per agent: when one of the
+    episodes that ended in the iteration has such an index).
     """
 
     def __init__(self, period: int = 1000, unit: PeriodUnit = "env_steps") -> None:
@@ -101,7 +103,7 @@ class HardUpdate:
             if due := clock.due(self.period):
                 hard_copy(self.params(online, target), due.index)  # index None: every row
             return
-        due = np.flatnonzero((episode_ends >= 0) & (episode_ends % self.period == 0))
+        due = np.flatnonzero(episode_ends.due(self.period))
         if due.size:
             hard_copy(self.params(online, target), due)
 

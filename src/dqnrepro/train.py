@@ -6,8 +6,9 @@
 restores a checkpoint if resuming, runs the loop, and returns the result. The loop (``train_loop``)
 reads top to bottom in the order an agent lives each env step: act, step, store, learn, update the
 target, log, finish, checkpoint; every decision is a call to a component built from ``conf/``, and the
-loop never branches on a variant's name. All K agents step in lockstep (one env each); tensors carry a
-leading agent axis. With ``population_size`` S < K, S rows train at once and a queued seed takes the
+loop never branches on a variant's name. All K agents step in lockstep, each in E envs of its own
+(``env.num_envs``), so an iteration takes E env steps of every agent; tensors carry a leading agent
+axis. With ``population_size`` S < K, S rows train at once and a queued seed takes the
 row of each agent that finishes; every per-agent decision (epsilon, learning, target updates, budget)
 then reads that agent's own clock (``population.clock``). The loop's state is one object
 (``state.LoopState``).
@@ -52,7 +53,7 @@ from dqnrepro.job import Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
 from dqnrepro.population import Population
-from dqnrepro.seeding import stream_seed
+from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
 from dqnrepro.summary import iqm
 from dqnrepro.sweep import JobRecord, SweepContext
@@ -104,8 +105,8 @@ def run_training(
     monitor = Monitor(job.tracker, job.seeds, job.name, job.settings, state, lifecycle)
     with stop_signals() as stop:
         try:
-            env_seeds = [stream_seed(s, "env") for s in job.seeds]
-            state.obs, _ = components.envs.reset(seed=env_seeds)  # type: ignore[arg-type]
+            seeds = [s for seed in job.seeds for s in env_seeds(seed, components.spec.num_envs)]
+            state.obs, _ = components.envs.reset(seed=seeds)  # type: ignore[arg-type]
             if job.resumed is not None:
                 restore(job, state)
             train_loop(job, state, monitor, lifecycle, stop)
@@ -122,12 +123,12 @@ def run_training(
 
 
 def initial_state(job: Job, components: Components) -> LoopState:
-    K, rows = len(job.seeds), job.settings.rows
+    K, rows, E = len(job.seeds), job.settings.rows, components.spec.num_envs
     population = Population(
-        job.seeds, components.explore_rngs, components.n_actions, components.device, rows=rows
+        job.seeds, components.explore_rngs, components.n_actions, components.device, rows, E
     )
     window = LogWindow.empty(rows, components.device)
-    state = LoopState(components, population, Episodes.empty(K), window, obs=np.zeros(0))
+    state = LoopState(components, population, Episodes.empty(K, E), window, obs=np.zeros(0))
     step_only_active(components.envs, population.active)  # waiting and finished agents' envs idle
     if population.refills:  # rows are handed on: each keeps its own clock
         components.learner.enable_agent_clocks()
@@ -155,7 +156,8 @@ def restore(job: Job, state: LoopState) -> None:
 def train_loop(
     job: Job, state: LoopState, monitor: Monitor, lifecycle: AgentLifecycle, stop: list[str]
 ) -> None:
-    """Every env step of every agent until each has spent its budget (or failed)."""
+    """Every env step of every agent until each has spent its budget (or failed): each iteration steps
+    every agent's E envs once."""
     c, population, agent = state.components, state.population, job.settings.agent
     inject_faults = FaultInjection(job.settings.debug)
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
@@ -163,7 +165,7 @@ def train_loop(
         epsilon = population.clock(state.env_step).per_row(c.exploration.epsilon)  # one per row
         actions = population.act(c.learner, state.obs, epsilon)
         next_obs, reward, terminated, truncated, info = c.envs.step(actions)
-        state.env_step += 1
+        state.env_step += population.envs_per_agent
         clock = population.clock(state.env_step)  # each row's agent's own env steps
         done = terminated | truncated
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
@@ -171,9 +173,12 @@ def train_loop(
         state.obs = next_obs
         learn(state, agent, clock)
         c.target_update.maybe_update(
-            clock, population.live_part(episode_ends), c.learner.online, c.learner.target
+            clock,
+            episode_ends.live_part(None if population.all_live else population.live),
+            c.learner.online,
+            c.learner.target,
         )
-        inject_faults(state)
+        inject_faults(state, clock)
         monitor.log(epsilon, clock)
         lifecycle.finish_spent(clock, any_episode_ended=bool(done.any()))
         lifecycle.refill()  # a queued seed takes the row of each agent that finished
@@ -181,7 +186,7 @@ def train_loop(
         job.tracker.maybe_flush()
         if stop and population.active.any():
             lifecycle.interrupt(stop[0])
-        lifecycle.checkpoint_if_due()
+        lifecycle.checkpoint_if_due(clock)
         monitor.progress(epsilon)
 
 
@@ -209,12 +214,13 @@ def store(
         truncated,
         done,
     )
-    c.replay.add(*(population.live_part(x) for x in transition))
+    c.replay.add(*(population.live_envs_part(x) for x in transition))
 
 
 def learn(state: LoopState, agent: AgentSettings, clock: Clock) -> None:
-    """``agent.gradient_steps`` updates every ``agent.train_every`` env steps, once learning started:
-    on each agent's own clock (rows whose agent is not due sit the update out)."""
+    """``agent.gradient_steps`` updates every ``agent.train_every`` env steps (an agent's E envs summed:
+    due when the count crosses a multiple), once learning started: on each agent's own clock (rows
+    whose agent is not due sit the update out)."""
     replay, learner = state.components.replay, state.components.learner
     due = clock.due(agent.train_every) & clock.reached(agent.learning_starts)
     if not due:

@@ -8,7 +8,8 @@ the YAML holds only what is the learner's own. The loop calls:
 
 - ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes (evaluation; a
   noisy network with its mean weights);
-- ``behaviour_actions(obs) -> [K]``: the actions training takes before epsilon (fresh noise if noisy);
+- ``behaviour_actions(obs [K, E, *obs_shape]) -> [K, E]``: the actions training takes before epsilon in
+  each agent's E envs (fresh noise if noisy);
 - ``update(batch, rows=None) -> UpdateStats``: one gradient step of every agent, or only of ``rows``
   (loss, mean Q, PER's priorities, the learner's own statistics; the other rows' are meaningless);
 - ``keep_agents(rows)``: keep only these rows (agents that finished cost nothing afterwards);
@@ -384,12 +385,12 @@ class PopulationLearner:
 
     @torch.inference_mode()
     def behaviour_actions(self, obs: torch.Tensor) -> torch.Tensor:
-        """The actions training takes before epsilon: greedy, and with a noisy network under fresh noise
-        (Fortunato et al. 2018 draw it at every step)."""
-        if not self.noisy:
-            return self.greedy_actions(obs)
-        sample_noise(self.online, self.noise_generators)
-        return self.q_values(self.online(obs.unsqueeze(1))).squeeze(1).argmax(dim=-1)
+        """obs ``[K, E, *obs_shape]`` (each agent's E envs) -> the actions ``[K, E]`` training takes
+        before epsilon: greedy, and with a noisy network under fresh noise (Fortunato et al. 2018 draw
+        it at every step; one draw for an agent's E envs)."""
+        if self.noisy:
+            sample_noise(self.online, self.noise_generators)
+        return self.q_values(self.online(obs)).argmax(dim=-1)
 
     def sample_update_noise(self) -> None:
         """Fresh noise for the online and the target network before an update (independent draws)."""

@@ -1,0 +1,186 @@
+"""Several envs per agent (``env.num_envs`` = E): each env keeps its own stretch of its agent's replay,
+every count sums the agent's E envs, and the population contract holds (K agents train bit-identically
+to each alone, stop and resume is exact)."""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SMOKE
+from dqnrepro.checkpoint import load_checkpoint
+from dqnrepro.replay import PrioritizedReplay, UniformReplay
+from dqnrepro.seeding import env_seeds, stream_seed
+
+STACK, FRAME = 3, (2, 2)
+
+
+def _stream(rng: np.random.Generator, steps: int, frame_stack: bool):
+    """One env's transitions: random observations (stacks that shift by one frame), rewards, and episode
+    ends (terminated or truncated) now and then, the stack restarting with zero frames after an end."""
+    frames = [np.zeros(FRAME, np.float32)] * (STACK - 1) + [rng.random(FRAME).astype(np.float32)]
+    out = []
+    for _ in range(steps):
+        new = rng.random(FRAME).astype(np.float32)
+        obs = np.stack(frames[-STACK:]) if frame_stack else rng.random(4).astype(np.float32)
+        nxt = np.stack([*frames[-STACK + 1 :], new]) if frame_stack else rng.random(4).astype(np.float32)
+        terminated, truncated = rng.random() < 0.1, rng.random() < 0.05
+        out.append((obs, int(rng.integers(2)), float(rng.random()), nxt, terminated, truncated))
+        frames.append(new)
+        if terminated or truncated:
+            frames = [np.zeros(FRAME, np.float32)] * (STACK - 1) + [rng.random(FRAME).astype(np.float32)]
+    return out
+
+
+def _replay(kind, capacity, shape, frame_stack, E):
+    extra = {"alpha": 0.6} if kind is PrioritizedReplay else {}
+    return kind(
+        capacity, 1, shape, torch.float32, "cpu", [np.random.default_rng(0)], 3, 0.9, frame_stack, E, **extra
+    )
+
+
+@pytest.mark.parametrize("frame_stack", [False, True], ids=["whole", "stacked"])
+def test_each_env_keeps_its_own_stretch_of_the_ring(frame_stack):
+    # E = 3 envs in one replay (3-step windows, a ring that wraps) gather, at env e's i-th slot, exactly
+    # what a replay of env e alone gathers at its slot i: no n-step window, frame stack or episode end
+    # mixes two envs' steps
+    E, per_env, steps = 3, 10, 27
+    shape = (STACK, *FRAME) if frame_stack else (4,)
+    stack = STACK if frame_stack else 0
+    streams = [_stream(np.random.default_rng(e), steps, frame_stack) for e in range(E)]
+    shared = _replay(UniformReplay, per_env * E, shape, stack, E)
+    alone = [_replay(UniformReplay, per_env, shape, stack, 1) for _ in range(E)]
+    for t in range(steps):
+        columns = list(zip(*(s[t] for s in streams), strict=True))  # per field, the E envs' values
+        shared.add(*(np.array(c) for c in columns))
+        for e in range(E):
+            alone[e].add(*(np.array([v]) for v in streams[e][t]))
+    assert shared.size == per_env * E and shared.written == steps * E
+    for e in range(E):
+        own_slots = np.arange(per_env)[None]
+        ours, theirs = shared.gather(own_slots * E + e), alone[e].gather(own_slots)
+        for name in ("obs", "action", "reward", "next_obs", "terminated", "truncated", "n_steps"):
+            assert torch.equal(getattr(ours, name), getattr(theirs, name)), (e, name)
+
+
+def test_prioritized_replay_counts_every_env_step_and_prioritises_each_new_slot():
+    E = 4
+    replay = _replay(PrioritizedReplay, 40, (4,), 0, E)
+    replay.beta_steps = 100
+    for t in range(5):
+        obs = np.random.default_rng(t).random((E, 4)).astype(np.float32)
+        replay.add(obs, np.zeros(E, int), np.ones(E), obs, np.zeros(E, bool), np.zeros(E, bool))
+    assert replay.env_steps == 20 and replay.beta == pytest.approx(0.4 + 0.6 * 20 / 100)
+    leaves = replay.tree.leaves(np.arange(40)[None])[0]
+    assert (leaves[:20] == 1.0).all() and (leaves[20:] == 0.0).all()  # max priority 1 ** alpha
+    assert replay.tree.total()[0] == pytest.approx(20.0)
+
+
+def test_a_capacity_that_is_not_a_multiple_of_the_envs_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"capacity \(10\) must be a multiple of env.num_envs \(4\)"):
+        UniformReplay(10, 1, (4,), envs_per_agent=4)
+
+
+def test_env_zero_keeps_the_env_streams_seed_and_the_others_differ():
+    seeds = env_seeds(7, 4)
+    assert seeds[0] == stream_seed(7, "env") and len(set(seeds)) == 4
+    assert env_seeds(7, 2) == seeds[:2]  # a larger E adds envs, never reseeds the first ones
+
+
+E4 = ["env.num_envs=4", *SMOKE, "eval.episodes=3"]
+POPULATION_PRESETS = {
+    "uniform_1step": ["+experiment=cartpole", "budget.env_steps=800"],
+    "per_3step": [
+        "+experiment=cartpole",
+        "replay=prioritized",
+        "replay.n_step=3",
+        "replay.capacity=2000",
+        "budget.env_steps=800",
+    ],
+    "minatar": [
+        "+experiment=minatar_dqn",
+        "budget.env_steps=400",
+        "replay.capacity=1000",
+        "agent.learning_starts=100",
+        "eval.episodes=1",
+    ],
+}
+
+
+@pytest.mark.parametrize("preset", POPULATION_PRESETS, ids=list(POPULATION_PRESETS))
+def test_agents_with_four_envs_each_train_in_a_population_as_each_alone(train, preset):
+    args = [*E4, *POPULATION_PRESETS[preset]]
+    population = train([*args, "num_seeds=2", "seed=40"], study=f"e4-pop-{preset}")
+    alone = train([*args, "num_seeds=1", "seed=41"], study=f"e4-alone-{preset}")
+    ours, theirs = population.agents[1], alone.agents[0]
+    np.testing.assert_array_equal(ours.episode_returns, theirs.episode_returns)
+    assert ours.final_eval_mean == theirs.final_eval_mean
+    weights = [load_checkpoint(a.checkpoint)["online"] for a in (ours, theirs)]
+    for name, tensor in weights[0].items():
+        assert torch.equal(tensor, weights[1][name]), name
+    # the budget counts the agent's env steps over its four envs
+    budget = next(int(a.split("=")[1]) for a in reversed(args) if a.startswith("budget.env_steps="))
+    assert ours.summary["env_steps"] == budget
+    assert not np.array_equal(population.agents[0].episode_returns, ours.episode_returns)
+
+
+def test_every_count_sums_the_agents_envs(train, client):
+    # E = 4, budget 1002 (not a multiple of 4): the agent ends at the first iteration at or past it,
+    # 1004 env steps; learning from 64 env steps on, one update per crossing of a multiple of
+    # train_every = 8 (every second iteration): iterations at 64, 72, ..., 1000
+    result = train(
+        ["+experiment=cartpole", *E4, "budget.env_steps=1002", "agent.train_every=8"], study="e4-counts"
+    )
+    summary = result.agents[0].summary
+    assert summary["env_steps"] == 1004
+    assert summary["updates"] == len(range(64, 1004 + 1, 8))
+    lengths = [m.value for m in client.get_metric_history(result.agents[0].run_id, "episode/length")]
+    assert len(lengths) == summary["episodes"] and sum(lengths) <= 1004  # four envs' episodes, all counted
+    assert sum(lengths) > 1004 - 4 * 500
+
+
+def test_a_refilling_population_with_four_envs_each_trains_every_seed_as_alone(train):
+    args = ["+experiment=cartpole_paper", *E4, "budget.env_steps=null", "budget.episodes=30"]
+    refilled = train([*args, "num_seeds=2", "population_size=1", "seed=50"], study="e4-refill")
+    for k, seed in enumerate((50, 51)):
+        alone = train([*args, "num_seeds=1", f"seed={seed}"], study=f"e4-refill-alone{seed}")
+        np.testing.assert_array_equal(refilled.agents[k].episode_returns, alone.agents[0].episode_returns)
+        assert refilled.agents[k].final_eval_mean == alone.agents[0].final_eval_mean
+
+
+def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_job(tmp_path):
+    from test_refill import _finish, _train, _wait_for_glob  # the real processes and signals
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    args = [
+        *SMOKE,
+        "+experiment=cartpole",
+        "replay=prioritized",
+        "replay.n_step=3",
+        "env.num_envs=4",
+        "budget.env_steps=12000",
+        "num_seeds=2",
+        "checkpoint.every_env_steps=1000",
+        "logging.progress=false",
+        f"tracking_uri={uri}",
+    ]
+    _finish(_train([*args, f"output_dir={tmp_path / 'A'}", "study=A"], tmp_path))
+    b = _train([*args, f"output_dir={tmp_path / 'B'}", "study=B"], tmp_path)
+    _wait_for_glob(tmp_path / "B", "checkpoint.json", b)
+    b.send_signal(signal.SIGTERM)
+    _finish(b, expect=128 + signal.SIGTERM)
+    stopped = torch.load(tmp_path / "B" / "checkpoint.pt", weights_only=True)
+    assert 0 < stopped["env_step"] < 12000 and stopped["env_step"] % 4 == 0
+    assert stopped["obs"].shape[0] == 8 and len(stopped["envs"]) == 8  # 2 agents x 4 envs
+    _finish(_train([*args, f"resume={tmp_path / 'B' / 'checkpoint.pt'}"], tmp_path))
+    for seed in ("0", "1"):
+        assert (tmp_path / "A" / f"seed{seed}" / "episodes.csv").read_text() == (
+            tmp_path / "B" / f"seed{seed}" / "episodes.csv"
+        ).read_text()
+        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)
+        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
+        for name in policy_a:
+            assert torch.equal(policy_a[name], policy_b[name]), name
