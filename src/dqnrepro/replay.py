@@ -2,8 +2,9 @@
 
 Interface: ``add(obs, action, reward, next_obs, terminated, truncated)`` stores one transition per
 env of every agent (numpy arrays ``[K * E, ...]``, agent k's E envs at ``k * E ...``);
-``sample(batch_size, rows)`` returns a ``Batch`` of tensors ``[K, B, ...]`` on the replay's device (``rows``: only those rows draw; the others get placeholder
-transitions and their generators do not move); ``state_dict()`` / ``load_state_dict()`` for checkpoints.
+``sample(batch_size, rows)`` returns a ``Batch`` of tensors ``[K, B, ...]`` on the replay's device
+(``rows``: only those rows draw; the others get placeholder transitions and their generators do not
+move); ``state_dict()`` / ``load_state_dict()`` for checkpoints.
 
 A refilling population hands a row to a new agent mid-job (``reset_row``): the row keeps the shared
 write pointer but remembers where its agent's ring starts (``offsets``) and how many transitions it
