@@ -48,6 +48,7 @@ checkpoint:                # <output_dir>/checkpoint.pt: the whole population, e
 budget:                    # per agent; whichever is reached first ends that agent
   env_steps: 50_000
   episodes: null
+  stop_when_solved: false  # true: an agent ends at its first periodic greedy eval >= env.solved_score
 
 agent:
   gamma: 0.99

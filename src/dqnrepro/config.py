@@ -133,6 +133,9 @@ def apply_command_line_choices(
 class Budget:
     env_steps: int | None = None  # env steps per agent
     episodes: int | None = None  # episodes per agent
+    # an agent ends when a periodic greedy evaluation (eval.every_env_steps) first reaches the env's
+    # solved_score, then gets its final evaluation as any agent does
+    stop_when_solved: bool = False
 
 
 @dataclass
@@ -386,6 +389,12 @@ def validate(cfg: DictConfig) -> TopLevel:
         v = getattr(a, key)
         _require(v is None or v > 0, f"agent.{key}", v, "must be > 0 or null (no clipping)")
     _check_eval(top.eval)
+    if b.stop_when_solved and not (top.eval.every_env_steps and top.eval.episodes >= 1):
+        raise ConfigError(
+            "budget.stop_when_solved (true) needs a periodic evaluation to decide it: eval.every_env_steps "
+            f"({top.eval.every_env_steps}) must be set (e.g. 5000) and eval.episodes ({top.eval.episodes}) "
+            "must be >= 1"
+        )
     _check_logging(top.logging)
     check_device(top.device)
     _require(

@@ -60,6 +60,10 @@ class TrainingInterrupted(Exception):
         self.signal_name, self.checkpoint = signal_name, checkpoint
 
 
+# summary metrics of an agent whose final evaluation solved: its env steps, wall and core seconds until
+# its first periodic evaluation reached the env's solved_score (the evaluation's cost included)
+TIME_TO_SOLVE = ("time_to_solve_env_steps", "time_to_solve_wall_s", "time_to_solve_core_s")
+
 STOP_SIGNALS = [signal.SIGTERM, signal.SIGINT, *([signal.SIGUSR2] if hasattr(signal, "SIGUSR2") else [])]
 
 
@@ -130,6 +134,9 @@ class AgentLifecycle:
         c.learner.reset_row(row, newcomer.online, newcomer.noise_generator, newcomer.tau_generator)
         c.replay.reset_row(row, newcomer.replay_generator)
         state.window.reset_row(row)
+        state.cpu.charge(state.population.active)  # the time so far is the agents' who were active
+        state.cpu.start(k)
+        state.solve.start(k)
         state.population.enter(k, row, state.env_step)
         state.episodes.start(k)
         state.entered_s[k] = state.elapsed_s
@@ -161,8 +168,10 @@ class AgentLifecycle:
         )[k]
         eval_mean = float(ret.mean()) if ret.size else float("nan")
         eval_std = float(ret.std()) if ret.size else float("nan")
+        state.cpu.charge(state.population.active)  # its final evaluation included
         returns = state.episodes.returns(k)
         summary = episode_summary(returns, c.spec.success_score)
+        solved = eval_mean >= c.spec.solved_score
         summary.update(
             final_eval_mean=eval_mean,
             final_eval_std=eval_std,
@@ -170,8 +179,11 @@ class AgentLifecycle:
             env_steps=env_step,
             updates=int(c.learner.updates[row]),
             env_steps_per_s=env_step / max(wall, 1e-9),
-            solved=float(eval_mean >= c.spec.solved_score),
+            solved=float(solved),
+            core_s=float(state.cpu.core_s[k]),
         )
+        if solved:
+            summary.update(self.time_to_solve(k, env_step))
         if ret.size:
             tracker.log_metrics(seed, {"eval/return_mean": eval_mean, "eval/return_std": eval_std}, env_step)
         tracker.log_metrics(seed, {f"summary/{key}": v for key, v in summary.items()}, step=env_step)
@@ -204,6 +216,20 @@ class AgentLifecycle:
         )
         state.population.retire(k)
 
+    def time_to_solve(self, k: int, env_step: int) -> dict[str, float]:
+        """Agent k solved (its final evaluation reached the threshold): its time to solve is its first
+        periodic evaluation that reached it, or, if none did (or none ran), its whole run."""
+        state = self.state
+        if state.solve.reached(k):
+            times = (
+                int(state.solve.env_steps[k]),
+                float(state.solve.wall_s[k]),
+                float(state.solve.core_s[k]),
+            )
+        else:
+            times = (env_step, state.agent_elapsed_s(k), float(state.cpu.core_s[k]))
+        return dict(zip(TIME_TO_SOLVE, times, strict=True))
+
     def fail(self, k: int, reason: str) -> None:
         """Agent k diverged: its run is FAILED with the reason; the other agents go on. The last
         population checkpoint, written while its weights were still finite, is kept for it."""
@@ -214,6 +240,7 @@ class AgentLifecycle:
             tags["last_good_checkpoint"] = str(last_good)
         tracker.set_tags(seed, tags)
         tracker.end_run(seed, "FAILED", reason)
+        self.state.cpu.charge(self.state.population.active)
         self.state.failures[seed] = reason
         self.state.population.retire(k)
 

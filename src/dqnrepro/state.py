@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from dqnrepro.clocks import Clock, EpisodeEnds
+from dqnrepro.costs import CpuShare, SolveTimes
 from dqnrepro.envs import env_state, set_env_state
 from dqnrepro.learners import UpdateStats
 from dqnrepro.population import Population
@@ -258,6 +259,8 @@ class LoopState:
     failures: dict[int, str] = field(default_factory=dict)  # seed -> why its agent stopped
     # per agent, the job's elapsed seconds when it took its row (a refilling population's wall times)
     entered_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cpu: CpuShare = field(default_factory=lambda: CpuShare(0))  # each agent's core seconds
+    solve: SolveTimes = field(default_factory=lambda: SolveTimes.empty(0))  # when each first solved
 
     @property
     def elapsed_s(self) -> float:
@@ -311,6 +314,8 @@ class LoopState:
             "envs": [env_state(e) for e in c.envs.envs],  # type: ignore[attr-defined]
             "evaluator": c.evaluator.state_dict(),
             "rng": global_rng_state(c.device),
+            "cpu_share": self.cpu.state_dict(),
+            "solve_times": self.solve.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -343,3 +348,6 @@ class LoopState:
         c.evaluator.load_state_dict(state["evaluator"])
         self.obs = state["obs"].numpy().copy()
         set_global_rng_state(state["rng"])
+        if "cpu_share" in state:  # (a checkpoint from before costs were kept: its agents start at zero)
+            self.cpu.load_state_dict(state["cpu_share"])
+            self.solve.load_state_dict(state["solve_times"])

@@ -48,6 +48,7 @@ from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock, Rows
 from dqnrepro.config import AgentSettings, ConfigError
+from dqnrepro.costs import CpuShare, SolveTimes
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.job import Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
@@ -128,7 +129,15 @@ def initial_state(job: Job, components: Components) -> LoopState:
         job.seeds, components.explore_rngs, components.n_actions, components.device, rows, E
     )
     window = LogWindow.empty(rows, components.device)
-    state = LoopState(components, population, Episodes.empty(K, E), window, obs=np.zeros(0))
+    state = LoopState(
+        components,
+        population,
+        Episodes.empty(K, E),
+        window,
+        obs=np.zeros(0),
+        cpu=CpuShare(K),
+        solve=SolveTimes.empty(K),
+    )
     step_only_active(components.envs, population.active)  # waiting and finished agents' envs idle
     if population.refills:  # rows are handed on: each keeps its own clock
         components.learner.enable_agent_clocks()

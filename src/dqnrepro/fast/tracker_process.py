@@ -140,6 +140,18 @@ def _at_exit() -> None:
         _worker.release()
 
 
+def cpu_seconds() -> float:
+    """CPU seconds (user and system) the MLflow process has used so far; 0 without one, or where the
+    system does not say (read from Linux's /proc: no dependency for one number)."""
+    if _worker is None:
+        return 0.0
+    try:
+        fields = Path(f"/proc/{_worker.proc.pid}/stat").read_text().rpartition(")")[2].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
 def should_use(setting: str, fast_paths: bool = True) -> bool:
     """``logging.mlflow_process``: ``auto`` uses the process unless the fast paths are off or this one
     has imported MLflow already (a test session, a sweep's launcher: the import is paid, and the process
