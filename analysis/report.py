@@ -182,11 +182,40 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                 ),
                 "final eval mean": f"{final.mean():.1f}" if final.size else "n/a",
                 "solved (eval >= threshold) [95% Wilson CI]": _solved(d),
+                **time_to_solve_columns(d),
                 "wall time per run (s, median)": _seconds(d["wall_time_s"].median()),
                 "env steps/s (median)": f"{d['env_steps_per_s'].median():.0f}",
             }
         )
     return pd.DataFrame(rows)
+
+
+def _median_iqr(values: np.ndarray, fmt: str = "{:.0f}") -> str:
+    q1, median, q3 = np.percentile(values, [25, 50, 75])
+    return f"{fmt.format(median)} [{fmt.format(q1)}, {fmt.format(q3)}]"
+
+
+def time_to_solve_columns(d: pd.DataFrame) -> dict[str, str]:
+    """Time to solve over the variant's solved seeds (median [IQR]; the others counted apart: they never
+    solved), and what a solved seed cost: every seed's core seconds over the solved seeds' count."""
+    solved = d[(d["final_eval"] >= d["solved_score"]) & d["time_to_solve_env_steps"].notna()]
+    never = f"{len(d) - len(solved)}/{len(d)} never solved"
+    if solved.empty:
+        return {
+            "time to solve, env steps: median [IQR]": f"n/a ({never})",
+            "time to solve, core s: median [IQR]": "n/a",
+            "core s per solved seed": "n/a",
+        }
+    core = d["core_s"]
+    return {
+        "time to solve, env steps: median [IQR]": (
+            f"{_median_iqr(solved['time_to_solve_env_steps'].to_numpy())} ({never})"
+        ),
+        "time to solve, core s: median [IQR]": _median_iqr(
+            solved["time_to_solve_core_s"].to_numpy(), "{:.1f}"
+        ),
+        "core s per solved seed": f"{core.sum() / len(solved):.1f}" if core.notna().all() else "n/a",
+    }
 
 
 def score_range(per_run: pd.DataFrame) -> tuple[float, float]:

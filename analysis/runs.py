@@ -48,8 +48,14 @@ RUN_COLUMNS = [
     "wall_time_s",
     "env_steps",
     "env_steps_per_s",
+    "core_s",  # the agent's share of its job's CPU seconds (NaN: a run from before they were kept)
+    # until its first periodic greedy eval reached the threshold (NaN: not solved, or not kept)
+    "time_to_solve_env_steps",
+    "time_to_solve_wall_s",
+    "time_to_solve_core_s",
     "start_time",
 ]
+COST_METRICS = ("core_s", "time_to_solve_env_steps", "time_to_solve_wall_s", "time_to_solve_core_s")
 
 
 def open_store(tracking_uri: str) -> MlflowClient:
@@ -259,6 +265,7 @@ def load_study(
                 "wall_time_s": float("nan") if wall is None else wall,
                 "env_steps": float("nan") if env_steps is None else env_steps,
                 "env_steps_per_s": float("nan") if sps is None else sps,
+                **{name: float(metrics.get(f"summary/{name}", float("nan"))) for name in COST_METRICS},
                 "start_time": r.info.start_time,
             }
         )

@@ -400,7 +400,7 @@ def write_page(
     import mlflow
 
     from analysis import figures
-    from analysis.report import analyse
+    from analysis.report import analyse, time_to_solve_columns
     from analysis.runs import load_study
     from analysis.statistics import bootstrap_ci, iqm, wilson_interval
 
@@ -445,6 +445,10 @@ def write_page(
                     "wall (s)": f"{wall:.0f}" + (" (sum of runs, 1 core each)" if peer else " (2 at once)"),
                     # what a seed costs on one core: comparable when the two sides ran different counts
                     "core-s per seed": f"{(wall if peer else 2 * wall) / max(len(d), 1):.0f}",
+                    # the agents' own first periodic eval at the threshold (runs that log it)
+                    "time to solve, core s: median [IQR]": time_to_solve_columns(d)[
+                        "time to solve, core s: median [IQR]"
+                    ],
                 }
             )
         sections += [_md(rows), ""]
@@ -486,7 +490,11 @@ def write_page(
         "cores); the peer's, the sum of its runs' training times, each on one core (so half of it is "
         "the elapsed time on two cores). Columns from the MLflow store through `analysis/` (the "
         "report's code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it; "
-        "`core-s per seed` is the wall time times the cores it held, over the seeds it trained.",
+        "`core-s per seed` is the wall time times the cores it held, over the seeds it trained. "
+        "`time to solve, core s` is, over the solved seeds, each agent's share of its job's CPU seconds "
+        "until its first periodic greedy evaluation at the threshold (evaluation included; its whole run "
+        "where no periodic evaluation reached it): n/a for runs trained before dqnrepro logged it "
+        "(`summary/time_to_solve_core_s`), filled in as the zoo is retrained.",
         "",
     ]
     out.write_text("\n".join(header + sections + footer) + "\n")

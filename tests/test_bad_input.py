@@ -38,6 +38,15 @@ BAD = [
     ),
     (["network.noisy=true", "network.sigma0=0"], r"network\.sigma0 \(0\) must be > 0 for a noisy layer"),
     (["optimizer.lr=-0.001"], r"optimizer\.lr \(-0\.001\) must be > 0"),
+    (["env.num_envs=0"], r"env\.num_envs \(0\) must be >= 1"),
+    (
+        ["env.num_envs=3"],
+        r"replay\.capacity \(100000\) must be a multiple of env\.num_envs \(3\).*e\.g\. 99999",
+    ),
+    (
+        ["budget.stop_when_solved=true"],
+        r"budget\.stop_when_solved \(true\) needs a periodic evaluation.*eval\.every_env_steps \(None\)",
+    ),
     (
         ["agent.batch_size=256", "replay.capacity=100"],
         r"replay\.capacity \(100\) is smaller than agent\.batch_size \(256\)",

@@ -103,6 +103,16 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {  # name -> (overrides, fingerprin
 # Keys of a population checkpoint that say where and when it was written, not what was learned (rng:
 # the process-wide generators, which whatever ran before in the process moved; no job draws from them).
 VOLATILE = ("config", "run_ids", "elapsed_s", "study", "rng")
+# What later changes added beside the recorded state, none of it numerics, left out of the comparison:
+# each agent's share of the job's CPU time and its time to solve (the checkpoint's keys and the summary
+# metrics that hold them; timing, like TIMING's, which no two runs share).
+ADDED_KEYS = ("cpu_share", "solve_times")
+ADDED_METRICS = (
+    "summary/core_s",
+    "summary/time_to_solve_env_steps",
+    "summary/time_to_solve_wall_s",
+    "summary/time_to_solve_core_s",
+)
 
 
 def machine_key() -> str:
@@ -171,7 +181,7 @@ def fingerprint(result: TrainResult, client=None) -> dict[str, Any]:
     population = result.output_dir / "checkpoint.pt"
     if population.is_file():
         payload = load_checkpoint(population)
-        found["population_keys"] = sorted(payload)
+        found["population_keys"] = sorted(k for k in payload if k not in ADDED_KEYS)
     if client is not None:
         found["mlflow"] = {str(a.seed): mlflow_fingerprint(client, a.run_id) for a in result.agents}
     return found
@@ -180,7 +190,7 @@ def fingerprint(result: TrainResult, client=None) -> dict[str, Any]:
 def mlflow_fingerprint(client, run_id: str) -> dict[str, Any]:
     run = client.get_run(run_id)
     metrics = {}
-    for key in sorted(run.data.metrics):
+    for key in sorted(k for k in run.data.metrics if k not in ADDED_METRICS):
         points = sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
         metrics[key] = digest([s for s, _ in points] if key in TIMING else points)
     tags = sorted(k for k in run.data.tags if not k.startswith("mlflow.") or k == "mlflow.runName")
@@ -217,7 +227,7 @@ def test_presets_train_as_the_recorded_fingerprints(name, train, client):
 
 def _population_state(path: Path) -> dict[str, str]:
     payload = load_checkpoint(path)
-    return {k: digest(v) for k, v in payload.items() if k not in VOLATILE}
+    return {k: digest(v) for k, v in payload.items() if k not in VOLATILE + ADDED_KEYS}
 
 
 def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_job(train, client, tmp_path):
@@ -226,7 +236,7 @@ def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_
     # the job's last population checkpoint is the one of env step 1500: the same state, key for key
     new_checkpoint = uninterrupted.output_dir / "checkpoint.pt"
     old = load_checkpoint(OLD_CHECKPOINT)
-    assert sorted(load_checkpoint(new_checkpoint)) == sorted(old)
+    assert sorted(k for k in load_checkpoint(new_checkpoint) if k not in ADDED_KEYS) == sorted(old)
     assert old["env_step"] == 1500 and old["format_version"] == 1
     _record_or_compare("resumed", found)  # skips (after the checks above) on a machine without an entry
     same_cpu = machine_key().startswith(OLD_CHECKPOINT_CPU)

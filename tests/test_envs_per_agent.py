@@ -184,3 +184,47 @@ def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_
         policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
         for name in policy_a:
             assert torch.equal(policy_a[name], policy_b[name]), name
+
+
+SOLVES_SOON = [  # a low bar the greedy policy reaches within a few thousand env steps
+    "+experiment=cartpole",
+    *SMOKE,
+    "env.solved_score=40",
+    "budget.env_steps=6000",
+    "eval.every_env_steps=400",
+    "eval.episodes=3",
+    "num_seeds=2",
+]
+
+
+def test_stop_when_solved_ends_an_agent_at_its_first_periodic_eval_at_the_threshold(train, client):
+    # E = 4 with stop_when_solved: each agent ends at the first periodic evaluation whose mean reached
+    # the threshold, then gets its final evaluation; its time to solve is that evaluation's moment
+    result = train([*SOLVES_SOON, "env.num_envs=4", "budget.stop_when_solved=true"], study="stop-solved")
+    for agent in result.agents:
+        s = agent.summary
+        evals = client.get_metric_history(agent.run_id, "eval/return_mean")
+        periodic = sorted((m.step, m.value) for m in evals)[:-1]  # the last point: the final evaluation
+        first_hit = next(step for step, value in periodic if value >= 40)
+        assert s["env_steps"] == first_hit < 6000, "it stopped at its first hit"
+        assert max(step for step, _ in periodic) == first_hit  # no periodic evaluation after it
+        assert 0 < s["core_s"]
+        if s["solved"]:  # the final evaluation on fresh episodes decides
+            assert s["time_to_solve_env_steps"] == first_hit
+            assert 0 < s["time_to_solve_core_s"] <= s["core_s"]
+            assert (
+                0 < s["time_to_solve_wall_s"] <= s["wall_time_s"] + 1.0
+            )  # wall_time_s: before the final eval
+        else:
+            assert "time_to_solve_env_steps" not in s
+
+
+def test_time_to_solve_is_measured_without_stopping(train):
+    result = train([*SOLVES_SOON, "budget.env_steps=3000"], study="solve-times")
+    solved = [a.summary for a in result.agents if a.summary["solved"]]
+    assert solved, "the low bar should be reached"
+    for s in solved:
+        assert s["env_steps"] == 3000  # trained on to its budget
+        at_end = s["time_to_solve_env_steps"] == 3000  # no periodic evaluation reached it: the whole run
+        assert s["time_to_solve_env_steps"] % 400 == 0 or at_end
+        assert s["time_to_solve_core_s"] < s["core_s"] or at_end

@@ -33,7 +33,15 @@ COMMON = [
     "logging.progress=false",
     "eval.episodes=3",
 ]
-TIMING = ("train/sps", "summary/wall_time_s", "summary/env_steps_per_s")  # the clock's, not the agent's
+# the clock's, not the agent's: steps compared, not values
+TIMING = (
+    "train/sps",
+    "summary/wall_time_s",
+    "summary/env_steps_per_s",
+    "summary/core_s",
+    "summary/time_to_solve_wall_s",
+    "summary/time_to_solve_core_s",
+)
 
 
 def _train(args: list[str], cwd: Path) -> subprocess.Popen:

@@ -214,7 +214,8 @@ def _store_contents(client: MlflowClient, run_id: str) -> dict:
     metrics = {
         key: [(m.step, m.value) for m in client.get_metric_history(run_id, key)] for key in run.data.metrics
     }
-    timing = ("summary/wall_time_s", "summary/env_steps_per_s", "train/sps")
+    timing = ("summary/wall_time_s", "summary/env_steps_per_s", "train/sps", "summary/core_s")
+    timing += ("summary/time_to_solve_wall_s", "summary/time_to_solve_core_s")
     return {
         "status": run.info.status,
         "metrics": {k: v for k, v in metrics.items() if k not in timing},
