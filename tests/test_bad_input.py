@@ -41,7 +41,7 @@ BAD = [
     (["env.num_envs=0"], r"env\.num_envs \(0\) must be >= 1"),
     (
         ["env.num_envs=3"],
-        r"replay\.capacity \(100000\) must be a multiple of env\.num_envs \(3\).*e\.g\. 99999",
+        r"replay\.capacity \(50000\) must be a multiple of env\.num_envs \(3\).*e\.g\. 49998",
     ),
     (
         ["budget.stop_when_solved=true"],

@@ -285,8 +285,9 @@ class UniformReplay:
         if E > 1 and (int(capacity) % E or int(capacity) < E * max(int(n_step), int(frame_stack))):
             fits = max(E * max(int(n_step), int(frame_stack)), int(capacity) // E * E)
             raise ValueError(
-                f"capacity ({capacity}) must be a multiple of env.num_envs ({E}), each env keeping an equal "
-                f"stretch of its agent's ring, of at least n_step x num_envs transitions: e.g. {fits}"
+                f"capacity ({capacity}) must be a multiple of env.num_envs ({E}) (each env keeps an equal "
+                f"stretch of its agent's ring) and at least num_envs x n_step (or x the frame stack): "
+                f"e.g. {fits}"
             )
         self.envs_per_agent = E
         self.capacity = int(capacity)
