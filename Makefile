@@ -69,9 +69,10 @@ zoo: install ## classic-control presets vs SB3 DQN / QR-DQN with RL Zoo's settin
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	MLFLOW_TRACKING_URI="$(STORE)" $(BIN)/python benchmarks/zoo.py $(ARGS)
 
-bench: install ## dqnrepro vs Stable-Baselines3 DQN, A B A B, ratios -> benchmarks/results/ (~17 min; ARGS=--quick)
+bench: install ## dqnrepro vs SB3 DQN, A B A B (~17 min; ARGS=--quick), then time to a solved seed, 20 seeds per row (~60 min; SOLVE_ARGS) -> benchmarks/results/
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python benchmarks/bench.py $(ARGS)
+	$(BIN)/python benchmarks/time_to_solve.py $(SOLVE_ARGS)
 
 bench-revisions: install ## this working tree against git revision OLD on dqnrepro's bench cases, A B A B (~16 min)
 	@test -n "$(OLD)" || { echo "give OLD=<git revision>, e.g. make bench-revisions OLD=HEAD~3"; exit 2; }

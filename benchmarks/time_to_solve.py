@@ -40,15 +40,18 @@ RESULTS = ROOT / "benchmarks" / "results"
 SEEDS = list(range(2000, 2020))  # fixed before the first run; no search or check used them
 STOP = ["budget.stop_when_solved=true", "eval.every_env_steps=2500"]
 ROWS: dict[str, list[str] | None] = {  # None: the peer
-    "cartpole": ["+experiment=cartpole"],
     "cartpole_tuned": ["+experiment=cartpole_tuned"],
     "cartpole_tuned_stop": ["+experiment=cartpole_tuned", *STOP],
+    # the best E of the pilot (--pilot; docs/performance.md): four envs, four updates per iteration (one
+    # per env step, as the preset), tau for four env steps' worth of the preset's soft update
     "cartpole_tuned_e4_stop": [
         "+experiment=cartpole_tuned",
         "env.num_envs=4",
-        "agent.gradient_steps=2",
+        "agent.gradient_steps=4",
+        "target_update.tau=0.0776",
         *STOP,
     ],
+    "cartpole": ["+experiment=cartpole"],
     "sb3_dqn_rl_zoo": None,
 }
 # `--pilot`: the envs per agent tried on seeds of their own before the table's run picked its best E
@@ -60,8 +63,22 @@ PILOT_ROWS: dict[str, list[str] | None] = {
         f"agent.gradient_steps={g}",
         *STOP,
     ]
-    for e, g in ((1, 1), (2, 1), (4, 2), (4, 4), (8, 4))
+    for e, g in ((1, 1), (4, 2), (4, 4), (8, 4))
 }
+# a soft target update every iteration moves tau per E env steps: 1 - (1 - 0.02)^E keeps the preset's
+# pace per env step (and per update, with E updates per iteration)
+PILOT_ROWS.update(
+    {
+        f"e{e}_gs{e}_tau_stop": [
+            "+experiment=cartpole_tuned",
+            f"env.num_envs={e}",
+            f"agent.gradient_steps={e}",
+            f"target_update.tau={1 - 0.98**e:.4f}",
+            *STOP,
+        ]
+        for e in (4, 8)
+    }
+)
 FIELDS = [
     "row",
     "seed",

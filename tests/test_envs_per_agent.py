@@ -203,12 +203,13 @@ def test_stop_when_solved_ends_an_agent_at_its_first_periodic_eval_at_the_thresh
     result = train([*SOLVES_SOON, "env.num_envs=4", "budget.stop_when_solved=true"], study="stop-solved")
     for agent in result.agents:
         s = agent.summary
-        evals = client.get_metric_history(agent.run_id, "eval/return_mean")
-        periodic = sorted((m.step, m.value) for m in evals)[:-1]  # the last point: the final evaluation
-        first_hit = next(step for step, value in periodic if value >= 40)
-        assert s["env_steps"] == first_hit < 6000, "it stopped at its first hit"
-        assert max(step for step, _ in periodic) == first_hit  # no periodic evaluation after it
-        assert 0 < s["core_s"]
+        evals = [(m.step, m.value) for m in client.get_metric_history(agent.run_id, "eval/return_mean")]
+        first_hit = s["env_steps"]  # where it stopped: the periodic eval there and the final one
+        assert first_hit < 6000 and first_hit % 400 == 0
+        assert all(value < 40 for step, value in evals if step < first_hit), "it stopped at its first hit"
+        assert any(value >= 40 for step, value in evals if step == first_hit)
+        assert max(step for step, _ in evals) == first_hit  # nothing after it
+        assert s["core_s"] > 0
         if s["solved"]:  # the final evaluation on fresh episodes decides
             assert s["time_to_solve_env_steps"] == first_hit
             assert 0 < s["time_to_solve_core_s"] <= s["core_s"]
@@ -228,3 +229,35 @@ def test_time_to_solve_is_measured_without_stopping(train):
         at_end = s["time_to_solve_env_steps"] == 3000  # no periodic evaluation reached it: the whole run
         assert s["time_to_solve_env_steps"] % 400 == 0 or at_end
         assert s["time_to_solve_core_s"] < s["core_s"] or at_end
+
+
+@pytest.mark.parametrize("learner", ["c51", "qr", "iqn"])
+def test_every_learner_with_three_envs_per_agent_trains_in_a_population_as_alone(train, learner):
+    from conftest import SMALL_DISTRIBUTIONAL
+
+    args = ["+experiment=cartpole", *SMOKE, "env.num_envs=3", "network.noisy=true", "budget.env_steps=600"]
+    args += SMALL_DISTRIBUTIONAL[learner]
+    population = train([*args, "num_seeds=2", "seed=70"], study=f"e3-{learner}")
+    alone = train([*args, "num_seeds=1", "seed=71"], study=f"e3-{learner}-alone")
+    np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)
+    assert population.agents[1].summary["env_steps"] == 600
+
+
+def test_atari_with_two_envs_per_agent_keeps_each_envs_frame_stacks(train):
+    result = train(
+        [
+            "+experiment=nature_dqn",
+            "env.num_envs=2",
+            "budget.env_steps=600",
+            "agent.learning_starts=200",
+            "exploration.warmup_steps=0",
+            "replay.capacity=1000",
+            "eval.episodes=0",
+            "logging.train_every_env_steps=200",
+        ]
+    )
+    (agent,) = result.agents
+    # train_every 4 with two envs: due every second iteration, from env step 200 to 600
+    assert agent.summary["env_steps"] == 600 and agent.summary["updates"] == (600 - 200) // 4 + 1
+    replay = load_checkpoint(agent.checkpoint)["replay"]
+    assert replay["frames"].shape == (1, 1000, 84, 84) and replay["latest_next"].shape == (1, 2, 84, 84)
