@@ -235,7 +235,8 @@ def test_time_to_solve_is_measured_without_stopping(train):
 def test_every_learner_with_three_envs_per_agent_trains_in_a_population_as_alone(train, learner):
     from conftest import SMALL_DISTRIBUTIONAL
 
-    args = ["+experiment=cartpole", *SMOKE, "env.num_envs=3", "network.noisy=true", "budget.env_steps=600"]
+    args = ["+experiment=cartpole", *SMOKE, "env.num_envs=3", "replay.capacity=3000", "network.noisy=true"]
+    args.append("budget.env_steps=600")
     args += SMALL_DISTRIBUTIONAL[learner]
     population = train([*args, "num_seeds=2", "seed=70"], study=f"e3-{learner}")
     alone = train([*args, "num_seeds=1", "seed=71"], study=f"e3-{learner}-alone")

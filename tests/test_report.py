@@ -17,7 +17,7 @@ from mlflow.entities import Metric, Param, RunTag
 from mlflow.tracking import MlflowClient
 
 from analysis import figures
-from analysis.report import analyse, build_report, main
+from analysis.report import analyse, build_report, main, time_to_solve_columns
 from analysis.runs import ReportError, load_study, open_store, short_labels
 from analysis.statistics import (
     aggregate_estimates,
@@ -363,3 +363,25 @@ def test_the_score_axis_covers_negative_returns():
     assert score_range(acrobot) == (-500.0, -80.0)  # the best final eval is above the threshold
     cartpole = pd.DataFrame({"final_eval": [9.0, 500.0], "success_score": [500.0, 500.0]})
     assert score_range(cartpole) == (0.0, 500.0)
+
+
+def test_time_to_solve_columns_on_hand_worked_numbers():
+    # four seeds, three solved (final eval >= 475): the time to solve over those three, the fourth
+    # counted apart; what a solved seed cost is every seed's core seconds over the three
+    runs = pd.DataFrame(
+        {
+            "final_eval": [500.0, 480.0, 300.0, 500.0],
+            "solved_score": 475.0,
+            "time_to_solve_env_steps": [1000.0, 3000.0, np.nan, 2000.0],
+            "time_to_solve_core_s": [5.0, 15.0, np.nan, 10.0],
+            "core_s": [10.0, 30.0, 50.0, 20.0],
+        }
+    )
+    columns = time_to_solve_columns(runs)
+    assert columns["time to solve, env steps: median [IQR]"] == "2000 [1500, 2500] (1/4 never solved)"
+    assert columns["time to solve, core s: median [IQR]"] == "10.0 [7.5, 12.5]"
+    assert columns["core s per solved seed"] == "36.7"  # 110 / 3
+    none = time_to_solve_columns(runs.assign(final_eval=0.0))
+    assert none["time to solve, env steps: median [IQR]"] == "n/a (4/4 never solved)"
+    # runs from before core seconds were logged: no cost per solved seed rather than a wrong one
+    assert time_to_solve_columns(runs.assign(core_s=np.nan))["core s per solved seed"] == "n/a"
