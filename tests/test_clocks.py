@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dqnrepro.clocks import EVERY_ROW, NO_ROW, Clock, Rows
 from dqnrepro.population import Population
@@ -69,3 +70,20 @@ def test_a_clock_handed_out_keeps_its_moment_when_a_queued_seed_takes_a_row():
     after = population.clock(7)
     assert after.rows().tolist() == [2, 7] and after.agent(2) == 2 and after.agent(1) == 7
     assert before.rows().tolist() == [5, 5] and before.agent(2) == 5  # unchanged
+
+
+def test_cpu_share_splits_each_stretch_among_the_agents_active_in_it():
+    from dqnrepro.costs import CpuShare
+
+    readings = iter([10.0, 13.0, 15.0, 19.0, 20.0, 20.0])  # the job's CPU seconds at each charge
+    share = CpuShare(3, cpu_seconds=lambda: next(readings))
+    share.charge(np.array([True, True, False]))  # 3 s between two agents
+    share.charge(np.array([True, False, False]))  # 2 s, agent 0 alone
+    assert share.core_s.tolist() == [3.5, 1.5, 0.0]
+    share.start(1)  # a refilled row's agent starts from nothing
+    share.charge(np.array([True, True, True]))  # 4 s among three
+    assert share.core_s.tolist() == pytest.approx([3.5 + 4 / 3, 4 / 3, 4 / 3])
+    saved = share.state_dict()
+    share.load_state_dict(saved)  # a resume: what was charged stays, the time before it is not charged again
+    share.charge(np.array([False, False, True]))  # 20 - 20 = 0 s since the load
+    assert share.core_s.tolist() == pytest.approx([3.5 + 4 / 3, 4 / 3, 4 / 3])
