@@ -185,10 +185,10 @@ def _crossed(steps: int | np.ndarray, advanced: int, period: int):  # -> bool | 
 
 class EpisodeEnds(NamedTuple):
     """The episodes that ended in one loop iteration, per agent: ``last[k]`` the index of agent k's last
-    one (-1: none ended), ``count[k]`` how many (up to its E envs)."""
+    one (-1: none ended), ``ended[k]`` how many (up to its E envs)."""
 
     last: np.ndarray  # [K] int64
-    count: np.ndarray  # [K] int64
+    ended: np.ndarray  # [K] int64: how many ended
 
     @classmethod
     def one_each(cls, last: Sequence[int]) -> EpisodeEnds:
@@ -198,8 +198,8 @@ class EpisodeEnds(NamedTuple):
 
     def due(self, period: int) -> np.ndarray:
         """The agents one of whose ended episodes has an index that is a multiple of ``period``."""
-        first = self.last - self.count + 1
-        return (self.count > 0) & (self.last // period > (first - 1) // period)
+        first = self.last - self.ended + 1
+        return (self.ended > 0) & (self.last // period > (first - 1) // period)
 
     def live_part(self, agents: np.ndarray | None) -> EpisodeEnds:
-        return self if agents is None else EpisodeEnds(self.last[agents], self.count[agents])
+        return self if agents is None else EpisodeEnds(self.last[agents], self.ended[agents])
