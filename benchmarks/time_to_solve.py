@@ -25,7 +25,6 @@ import csv
 import ctypes
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -33,6 +32,8 @@ import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+from zoo import cpu_name  # benchmarks/ is this script's folder, so on sys.path
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,13 +96,6 @@ FIELDS = [
 ]
 
 
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []:
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
-
-
 def commit() -> str:
     out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
     dirty = subprocess.run(
@@ -136,7 +130,6 @@ def measure(command: list[str]) -> None:
 
 
 def peer(seed: int, study: str, store: str) -> None:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
     import zoo
 
     task = next(t for t in zoo.TASKS if t.name == "cartpole")

@@ -81,14 +81,9 @@ def epsilon_greedy(
     generator."""
     actions = greedy.copy()
     each = epsilon if isinstance(epsilon, list) else [epsilon] * len(rngs)
-    if actions.ndim == 1 or actions.shape[1] == 1:  # one env per agent (the draws are the same)
-        flat = actions.reshape(-1)
-        for k, (rng, eps) in enumerate(zip(rngs, each, strict=True)):
+    per_agent = actions.reshape(len(rngs), -1)  # a view: [K, E] (E = 1 for ``[K]``)
+    for rng, eps, row in zip(rngs, each, per_agent, strict=True):
+        for e in range(row.size):
             if rng.random() < eps:
-                flat[k] = rng.integers(n_actions)
-        return actions
-    for k, (rng, eps) in enumerate(zip(rngs, each, strict=True)):
-        for e in range(actions.shape[1]):
-            if rng.random() < eps:
-                actions[k, e] = rng.integers(n_actions)
+                row[e] = rng.integers(n_actions)
     return actions
