@@ -38,7 +38,7 @@ $(BIN)/.installed: pyproject.toml
 
 install: $(BIN)/.installed ## create .venv, install the project with the extras in EXTRAS (torch CPU wheel first)
 
-train: install ## train DQN on CartPole, with a GIF of the greedy policy (EXPERIMENT=cartpole, ARGS="key=value ...")
+train: install ## train the cartpole preset until solved, with a GIF of the greedy policy; says solved or not (EXPERIMENT=cartpole, ARGS="key=value ...")
 	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) eval.video=true $(ARGS)
 
 # the suite on every core (pytest-xdist; each test's folders, stores and ports are its own)

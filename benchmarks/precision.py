@@ -1,4 +1,4 @@
-"""What precision=bf16 costs in learning: the `cartpole` preset on 20 seeds, fp32 against bf16.
+"""What precision=bf16 costs in learning: the `cartpole_corrected` preset on 20 seeds, fp32 against bf16.
 
     python benchmarks/precision.py [--seed 200] [--seeds 20] [--out benchmarks/results]
     python benchmarks/precision.py --analyse OUT_FP32 OUT_BF16     # only the table, from two job folders
@@ -38,7 +38,7 @@ THRESHOLD, WINDOW = 475.0, 100
 
 
 def train(
-    precision: str, seed: int, seeds: int, out: Path, experiment: str = "cartpole", extra: tuple = ()
+    precision: str, seed: int, seeds: int, out: Path, experiment: str = "cartpole_corrected", extra: tuple = ()
 ) -> subprocess.Popen:
     """One job of ``seeds`` agents in its own process; its folder gets result.json at the end."""
     overrides = [
@@ -133,7 +133,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=200)
     parser.add_argument("--seeds", type=int, default=20)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
-    parser.add_argument("--experiment", default="cartpole", help="the preset both sides train")
+    parser.add_argument("--experiment", default="cartpole_corrected", help="the preset both sides train")
     parser.add_argument("--overrides", nargs="*", default=[], help="more overrides for both sides")
     parser.add_argument("--threshold", type=float, default=THRESHOLD, help="the score counted as solved")
     parser.add_argument("--analyse", nargs=2, type=Path, metavar=("FP32_DIR", "BF16_DIR"))
@@ -153,7 +153,7 @@ def main() -> None:
     text = table(fp32, bf16, args.threshold)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    name = "precision.md" if args.experiment == "cartpole" else f"precision_{args.experiment}.md"
+    name = "precision.md" if args.experiment == "cartpole_corrected" else f"precision_{args.experiment}.md"
     (args.out / name).write_text(text + "\n")
 
 

@@ -2,7 +2,7 @@
 the other (A) or as one job of ten seeds on five rows, ``population_size=5`` (B), pairs A B A B, MLflow
 off, each preset named on the command line. Prints seconds of training (the jobs' own clocks) and B / A.
 
-    .venv/bin/python benchmarks/refill_ab.py cartpole cartpole_tuned
+    .venv/bin/python benchmarks/refill_ab.py cartpole_corrected cartpole_tuned
 """
 
 from __future__ import annotations
@@ -59,4 +59,4 @@ def main(presets: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["cartpole", "cartpole_tuned"])
+    main(sys.argv[1:] or ["cartpole_corrected", "cartpole_tuned"])

@@ -5,7 +5,9 @@
     python benchmarks/time_to_solve.py --resume             # keep the rows' seeds already measured here
 
 Each seed is one process (``python -m dqnrepro.train ... num_seeds=1``, or Stable-Baselines3's DQN with
-RL Zoo's settings through ``benchmarks/zoo.py``), two at a time (both cores busy, as a study runs). A
+RL Zoo's settings through ``benchmarks/zoo.py``), two at a time (both cores busy, as a study runs);
+a row of ONE_PROCESS trains its 20 seeds as one population in one process (beside the others), each
+seed charged the process's core seconds over 20. A
 process's CPU time is its own and every process it started (the MLflow process included: this script
 is their subreaper, so orphans are waited for and counted), read from ``getrusage``. Per row: seeds
 solved (final greedy evaluation of 10 episodes >= Gymnasium's reward_threshold) with a 95% Wilson
@@ -53,8 +55,13 @@ ROWS: dict[str, list[str] | None] = {  # None: the peer
         *STOP,
     ],
     "cartpole": ["+experiment=cartpole"],
+    "cartpole_k20": ["+experiment=cartpole"],
+    "cartpole_corrected": ["+experiment=cartpole_corrected"],
     "sb3_dqn_rl_zoo": None,
 }
+# rows whose seeds train together, as one population in one process (num_seeds = every seed of the
+# run): each seed's line holds its share of the process's core seconds (the process's over its seeds)
+ONE_PROCESS = {"cartpole_k20"}
 # `--pilot`: the envs per agent tried on seeds of their own before the table's run picked its best E
 PILOT_SEEDS = [500, 501, 502, 503]
 PILOT_ROWS: dict[str, list[str] | None] = {
@@ -136,9 +143,11 @@ def peer(seed: int, study: str, store: str) -> None:
     zoo.train_peer("dqn", task, seed, study, store, None)
 
 
-def run_seed(row: str, seed: int, store: str, out: Path) -> dict:
+def run_seeds(row: str, seeds: list[int], store: str, out: Path) -> list[dict]:
+    """One process: the peer on one seed, or a dqnrepro job of ``seeds`` (consecutive) as a population."""
     study = f"tts-{row}"
     if ROWS[row] is None:
+        [seed] = seeds
         job = [sys.executable, str(Path(__file__)), "peer", str(seed), study, store]
     else:
         job = [
@@ -146,11 +155,11 @@ def run_seed(row: str, seed: int, store: str, out: Path) -> dict:
             "-m",
             "dqnrepro.train",
             *ROWS[row],
-            f"seed={seed}",
-            "num_seeds=1",
+            f"seed={seeds[0]}",
+            f"num_seeds={len(seeds)}",
             f"study={study}",
             f"tracking_uri={store}",
-            f"output_dir={out / row / f'seed{seed}'}",
+            f"output_dir={out / row / f'seed{seeds[0]}'}",
             "logging.progress=false",
             "eval.episodes=10",
         ]
@@ -164,14 +173,17 @@ def run_seed(row: str, seed: int, store: str, out: Path) -> dict:
     )
     timing = json.loads(done.stdout.strip().splitlines()[-1])
     if timing["rc"] != 0:
-        raise RuntimeError(f"{row} seed {seed} failed: {timing['stderr']}")
-    return {
-        "row": row,
-        "seed": seed,
-        "wall_s": timing["wall_s"],
-        "process_core_s": timing["core_s"],
-        **summary_of(store, study, seed),
-    }
+        raise RuntimeError(f"{row} seeds {seeds} failed: {timing['stderr']}")
+    return [
+        {
+            "row": row,
+            "seed": seed,
+            "wall_s": timing["wall_s"],
+            "process_core_s": timing["core_s"] / len(seeds),
+            **summary_of(store, study, seed),
+        }
+        for seed in seeds
+    ]
 
 
 def summary_of(store: str, study: str, seed: int) -> dict:
@@ -262,7 +274,12 @@ def main() -> None:
             kept = list(csv.DictReader(f))
     done = {(r["row"], int(r["seed"])) for r in kept if r["cpu"] == cpu} if args.resume else set()
     kept = [r for r in kept if (r["row"], int(r["seed"])) in done or r["cpu"] != cpu or r["row"] not in rows]
-    todo = [(row, seed) for row in rows for seed in seeds if (row, seed) not in done]
+    # a population first (its one long process beside the other lane's short ones), rerun whole if any
+    # of its seeds is missing
+    todo = [(row, seeds) for row in rows if row in ONE_PROCESS and any((row, s) not in done for s in seeds)]
+    todo += [(row, [seed]) for row in rows if row not in ONE_PROCESS for seed in seeds if (row, seed) not in done]
+    rerun = {(row, s) for row, job_seeds in todo for s in job_seeds}
+    kept = [r for r in kept if r["cpu"] != cpu or (r["row"], int(r["seed"])) not in rerun]
     tmp = Path(tempfile.mkdtemp(prefix="dqnrepro-tts-"))
     store = f"sqlite:///{tmp / 'mlflow.db'}"
     print(f"{len(todo)} processes on {cpu}, {args.lanes} at a time; store {store}", flush=True)
@@ -274,14 +291,15 @@ def main() -> None:
             writer.writerows(sorted(kept, key=lambda r: (list(ROWS).index(r["row"]), int(r["seed"]))))
 
     with ThreadPoolExecutor(args.lanes) as pool:
-        for result in pool.map(lambda job: run_seed(*job, store, tmp), todo):
-            kept.append({**result, "cpu": cpu, "commit": rev})
-            write()  # after every seed: a stopped run keeps what it measured (--resume goes on)
-            print(
-                f"{result['row']} seed {result['seed']}: eval {result['final_eval']:.1f}, "
-                f"{result['process_core_s']:.1f} core-s, {result['wall_s']:.1f} s wall",
-                flush=True,
-            )
+        for results in pool.map(lambda job: run_seeds(*job, store, tmp), todo):
+            kept.extend({**result, "cpu": cpu, "commit": rev} for result in results)
+            write()  # after every process: a stopped run keeps what it measured (--resume goes on)
+            for result in results:
+                print(
+                    f"{result['row']} seed {result['seed']}: eval {result['final_eval']:.1f}, "
+                    f"{result['process_core_s']:.1f} core-s, {result['wall_s']:.1f} s wall",
+                    flush=True,
+                )
     write()
     here = [r for r in kept if r["cpu"] == cpu]
     page = table(here, cpu)

@@ -178,8 +178,9 @@ TASKS = [
         {"dqn": 500.0, "qrdqn": 500.0},
         [
             ("cartpole", ["+experiment=cartpole"]),
+            ("cartpole_corrected", ["+experiment=cartpole_corrected"]),
             ("cartpole_tuned", ["+experiment=cartpole_tuned"]),
-            ("cartpole qr", ["+experiment=cartpole", "learner=qr", "learner.num_quantiles=10"]),
+            ("cartpole_corrected qr", ["+experiment=cartpole_corrected", "learner=qr", "learner.num_quantiles=10"]),
         ],
     ),
     Task(

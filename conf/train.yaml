@@ -34,6 +34,8 @@ fast_paths: true           # the hand-written backward, the flat optimisers and 
 tracking_uri: null         # null: sqlite:///<cwd>/mlflow.db; MLFLOW_TRACKING_URI wins over this key
 output_dir: null           # checkpoints and per-agent files; null: this job's Hydra folder
 objective: iqm             # what a job returns to a sweeper: iqm | mean of its seeds' final greedy evals
+                           # (maximise), or unsolved_then_core_s: seeds not solved + core-s per solved
+                           # seed / 10^4 (minimise; docs/sweeps.md)
 ray_accept_exposure: false # hydra/launcher=ray_local: Ray listens on every address; without this, such a
                            # sweep runs only inside a loopback-only network namespace (unshare -n)
 max_memory_fraction: 0.8   # refuse a job whose estimated memory (replay, networks, optimiser) exceeds

@@ -154,7 +154,7 @@ def _config_in(tmp_path, overrides):
     """The cartpole preset with its own store and output folder under tmp_path."""
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     fixed = [
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         f"tracking_uri={uri}",
         f"output_dir={tmp_path / 'out'}",
         "logging.progress=false",
@@ -254,7 +254,7 @@ CLI_BAD = [
 @pytest.mark.parametrize("override,message", CLI_BAD, ids=[o for o, _ in CLI_BAD])
 def test_cli_prints_a_clear_error_and_starts_no_run(override, message, tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", override],
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole_corrected", override],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -299,7 +299,7 @@ def test_run_that_fails_mid_training_is_marked_failed(tmp_path):
     with pytest.raises(RuntimeError, match="simulator crashed"):
         run_training(cfg, [])
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     assert len(runs) == 2
     for run in runs:
         assert run.info.status == "FAILED"

@@ -49,7 +49,8 @@ RECORD = os.environ.get("DQNREPRO_RECORD_FINGERPRINTS") == "1"
 TIMING = ("train/sps", "summary/wall_time_s", "summary/env_steps_per_s")  # the clock's, not the agent's
 
 RESUMED = [
-    "+experiment=cartpole",
+    "+experiment=cartpole_corrected",
+    "experiment_name=cartpole",  # the name old_checkpoint.pt was written under, when these were `cartpole`'s settings
     "num_seeds=2",
     "budget.env_steps=3000",
     "replay.capacity=1000",  # the ring has wrapped by the checkpoint
@@ -60,10 +61,11 @@ RESUMED = [
     "logging.train_every_env_steps=500",
 ]
 CONFIGS: dict[str, tuple[list[str], bool]] = {  # name -> (overrides, fingerprint the MLflow runs too)
-    "cartpole": (["+experiment=cartpole", "num_seeds=3", "budget.env_steps=4000"], True),
+    # today's cartpole_corrected, recorded when it was the `cartpole` preset (the same settings)
+    "cartpole_corrected": (["+experiment=cartpole_corrected", "num_seeds=3", "budget.env_steps=4000"], True),
     "cartpole_paper": (["+experiment=cartpole_paper", "num_seeds=2", "budget.episodes=40"], False),
     "ablation_all": (
-        ["+experiment=cartpole", "+ablation=all", "num_seeds=2", "budget.env_steps=3000"],
+        ["+experiment=cartpole_corrected", "+ablation=all", "num_seeds=2", "budget.env_steps=3000"],
         False,
     ),
     "minatar_dqn": (
@@ -75,7 +77,7 @@ CONFIGS: dict[str, tuple[list[str], bool]] = {  # name -> (overrides, fingerprin
         [
             # cartpole_tuned as it stood when the fingerprints were recorded, spelled out, so that
             # re-tuning the preset leaves this fixture as it was
-            "+experiment=cartpole",
+            "+experiment=cartpole_corrected",
             "experiment_name=cartpole_tuned",
             "network.hidden_sizes=[64,64]",
             "replay.capacity=25000",

@@ -22,10 +22,10 @@ SHORT = [*SMOKE, "budget.env_steps=600", "eval.episodes=2", "device=cuda"]
 @pytest.mark.parametrize(
     "variant",
     [
-        ["+experiment=cartpole"],
-        ["+experiment=cartpole", "learner=c51_cartpole"],
-        ["+experiment=cartpole", "learner=qr"],
-        ["+experiment=cartpole", "learner=iqn"],
+        ["+experiment=cartpole_corrected"],
+        ["+experiment=cartpole_corrected", "learner=c51_cartpole"],
+        ["+experiment=cartpole_corrected", "learner=qr"],
+        ["+experiment=cartpole_corrected", "learner=iqn"],
         ["+experiment=rainbow_cartpole"],
         ["+experiment=cartpole_paper", "budget.episodes=null", "optimizer=rmsprop"],
         ["+experiment=minatar_dqn", "replay.capacity=2000", "env.max_episode_steps=150"],
@@ -43,9 +43,9 @@ def test_every_learner_trains_on_cuda_and_its_checkpoint_loads_on_the_cpu(varian
 
 
 def test_on_cuda_a_seed_repeats_and_trains_the_same_alone_as_in_a_population(train):
-    population = train(["+experiment=cartpole", "num_seeds=3", "seed=40", *SHORT], study="cuda-pop")
-    again = train(["+experiment=cartpole", "num_seeds=3", "seed=40", *SHORT], study="cuda-again")
-    alone = train(["+experiment=cartpole", "num_seeds=1", "seed=41", *SHORT], study="cuda-alone")
+    population = train(["+experiment=cartpole_corrected", "num_seeds=3", "seed=40", *SHORT], study="cuda-pop")
+    again = train(["+experiment=cartpole_corrected", "num_seeds=3", "seed=40", *SHORT], study="cuda-again")
+    alone = train(["+experiment=cartpole_corrected", "num_seeds=1", "seed=41", *SHORT], study="cuda-alone")
     for a, b in zip(population.agents, again.agents, strict=True):
         np.testing.assert_array_equal(a.episode_returns, b.episode_returns)
     np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)

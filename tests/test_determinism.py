@@ -14,8 +14,8 @@ def _history(client, run_id, key):
 
 
 def test_same_seed_gives_identical_metrics_and_different_seeds_differ(train, client):
-    a = train(["+experiment=cartpole", "num_seeds=2", "seed=11", *SHORT], study="det-a")
-    b = train(["+experiment=cartpole", "num_seeds=2", "seed=11", *SHORT], study="det-b")
+    a = train(["+experiment=cartpole_corrected", "num_seeds=2", "seed=11", *SHORT], study="det-a")
+    b = train(["+experiment=cartpole_corrected", "num_seeds=2", "seed=11", *SHORT], study="det-b")
     for x, y in zip(a.agents, b.agents, strict=True):
         np.testing.assert_array_equal(x.episode_returns, y.episode_returns)
         assert x.final_eval_mean == y.final_eval_mean
@@ -29,8 +29,8 @@ def test_same_seed_gives_identical_metrics_and_different_seeds_differ(train, cli
 
 
 def test_an_agent_trains_the_same_alone_as_inside_a_population(train):
-    population = train(["+experiment=cartpole", "num_seeds=3", "seed=20", *SHORT], study="pop")
-    alone = train(["+experiment=cartpole", "num_seeds=1", "seed=21", *SHORT], study="alone")
+    population = train(["+experiment=cartpole_corrected", "num_seeds=3", "seed=20", *SHORT], study="pop")
+    alone = train(["+experiment=cartpole_corrected", "num_seeds=1", "seed=21", *SHORT], study="alone")
     np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)
     assert population.agents[1].final_eval_mean == alone.agents[0].final_eval_mean
     # bit for bit: any rounding difference would grow until the returns differ in longer runs

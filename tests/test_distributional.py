@@ -165,7 +165,7 @@ LEARNERS = {
 
 def _learner_of(overrides: list[str], seeds: list[int]):
     cfg = compose_config(
-        ["+experiment=cartpole", *overrides] if "+experiment" not in overrides[0] else overrides
+        ["+experiment=cartpole_corrected", *overrides] if "+experiment" not in overrides[0] else overrides
     )
     cfg = apply_command_line_choices(cfg, overrides)
     validate(cfg)
@@ -242,7 +242,7 @@ SHORT = ["budget.env_steps=600", "checkpoint.every_env_steps=400", "eval.episode
 
 
 def _train(tmp_path, name: str, folder: str, *extra: str):
-    base = LEARNERS[name] if name == "rainbow" else ["+experiment=cartpole", *LEARNERS[name]]
+    base = LEARNERS[name] if name == "rainbow" else ["+experiment=cartpole_corrected", *LEARNERS[name]]
     overrides = [*base, *SMOKE, *SHORT, "logging.progress=false", f"output_dir={tmp_path / folder}", *extra]
     return run_training(compose_config(overrides), overrides)
 

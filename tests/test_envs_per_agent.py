@@ -92,9 +92,9 @@ def test_env_zero_keeps_the_env_streams_seed_and_the_others_differ():
 
 E4 = ["env.num_envs=4", *SMOKE, "eval.episodes=3"]
 POPULATION_PRESETS = {
-    "uniform_1step": ["+experiment=cartpole", "budget.env_steps=800"],
+    "uniform_1step": ["+experiment=cartpole_corrected", "budget.env_steps=800"],
     "per_3step": [
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         "replay=prioritized",
         "replay.n_step=3",
         "replay.capacity=2000",
@@ -132,7 +132,7 @@ def test_every_count_sums_the_agents_envs(train, client):
     # 1004 env steps; learning from 64 env steps on, one update per crossing of a multiple of
     # train_every = 8 (every second iteration): iterations at 64, 72, ..., 1000
     result = train(
-        ["+experiment=cartpole", *E4, "budget.env_steps=1002", "agent.train_every=8"], study="e4-counts"
+        ["+experiment=cartpole_corrected", *E4, "budget.env_steps=1002", "agent.train_every=8"], study="e4-counts"
     )
     summary = result.agents[0].summary
     assert summary["env_steps"] == 1004
@@ -157,7 +157,7 @@ def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     args = [
         *SMOKE,
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         "replay=prioritized",
         "replay.n_step=3",
         "env.num_envs=4",
@@ -187,7 +187,7 @@ def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_
 
 
 SOLVES_SOON = [  # a low bar the greedy policy reaches within a few thousand env steps
-    "+experiment=cartpole",
+    "+experiment=cartpole_corrected",
     *SMOKE,
     "env.solved_score=40",
     "budget.env_steps=6000",
@@ -235,7 +235,7 @@ def test_time_to_solve_is_measured_without_stopping(train):
 def test_every_learner_with_three_envs_per_agent_trains_in_a_population_as_alone(train, learner):
     from conftest import SMALL_DISTRIBUTIONAL
 
-    args = ["+experiment=cartpole", *SMOKE, "env.num_envs=3", "replay.capacity=3000", "network.noisy=true"]
+    args = ["+experiment=cartpole_corrected", *SMOKE, "env.num_envs=3", "replay.capacity=3000", "network.noisy=true"]
     args.append("budget.env_steps=600")
     args += SMALL_DISTRIBUTIONAL[learner]
     population = train([*args, "num_seeds=2", "seed=70"], study=f"e3-{learner}")

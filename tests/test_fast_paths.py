@@ -23,7 +23,7 @@ def _final_weights(result) -> list[torch.Tensor]:
 def test_without_the_fast_paths_a_job_trains_bit_identically_where_they_are_exact(train):
     # C51 has no hand-written backward: the only fast path it takes is the flat optimiser
     args = [
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         *SMALL_DISTRIBUTIONAL["c51"],
         *SMOKE,
         "num_seeds=2",
@@ -37,7 +37,7 @@ def test_without_the_fast_paths_a_job_trains_bit_identically_where_they_are_exac
 
 
 def test_without_the_fast_paths_dqn_learns_through_autograd_and_torch_optim(train):
-    args = ["+experiment=cartpole", *SMOKE, "logging.mlflow=false"]
+    args = ["+experiment=cartpole_corrected", *SMOKE, "logging.mlflow=false"]
     with_fast, plain = (
         train(args, study="dqn-fast-on"),
         train([*args, "fast_paths=false"], study="dqn-fast-off"),
@@ -53,9 +53,9 @@ def test_without_the_fast_paths_dqn_learns_through_autograd_and_torch_optim(trai
 
 
 def test_the_switch_is_read_from_the_command_line_before_hydra_composes():
-    assert fast.off_in(["+experiment=cartpole", "fast_paths=false"])
+    assert fast.off_in(["+experiment=cartpole_corrected", "fast_paths=false"])
     assert fast.off_in(["fast_paths=False"]) and fast.off_in(["+fast_paths=0"])
-    assert not fast.off_in(["+experiment=cartpole", "fast_paths=true"]) and not fast.off_in([])
+    assert not fast.off_in(["+experiment=cartpole_corrected", "fast_paths=true"]) and not fast.off_in([])
     # without the fast paths a job's MLflow client runs in its own process only when asked to
     assert not tracker_process.should_use("auto", fast_paths=False)
     assert tracker_process.should_use("separate", fast_paths=False)

@@ -20,7 +20,7 @@ from dqnrepro.tracking import import_unsent
 from dqnrepro.train import run_training
 
 JOB = [
-    "+experiment=cartpole",
+    "+experiment=cartpole_corrected",
     *SMOKE,
     "budget.env_steps=400",
     "num_seeds=2",

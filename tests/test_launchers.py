@@ -22,7 +22,7 @@ def _two_seed_sweep(*launcher_overrides: str) -> list[str]:
         "-m",
         "dqnrepro.train",
         "-m",
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         *SMOKE,
         "seed=0,1",
         *launcher_overrides,
@@ -32,7 +32,7 @@ def _two_seed_sweep(*launcher_overrides: str) -> list[str]:
 def _sweep_ok(tmp_path, out):
     assert out.returncode == 0, out.stderr[-3000:]
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
-    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     parent = [r for r in runs if r.data.tags.get("sweep") == "parent"]
     children = [r for r in runs if r.data.tags.get("sweep") != "parent"]
     assert len(parent) == 1 and parent[0].info.status == "FINISHED"
@@ -73,14 +73,14 @@ def test_a_preempted_submitit_job_requeues_and_resumes(tmp_path):
     checkpoints, hands the signal to submitit, which requeues it; the requeued job resumes (resume=auto)."""
     cmd = [
         sys.executable, "-m", "dqnrepro.train", "-m", "hydra/launcher=submitit_local",
-        "hydra.launcher.timeout_min=10", "+experiment=cartpole", "seed=0", "budget.env_steps=12000",
+        "hydra.launcher.timeout_min=10", "+experiment=cartpole_corrected", "seed=0", "budget.env_steps=12000",
         "checkpoint.every_env_steps=2000", "logging.progress=false", "eval.episodes=2", "resume=auto",
     ]  # fmt: skip
     sweep = subprocess.Popen(
         cmd, cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
     deadline = time.time() + 300
-    while not list(tmp_path.glob("multirun/cartpole/*/0/checkpoint.json")):
+    while not list(tmp_path.glob("multirun/cartpole_corrected/*/0/checkpoint.json")):
         assert time.time() < deadline and sweep.poll() is None, sweep.communicate()[0][-3000:]
         time.sleep(0.1)
     pid = _job_process(tmp_path)
@@ -88,10 +88,10 @@ def test_a_preempted_submitit_job_requeues_and_resumes(tmp_path):
     os.kill(pid, signal.SIGUSR2)
     out, _ = sweep.communicate(timeout=600)
     assert sweep.returncode == 0, out[-3000:]
-    logs = "".join(p.read_text() for p in tmp_path.glob("multirun/cartpole/*/.submitit/*/*_log.err"))
+    logs = "".join(p.read_text() for p in tmp_path.glob("multirun/cartpole_corrected/*/.submitit/*/*_log.err"))
     assert "Caught signal SIGUSR2" in logs and "resumed " in logs
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
-    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id], "tags.seed = '0'")
+    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id], "tags.seed = '0'")
     [run] = runs
     assert run.info.status == "FINISHED" and int(run.data.tags["resumed_at_env_step"]) >= 2000
     assert "status_reason" not in run.data.tags  # the stop's reason went with the resume

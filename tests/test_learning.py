@@ -1,41 +1,43 @@
 """Learning itself: real CartPole-v1 trainings with fixed seeds reach a greedy evaluation of >= 475 (the
-distributional learners, on a shorter budget, well above a random policy)."""
+distributional learners, on a shorter budget, well above a random policy); Acrobot swings up."""
 
 import pytest
 
 from conftest import SMALL_DISTRIBUTIONAL
+from dqnrepro.train import report
 
 SOLVED = 475  # Gymnasium's reward_threshold for CartPole-v1
 
 
 @pytest.mark.slow
-def test_cartpole_tuned_solves_with_fixed_seeds(train, client):
-    # Seed 400 solves, as did every seed of its check (the YAML header has the counts).
-    result = train(["+experiment=cartpole_tuned", "seed=400"])
+def test_the_cartpole_preset_solves_seeds_trained_together_and_stops_when_solved(train, client):
+    # The usage line's preset, as `make train` runs it, on four seeds no search or check used, as one
+    # population: each agent stops at its first periodic greedy eval >= 475, then its final greedy eval
+    # (10 fresh episodes) decides "solved". The preset solved 6/6 search and 20/20 check seeds here; a
+    # CPU with other kernels changes each seed's luck, so one miss in four is allowed, never a collapse.
+    result = train(["+experiment=cartpole", "seed=700", "num_seeds=4"])
+    solved = [a for a in result.agents if a.final_eval_mean >= SOLVED]
+    assert len(solved) >= 3, [(a.seed, a.final_eval_mean) for a in result.agents]
     for agent in result.agents:
-        assert agent.final_eval_mean >= SOLVED, (agent.seed, agent.final_eval_mean)
-        assert client.get_run(agent.run_id).data.metrics["summary/solved"] == 1.0
+        assert agent.final_eval_mean >= 200, (agent.seed, agent.final_eval_mean)  # a random policy: ~22
+        summary = client.get_run(agent.run_id).data.metrics
+        assert summary["summary/solved"] == float(agent.final_eval_mean >= SOLVED)
         # the first ten episodes come before learning starts, at epsilon near 1: ~22 steps, a random policy's
-        first10 = agent.episode_returns[:10].mean()
-        assert agent.summary["last100_mean"] > 2 * first10  # training improved too, not only the eval
-
-
-@pytest.mark.slow
-def test_cartpole_preset_learns_with_a_fixed_seed(train):
-    # The cartpole preset solves about 4 seeds in 10 (docs/zoo.md), so whether one seed solves is luck,
-    # and the CPU's kernels change the luck (seed 0: 500 on an Intel Xeon, 319.5 on an AMD EPYC). What
-    # holds on any machine: its greedy policy balances ten times as long as a random one (~22 steps).
-    result = train(["+experiment=cartpole", "seed=0"])
-    agent = result.agents[0]
-    assert agent.final_eval_mean >= 220, agent.final_eval_mean
-    assert agent.summary["last100_mean"] > 2 * agent.episode_returns[:10].mean()
+        assert agent.summary["last100_mean"] > 2 * agent.episode_returns[:10].mean()
+    for agent in solved:  # stopped early, at a periodic evaluation, not at the 50k budget
+        assert agent.summary["env_steps"] < 50_000
+        assert agent.summary["time_to_solve_env_steps"] == agent.summary["env_steps"]
+    # what `make train` prints last: solved or not against the env's threshold, with the time it took
+    last = report(result).splitlines()[-1]
+    assert last.startswith(f"CartPole-v1: {'SOLVED' if len(solved) == 4 else 'NOT SOLVED'} by {len(solved)}/4 seeds")
+    assert f"in {result.wall_time_s:.1f} s" in last
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SMALL_DISTRIBUTIONAL)
 def test_each_distributional_learner_learns_cartpole(train, name):
     # the cartpole preset's schedule on 8k env steps: a random policy lasts ~22 steps
-    result = train(["+experiment=cartpole", *SMALL_DISTRIBUTIONAL[name], "budget.env_steps=8000", "seed=0"])
+    result = train(["+experiment=cartpole_corrected", *SMALL_DISTRIBUTIONAL[name], "budget.env_steps=8000", "seed=0"])
     agent = result.agents[0]
     assert agent.final_eval_mean >= 100, agent.final_eval_mean
     assert agent.summary["last100_mean"] > 2 * agent.episode_returns[:10].mean()

@@ -16,7 +16,7 @@ from conftest import MlflowServer, subprocess_env
 
 BUDGET = 16_000
 COMMON = [
-    "+experiment=cartpole",
+    "+experiment=cartpole_corrected",
     f"budget.env_steps={BUDGET}",
     "logging.train_every_env_steps=200",
     "logging.flush_every_s=0.5",
@@ -38,7 +38,7 @@ def _wait_for_metrics(client: MlflowClient, proc: subprocess.Popen) -> str:
     deadline = time.time() + 120
     while time.time() < deadline:
         assert proc.poll() is None, proc.communicate()[0][-3000:]
-        experiment = client.get_experiment_by_name("cartpole")
+        experiment = client.get_experiment_by_name("cartpole_corrected")
         runs = client.search_runs([experiment.experiment_id]) if experiment else []
         if runs and client.get_metric_history(runs[0].info.run_id, "episode/return"):
             return runs[0].info.run_id
@@ -141,7 +141,7 @@ def test_a_server_lost_while_the_runs_start_leaves_none_running(tmp_path):
         client = MlflowClient(server.url)
         deadline = time.time() + 120
         while not (time.time() > deadline or proc.poll() is not None):
-            experiment = client.get_experiment_by_name("cartpole")
+            experiment = client.get_experiment_by_name("cartpole_corrected")
             if experiment and client.search_runs([experiment.experiment_id], max_results=1):
                 break  # the first runs exist: the server goes away while the others are being created
             time.sleep(0.02)
@@ -151,7 +151,7 @@ def test_a_server_lost_while_the_runs_start_leaves_none_running(tmp_path):
         assert "cannot be reached (starting run" in out and "are marked FAILED in" in out, out[-3000:]
         server.start()
         _import(tmp_path / "out" / "unsent.json")
-        runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+        runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
         assert 0 < len(runs) < 100 and {r.info.status for r in runs} == {"FAILED"}
         assert all("while the job's runs were being started" in r.data.tags["status_reason"] for r in runs)
     finally:

@@ -70,7 +70,7 @@ def test_bf16_gradients_by_hand_equal_autograd_under_autocast_and_round_the_fp32
 @pytest.mark.parametrize(
     "preset",
     [
-        ["+experiment=cartpole"],  # the hand-written backward
+        ["+experiment=cartpole_corrected"],  # the hand-written backward
         ["+experiment=rainbow_cartpole", "agent.learning_starts=200"],  # autograd: C51, dueling, noisy
     ],
     ids=["dqn-by-hand", "rainbow-autocast"],
@@ -86,8 +86,8 @@ def test_bf16_agent_trains_the_same_alone_as_inside_a_population(train, preset):
 
 
 def test_bf16_learns_differently_from_fp32_and_is_part_of_the_variant(train):
-    fp32 = train(["+experiment=cartpole", *SMOKE, "budget.env_steps=600", "eval.episodes=2", "seed=5"])
-    bf16 = train(["+experiment=cartpole", *SHORT, "seed=5"])
+    fp32 = train(["+experiment=cartpole_corrected", *SMOKE, "budget.env_steps=600", "eval.episodes=2", "seed=5"])
+    bf16 = train(["+experiment=cartpole_corrected", *SHORT, "seed=5"])
     weights = [load_checkpoint(r.agents[0].checkpoint)["online"] for r in (fp32, bf16)]
     assert any(not torch.equal(weights[0][n], weights[1][n]) for n in weights[0])
     assert "precision=bf16" in bf16.variant and "precision" not in fp32.variant

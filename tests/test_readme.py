@@ -19,11 +19,12 @@ README = ROOT / "README.md"
 TRAIN = ".venv/bin/python -m dqnrepro.train"
 # Commands that do not run here, each with why. Every other command of the README runs.
 NOT_RUN = {
-    "make train": "the full preset (minutes on a CPU); the quick look above runs the same entry point",
+    "make train": "the cartpole preset until solved (under a minute, with its GIF); tests/test_learning.py "
+    "trains the same preset on four seeds and checks the last line it prints",
     "make test": "the suite itself",
     f"{TRAIN} +experiment=cartpole_paper": "10 seeds x 1000 episodes (about 20 min)",
     f"{TRAIN} +experiment=cartpole_tuned num_seeds=10 device=cuda": "needs a GPU",
-    f"{TRAIN} -m +experiment=cartpole +hparams_search=cartpole_optuna num_seeds=3": (
+    f"{TRAIN} -m +experiment=cartpole_corrected +hparams_search=cartpole_optuna num_seeds=3": (
         "an Optuna search of many trials (tests/test_search.py runs a short one)"
     ),
     "make study": "the paper's 10-round study (about 30 min of both cores)",

@@ -83,7 +83,7 @@ def test_a_seed_trains_the_same_alone_as_in_a_refilled_row(train, preset):
 
 def test_a_refilling_job_without_mlflow_finishes_every_seed(train):
     result = train(
-        [*SMOKE, "+experiment=cartpole", "num_seeds=3", "population_size=2", "logging.mlflow=false"]
+        [*SMOKE, "+experiment=cartpole_corrected", "num_seeds=3", "population_size=2", "logging.mlflow=false"]
     )
     assert [a.seed for a in result.agents] == [0, 1, 2]
     assert len({a.run_id for a in result.agents}) == 3

@@ -209,7 +209,7 @@ def test_the_learner_discounts_an_n_step_bootstrap_by_gamma_to_the_n():
 
 
 def test_a_short_training_with_n_step_returns(train, client):
-    result = train(["+experiment=cartpole", *SMOKE, "replay.n_step=3", "agent.double_dqn=true"])
+    result = train(["+experiment=cartpole_corrected", *SMOKE, "replay.n_step=3", "agent.double_dqn=true"])
     agent = result.agents[0]
     run = client.get_run(agent.run_id)
     assert run.data.params["replay.n_step"] == "3" and run.info.status == "FINISHED"

@@ -293,8 +293,8 @@ def test_two_real_variants_end_to_end(train, store_uri, tmp_path):
     from conftest import SMOKE
 
     study = "report-e2e"
-    train([*SMOKE, "+experiment=cartpole", "num_seeds=2"], study=study)
-    train([*SMOKE, "+experiment=cartpole", "num_seeds=2", "optimizer.lr=0.01"], study=study)
+    train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2"], study=study)
+    train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2", "optimizer.lr=0.01"], study=study)
     assert main(["--store", store_uri, "--study", study, "--out", str(tmp_path / "reports")]) == 0
     summary = pd.read_csv(tmp_path / "reports" / study / "summary.csv")
     # the overrides both variants share (the smoke budget) are said once, not in every name

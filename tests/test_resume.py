@@ -24,7 +24,7 @@ from dqnrepro.checkpoint import load_checkpoint
 
 BUDGET = 8000
 COMMON = [
-    "+experiment=cartpole",
+    "+experiment=cartpole_corrected",
     f"budget.env_steps={BUDGET}",
     "num_seeds=2",
     "checkpoint.every_env_steps=1000",
@@ -82,7 +82,7 @@ def _wait_for_checkpoint(meta: Path, at_least: int, proc: subprocess.Popen) -> N
 
 
 def _runs(client: MlflowClient, study: str):
-    experiment = client.get_experiment_by_name("cartpole")
+    experiment = client.get_experiment_by_name("cartpole_corrected")
     runs = client.search_runs([experiment.experiment_id], f"tags.study = '{study}'")
     return {r.data.tags["seed"]: r for r in runs}
 
@@ -137,13 +137,13 @@ def test_a_job_killed_at_a_random_step_and_resumed_equals_the_uninterrupted_job(
         print(f"seed {seed}: {points} metric points, every one once and equal to the uninterrupted run's")
 
 
-RUN_DIR = "hydra.run.dir=runs/${experiment_name}/${now:%H-%M-%S-%f}"  # resume=auto searches runs/cartpole
+RUN_DIR = "hydra.run.dir=runs/${experiment_name}/${now:%H-%M-%S-%f}"  # resume=auto searches runs/cartpole_corrected
 
 
 def test_sigterm_checkpoints_marks_killed_and_resume_auto_finishes(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     b = _train([f"tracking_uri={uri}", "study=T", RUN_DIR], tmp_path)  # Hydra's folder, not output_dir
-    [meta] = _wait_for_glob(tmp_path, "runs/cartpole/*/checkpoint.json", b)
+    [meta] = _wait_for_glob(tmp_path, "runs/cartpole_corrected/*/checkpoint.json", b)
     _wait_for_checkpoint(meta, 1000, b)
     b.send_signal(signal.SIGTERM)
     out = _finish(b, expect=128 + signal.SIGTERM)
@@ -169,7 +169,7 @@ def test_sigterm_checkpoints_marks_killed_and_resume_auto_finishes(tmp_path):
     )
 
     # a newer candidate that is damaged (or someone else's) is passed over, not a dead end
-    stray = tmp_path / "runs" / "cartpole" / "stray"
+    stray = tmp_path / "runs" / "cartpole_corrected" / "stray"
     stray.mkdir()
     (stray / "checkpoint.json").write_text(meta.read_text())
     (stray / "checkpoint.pt").write_bytes(b"not a checkpoint")
@@ -200,7 +200,7 @@ def _wait_for_glob(root: Path, pattern: str, proc: subprocess.Popen) -> list[Pat
 def test_a_diverging_agent_fails_alone_and_keeps_its_last_good_checkpoint(train, client):
     result = train(
         [
-            "+experiment=cartpole",
+            "+experiment=cartpole_corrected",
             "num_seeds=3",
             "budget.env_steps=3000",
             "checkpoint.every_env_steps=1000",
@@ -227,7 +227,7 @@ def test_a_diverging_agent_fails_alone_and_keeps_its_last_good_checkpoint(train,
 
 def test_divergence_on_its_own_cadence_does_not_depend_on_the_logging_window(train, client):
     common = [
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         *SMOKE,
         "budget.env_steps=600",
         "num_seeds=2",

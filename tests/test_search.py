@@ -1,13 +1,18 @@
-"""Optuna searches through Hydra: trials record their objective, and a second run resumes the study."""
+"""Optuna searches through Hydra: trials record their objective, and a second run resumes the study;
+the objectives a job can return."""
 
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from conftest import SMOKE, subprocess_env
+from dqnrepro.state import AgentResult
+from dqnrepro.train import TrainResult, solve_cost, verdict
 from hydra_plugins.dqnrepro_optuna_sweeper.optuna_sweeper import distribution
 
 
@@ -17,7 +22,7 @@ def _search(cwd, trials):
         "-m",
         "dqnrepro.train",
         "-m",
-        "+experiment=cartpole",
+        "+experiment=cartpole_corrected",
         "+hparams_search=cartpole_optuna",
         *SMOKE,
         f"hydra.sweeper.n_trials={trials}",
@@ -61,3 +66,45 @@ def test_search_space_syntax(spec, expected):
 def test_a_search_space_value_that_is_not_a_sweep_is_refused():
     with pytest.raises(ValueError, match="use choice"):
         distribution(OverridesParser.create().parse_override("optimizer.lr=0.1"))
+
+
+def _agent(seed: int, solved: bool, core_s: float) -> AgentResult:
+    summary = {"solved": float(solved), "core_s": core_s}
+    return AgentResult(seed, f"run{seed}", 500.0 if solved else 100.0, 0.0, summary, Path("x"), np.zeros(1))
+
+
+def test_unsolved_then_core_s_counts_unsolved_seeds_first_then_core_seconds_per_solved_seed():
+    # hand-worked: two of three seeds solved, 100 + 200 + 300 core-s spent -> 600 / 2 = 300 per solved seed
+    agents = [_agent(0, True, 100.0), _agent(1, True, 200.0), _agent(2, False, 300.0)]
+    assert solve_cost(agents) == pytest.approx(1 + 300 / 10_000)
+    assert solve_cost(agents, failed=1) == pytest.approx(2 + 300 / 10_000)  # a diverged agent: unsolved
+    assert solve_cost(agents[:2]) == pytest.approx(150 / 10_000)
+    # solving one more seed beats any saving: 9,000 core-s per solved seed, all solved, ranks first
+    assert solve_cost([_agent(0, True, 9_000.0)]) < solve_cost([_agent(0, True, 1.0), _agent(1, False, 0.0)])
+    # none solved, or a cost past the scale: capped just under the next unsolved seed
+    assert solve_cost([_agent(0, False, 50.0)]) == pytest.approx(1 + 9_999 / 10_000)
+    assert solve_cost([_agent(0, True, 50_000.0)]) == pytest.approx(9_999 / 10_000)
+
+
+def test_a_job_returns_the_objective_it_was_given(train):
+    result = train(["+experiment=cartpole_corrected", *SMOKE, "num_seeds=2", "objective=unsolved_then_core_s"])
+    assert result.objective == solve_cost(result.agents)
+    # 300 env steps never balance 475: both unsolved, the cost part capped
+    assert result.objective == pytest.approx(2 + 9_999 / 10_000)
+    assert verdict(result).startswith("CartPole-v1: NOT SOLVED by 0/2 seeds")
+
+
+def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
+    def result(*agents: AgentResult) -> TrainResult:
+        return TrainResult(
+            "x", "s", "v", "uri", "0", Path("out"), 41.25, 20_000, list(agents), {}, "iqm", "CartPole-v1", 475.0, 10
+        )
+
+    assert verdict(result(_agent(0, True, 9.0))) == (
+        "CartPole-v1: SOLVED, greedy eval 500.0 +- 0.0 over 10 episodes >= 475 (the env's reward_threshold), "
+        "in 41.2 s of training and evaluation"
+    )
+    assert verdict(result(_agent(0, False, 9.0))).startswith(
+        "CartPole-v1: NOT SOLVED, greedy eval 100.0 +- 0.0 over 10 episodes < 475 (the env's reward_threshold)"
+    )
+    assert verdict(result(_agent(0, True, 9.0), _agent(1, True, 9.0))).startswith("CartPole-v1: SOLVED by 2/2 seeds")

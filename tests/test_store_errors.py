@@ -23,7 +23,7 @@ from dqnrepro.config import ConfigError
 from dqnrepro.tracking import Tracker
 from dqnrepro.train import run_training
 
-JOB = ["+experiment=cartpole", *SMOKE, "logging.progress=false"]
+JOB = ["+experiment=cartpole_corrected", *SMOKE, "logging.progress=false"]
 
 
 @pytest.mark.parametrize(
@@ -158,6 +158,6 @@ def test_a_disk_that_fills_mid_run_fails_the_runs_with_the_reason_and_keeps_the_
         and "the previous checkpoint, if any, is intact" in done.stderr
     )
     client = MlflowClient(uri)
-    [run] = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    [run] = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     assert run.info.status == "FAILED" and "no space left to write" in run.data.tags["status_reason"]
     assert client.get_metric_history(run.info.run_id, "episode/return")  # what was logged stays

@@ -15,7 +15,7 @@ ENV_STEPS = 300
 
 def _multirun(cwd, *overrides, env=None):
     return subprocess.run(
-        [sys.executable, "-m", "dqnrepro.train", "-m", "+experiment=cartpole", *SMOKE, *overrides],
+        [sys.executable, "-m", "dqnrepro.train", "-m", "+experiment=cartpole_corrected", *SMOKE, *overrides],
         cwd=cwd,
         capture_output=True,
         text=True,
@@ -25,7 +25,7 @@ def _multirun(cwd, *overrides, env=None):
 
 
 def _sweep_runs(client):
-    experiment = client.get_experiment_by_name("cartpole")
+    experiment = client.get_experiment_by_name("cartpole_corrected")
     runs = client.search_runs([experiment.experiment_id], max_results=1000)
     parents = [r for r in runs if r.data.tags.get("sweep") == "parent"]
     assert len(parents) == 1

@@ -15,16 +15,16 @@ from dqnrepro.train import run_training
 
 
 def test_short_run_leaves_params_metrics_tags_and_artifacts(train, client, tmp_path):
-    result = train(["+experiment=cartpole", "num_seeds=2", "seed=5", *SMOKE, "eval.episodes=2"])
+    result = train(["+experiment=cartpole_corrected", "num_seeds=2", "seed=5", *SMOKE, "eval.episodes=2"])
     assert [a.seed for a in result.agents] == [5, 6]
     for agent in result.agents:
         run = client.get_run(agent.run_id)
-        assert run.info.run_name == f"cartpole/seed{agent.seed}"
+        assert run.info.run_name == f"cartpole_corrected/seed{agent.seed}"
         assert run.info.status == "FINISHED"
         tags = run.data.tags
         assert tags["study"] == result.study and tags["seed"] == str(agent.seed)
         assert (
-            tags["variant"] == "+experiment=cartpole agent.batch_size=32 agent.gradient_steps=1 "
+            tags["variant"] == "+experiment=cartpole_corrected agent.batch_size=32 agent.gradient_steps=1 "
             "agent.learning_starts=64 agent.train_every=1 budget.env_steps=300 budget.episodes=null "
             "eval.episodes=2"
         )  # seed and logging settings are not part of the variant
@@ -88,7 +88,7 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     env = subprocess_env()
     env.pop("MLFLOW_TRACKING_URI", None)
     out = subprocess.run(
-        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", *SMOKE],
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole_corrected", *SMOKE],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -102,7 +102,7 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     bar = out.stderr.replace("\r", "\n").splitlines()
     assert any("300/300" in line and "eps=" in line and "sps=" in line and "ret=" in line for line in bar)
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
-    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     assert len(runs) == 1 and runs[0].info.status == "FINISHED"
     ckpt = Path(runs[0].data.tags["checkpoint"])
     assert ckpt.is_absolute() and ckpt.exists() and str(ckpt).startswith(str(tmp_path.resolve()))
@@ -110,7 +110,7 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
 
 def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, tmp_path, monkeypatch):
     monkeypatch.setenv("MLFLOW_TRACKING_URI", mlflow_server)
-    overrides = ["+experiment=cartpole", *SMOKE]
+    overrides = ["+experiment=cartpole_corrected", *SMOKE]
     cfg = compose_config(
         [
             *overrides,
@@ -131,7 +131,7 @@ def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, 
 
 def test_logging_mlflow_false_trains_the_same_agent_without_touching_any_store(tmp_path):
     store = tmp_path / "never" / "mlflow.db"
-    common = [*SMOKE, "+experiment=cartpole", "logging.progress=false", f"tracking_uri=sqlite:///{store}"]
+    common = [*SMOKE, "+experiment=cartpole_corrected", "logging.progress=false", f"tracking_uri=sqlite:///{store}"]
     off = run_training(compose_config([*common, "logging.mlflow=false", f"output_dir={tmp_path / 'off'}"]))
     assert not store.exists() and not store.parent.exists()
     assert off.agents[0].run_id == "offline-0" and off.agents[0].checkpoint.is_file()
@@ -230,7 +230,7 @@ def _store_contents(client: MlflowClient, run_id: str) -> dict:
 
 
 def test_mlflow_in_a_process_of_its_own_logs_what_the_job_itself_logs(train, client):
-    common = ["+experiment=cartpole", "num_seeds=2", *SMOKE]
+    common = ["+experiment=cartpole_corrected", "num_seeds=2", *SMOKE]
     inline = train([*common, "logging.mlflow_process=inline"], study="inline")
     separate = train([*common, "logging.mlflow_process=separate"], study="separate")
     for a, b in zip(inline.agents, separate.agents, strict=True):
@@ -269,7 +269,7 @@ def test_a_command_line_job_leaves_mlflow_to_its_own_process(tmp_path):
     env = subprocess_env()
     env.pop("MLFLOW_TRACKING_URI", None)
     out = subprocess.run(
-        [sys.executable, "-X", "importtime", "-m", "dqnrepro.train", "+experiment=cartpole", *SMOKE,
+        [sys.executable, "-X", "importtime", "-m", "dqnrepro.train", "+experiment=cartpole_corrected", *SMOKE,
          "num_seeds=2", "logging.progress=false"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env,
     )  # fmt: skip
@@ -277,7 +277,7 @@ def test_a_command_line_job_leaves_mlflow_to_its_own_process(tmp_path):
     imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if "import time:" in line]
     assert "torch" in imported and not [m for m in imported if m.split(".")[0] == "mlflow"]
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
-    runs = client.search_runs([client.get_experiment_by_name("cartpole").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     assert len(runs) == 2 and {r.info.status for r in runs} == {"FINISHED"}
     assert all("checkpoint.pt" in {a.path for a in client.list_artifacts(r.info.run_id)} for r in runs)
 

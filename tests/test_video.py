@@ -19,7 +19,7 @@ def _gif_size(path: Path) -> tuple[int, int]:
 
 
 def test_recording_changes_nothing_and_each_video_holds_its_episode(train, client):
-    base = [*SMOKE, "+experiment=cartpole", "num_seeds=2", "eval.episodes=3"]
+    base = [*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2", "eval.episodes=3"]
     plain = train(base, study="video-off")
     recorded = train([*base, "eval.video=true", "eval.video_episodes=3"], study="video-on")
     for a, b in zip(plain.agents, recorded.agents, strict=True):
@@ -78,8 +78,8 @@ def test_the_report_shows_each_variants_median_seed(train, store_uri, tmp_path):
     from analysis.report import main
 
     study = "video-report"
-    result = train([*SMOKE, "+experiment=cartpole", "num_seeds=3", "eval.video=true"], study=study)
-    train([*SMOKE, "+experiment=cartpole", "num_seeds=2", "optimizer.lr=0.01"], study=study)  # no videos
+    result = train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=3", "eval.video=true"], study=study)
+    train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2", "optimizer.lr=0.01"], study=study)  # no videos
     assert main(["--store", store_uri, "--study", study, "--out", str(tmp_path / "r")]) == 0
     folder = tmp_path / "r" / study
     median = sorted(result.agents, key=lambda a: (a.final_eval_mean, a.seed))[1]
@@ -99,7 +99,7 @@ def test_video_keys_may_change_on_resume_and_stay_out_of_the_variant():
     now["eval"]["episodes"] = 5  # what is evaluated still must match
     assert config_differences(saved, now, RESUME_MAY_DIFFER) == ["eval.episodes: checkpoint 10, now 5"]
     assert (
-        variant_of(["+experiment=cartpole", "eval.video=true", "eval.video_episodes=2"])
-        == "+experiment=cartpole"
+        variant_of(["+experiment=cartpole_corrected", "eval.video=true", "eval.video_episodes=2"])
+        == "+experiment=cartpole_corrected"
     )
-    assert variant_of(["+experiment=cartpole", "eval.episodes=5"]) == "+experiment=cartpole eval.episodes=5"
+    assert variant_of(["+experiment=cartpole_corrected", "eval.episodes=5"]) == "+experiment=cartpole_corrected eval.episodes=5"

@@ -1,7 +1,7 @@
 # @package _global_
-# Optuna search (TPE, seeded) over the cartpole preset's main settings. Each trial is one job; its
+# Optuna search (TPE, seeded) over the cartpole_corrected preset's main settings. Each trial is one job; its
 # objective is the IQM over its seeds of the final greedy evaluation (what the job returns).
-#   python -m dqnrepro.train -m +experiment=cartpole +hparams_search=cartpole_optuna num_seeds=3
+#   python -m dqnrepro.train -m +experiment=cartpole_corrected +hparams_search=cartpole_optuna num_seeds=3
 # The study lives in optuna.db in the folder the command runs from: the same command again resumes it
 # and adds n_trials trials.
 defaults:

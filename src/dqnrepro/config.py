@@ -194,6 +194,7 @@ class DebugSettings:
 # logging.mlflow_process: "separate", the job's MLflow client in a process of its own (its import overlaps
 # the job's start-up); "inline", in the job's process; "auto", separate unless MLflow is imported already
 MLFLOW_PROCESS = ("auto", "separate", "inline")
+OBJECTIVES = ("iqm", "mean", "unsolved_then_core_s")  # what a job returns to a sweeper
 PRECISIONS = ("fp32", "bf16")  # the `precision` key's options
 
 
@@ -364,7 +365,12 @@ def validate(cfg: DictConfig) -> TopLevel:
         top.precision,
         f"must be one of {', '.join(PRECISIONS)} (bf16: the learner's matrix products in bfloat16)",
     )
-    _require(top.objective in ("iqm", "mean"), "objective", top.objective, "must be 'iqm' or 'mean'")
+    _require(
+        top.objective in OBJECTIVES,
+        "objective",
+        top.objective,
+        "must be 'iqm' or 'mean' (of the final greedy evals; maximise) or 'unsolved_then_core_s' (minimise)",
+    )
     b = top.budget
     _require(
         b.env_steps is not None or b.episodes is not None,

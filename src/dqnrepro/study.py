@@ -67,8 +67,8 @@ PAPER10 = (
     StudyJob("cartpole_paper", 5, ("num_seeds=5",)),
     StudyJob("cartpole_tuned", 0, ("num_seeds=5",)),
     StudyJob("cartpole_tuned", 5, ("num_seeds=5",)),
-    StudyJob("cartpole", 0, ("num_seeds=5",)),
-    StudyJob("cartpole", 5, ("num_seeds=5",)),
+    StudyJob("cartpole_corrected", 0, ("num_seeds=5",)),
+    StudyJob("cartpole_corrected", 5, ("num_seeds=5",)),
 )
 
 

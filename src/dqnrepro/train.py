@@ -76,12 +76,34 @@ class TrainResult:
     agents: list[AgentResult] = field(default_factory=list)  # the agents that finished their budget
     failed: dict[int, str] = field(default_factory=dict)  # seed -> reason, for agents that diverged
     objective_name: str = "iqm"
+    env_id: str = ""
+    solved_score: float = float("nan")  # the env's reward_threshold, against each agent's final greedy eval
+    eval_episodes: int = 0
 
     @property
     def objective(self) -> float:
-        """What a sweeper optimises: the IQM (or mean) over seeds of the final evaluation."""
+        """What a sweeper optimises: the IQM (or mean) over seeds of the final evaluation, or, for
+        ``unsolved_then_core_s``, the seeds' cost of a solve (see ``solve_cost``)."""
+        if self.objective_name == "unsolved_then_core_s":
+            return solve_cost(self.agents, len(self.failed))
         evals = np.array([a.final_eval_mean for a in self.agents])
         return float(evals.mean()) if self.objective_name == "mean" else iqm(evals)
+
+
+SOLVE_COST_SCALE = 10_000.0  # core seconds per solved seed are read as a fraction of this
+
+
+def solve_cost(agents: list[AgentResult], failed: int = 0) -> float:
+    """Seeds solved first, then core seconds, as one number to minimise: the count of seeds not solved
+    (a final greedy evaluation below the env's solved score, or a diverged agent) plus the core seconds
+    per solved seed (every agent's, its evaluations included, over the solved count) / 10^4, capped
+    just under 1. So 2.0153 reads "two seeds unsolved, 153 core-s per solved seed", and any setting
+    that solves one more seed ranks above every setting that does not, whatever their costs."""
+    solved = sum(bool(a.summary.get("solved", 0.0)) for a in agents)
+    unsolved = len(agents) + failed - solved
+    core_s = sum(float(a.summary.get("core_s", 0.0)) for a in agents)
+    per_solved = core_s / solved if solved else SOLVE_COST_SCALE
+    return unsolved + min(per_solved, SOLVE_COST_SCALE - 1.0) / SOLVE_COST_SCALE
 
 
 def run_training(
@@ -264,6 +286,9 @@ def result_of(job: Job, state: LoopState) -> TrainResult:
         [state.results[s] for s in sorted(state.results)],
         dict(state.failures),
         job.settings.objective,
+        state.components.spec.id,
+        float(state.components.spec.solved_score),
+        int(job.settings.eval.episodes),
     )
 
 
@@ -275,9 +300,9 @@ def report(result: TrainResult) -> str:
     for a in result.agents:
         s = a.summary
         lines.append(
-            f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f}, "
-            f"success rate {s.get('success_rate', 0):.1%}, last-100 mean {s.get('last100_mean', 0):.1f}, "
-            f"run {a.run_id}"
+            f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f} "
+            f"({'solved' if s.get('solved') else 'not solved'}), success rate {s.get('success_rate', 0):.1%}, "
+            f"last-100 mean {s.get('last100_mean', 0):.1f}, run {a.run_id}"
         )
     for seed, reason in result.failed.items():
         lines.append(f"  seed {seed}: FAILED, {reason}")
@@ -288,7 +313,27 @@ def report(result: TrainResult) -> str:
         mlflow = Path(sys.executable).parent / "mlflow"  # the virtualenv's, which works without activating it
         lines.append(f"  open it: {mlflow} ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
     lines.append(f"  checkpoints: {result.output_dir}/seed<N>/checkpoint.pt")
+    lines.append(verdict(result))
     return "\n".join(lines)
+
+
+def verdict(result: TrainResult) -> str:
+    """The last line: solved or not, by the final greedy evaluation against the env's threshold."""
+    threshold = f"{result.solved_score:g} (the env's reward_threshold)"
+    took = f"in {result.wall_time_s:.1f} s of training and evaluation"
+    seeds = len(result.agents) + len(result.failed)
+    solved = sum(bool(a.summary.get("solved")) for a in result.agents)
+    if seeds == 1 and result.agents:
+        [a] = result.agents
+        return (
+            f"{result.env_id}: {'SOLVED' if solved else 'NOT SOLVED'}, greedy eval {a.final_eval_mean:.1f} "
+            f"+- {a.final_eval_std:.1f} over {result.eval_episodes} episodes {'>=' if solved else '<'} "
+            f"{threshold}, {took}"
+        )
+    return (
+        f"{result.env_id}: {'SOLVED' if solved == seeds else 'NOT SOLVED'} by {solved}/{seeds} seeds (a greedy "
+        f"eval over {result.eval_episodes} episodes >= {threshold}), {took}"
+    )
 
 
 DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)  # said in one line, not as a traceback
