@@ -50,7 +50,8 @@ checkpoint:                # <output_dir>/checkpoint.pt: the whole population, e
 budget:                    # per agent; whichever is reached first ends that agent
   env_steps: 50_000
   episodes: null
-  stop_when_solved: false  # true: an agent ends at its first periodic greedy eval >= env.solved_score
+  stop_when_solved: false  # true: an agent ends at its first periodic greedy eval >= stop_score
+  stop_score: null         # null: env.solved_score; higher (CartPole: 500): fewer stops on a lucky eval
 
 agent:
   gamma: 0.99

@@ -47,6 +47,8 @@ BAD = [
         ["budget.stop_when_solved=true"],
         r"budget\.stop_when_solved \(true\) needs a periodic evaluation.*eval\.every_env_steps \(None\)",
     ),
+    (["budget.stop_score=nan"], r"budget\.stop_score \(nan\) must be a finite return or null"),
+    (["objective=median"], r"objective \('median'\) must be 'iqm' or 'mean'.*'unsolved_then_core_s'"),
     (
         ["agent.batch_size=256", "replay.capacity=100"],
         r"replay\.capacity \(100\) is smaller than agent\.batch_size \(256\)",

@@ -105,7 +105,9 @@ def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
     # evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari update is ~0.4 s here)
     smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150", "agent.learning_starts=280"]
     result = train([f"+experiment={experiment}", "num_seeds=2", *smoke])
-    assert len(result.agents) == 2 and result.env_steps == 300
+    # E envs per agent step E env steps per iteration: the budget ends at the first multiple of E past 300
+    envs = compose_config([f"+experiment={experiment}"]).env.num_envs
+    assert len(result.agents) == 2 and result.env_steps == -(-300 // envs) * envs
     for agent in result.agents:
         run = client.get_run(agent.run_id)
         assert run.info.status == RunStatus.to_string(RunStatus.FINISHED)

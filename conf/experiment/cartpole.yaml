@@ -1,7 +1,22 @@
 # @package _global_
 # CartPole-v1, every seed solved, fast: the project's CartPole preset by core-seconds per solved seed.
-# DRAFT: the search's first trial; the search is still running.
-#   python -m dqnrepro.train +experiment=cartpole
+# C51 (51 atoms on [0, 100]) with 3-step returns on a 128x128 MLP, eight envs per agent and one update
+# of a 32-transition batch per iteration (one per eight env steps), a high lr (9.1e-3) and a fast soft
+# target (0.254 per iteration), exploration over the first 2,500 env steps; a greedy evaluation of 10
+# episodes every 5,000 env steps, and the agent stops at the first one whose every episode reaches
+# the 500-step limit (budget.stop_score), then its final evaluation on 10 fresh episodes says solved.
+#   python -m dqnrepro.train +experiment=cartpole            # `make train`
+#   python -m dqnrepro.train +experiment=cartpole num_seeds=20  # 20 seeds as one population
+# Found by an Optuna search (conf/hparams_search/cartpole_solve_cost.yaml: TPE, 50 trials of six seeds,
+# 600-605, stopped when solved at the threshold 475, at most 25k env steps; objective: seeds unsolved,
+# then core-seconds per solved seed; 24.6 min of both cores): 15 trials solved 6/6, the best at 3-4
+# agent core-seconds per seed. The four best were then trained on 20 validation seeds, 610-629 (one
+# process each, 50k env steps at most), stopping at 475 and at 500: stopping at 475 left 1-2 seeds
+# whose final eval fell just under it (445-497) in every one; at 500 this setting (trial 40) solved
+# 20/20 at 3.7 core-seconds per solved seed (its process's CPU time over 20, start-up included), the
+# best of the eight (benchmarks/results/cartpole_search.md has every number).
+# Checked on 20 seeds no trial or validation used, 2000-2019: benchmarks/results/time_to_solve.md
+# (AMD EPYC, 2 cores): CHECK_RESULT
 defaults:
   - override /network: mlp
   - override /replay: uniform
@@ -16,44 +31,46 @@ defaults:
 experiment_name: cartpole
 
 env:
-  num_envs: 8
+  num_envs: 8                 # envs per agent: one forward over eight observations per iteration
 
 budget:
-  env_steps: 50_000
+  env_steps: 50_000           # per agent, at most (the validation seeds stopped at 5k-25k)
   episodes: null
   stop_when_solved: true
+  stop_score: 500             # every periodic eval episode at the time limit (475 stopped some too soon)
 
 eval:
+  episodes: 10
   every_env_steps: 5_000
 
 network:
   hidden_sizes: [128, 128]
-  dueling: true
+  dueling: false
 
 replay:
-  capacity: 50_000
+  capacity: 50_000            # transitions per agent: the whole budget (a multiple of num_envs)
   n_step: 3
 
 exploration:
   start: 1.0
-  end: 0.01
-  decay_steps: 1_000
+  end: 0.05
+  decay_steps: 2_500          # env steps (every env of the agent counts)
   warmup_steps: 0
 
-target_update:
-  tau: 0.27485
+target_update:                # Polyak, every iteration (eight env steps)
+  tau: 0.25434828009158256
   every_env_steps: 1
 
 optimizer:
-  lr: 6.34e-3
+  lr: 0.009103540282094171    # the trial's value, unrounded: the validation ran these exact settings
   amsgrad: true
 
 agent:
   gamma: 0.99
   batch_size: 32
-  learning_starts: 250
-  train_every: 1
-  gradient_steps: 4
+  learning_starts: 250        # env steps
+  train_every: 1              # env steps: a learning phase every iteration
+  gradient_steps: 1           # updates per phase, i.e. per eight env steps
   double_dqn: false
   bootstrap_on_truncation: true
   grad_clip_norm: 10.0

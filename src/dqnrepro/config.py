@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import math
 import types
 import typing
 from dataclasses import dataclass, field, fields
@@ -133,9 +134,12 @@ def apply_command_line_choices(
 class Budget:
     env_steps: int | None = None  # env steps per agent
     episodes: int | None = None  # episodes per agent
-    # an agent ends when a periodic greedy evaluation (eval.every_env_steps) first reaches the env's
-    # solved_score, then gets its final evaluation as any agent does
+    # an agent ends when a periodic greedy evaluation (eval.every_env_steps) first reaches stop_score,
+    # then gets its final evaluation as any agent does
     stop_when_solved: bool = False
+    # the periodic eval's mean that stops it; None: the env's solved_score. A higher bar trades later
+    # stops for fewer agents stopped on a lucky evaluation that their final one, on fresh episodes, misses
+    stop_score: float | None = None
 
 
 @dataclass
@@ -401,6 +405,12 @@ def validate(cfg: DictConfig) -> TopLevel:
             f"({top.eval.every_env_steps}) must be set (e.g. 5000) and eval.episodes ({top.eval.episodes}) "
             "must be >= 1"
         )
+    _require(
+        b.stop_score is None or math.isfinite(b.stop_score),
+        "budget.stop_score",
+        b.stop_score,
+        "must be a finite return or null (the env's solved_score)",
+    )
     _check_logging(top.logging)
     check_device(top.device)
     _require(

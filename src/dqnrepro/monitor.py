@@ -40,6 +40,7 @@ class Monitor:
         self.log_every = settings.logging.train_every_env_steps
         self.eval_every = settings.eval.every_env_steps
         self.stop_when_solved = settings.budget.stop_when_solved
+        self.stop_score = settings.budget.stop_score
         self.divergence_every = settings.divergence.check_every_env_steps
         budget = settings.budget
         self.bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
@@ -125,13 +126,16 @@ class Monitor:
         )
         state.cpu.charge(state.population.active)  # the evaluation is the agents' cost
         threshold = state.components.spec.solved_score
+        stop_at = threshold if self.stop_score is None else self.stop_score
         for k, ret in returns.items():
             metrics = {"eval/return_mean": ret.mean(), "eval/return_std": ret.std()}
             self.tracker.log_metrics(self.seeds[k], metrics, clock.agent(k))
-            if ret.size and ret.mean() >= threshold and not state.solve.reached(k):
+            if not ret.size:
+                continue
+            if ret.mean() >= threshold and not state.solve.reached(k):  # its time to solve
                 state.solve.record(k, clock.agent(k), state.agent_elapsed_s(k), float(state.cpu.core_s[k]))
-                if self.stop_when_solved:
-                    self.lifecycle.finish(k)  # its final evaluation, on fresh episodes, says solved
+            if self.stop_when_solved and ret.mean() >= stop_at:
+                self.lifecycle.finish(k)  # its final evaluation, on fresh episodes, says solved
 
     def progress(self, epsilon: list[float]) -> None:
         """The progress bar, redrawn at most twice a second (and once at the end)."""
