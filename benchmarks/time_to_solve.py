@@ -235,9 +235,11 @@ def table(rows: list[dict], cpu: str) -> str:
             tts.append(float(r["process_core_s"]) if np.isnan(inside) else inside + extra)
         per_solved = f"{core.sum() / k:.1f}" if k else "n/a (none solved)"
         median_tts = f"{np.median(tts):.1f} ({k}/{n})" if tts else "n/a"
-        overrides = " ".join(ROWS[name] or ["SB3 DQN, RL Zoo's CartPole-v1 settings"])
+        overrides = "`" + " ".join(ROWS[name] or ["SB3 DQN, RL Zoo's CartPole-v1 settings"]) + "`"
+        if name in ONE_PROCESS:
+            overrides = f"{overrides[:-1]} num_seeds={n}` (one process)"
         lines.append(
-            f"| {name} | `{overrides}` | {k}/{n} [{100 * low:.0f}, {100 * high:.0f}]% | {per_solved} | "
+            f"| {name} | {overrides} | {k}/{n} [{100 * low:.0f}, {100 * high:.0f}]% | {per_solved} | "
             f"{median_tts} | {np.median(core):.1f} | {np.median([float(r['wall_s']) for r in d]):.1f} |"
         )
     return "\n".join(lines) + "\n"

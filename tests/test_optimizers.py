@@ -95,7 +95,7 @@ def test_a_training_job_never_imports_torch_dynamo():
         "from conftest import compose_config\n"
         "from dqnrepro.train import run_training\n"
         "d = tempfile.mkdtemp()\n"
-        "for preset in ('cartpole', 'cartpole_paper', 'minatar_dqn'):\n"
+        "for preset in ('cartpole_corrected', 'cartpole_paper', 'minatar_dqn'):\n"
         "    o = [f'+experiment={preset}', 'budget.env_steps=120', 'budget.episodes=null',\n"
         "         'agent.learning_starts=100', 'agent.batch_size=8', 'replay.capacity=500',\n"
         "         'eval.episodes=1',\n"

@@ -15,8 +15,14 @@
 # whose final eval fell just under it (445-497) in every one; at 500 this setting (trial 40) solved
 # 20/20 at 3.7 core-seconds per solved seed (its process's CPU time over 20, start-up included), the
 # best of the eight (benchmarks/results/cartpole_search.md has every number).
-# Checked on 20 seeds no trial or validation used, 2000-2019: benchmarks/results/time_to_solve.md
-# (AMD EPYC, 2 cores): CHECK_RESULT
+# Checked once on 20 seeds neither the search nor the validation used, 2000-2019 (benchmarks/
+# time_to_solve.py, `make bench`; AMD EPYC, 2 cores, AVX2, one torch thread; commit 8c9f34a): 19/20
+# solved (95% Wilson interval 76-99%), every final eval 500.0 but seed 2009's 472.0 (it stopped at a
+# periodic eval of 500 and then dropped 28 steps on fresh episodes). One process per seed: 14.2
+# core-seconds per solved seed, start-up included (median wall 13.5 s); the 20 seeds as one population
+# in one process: 4.4 (99 s wall), the same 19/20 with the same evals (a population trains each seed as
+# alone). Stable-Baselines3's DQN with RL Zoo's settings in the same run: 13/20, 117.0 core-s per
+# solved seed; cartpole_corrected (this preset until 2026-12-20): 7/10, 139.8.
 defaults:
   - override /network: mlp
   - override /replay: uniform
@@ -34,7 +40,7 @@ env:
   num_envs: 8                 # envs per agent: one forward over eight observations per iteration
 
 budget:
-  env_steps: 50_000           # per agent, at most (the validation seeds stopped at 5k-25k)
+  env_steps: 50_000           # per agent, at most (the validation's seeds stopped at 5k-35k)
   episodes: null
   stop_when_solved: true
   stop_score: 500             # every periodic eval episode at the time limit (475 stopped some too soon)

@@ -11,7 +11,9 @@
 # batch-mate took 69 s). That batch-mate (C51, E = 8, four updates per iteration, 6/6 solved) was
 # enqueued as the first trial, so the search starts from a setting known to solve.
 #   python -m dqnrepro.train -m +experiment=cartpole_corrected +hparams_search=cartpole_solve_cost
-# The winner is checked on 20 seeds no trial used, 2000-2019 (benchmarks/time_to_solve.py's).
+# Then the four best trials on 20 validation seeds, 610-629, stopping at 475 and at 500 (budget.stop_score),
+# and the best of those eight checked on 20 seeds neither stage used, 2000-2019 (benchmarks/time_to_solve.py's):
+# benchmarks/results/cartpole_search.md and conf/experiment/cartpole.yaml have the counts.
 defaults:
   - override /hydra/sweeper: optuna_search
 
