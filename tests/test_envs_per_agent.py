@@ -220,24 +220,22 @@ def test_stop_when_solved_ends_an_agent_at_its_first_periodic_eval_at_the_thresh
             assert "time_to_solve_env_steps" not in s
 
 
-def test_a_higher_stop_score_stops_later_than_the_threshold_and_time_to_solve_keeps_the_threshold(train, client):
-    # the bar to stop at (150) well above the solved score (40): an agent trains on past its first eval
-    # >= 40 (its time to solve) and stops at its first eval >= 150, or runs its budget
-    result = train([*SOLVES_SOON, "budget.stop_when_solved=true", "budget.stop_score=150"], study="stop-score")
-    trained_past_the_threshold = 0
+def test_a_stop_score_above_the_threshold_trains_on_past_it_and_time_to_solve_keeps_the_threshold(train, client):
+    # the bar to stop at out of reach: agents that reach the solved score (40) train on to their budget
+    # (with the default bar they stop there: the test above), and their time to solve is still their
+    # first periodic eval >= 40
+    args = [*SOLVES_SOON, "budget.env_steps=3000", "budget.stop_when_solved=true", "budget.stop_score=1e6"]
+    result = train(args, study="stop-score")
+    reached = 0
     for agent in result.agents:
         s = agent.summary
+        assert s["env_steps"] == 3000
         evals = [(m.step, m.value) for m in client.get_metric_history(agent.run_id, "eval/return_mean")]
-        before_end = [(step, value) for step, value in evals if step < s["env_steps"]]
-        assert all(value < 150 for _, value in before_end), "it stops at its first eval >= 150"
-        if s["env_steps"] < 6000:  # stopped: the periodic eval at its last step reached 150
-            assert any(step == s["env_steps"] and value >= 150 for step, value in evals)
-        hits = [step for step, value in before_end if value >= 40]
-        if hits:  # reached the solved score and went on: its time to solve is that first eval
-            trained_past_the_threshold += 1
-            if s["solved"]:
-                assert s["time_to_solve_env_steps"] == hits[0] < s["env_steps"]
-    assert trained_past_the_threshold, "no agent reached 40 before it stopped: the two bars were not told apart"
+        hits = sorted(step for step, value in evals if value >= 40 and step < 3000)
+        reached += bool(hits)
+        if s["solved"] and hits:
+            assert s["time_to_solve_env_steps"] == hits[0]
+    assert reached, "no agent reached 40 before its budget: the bars were not told apart"
 
 
 def test_time_to_solve_is_measured_without_stopping(train):

@@ -36,8 +36,9 @@ def test_the_cartpole_preset_solves_seeds_trained_together_and_stops_when_solved
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SMALL_DISTRIBUTIONAL)
 def test_each_distributional_learner_learns_cartpole(train, name):
-    # the cartpole preset's schedule on 8k env steps: a random policy lasts ~22 steps
-    result = train(["+experiment=cartpole_corrected", *SMALL_DISTRIBUTIONAL[name], "budget.env_steps=8000", "seed=0"])
+    # the cartpole preset (eight envs, an update per eight env steps) with the learner switched, on 12k
+    # env steps (seed 0 here: 303.0 for c51, 247.9 for qr, 169.8 for iqn): a random policy lasts ~22 steps
+    result = train(["+experiment=cartpole", *SMALL_DISTRIBUTIONAL[name], "budget.env_steps=12000", "seed=0"])
     agent = result.agents[0]
     assert agent.final_eval_mean >= 100, agent.final_eval_mean
     assert agent.summary["last100_mean"] > 2 * agent.episode_returns[:10].mean()

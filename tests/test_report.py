@@ -298,7 +298,7 @@ def test_two_real_variants_end_to_end(train, store_uri, tmp_path):
     assert main(["--store", store_uri, "--study", study, "--out", str(tmp_path / "reports")]) == 0
     summary = pd.read_csv(tmp_path / "reports" / study / "summary.csv")
     # the overrides both variants share (the smoke budget) are said once, not in every name
-    assert summary["variant"].tolist() == ["cartpole", "cartpole optimizer.lr=0.01"]
+    assert summary["variant"].tolist() == ["cartpole_corrected", "cartpole_corrected optimizer.lr=0.01"]
     assert summary["seeds"].tolist() == [2, 2]
     imp = pd.read_csv(tmp_path / "reports" / study / "probability_of_improvement.csv")
     assert len(imp) == 2 and imp["P(X > Y)"].sum() == pytest.approx(1.0)

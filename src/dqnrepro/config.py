@@ -339,6 +339,30 @@ def _check_eval(e: EvalSettings) -> None:
     )
 
 
+def _check_budget(top: TopLevel) -> None:
+    b = top.budget
+    _require(
+        b.env_steps is not None or b.episodes is not None,
+        "budget",
+        "env_steps=null, episodes=null",
+        "needs at least one of budget.env_steps or budget.episodes",
+    )
+    _require(b.env_steps is None or b.env_steps >= 1, "budget.env_steps", b.env_steps, "must be >= 1 or null")
+    _require(b.episodes is None or b.episodes >= 1, "budget.episodes", b.episodes, "must be >= 1 or null")
+    if b.stop_when_solved and not (top.eval.every_env_steps and top.eval.episodes >= 1):
+        raise ConfigError(
+            "budget.stop_when_solved (true) needs a periodic evaluation to decide it: eval.every_env_steps "
+            f"({top.eval.every_env_steps}) must be set (e.g. 5000) and eval.episodes ({top.eval.episodes}) "
+            "must be >= 1"
+        )
+    _require(
+        b.stop_score is None or math.isfinite(b.stop_score),
+        "budget.stop_score",
+        b.stop_score,
+        "must be a finite return or null (the env's solved_score)",
+    )
+
+
 def validate(cfg: DictConfig) -> TopLevel:
     """Check the composed config; return the plain sections as typed settings."""
     missing = [g for g in COMPONENT_GROUPS if g not in cfg or cfg[g] is None]
@@ -375,16 +399,8 @@ def validate(cfg: DictConfig) -> TopLevel:
         top.objective,
         "must be 'iqm' or 'mean' (of the final greedy evals; maximise) or 'unsolved_then_core_s' (minimise)",
     )
-    b = top.budget
-    _require(
-        b.env_steps is not None or b.episodes is not None,
-        "budget",
-        "env_steps=null, episodes=null",
-        "needs at least one of budget.env_steps or budget.episodes",
-    )
-    _require(b.env_steps is None or b.env_steps >= 1, "budget.env_steps", b.env_steps, "must be >= 1 or null")
-    _require(b.episodes is None or b.episodes >= 1, "budget.episodes", b.episodes, "must be >= 1 or null")
-    a = top.agent
+    _check_budget(top)
+    b, a = top.budget, top.agent
     _require(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "must be in [0, 1]")
     _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "must be >= 1")
     _require(a.learning_starts >= 0, "agent.learning_starts", a.learning_starts, "must be >= 0 env steps")
@@ -399,18 +415,6 @@ def validate(cfg: DictConfig) -> TopLevel:
         v = getattr(a, key)
         _require(v is None or v > 0, f"agent.{key}", v, "must be > 0 or null (no clipping)")
     _check_eval(top.eval)
-    if b.stop_when_solved and not (top.eval.every_env_steps and top.eval.episodes >= 1):
-        raise ConfigError(
-            "budget.stop_when_solved (true) needs a periodic evaluation to decide it: eval.every_env_steps "
-            f"({top.eval.every_env_steps}) must be set (e.g. 5000) and eval.episodes ({top.eval.episodes}) "
-            "must be >= 1"
-        )
-    _require(
-        b.stop_score is None or math.isfinite(b.stop_score),
-        "budget.stop_score",
-        b.stop_score,
-        "must be a finite return or null (the env's solved_score)",
-    )
     _check_logging(top.logging)
     check_device(top.device)
     _require(
