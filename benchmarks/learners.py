@@ -6,7 +6,8 @@ Each measurement is a real training in a fresh subprocess (MLflow off), timed by
 over the whole job. The cases run in turn, then again (A B C ... A B C ...), and the median is reported,
 with each learner's ratio to DQN on the same setting. Settings:
 
-- cartpole_corrected K=1 and K=10: the ``cartpole_corrected`` preset (MLP 128x128, batch 128, an update per env step);
+- cartpole_corrected K=1 and K=10: the ``cartpole_corrected`` preset (MLP 128x128, batch 128, an update per
+  env step);
   Rainbow is the ``rainbow_cartpole`` preset (dueling, noisy, PER, 3-step, C51, Double);
   QR-DQN with 50 quantiles (SB3-contrib's default: the Atari paper's 200 build a 200 x 200 table per
   transition), IQN with its paper's 64 + 64 + 32 sampled fractions;

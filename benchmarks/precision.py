@@ -38,7 +38,12 @@ THRESHOLD, WINDOW = 475.0, 100
 
 
 def train(
-    precision: str, seed: int, seeds: int, out: Path, experiment: str = "cartpole_corrected", extra: tuple = ()
+    precision: str,
+    seed: int,
+    seeds: int,
+    out: Path,
+    experiment: str = "cartpole_corrected",
+    extra: tuple = (),
 ) -> subprocess.Popen:
     """One job of ``seeds`` agents in its own process; its folder gets result.json at the end."""
     overrides = [

@@ -279,7 +279,9 @@ def main() -> None:
     # a population first (its one long process beside the other lane's short ones), rerun whole if any
     # of its seeds is missing
     todo = [(row, seeds) for row in rows if row in ONE_PROCESS and any((row, s) not in done for s in seeds)]
-    todo += [(row, [seed]) for row in rows if row not in ONE_PROCESS for seed in seeds if (row, seed) not in done]
+    todo += [
+        (row, [seed]) for row in rows if row not in ONE_PROCESS for seed in seeds if (row, seed) not in done
+    ]
     rerun = {(row, s) for row, job_seeds in todo for s in job_seeds}
     kept = [r for r in kept if r["cpu"] != cpu or (r["row"], int(r["seed"])) not in rerun]
     tmp = Path(tempfile.mkdtemp(prefix="dqnrepro-tts-"))

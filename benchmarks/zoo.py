@@ -180,7 +180,10 @@ TASKS = [
             ("cartpole", ["+experiment=cartpole"]),
             ("cartpole_corrected", ["+experiment=cartpole_corrected"]),
             ("cartpole_tuned", ["+experiment=cartpole_tuned"]),
-            ("cartpole_corrected qr", ["+experiment=cartpole_corrected", "learner=qr", "learner.num_quantiles=10"]),
+            (
+                "cartpole_corrected qr",
+                ["+experiment=cartpole_corrected", "learner=qr", "learner.num_quantiles=10"],
+            ),
         ],
     ),
     Task(

@@ -50,7 +50,7 @@ TIMING = ("train/sps", "summary/wall_time_s", "summary/env_steps_per_s")  # the 
 
 RESUMED = [
     "+experiment=cartpole_corrected",
-    "experiment_name=cartpole",  # the name old_checkpoint.pt was written under, when these were `cartpole`'s settings
+    "experiment_name=cartpole",  # old_checkpoint.pt's name, from when these were `cartpole`'s settings
     "num_seeds=2",
     "budget.env_steps=3000",
     "replay.capacity=1000",  # the ring has wrapped by the checkpoint

@@ -44,7 +44,14 @@ def test_every_group_has_its_required_options():
     }
     for group in GROUPS:
         assert required[group] <= set(options(group)), group
-    presets = {"cartpole", "cartpole_corrected", "cartpole_paper", "cartpole_tuned", "minatar_dqn", "nature_dqn"}
+    presets = {
+        "cartpole",
+        "cartpole_corrected",
+        "cartpole_paper",
+        "cartpole_tuned",
+        "minatar_dqn",
+        "nature_dqn",
+    }
     assert presets | {"ablation_cartpole", "ablation_minatar"} <= set(EXPERIMENTS)
     rainbow = {"rainbow_cartpole", "rainbow_minatar", "ablation_rainbow_cartpole", "ablation_rainbow_minatar"}
     assert rainbow | {f"{name}_atari" for name in ("rainbow", "c51", "qr", "iqn")} <= set(EXPERIMENTS)

@@ -132,7 +132,8 @@ def test_every_count_sums_the_agents_envs(train, client):
     # 1004 env steps; learning from 64 env steps on, one update per crossing of a multiple of
     # train_every = 8 (every second iteration): iterations at 64, 72, ..., 1000
     result = train(
-        ["+experiment=cartpole_corrected", *E4, "budget.env_steps=1002", "agent.train_every=8"], study="e4-counts"
+        ["+experiment=cartpole_corrected", *E4, "budget.env_steps=1002", "agent.train_every=8"],
+        study="e4-counts",
     )
     summary = result.agents[0].summary
     assert summary["env_steps"] == 1004
@@ -220,7 +221,9 @@ def test_stop_when_solved_ends_an_agent_at_its_first_periodic_eval_at_the_thresh
             assert "time_to_solve_env_steps" not in s
 
 
-def test_a_stop_score_above_the_threshold_trains_on_past_it_and_time_to_solve_keeps_the_threshold(train, client):
+def test_a_stop_score_above_the_threshold_trains_on_past_it_and_time_to_solve_keeps_the_threshold(
+    train, client
+):
     # the bar to stop at out of reach: agents that reach the solved score (40) train on to their budget
     # (with the default bar they stop there: the test above), and their time to solve is still their
     # first periodic eval >= 40
@@ -253,7 +256,13 @@ def test_time_to_solve_is_measured_without_stopping(train):
 def test_every_learner_with_three_envs_per_agent_trains_in_a_population_as_alone(train, learner):
     from conftest import SMALL_DISTRIBUTIONAL
 
-    args = ["+experiment=cartpole_corrected", *SMOKE, "env.num_envs=3", "replay.capacity=3000", "network.noisy=true"]
+    args = [
+        "+experiment=cartpole_corrected",
+        *SMOKE,
+        "env.num_envs=3",
+        "replay.capacity=3000",
+        "network.noisy=true",
+    ]
     args.append("budget.env_steps=600")
     args += SMALL_DISTRIBUTIONAL[learner]
     population = train([*args, "num_seeds=2", "seed=70"], study=f"e3-{learner}")

@@ -88,10 +88,14 @@ def test_a_preempted_submitit_job_requeues_and_resumes(tmp_path):
     os.kill(pid, signal.SIGUSR2)
     out, _ = sweep.communicate(timeout=600)
     assert sweep.returncode == 0, out[-3000:]
-    logs = "".join(p.read_text() for p in tmp_path.glob("multirun/cartpole_corrected/*/.submitit/*/*_log.err"))
+    logs = "".join(
+        p.read_text() for p in tmp_path.glob("multirun/cartpole_corrected/*/.submitit/*/*_log.err")
+    )
     assert "Caught signal SIGUSR2" in logs and "resumed " in logs
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
-    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id], "tags.seed = '0'")
+    runs = client.search_runs(
+        [client.get_experiment_by_name("cartpole_corrected").experiment_id], "tags.seed = '0'"
+    )
     [run] = runs
     assert run.info.status == "FINISHED" and int(run.data.tags["resumed_at_env_step"]) >= 2000
     assert "status_reason" not in run.data.tags  # the stop's reason went with the resume

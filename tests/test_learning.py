@@ -29,7 +29,9 @@ def test_the_cartpole_preset_solves_seeds_trained_together_and_stops_when_solved
         assert agent.summary["time_to_solve_env_steps"] == agent.summary["env_steps"]
     # what `make train` prints last: solved or not against the env's threshold, with the time it took
     last = report(result).splitlines()[-1]
-    assert last.startswith(f"CartPole-v1: {'SOLVED' if len(solved) == 4 else 'NOT SOLVED'} by {len(solved)}/4 seeds")
+    assert last.startswith(
+        f"CartPole-v1: {'SOLVED' if len(solved) == 4 else 'NOT SOLVED'} by {len(solved)}/4 seeds"
+    )
     assert f"in {result.wall_time_s:.1f} s" in last
 
 

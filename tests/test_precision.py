@@ -86,7 +86,9 @@ def test_bf16_agent_trains_the_same_alone_as_inside_a_population(train, preset):
 
 
 def test_bf16_learns_differently_from_fp32_and_is_part_of_the_variant(train):
-    fp32 = train(["+experiment=cartpole_corrected", *SMOKE, "budget.env_steps=600", "eval.episodes=2", "seed=5"])
+    fp32 = train(
+        ["+experiment=cartpole_corrected", *SMOKE, "budget.env_steps=600", "eval.episodes=2", "seed=5"]
+    )
     bf16 = train(["+experiment=cartpole_corrected", *SHORT, "seed=5"])
     weights = [load_checkpoint(r.agents[0].checkpoint)["online"] for r in (fp32, bf16)]
     assert any(not torch.equal(weights[0][n], weights[1][n]) for n in weights[0])

@@ -109,7 +109,13 @@ def test_weights_scale_each_transitions_gradient():
 
 def test_a_short_training_with_prioritized_n_step_replay(train, client):
     result = train(
-        ["+experiment=cartpole_corrected", *SMOKE, "replay=prioritized", "replay.n_step=3", "replay.capacity=1000"]
+        [
+            "+experiment=cartpole_corrected",
+            *SMOKE,
+            "replay=prioritized",
+            "replay.n_step=3",
+            "replay.capacity=1000",
+        ]
     )
     run = client.get_run(result.agents[0].run_id)
     assert run.info.status == "FINISHED" and run.data.params["replay.alpha"] == "0.6"

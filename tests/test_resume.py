@@ -137,7 +137,9 @@ def test_a_job_killed_at_a_random_step_and_resumed_equals_the_uninterrupted_job(
         print(f"seed {seed}: {points} metric points, every one once and equal to the uninterrupted run's")
 
 
-RUN_DIR = "hydra.run.dir=runs/${experiment_name}/${now:%H-%M-%S-%f}"  # resume=auto searches runs/cartpole_corrected
+RUN_DIR = (
+    "hydra.run.dir=runs/${experiment_name}/${now:%H-%M-%S-%f}"  # resume=auto searches runs/cartpole_corrected
+)
 
 
 def test_sigterm_checkpoints_marks_killed_and_resume_auto_finishes(tmp_path):

@@ -87,7 +87,9 @@ def test_unsolved_then_core_s_counts_unsolved_seeds_first_then_core_seconds_per_
 
 
 def test_a_job_returns_the_objective_it_was_given(train):
-    result = train(["+experiment=cartpole_corrected", *SMOKE, "num_seeds=2", "objective=unsolved_then_core_s"])
+    result = train(
+        ["+experiment=cartpole_corrected", *SMOKE, "num_seeds=2", "objective=unsolved_then_core_s"]
+    )
     assert result.objective == solve_cost(result.agents)
     # 300 env steps never balance 475: both unsolved, the cost part capped
     assert result.objective == pytest.approx(2 + 9_999 / 10_000)
@@ -97,7 +99,20 @@ def test_a_job_returns_the_objective_it_was_given(train):
 def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
     def result(*agents: AgentResult) -> TrainResult:
         return TrainResult(
-            "x", "s", "v", "uri", "0", Path("out"), 41.25, 20_000, list(agents), {}, "iqm", "CartPole-v1", 475.0, 10
+            "x",
+            "s",
+            "v",
+            "uri",
+            "0",
+            Path("out"),
+            41.25,
+            20_000,
+            list(agents),
+            {},
+            "iqm",
+            "CartPole-v1",
+            475.0,
+            10,
         )
 
     assert verdict(result(_agent(0, True, 9.0))) == (
@@ -105,6 +120,9 @@ def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
         "in 41.2 s of training and evaluation"
     )
     assert verdict(result(_agent(0, False, 9.0))).startswith(
-        "CartPole-v1: NOT SOLVED, greedy eval 100.0 +- 0.0 over 10 episodes < 475 (the env's reward_threshold)"
+        "CartPole-v1: NOT SOLVED, greedy eval 100.0 +- 0.0 over 10 episodes < 475 "
+        "(the env's reward_threshold)"
     )
-    assert verdict(result(_agent(0, True, 9.0), _agent(1, True, 9.0))).startswith("CartPole-v1: SOLVED by 2/2 seeds")
+    assert verdict(result(_agent(0, True, 9.0), _agent(1, True, 9.0))).startswith(
+        "CartPole-v1: SOLVED by 2/2 seeds"
+    )

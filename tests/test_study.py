@@ -73,7 +73,9 @@ def test_the_paper_study_trains_each_preset_on_seeds_0_to_9_once(tmp_path: Path)
         count = int(next(o for o in command if o.startswith("num_seeds=")).split("=")[1])
         seeds.setdefault(job.experiment, []).extend(range(job.first_seed, job.first_seed + count))
         assert "study=paper10" in command and f"hydra.run.dir={tmp_path / job.name}" in command
-    assert seeds == {name: list(range(10)) for name in ("cartpole_paper", "cartpole_tuned", "cartpole_corrected")}
+    assert seeds == {
+        name: list(range(10)) for name in ("cartpole_paper", "cartpole_tuned", "cartpole_corrected")
+    }
     assert study.PAPER10[0].experiment == "cartpole_paper"  # the longest work first
 
 

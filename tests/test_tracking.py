@@ -131,7 +131,12 @@ def test_runs_reach_a_real_mlflow_server_through_the_environment(mlflow_server, 
 
 def test_logging_mlflow_false_trains_the_same_agent_without_touching_any_store(tmp_path):
     store = tmp_path / "never" / "mlflow.db"
-    common = [*SMOKE, "+experiment=cartpole_corrected", "logging.progress=false", f"tracking_uri=sqlite:///{store}"]
+    common = [
+        *SMOKE,
+        "+experiment=cartpole_corrected",
+        "logging.progress=false",
+        f"tracking_uri=sqlite:///{store}",
+    ]
     off = run_training(compose_config([*common, "logging.mlflow=false", f"output_dir={tmp_path / 'off'}"]))
     assert not store.exists() and not store.parent.exists()
     assert off.agents[0].run_id == "offline-0" and off.agents[0].checkpoint.is_file()

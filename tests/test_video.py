@@ -79,7 +79,9 @@ def test_the_report_shows_each_variants_median_seed(train, store_uri, tmp_path):
 
     study = "video-report"
     result = train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=3", "eval.video=true"], study=study)
-    train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2", "optimizer.lr=0.01"], study=study)  # no videos
+    train(
+        [*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2", "optimizer.lr=0.01"], study=study
+    )  # no videos
     assert main(["--store", store_uri, "--study", study, "--out", str(tmp_path / "r")]) == 0
     folder = tmp_path / "r" / study
     median = sorted(result.agents, key=lambda a: (a.final_eval_mean, a.seed))[1]
@@ -102,4 +104,7 @@ def test_video_keys_may_change_on_resume_and_stay_out_of_the_variant():
         variant_of(["+experiment=cartpole_corrected", "eval.video=true", "eval.video_episodes=2"])
         == "+experiment=cartpole_corrected"
     )
-    assert variant_of(["+experiment=cartpole_corrected", "eval.episodes=5"]) == "+experiment=cartpole_corrected eval.episodes=5"
+    assert (
+        variant_of(["+experiment=cartpole_corrected", "eval.episodes=5"])
+        == "+experiment=cartpole_corrected eval.episodes=5"
+    )

@@ -301,7 +301,8 @@ def report(result: TrainResult) -> str:
         s = a.summary
         lines.append(
             f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f} "
-            f"({'solved' if s.get('solved') else 'not solved'}), success rate {s.get('success_rate', 0):.1%}, "
+            f"({'solved' if s.get('solved') else 'not solved'}), "
+            f"success rate {s.get('success_rate', 0):.1%}, "
             f"last-100 mean {s.get('last100_mean', 0):.1f}, run {a.run_id}"
         )
     for seed, reason in result.failed.items():
@@ -331,8 +332,8 @@ def verdict(result: TrainResult) -> str:
             f"{threshold}, {took}"
         )
     return (
-        f"{result.env_id}: {'SOLVED' if solved == seeds else 'NOT SOLVED'} by {solved}/{seeds} seeds (a greedy "
-        f"eval over {result.eval_episodes} episodes >= {threshold}), {took}"
+        f"{result.env_id}: {'SOLVED' if solved == seeds else 'NOT SOLVED'} by {solved}/{seeds} seeds "
+        f"(a greedy eval over {result.eval_episodes} episodes >= {threshold}), {took}"
     )
 
 
