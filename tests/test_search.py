@@ -26,6 +26,7 @@ def _search(cwd, trials):
         "+hparams_search=cartpole_optuna",
         *SMOKE,
         f"hydra.sweeper.n_trials={trials}",
+        "hydra.sweeper.n_jobs=2",  # two trials at a time: three batches for the test's five trials, not five
     ]
     out = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600, env=subprocess_env())
     assert out.returncode == 0, out.stderr[-3000:]
