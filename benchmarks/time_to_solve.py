@@ -7,9 +7,9 @@
 Each seed is one process (``python -m dqnrepro.train ... num_seeds=1``, or Stable-Baselines3's DQN with
 RL Zoo's settings through ``benchmarks/zoo.py``), two at a time (both cores busy, as a study runs);
 a row of ONE_PROCESS trains its 20 seeds as one population in one process (beside the others), each
-seed charged the process's core seconds over 20. A
-process's CPU time is its own and every process it started (the MLflow process included: this script
-is their subreaper, so orphans are waited for and counted), read from ``getrusage``. Per row: seeds
+seed charged the process's core seconds over 20. A process's CPU time is its own and every process it
+started (the MLflow process included: this script is their subreaper, so orphans are waited for and
+counted), read from ``getrusage``. Per row: seeds
 solved (final greedy evaluation of 10 episodes >= Gymnasium's reward_threshold) with a 95% Wilson
 interval, core-seconds per solved seed (every seed's process CPU time over the solved seeds' count),
 the median time to solve (a dqnrepro agent's core seconds until its first periodic greedy evaluation
@@ -235,9 +235,10 @@ def table(rows: list[dict], cpu: str) -> str:
             tts.append(float(r["process_core_s"]) if np.isnan(inside) else inside + extra)
         per_solved = f"{core.sum() / k:.1f}" if k else "n/a (none solved)"
         median_tts = f"{np.median(tts):.1f} ({k}/{n})" if tts else "n/a"
-        overrides = "`" + " ".join(ROWS[name] or ["SB3 DQN, RL Zoo's CartPole-v1 settings"]) + "`"
+        words = ROWS[name] or ["SB3 DQN, RL Zoo's CartPole-v1 settings"]
         if name in ONE_PROCESS:
-            overrides = f"{overrides[:-1]} num_seeds={n}` (one process)"
+            words = [*words, f"num_seeds={n}"]
+        overrides = f"`{' '.join(words)}`" + (" (one process)" if name in ONE_PROCESS else "")
         lines.append(
             f"| {name} | {overrides} | {k}/{n} [{100 * low:.0f}, {100 * high:.0f}]% | {per_solved} | "
             f"{median_tts} | {np.median(core):.1f} | {np.median([float(r['wall_s']) for r in d]):.1f} |"

@@ -93,13 +93,18 @@ class TrainResult:
 SOLVE_COST_SCALE = 10_000.0  # core seconds per solved seed are read as a fraction of this
 
 
+def solved_count(agents: list[AgentResult]) -> int:
+    """Agents whose final greedy evaluation reached the env's solved score."""
+    return sum(bool(a.summary.get("solved", 0.0)) for a in agents)
+
+
 def solve_cost(agents: list[AgentResult], failed: int = 0) -> float:
     """Seeds solved first, then core seconds, as one number to minimise: the count of seeds not solved
     (a final greedy evaluation below the env's solved score, or a diverged agent) plus the core seconds
     per solved seed (every agent's, its evaluations included, over the solved count) / 10^4, capped
     just under 1. So 2.0153 reads "two seeds unsolved, 153 core-s per solved seed", and any setting
     that solves one more seed ranks above every setting that does not, whatever their costs."""
-    solved = sum(bool(a.summary.get("solved", 0.0)) for a in agents)
+    solved = solved_count(agents)
     unsolved = len(agents) + failed - solved
     core_s = sum(float(a.summary.get("core_s", 0.0)) for a in agents)
     per_solved = core_s / solved if solved else SOLVE_COST_SCALE
@@ -323,7 +328,7 @@ def verdict(result: TrainResult) -> str:
     threshold = f"{result.solved_score:g} (the env's reward_threshold)"
     took = f"in {result.wall_time_s:.1f} s of training and evaluation"
     seeds = len(result.agents) + len(result.failed)
-    solved = sum(bool(a.summary.get("solved")) for a in result.agents)
+    solved = solved_count(result.agents)
     if seeds == 1 and result.agents:
         [a] = result.agents
         return (
