@@ -8,13 +8,17 @@ iterations it trained in and for its own evaluations' share. A refilled agent st
 ``SolveTimes`` keeps, per agent, the first periodic greedy evaluation that reached the env's
 ``solved_score`` (Gymnasium's ``reward_threshold``): the agent's env steps, wall seconds and core
 seconds at that moment, the evaluation included.
+
+``solve_cost(agents)`` is the objective ``unsolved_then_core_s``: seeds unsolved first, then core
+seconds per solved seed, from the finished agents' summaries.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -86,3 +90,30 @@ class SolveTimes:
         self.env_steps[:] = state["env_steps"].numpy()
         self.wall_s[:] = state["wall_s"].numpy()
         self.core_s[:] = state["core_s"].numpy()
+
+
+class Finished(Protocol):
+    """A finished agent as the objective reads it (``state.AgentResult``): its summary metrics."""
+
+    summary: dict[str, float]
+
+
+SOLVE_COST_SCALE = 10_000.0  # core seconds per solved seed are read as a fraction of this
+
+
+def solved_count(agents: Sequence[Finished]) -> int:
+    """Agents whose final greedy evaluation reached the env's solved score."""
+    return sum(bool(a.summary.get("solved", 0.0)) for a in agents)
+
+
+def solve_cost(agents: Sequence[Finished], failed: int = 0) -> float:
+    """Seeds solved first, then core seconds, as one number to minimise: the count of seeds not solved
+    (a final greedy evaluation below the env's solved score, or a diverged agent) plus the core seconds
+    per solved seed (every agent's, its evaluations included, over the solved count) / 10^4, capped
+    just under 1. So 2.0153 reads "two seeds unsolved, 153 core-s per solved seed", and any setting
+    that solves one more seed ranks above every setting that does not, whatever their costs."""
+    solved = solved_count(agents)
+    unsolved = len(agents) + failed - solved
+    core_s = sum(float(a.summary.get("core_s", 0.0)) for a in agents)
+    per_solved = core_s / solved if solved else SOLVE_COST_SCALE
+    return unsolved + min(per_solved, SOLVE_COST_SCALE - 1.0) / SOLVE_COST_SCALE

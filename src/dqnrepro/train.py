@@ -48,7 +48,7 @@ from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock, Rows
 from dqnrepro.config import AgentSettings, ConfigError
-from dqnrepro.costs import CpuShare, SolveTimes
+from dqnrepro.costs import CpuShare, SolveTimes, solve_cost, solved_count
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.job import Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
@@ -88,27 +88,6 @@ class TrainResult:
             return solve_cost(self.agents, len(self.failed))
         evals = np.array([a.final_eval_mean for a in self.agents])
         return float(evals.mean()) if self.objective_name == "mean" else iqm(evals)
-
-
-SOLVE_COST_SCALE = 10_000.0  # core seconds per solved seed are read as a fraction of this
-
-
-def solved_count(agents: list[AgentResult]) -> int:
-    """Agents whose final greedy evaluation reached the env's solved score."""
-    return sum(bool(a.summary.get("solved", 0.0)) for a in agents)
-
-
-def solve_cost(agents: list[AgentResult], failed: int = 0) -> float:
-    """Seeds solved first, then core seconds, as one number to minimise: the count of seeds not solved
-    (a final greedy evaluation below the env's solved score, or a diverged agent) plus the core seconds
-    per solved seed (every agent's, its evaluations included, over the solved count) / 10^4, capped
-    just under 1. So 2.0153 reads "two seeds unsolved, 153 core-s per solved seed", and any setting
-    that solves one more seed ranks above every setting that does not, whatever their costs."""
-    solved = solved_count(agents)
-    unsolved = len(agents) + failed - solved
-    core_s = sum(float(a.summary.get("core_s", 0.0)) for a in agents)
-    per_solved = core_s / solved if solved else SOLVE_COST_SCALE
-    return unsolved + min(per_solved, SOLVE_COST_SCALE - 1.0) / SOLVE_COST_SCALE
 
 
 def run_training(
