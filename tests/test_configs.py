@@ -31,14 +31,14 @@ OBS_SHAPES = {"nature_cnn": (4, 84, 84), "minatar_cnn": (10, 10, 4)}
 def test_every_group_has_its_required_options():
     required = {
         "network": {"mlp", "dueling_mlp", "nature_cnn", "minatar_cnn"},
-        "replay": {"uniform", "prioritized"},
+        "replay": {"uniform", "prioritized", "rollout"},
         "exploration": {"exponential", "linear", "constant"},
         "target_update": {"hard", "soft", "soft_and_hard"},
         "reward_clip": {"none", "clip", "sign"},
         "loss": {"huber", "mse"},
-        "optimizer": {"adamw", "adam", "rmsprop"},
-        "lr_schedule": {"constant", "linear"},
-        "learner": {"dqn"},
+        "optimizer": {"adamw", "adam", "rmsprop", "radam"},
+        "lr_schedule": {"constant", "linear", "linear_budget"},
+        "learner": {"dqn", "pqn"},
         "env": {"cartpole", "acrobot", "mountaincar", "atari_pong"}
         | {f"minatar_{g}" for g in ("breakout", "space_invaders", "asterix", "freeway", "seaquest")},
     }
@@ -74,6 +74,8 @@ def test_option_composes_and_instantiates(group, option):
             gamma=0.99,
             tau_generators=torch_generators([0, 1], "taus"),
         )
+    if option == "linear_budget":  # the loop counts the budget's updates
+        runtime["total_updates"] = 20
     component = build(cfg, group, **runtime)
     if group == "learner":
         assert component.num_agents == 2

@@ -9,3 +9,4 @@ channels_last: false
 dueling: false     # true: fc 512 value and advantage streams (Wang et al. 2016's Atari network)
 noisy: false       # true: noisy linear layers with factorised Gaussian noise (Fortunato et al. 2018)
 sigma0: 0.5        # their initial noise scale sigma0 / sqrt(fan_in) (the paper's 0.5)
+layer_norm: false  # true: LayerNorm after each hidden layer, before its activation (PQN, Gallici et al. 2024)

@@ -7,15 +7,17 @@ components cannot be built leaves nothing behind.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 import torch
-from hydra.utils import get_class
+from hydra.utils import get_class, get_method
 from omegaconf import DictConfig, OmegaConf
 
+from dqnrepro.clocks import Updates
 from dqnrepro.config import ConfigError, TopLevel, build, default_config
 from dqnrepro.envs import EnvSpec
 from dqnrepro.evaluation import Evaluator
@@ -26,6 +28,7 @@ from dqnrepro.memory import check_memory
 from dqnrepro.networks import flatten_parameters
 from dqnrepro.replay import ReplayMemory
 from dqnrepro.reward_clip import RewardTransform
+from dqnrepro.rollout import RolloutStore
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.target_update import TargetUpdate
 
@@ -56,6 +59,7 @@ class Components:
     evaluator: Evaluator
     device: torch.device
     newcomer: Callable[[int], Newcomer]  # seed -> what it starts from in a refilled row
+    updates: Updates  # when learning phases come and what each holds
 
 
 def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
@@ -72,9 +76,7 @@ def build_components(
     first = seeds[:rows]
     spec: EnvSpec = build(cfg, "env")
     render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
-    probe = spec.make(
-        render_mode
-    )  # one env's spaces size the memory estimate before K envs and tensors exist
+    probe = spec.make(render_mode)  # one env's spaces size the memory estimate before K envs exist
     if render_mode:
         check_rendering(probe, spec.id)
     space = probe.observation_space
@@ -98,30 +100,6 @@ def build_components(
             **head,
         ).to(device)
 
-    network = make_network(first)
-    make_optimizer = build(cfg, "optimizer")
-    if not settings.fast_paths:  # torch.optim's own class for the fast path's bit-identical one
-        make_optimizer = plain_optimizer(make_optimizer)
-    try:
-        learner = build(
-            cfg,
-            "learner",
-            network=network,
-            make_optimizer=make_optimizer,
-            loss=build(cfg, "loss"),
-            make_lr_schedule=build(cfg, "lr_schedule"),
-            gamma=agent.gamma,
-            double_dqn=agent.double_dqn,
-            bootstrap_on_truncation=agent.bootstrap_on_truncation,
-            grad_clip_value=agent.grad_clip_value,
-            grad_clip_norm=agent.grad_clip_norm,
-            noise_generators=torch_generators(first, "noise"),
-            tau_generators=torch_generators(first, "taus"),
-            precision=settings.precision,
-            fast_paths=settings.fast_paths,
-        )
-    except ConfigError as err:  # the optimiser and its schedule are built inside the learner
-        raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
     replay = build(
         cfg,
         "replay",
@@ -134,6 +112,32 @@ def build_components(
         frame_stack=spec.frame_stack,
         envs_per_agent=spec.num_envs,
     )
+    updates = updates_of(replay, settings)
+    network = make_network(first)
+    make_optimizer = build(cfg, "optimizer")
+    if not settings.fast_paths:  # torch.optim's own class for the fast path's bit-identical one
+        make_optimizer = plain_optimizer(make_optimizer)
+    try:
+        learner = build(
+            cfg,
+            "learner",
+            network=network,
+            make_optimizer=make_optimizer,
+            loss=build(cfg, "loss"),
+            make_lr_schedule=build_lr_schedule(cfg, settings, updates),
+            gamma=agent.gamma,
+            double_dqn=agent.double_dqn,
+            bootstrap_on_truncation=agent.bootstrap_on_truncation,
+            grad_clip_value=agent.grad_clip_value,
+            grad_clip_norm=agent.grad_clip_norm,
+            noise_generators=torch_generators(first, "noise"),
+            tau_generators=torch_generators(first, "taus"),
+            precision=settings.precision,
+            fast_paths=settings.fast_paths,
+        )
+    except ConfigError as err:  # the optimiser and its schedule are built inside the learner
+        raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
+    bind_collection(replay, learner)
     evaluator = Evaluator(
         [spec.make(render_mode) for _ in range(K)],
         [stream_seed(s, "eval") for s in seeds],
@@ -160,7 +164,50 @@ def build_components(
             torch_generators([seed], "taus")[0],
             numpy_generators([seed], "replay")[0],
         ),
+        updates,
     )
+
+
+def updates_of(replay: ReplayMemory, settings: TopLevel) -> Updates:
+    """When learning phases come: a replay memory on ``agent.*``'s schedule, a rollout store on its own."""
+    if isinstance(replay, RolloutStore):
+        return replay.updates
+    a = settings.agent
+    return Updates(a.train_every, a.learning_starts, a.batch_size, a.gradient_steps)
+
+
+def bind_collection(replay: ReplayMemory, learner: PopulationLearner) -> None:
+    """The two shapes of collection meet their learners: a replay memory is sampled by any learner but
+    one over rollouts; a rollout store takes each rollout's targets from its learner (PQN)."""
+    rollout_learner = callable(getattr(learner, "rollout_targets", None))
+    if isinstance(replay, RolloutStore):
+        if not rollout_learner:
+            raise ConfigError(
+                f"replay=rollout keeps only the last rollout, which learner {type(learner).__name__} does "
+                "not learn from: choose learner=pqn, or a replay memory (e.g. replay=uniform)"
+            )
+        replay.bind(learner.rollout_targets)  # type: ignore[attr-defined]
+    elif rollout_learner:
+        raise ConfigError(
+            f"learner {type(learner).__name__} learns over rollouts, not from {type(replay).__name__}: "
+            "choose replay=rollout"
+        )
+
+
+def build_lr_schedule(cfg: DictConfig, settings: TopLevel, updates: Updates) -> Callable:
+    """The lr_schedule group's factory; a schedule over the budget (``lr_schedule=linear_budget``) is
+    told the gradient updates an agent's budget holds."""
+    target = get_method(str(cfg.lr_schedule._target_))
+    if "total_updates" not in inspect.signature(target).parameters:
+        return build(cfg, "lr_schedule")
+    env_steps = settings.budget.env_steps
+    if env_steps is None:
+        raise ConfigError(
+            f"lr_schedule ({cfg.lr_schedule._target_}) anneals over the budget's updates, which needs "
+            "budget.env_steps; set it, or choose lr_schedule=linear with its own total_iters"
+        )
+    phases = max(0, env_steps - updates.starts) // updates.every
+    return build(cfg, "lr_schedule", total_updates=max(1, phases * updates.steps))
 
 
 def check_rendering(env: gym.Env, env_id: str) -> None:

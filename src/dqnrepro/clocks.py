@@ -18,7 +18,8 @@ takes a row later counts from there (``population_size`` < ``num_seeds``). ``Row
 question selected (every row, none, or some indices), so no caller branches on how the clocks differ.
 
 ``EpisodeEnds``: the episodes that ended in one loop iteration, per agent (episode-period target
-updates ask it whether a multiple of their period ended).
+updates ask it whether a multiple of their period ended). ``Updates``: when learning phases come (the
+``agent.*`` keys for a replay, a rollout store's own for a rollout) and what each holds.
 """
 
 from __future__ import annotations
@@ -181,6 +182,16 @@ def _crossed(steps: int | np.ndarray, advanced: int, period: int):  # -> bool | 
     if advanced == 1:
         return steps % period == 0
     return steps // period > (steps - advanced) // period
+
+
+class Updates(NamedTuple):
+    """When learning phases come and what each holds: ``steps`` gradient updates of ``batch_size``
+    transitions each, every ``every`` env steps of an agent (its E envs summed), from ``starts`` on."""
+
+    every: int
+    starts: int
+    batch_size: int
+    steps: int
 
 
 class EpisodeEnds(NamedTuple):

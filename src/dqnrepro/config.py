@@ -404,7 +404,10 @@ def validate(cfg: DictConfig) -> TopLevel:
     _require(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "must be in [0, 1]")
     _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "must be >= 1")
     _require(a.learning_starts >= 0, "agent.learning_starts", a.learning_starts, "must be >= 0 env steps")
-    if b.env_steps is not None and b.episodes is None and a.learning_starts > b.env_steps:
+    rollout = str(cfg.replay.get("_target_")) == ROLLOUT_STORE
+    if rollout:
+        _check_rollout(top)
+    elif b.env_steps is not None and b.episodes is None and a.learning_starts > b.env_steps:
         raise ConfigError(
             f"agent.learning_starts ({a.learning_starts}) is beyond budget.env_steps ({b.env_steps}): the "
             "agents would never learn; lower agent.learning_starts or raise budget.env_steps"
@@ -438,7 +441,7 @@ def validate(cfg: DictConfig) -> TopLevel:
     for group in COMPONENT_GROUPS:
         _check_component_keys(cfg, group)
     capacity = cfg.replay.get("capacity")
-    if capacity is not None and a.batch_size > capacity:
+    if capacity is not None and a.batch_size > capacity and not rollout:
         raise ConfigError(
             f"replay.capacity ({capacity}) is smaller than agent.batch_size ({a.batch_size}): "
             "raise replay.capacity or lower agent.batch_size"
@@ -453,6 +456,31 @@ def validate(cfg: DictConfig) -> TopLevel:
     return top
 
 
+ROLLOUT_STORE = "dqnrepro.rollout.RolloutStore"  # replay=rollout: the store, not agent.*, says when to learn
+ROLLOUT_IGNORES = ("batch_size", "learning_starts", "train_every", "gradient_steps")
+
+
+def _check_rollout(top: TopLevel) -> None:
+    """replay=rollout learns once per full rollout, in minibatches of its own: agent.* keys that would
+    say otherwise are refused (at their defaults they are unused), and so is refilling (the rows of a
+    rollout fill in lockstep)."""
+    defaults = AgentSettings()
+    changed = [k for k in ROLLOUT_IGNORES if getattr(top.agent, k) != getattr(defaults, k)]
+    if changed:
+        given = ", ".join(f"agent.{k}={getattr(top.agent, k)}" for k in changed)
+        raise ConfigError(
+            f"{given}: replay=rollout learns once per full rollout, in minibatches of its own "
+            "(replay.num_steps, replay.update_epochs, replay.num_minibatches); leave "
+            f"{', '.join('agent.' + k for k in changed)} at the default"
+        )
+    if top.rows < top.num_seeds:
+        raise ConfigError(
+            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}): replay=rollout fills "
+            "every row's rollout in lockstep and cannot hand a row to a new agent mid-rollout; leave "
+            "population_size at null (all seeds at once) or launch the seeds as separate jobs"
+        )
+
+
 def _check_refilling(top: TopLevel, optimizer: str) -> None:
     """A refilled row's optimiser steps on its own step count and lr: only the fast path's optimisers
     (``dqnrepro.fast.optimizers``) can."""
@@ -461,7 +489,7 @@ def _check_refilling(top: TopLevel, optimizer: str) -> None:
         raise ConfigError(
             f"{rows} hands rows to new agents, which needs one optimiser step count per row: "
             f"optimizer._target_ ({optimizer}) must be one of dqnrepro.fast.optimizers (Adam, AdamW, "
-            "RMSprop; the optimizer group's options), or leave population_size at null"
+            "RMSprop, RAdam; the optimizer group's options), or leave population_size at null"
         )
     if not top.fast_paths:
         raise ConfigError(
@@ -571,6 +599,7 @@ RUNTIME_ARGS = (
     "network",
     "make_optimizer",
     "make_lr_schedule",
+    "total_updates",  # an lr schedule over the budget: the gradient updates an agent's budget holds
     "loss",
     "double_dqn",
     "bootstrap_on_truncation",

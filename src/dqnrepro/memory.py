@@ -27,6 +27,8 @@ def replay_bytes(
     cfg: DictConfig, num_agents: int, obs_shape: Sequence[int], itemsize: int, frames: int
 ) -> int:
     capacity = int(cfg.replay.get("capacity", 0))
+    if "num_steps" in cfg.replay:  # a rollout store (replay=rollout): one rollout of each env
+        capacity = int(cfg.replay.num_steps) * int(cfg.env.get("num_envs", 1))
     obs = math.prod(obs_shape) * itemsize
     per_slot = (math.prod(obs_shape[1:]) * itemsize + 2) if frames else 2 * obs  # one frame, or obs and next
     per_slot += 8 + 4 + 1 + 1  # action, reward, terminated, truncated

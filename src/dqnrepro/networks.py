@@ -15,6 +15,10 @@ What distributional learners ask of a network (the learner sets these at build t
 Noisy networks (Fortunato et al. 2018, ``noisy=true``): every fully connected layer becomes a
 ``StackedNoisyLinear``; ``sample_noise(generators)`` draws each agent's factorised noise from its own
 stream, ``clear_noise()`` leaves the mean weights alone (evaluation).
+Layer norm (``layer_norm=true``, as PQN: Gallici et al. 2024, "Simplifying Deep Temporal Difference
+Learning"): a ``StackedLayerNorm`` after every hidden layer's linear or conv map, before its activation
+(the dueling streams' hidden layers included; never the output layer, nor IQN's tau embedding);
+``layer_norm=false`` builds exactly the network without it.
 """
 
 from __future__ import annotations
@@ -150,6 +154,47 @@ class StackedNoisyLinear(nn.Module):
         return torch.baddbmm(bias, x, weight)
 
 
+LAYER_NORM_EPS = 1e-5  # torch's default (nn.LayerNorm); flax's nn.LayerNorm, which PQN uses, has 1e-6
+
+
+class StackedLayerNorm(nn.Module):
+    """K independent layer norms (Ba et al. 2016) over the last axis: ``y[k] = (x[k] - mean) /
+    sqrt(var + eps) * weight[k] + bias[k]``, mean and biased variance over each row's ``features``
+    values. The normalisation itself has no parameters and works row by row, so one
+    ``nn.functional.layer_norm`` (without affine) serves all K agents; each agent's elementwise affine
+    follows as a product and a sum (not ``addcmul``: two correctly rounded ops give every element the
+    same result wherever a kernel's vector body or scalar tail meets it)."""
+
+    def __init__(self, num_agents: int, features: int, eps: float = LAYER_NORM_EPS) -> None:
+        super().__init__()
+        self.eps = float(eps)
+        self.weight = nn.Parameter(torch.empty(num_agents, 1, features))
+        self.bias = nn.Parameter(torch.empty(num_agents, 1, features))
+
+    @torch.no_grad()
+    def reset_parameters(self, generators: Sequence[torch.Generator]) -> None:
+        # nn.LayerNorm's init (weight 1, bias 0): nothing drawn, so the other layers' initial weights
+        # are those of the network without layer norm
+        del generators
+        self.weight.fill_(1.0)
+        self.bias.zero_()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x`` ``[K, M, features]``: row ``x[k, m]`` normalised with agent k's affine."""
+        normed = nn.functional.layer_norm(x, x.shape[-1:], eps=self.eps)
+        return torch.mul(normed, self.weight).add_(self.bias)
+
+    def channels(self, x: torch.Tensor, agent: int) -> torch.Tensor:
+        """Agent ``agent``'s conv output ``x`` ``[B, C, H, W]`` normalised over the channels at each
+        position (flax's nn.LayerNorm on NHWC, as PQN's conv torso); a channels-last ``x`` needs no copy."""
+        normed = nn.functional.layer_norm(x.permute(0, 2, 3, 1), x.shape[1:2], eps=self.eps)
+        return torch.mul(normed, self.weight[agent]).add_(self.bias[agent]).permute(0, 3, 1, 2)
+
+
+def _layer_norm_or_none(layer_norm: bool, num_agents: int, features: int) -> StackedLayerNorm | None:
+    return StackedLayerNorm(num_agents, features) if layer_norm else None
+
+
 def linear_layer(
     num_agents: int, in_features: int, out_features: int, noisy: bool, sigma0: float
 ) -> StackedLinear | StackedNoisyLinear:
@@ -239,7 +284,7 @@ def _reset_all(module: nn.Module, init_generators: Sequence[torch.Generator] | N
     """Initialise every stacked layer, in registration order, from each agent's own generator."""
     gens = _generators(num_agents, init_generators)
     for layer in module.modules():
-        if isinstance(layer, (StackedLinear, StackedNoisyLinear, StackedConv2d)):
+        if isinstance(layer, (StackedLinear, StackedNoisyLinear, StackedConv2d, StackedLayerNorm)):
             layer.reset_parameters(gens)
 
 
@@ -306,7 +351,8 @@ def quantile_values(
 class DuelingHead(nn.Module):
     """Dueling streams (Wang et al. 2016, "Dueling Network Architectures for Deep RL"): a state-value
     stream V(s) and an advantage stream A(s, a), one hidden layer of ``width`` each, combined as
-    Q = V + (A - mean_a A), the paper's identifiable form; with ``atoms`` > 1, per atom (Rainbow)."""
+    Q = V + (A - mean_a A), the paper's identifiable form; with ``atoms`` > 1, per atom (Rainbow).
+    ``layer_norm``: each stream's hidden layer normalised before its activation."""
 
     def __init__(
         self,
@@ -318,6 +364,7 @@ class DuelingHead(nn.Module):
         atoms: int = 1,
         noisy: bool = False,
         sigma0: float = 0.5,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         self.activation, self.n_actions, self.atoms = activation, n_actions, atoms
@@ -325,12 +372,19 @@ class DuelingHead(nn.Module):
         self.value_out = linear_layer(num_agents, width, atoms, noisy, sigma0)
         self.advantage_hidden = linear_layer(num_agents, in_features, width, noisy, sigma0)
         self.advantage_out = linear_layer(num_agents, width, n_actions * atoms, noisy, sigma0)
+        # registered after the linear layers (None: not registered, the module as without layer norm)
+        self.value_norm = _layer_norm_or_none(layer_norm, num_agents, width)
+        self.advantage_norm = _layer_norm_or_none(layer_norm, num_agents, width)
+
+    def _hidden(self, layer: nn.Module, norm: StackedLayerNorm | None, x: torch.Tensor) -> torch.Tensor:
+        h = layer(x)
+        return self.activation(h if norm is None else norm(h))
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
-        return self.value_out(self.activation(self.value_hidden(x)))
+        return self.value_out(self._hidden(self.value_hidden, self.value_norm, x))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        advantage = self.advantage_out(self.activation(self.advantage_hidden(x)))
+        advantage = self.advantage_out(self._hidden(self.advantage_hidden, self.advantage_norm, x))
         if self.atoms == 1:
             return self.value(x) + advantage - advantage.mean(dim=-1, keepdim=True)
         advantage = advantage.unflatten(-1, (self.n_actions, self.atoms))  # [..., A, atoms]
@@ -343,7 +397,8 @@ class MLP(nn.Module):
     ``dueling=True`` splits the last hidden layer into the value and advantage streams of the dueling
     architecture (Wang et al. 2016), each as wide as that layer. ``noisy=True`` makes every layer a
     noisy one (Fortunato et al. 2018) with ``sigma0``; ``atoms`` > 1 (set by distributional learners)
-    gives ``[..., n_actions, atoms]`` outputs.
+    gives ``[..., n_actions, atoms]`` outputs. ``layer_norm=True``: every hidden layer is linear ->
+    LayerNorm -> activation (PQN's Dense -> LayerNorm -> ReLU), the dueling streams' too.
     """
 
     head: nn.Module
@@ -361,12 +416,13 @@ class MLP(nn.Module):
         sigma0: float = 0.5,
         atoms: int = 1,
         tau_embedding_dim: int = 0,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         self.obs_dims = len(obs_shape)
         self.activation_name = activation
         self.activation = _activation(activation)
-        self.dueling, self.noisy = bool(dueling), bool(noisy)
+        self.dueling, self.noisy, self.layer_norm = bool(dueling), bool(noisy), bool(layer_norm)
         self.n_actions, self.atoms = n_actions, _check_atoms(atoms)
         widths = [math.prod(obs_shape), *_check_sizes(hidden_sizes)]
         if self.dueling:  # the last hidden layer becomes the two streams
@@ -377,9 +433,21 @@ class MLP(nn.Module):
         ]
         self.hidden = nn.ModuleList(trunk)
         self.trunk = trunk  # the same layers, typed, for the hot loops below
+        norms = [StackedLayerNorm(num_agents, o) for o in widths[1:]] if self.layer_norm else []
+        if norms:  # registered only with layer norm: without it, the module as it always was
+            self.hidden_norms = nn.ModuleList(norms)
+        self.trunk_norms = norms  # the same, typed; one per trunk layer, or none
         if self.dueling:
             self.head = DuelingHead(
-                num_agents, widths[-1], stream_width, n_actions, self.activation, self.atoms, noisy, sigma0
+                num_agents,
+                widths[-1],
+                stream_width,
+                n_actions,
+                self.activation,
+                self.atoms,
+                noisy,
+                sigma0,
+                self.layer_norm,
             )
         else:
             self.head = linear_layer(num_agents, widths[-1], n_actions * self.atoms, noisy, sigma0)
@@ -388,9 +456,10 @@ class MLP(nn.Module):
 
     def features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs.flatten(start_dim=obs.dim() - self.obs_dims).float()
-        activation = _torso_activation(self.activation_name)
-        for layer in self.trunk:  # a plain layer(x) minus Module.__call__
-            x = activation(layer(x) if self.noisy else torch.baddbmm(layer.bias, x, layer.weight))
+        activation, norms = _torso_activation(self.activation_name), self.trunk_norms
+        for j, layer in enumerate(self.trunk):  # a plain layer(x) minus Module.__call__
+            x = layer(x) if self.noisy else torch.baddbmm(layer.bias, x, layer.weight)
+            x = activation(norms[j](x) if norms else x)
         return x
 
     def head_forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -414,7 +483,9 @@ class ConvQNetwork(nn.Module):
     layer, as in Wang et al. 2016). ``conv_layers`` lists ``[out_channels, kernel, stride]`` per layer
     (no padding). ``input_scale`` multiplies the observations (1/255 for uint8 frames);
     ``channels_last`` reads ``[H, W, C]`` observations (MinAtar's layout) instead of ``[C, H, W]``.
-    The options ``nature_cnn`` and ``minatar_cnn`` set the papers' layers.
+    The options ``nature_cnn`` and ``minatar_cnn`` set the papers' layers. ``layer_norm=True``: each
+    conv's output normalised over its channels at every position, and the hidden layer (or the dueling
+    streams') over its units, before the activation (PQN's conv torso).
     """
 
     def __init__(
@@ -433,6 +504,7 @@ class ConvQNetwork(nn.Module):
         sigma0: float = 0.5,
         atoms: int = 1,
         tau_embedding_dim: int = 0,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         if len(obs_shape) != 3:
@@ -459,16 +531,31 @@ class ConvQNetwork(nn.Module):
                     f"conv_layers ({conv_layers}) shrink obs_shape {tuple(obs_shape)} to nothing"
                 )
         self.convs = nn.ModuleList(convs)
+        self.layer_norm = bool(layer_norm)
+        norms = [StackedLayerNorm(num_agents, conv.weight.shape[1]) for conv in convs] if layer_norm else []
+        if norms:  # registered only with layer norm: without it, the module as it always was
+            self.conv_norms = nn.ModuleList(norms)
+        self.torso_norms = norms  # the same, typed; one per conv layer, or none
         features = channels * height * width
         self.dueling, self.n_actions, self.atoms = bool(dueling), n_actions, _check_atoms(atoms)
         self.head: nn.Module
+        self.hidden_norm: StackedLayerNorm | None = None
         if self.dueling:
             self.head = DuelingHead(
-                num_agents, features, hidden_size, n_actions, self.activation, self.atoms, noisy, sigma0
+                num_agents,
+                features,
+                hidden_size,
+                n_actions,
+                self.activation,
+                self.atoms,
+                noisy,
+                sigma0,
+                self.layer_norm,
             )
         else:
             self.hidden = linear_layer(num_agents, features, hidden_size, noisy, sigma0)
             self.head = linear_layer(num_agents, hidden_size, n_actions * self.atoms, noisy, sigma0)
+            self.hidden_norm = _layer_norm_or_none(self.layer_norm, num_agents, hidden_size)
         _add_tau_embedding(self, num_agents, tau_embedding_dim, features, noisy, sigma0)
         _reset_all(self, init_generators, num_agents)
 
@@ -480,7 +567,8 @@ class ConvQNetwork(nn.Module):
     def head_forward(self, x: torch.Tensor) -> torch.Tensor:
         """Conv features ``[K, M, D]`` -> ``[K, M, n_actions]`` (or ``[K, M, n_actions, atoms]``)."""
         if not self.dueling:
-            x = self.activation(self.hidden(x))
+            x = self.hidden(x)
+            x = self.activation(x if self.hidden_norm is None else self.hidden_norm(x))
         out = self.head(x).float()  # bfloat16 under precision=bf16's autocast
         if self.atoms > 1 and not self.dueling:
             return out.unflatten(-1, (self.n_actions, self.atoms))
@@ -494,10 +582,11 @@ class ConvQNetwork(nn.Module):
             x = x * self.input_scale
         if self.channels_last:
             x = x.permute(0, 1, 4, 2, 3)
-        features, activation = [], _torso_activation(self.activation_name)
+        features, activation, norms = [], _torso_activation(self.activation_name), self.torso_norms
         for agent in range(k):
             h = x[agent].contiguous(memory_format=torch.channels_last)
-            for conv in self.convs:
-                h = activation(conv(h, agent))
+            for j, conv in enumerate(self.convs):
+                h = conv(h, agent)
+                h = activation(norms[j].channels(h, agent) if norms else h)
             features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order, whatever the memory layout
         return torch.stack(features)  # [K, B, features]

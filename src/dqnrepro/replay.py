@@ -49,6 +49,9 @@ class Batch(NamedTuple):
     # prioritized replay: importance-sampling weights [K, B] for the loss, and the sampled slots
     weights: torch.Tensor | None = None
     indices: np.ndarray | None = None
+    # a rollout store's minibatches (rollout.py): each transition's regression target [K, B], computed
+    # over the whole rollout before the learning phase (PQN's Q(lambda) returns); None for a replay
+    target: torch.Tensor | None = None
 
 
 class ReplayMemory(Protocol):

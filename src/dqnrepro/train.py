@@ -47,7 +47,7 @@ from dqnrepro.build import Components
 from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock, Rows
-from dqnrepro.config import AgentSettings, ConfigError
+from dqnrepro.config import ConfigError
 from dqnrepro.costs import CpuShare, SolveTimes, solve_cost, solved_count
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.job import Job, prepare_job, variant_of
@@ -173,7 +173,7 @@ def train_loop(
 ) -> None:
     """Every env step of every agent until each has spent its budget (or failed): each iteration steps
     every agent's E envs once."""
-    c, population, agent = state.components, state.population, job.settings.agent
+    c, population = state.components, state.population
     inject_faults = FaultInjection(job.settings.debug)
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
@@ -186,7 +186,7 @@ def train_loop(
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
         episode_ends = monitor.count_episodes(reward, done, clock)
         state.obs = next_obs
-        learn(state, agent, clock)
+        learn(state, clock)
         c.target_update.maybe_update(
             clock,
             episode_ends.live_part(None if population.all_live else population.live),
@@ -232,20 +232,22 @@ def store(
     c.replay.add(*(population.live_envs_part(x) for x in transition))
 
 
-def learn(state: LoopState, agent: AgentSettings, clock: Clock) -> None:
-    """``agent.gradient_steps`` updates every ``agent.train_every`` env steps (an agent's E envs summed:
-    due when the count crosses a multiple), once learning started: on each agent's own clock (rows
-    whose agent is not due sit the update out)."""
-    replay, learner = state.components.replay, state.components.learner
-    due = clock.due(agent.train_every) & clock.reached(agent.learning_starts)
+def learn(state: LoopState, clock: Clock) -> None:
+    """A learning phase of ``updates.steps`` gradient updates every ``updates.every`` env steps (an
+    agent's E envs summed: due when the count crosses a multiple), once learning started: on each
+    agent's own clock (rows whose agent is not due sit the update out). A replay's schedule is
+    ``agent.*``'s (an update of ``agent.batch_size`` sampled transitions per phase, by default); a
+    rollout store's is one phase per full rollout, in epochs of minibatches over it."""
+    replay, learner, updates = state.components.replay, state.components.learner, state.components.updates
+    due = clock.due(updates.every) & clock.reached(updates.starts)
     if not due:
         return
-    due &= Rows.where(replay.row_sizes() >= agent.batch_size)
+    due &= Rows.where(replay.row_sizes() >= updates.batch_size)
     if not due:
         return
     rows = due.index  # None: every row
-    for _ in range(agent.gradient_steps):
-        batch = replay.sample(agent.batch_size, rows)
+    for _ in range(updates.steps):
+        batch = replay.sample(updates.batch_size, rows)
         stats = learner.update(batch, rows)
         replay.update_priorities(batch, stats.priority, rows)  # prioritized replay only
         state.window.add(stats, rows)

@@ -40,10 +40,10 @@ class Activations(NamedTuple):
 
 
 def supports(network: nn.Module, loss: Loss) -> bool:
-    """The network is a plain MLP and the loss knows its own derivative."""
+    """The network is a plain MLP (no layer norm either) and the loss knows its own derivative."""
     if not isinstance(network, MLP) or not hasattr(loss, "value_and_grad"):
         return False
-    plain = not (network.dueling or network.noisy) and network.atoms == 1
+    plain = not (network.dueling or network.noisy or network.layer_norm) and network.atoms == 1
     return plain and network.activation_name in DERIVATIVES
 
 

@@ -1,12 +1,12 @@
 """A fast path (``dqnrepro.fast``; plain path: ``torch.optim``'s own classes, which ``fast_paths=false``
-builds instead, ``plain_optimizer``). The ``optimizer`` group's classes: torch's Adam, AdamW and RMSprop
-for the learner's one flat tensor.
+builds instead, ``plain_optimizer``). The ``optimizer`` group's classes: torch's Adam, AdamW, RAdam
+and RMSprop for the learner's one flat tensor.
 
-Interface (as ``torch.optim``'s): ``Adam(params, lr=..., ...)``, ``AdamW(...)``, ``RMSprop(...)`` over
-exactly one parameter tensor, the learner's ``[K, N]`` flat parameters, with ``step()``,
+Interface (as ``torch.optim``'s): ``Adam(params, lr=..., ...)``, ``AdamW(...)``, ``RAdam(...)``,
+``RMSprop(...)`` over exactly one parameter tensor, the learner's ``[K, N]`` flat parameters, with ``step()``,
 ``param_groups``, ``state``, ``state_dict()`` and ``load_state_dict()`` in torch.optim's format: torch's
-lr schedulers drive them, and a checkpoint written with ``torch.optim.Adam``/``AdamW``/``RMSprop`` loads
-into them (and theirs into torch's).
+lr schedulers drive them, and a checkpoint written with ``torch.optim.Adam``/``AdamW``/``RAdam``/``RMSprop``
+loads into them (and theirs into torch's).
 
 Why not torch.optim's own classes: the learner makes one optimiser call per update on one tensor, and
 ``torch.optim.Optimizer.step`` wraps its one fused kernel in per-call Python (step hooks, grad-mode
@@ -19,7 +19,8 @@ hold agents that began at different times) keeps one step count per row and adds
 lrs)``: a step of only those rows, each with its own lr, as the same kernels over the rows' views (the
 learner pads each row to a multiple of the vector width, so a row computes alike whether it is stepped
 alone or with the others). The math is torch's: Adam (Kingma & Ba 2015), AdamW (Loshchilov & Hutter
-2019), RMSprop (Tieleman & Hinton 2012; centered as Graves 2013).
+2019), RAdam (Liu et al. 2020, "On the Variance of the Adaptive Learning Rate and Beyond"; decoupled
+weight decay as AdamW's), RMSprop (Tieleman & Hinton 2012; centered as Graves 2013).
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ from typing import Any
 
 import torch
 from torch.optim.adam import adam as torch_adam
+from torch.optim.radam import radam as torch_radam
 
-__all__ = ["Adam", "AdamW", "RMSprop"]
+__all__ = ["Adam", "AdamW", "RAdam", "RMSprop"]
 
 
 def _the_one_tensor(params: Iterable[torch.Tensor]) -> torch.Tensor:
@@ -80,7 +82,7 @@ class FlatOptimizer(torch.optim.Optimizer):
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Load torch.optim's layout, casting as torch does (state to the parameter's dtype and device; a
-        fused step count to float32 on that device, an unfused one kept as saved)."""
+        fused (or capturable) step count to float32 on that device, any other kept as saved)."""
         groups = state_dict["param_groups"]
         if len(groups) != 1 or list(groups[0]["params"]) != [0]:
             raise ValueError("the saved optimiser state is not of one parameter tensor in one group")
@@ -92,7 +94,7 @@ class FlatOptimizer(torch.optim.Optimizer):
             elif key == "step":
                 state[key] = (
                     value.to(device=self.param.device, dtype=torch.float32).clone()
-                    if self.fused
+                    if self._step_on_device(groups[0])
                     else value.clone()
                 )
             else:
@@ -102,6 +104,11 @@ class FlatOptimizer(torch.optim.Optimizer):
             self.state[self.param] = state
         group = {k: v for k, v in groups[0].items() if k != "params"}
         self.param_groups = [{**self.defaults, **group, "params": [self.param]}]
+
+    def _step_on_device(self, saved_group: dict[str, Any]) -> bool:
+        """Whether a loaded step count goes to float32 on the parameter's device (torch's rule, for the
+        settings this class honours)."""
+        return self.fused
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         if set_to_none:
@@ -296,6 +303,114 @@ class AdamW(Adam):
         )
 
 
+class RAdam(FlatOptimizer):
+    """torch.optim.RAdam's settings and numbers: torch's own foreach (or for-loop) implementation through
+    its functional API (torch has no fused RAdam), over the one tensor or the stepped rows' views.
+
+    ``differentiable`` is accepted for torch's signature and must stay false (the learner steps under
+    ``no_grad``); ``capturable`` keeps the step count on the parameter's device, as torch's does."""
+
+    def __init__(
+        self,
+        params: Iterable[torch.Tensor],
+        lr: float | torch.Tensor = 1e-3,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+        weight_decay: float = 0,  # torch's defaults, types included: a saved group's repr is theirs
+        decoupled_weight_decay: bool = False,
+        *,
+        foreach: bool | None = None,
+        maximize: bool = False,
+        capturable: bool = False,
+        differentiable: bool = False,
+    ) -> None:
+        if isinstance(lr, torch.Tensor) and lr.numel() != 1:
+            raise ValueError("Tensor lr must be 1-element")
+        _check_range("lr", float(lr), 0.0)
+        _check_range("eps", eps, 0.0)
+        _check_range("betas[0]", betas[0], 0.0, 1.0)
+        _check_range("betas[1]", betas[1], 0.0, 1.0)
+        _check_range("weight_decay", weight_decay, 0.0)
+        if differentiable:
+            raise ValueError("differentiable=True is not supported: the learner steps under no_grad")
+        defaults = dict(
+            lr=lr,
+            betas=betas,
+            eps=eps,
+            weight_decay=weight_decay,
+            maximize=maximize,
+            foreach=foreach,
+            capturable=capturable,
+            decoupled_weight_decay=decoupled_weight_decay,
+            differentiable=differentiable,
+        )
+        super().__init__(params, defaults)
+
+    def _step_on_device(self, saved_group: dict[str, Any]) -> bool:
+        return bool(saved_group.get("capturable", False))
+
+    def _init_state(self, group: dict[str, Any], state: dict[str, Any]) -> None:
+        """As torch's ``RAdam._init_group``: the step count a float32 scalar (float64 under a float64
+        default dtype) on the CPU, or on the parameter's device when capturable."""
+        p = self.param
+        dtype = torch.float64 if torch.get_default_dtype() == torch.float64 else torch.float32
+        device = p.device if group["capturable"] else None
+        state["step"] = self._new_step_count(dtype=dtype, device=device)
+        state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+
+    def _step(self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor) -> None:
+        if not state:
+            self._init_state(group, state)
+        if self.per_row_steps:
+            self._step_rows(group, state, grad, list(range(self.param.shape[0])))
+            return
+        self._radam(group, [self.param], [grad], [state["exp_avg"]], [state["exp_avg_sq"]], [state["step"]])
+
+    def _step_rows(
+        self, group: dict[str, Any], state: dict[str, Any], grad: torch.Tensor, rows: list[int]
+    ) -> None:
+        self._radam(
+            group,
+            [self.param[r] for r in rows],
+            [grad[r] for r in rows],
+            [state["exp_avg"][r] for r in rows],
+            [state["exp_avg_sq"][r] for r in rows],
+            [state["step"][r] for r in rows],
+        )
+
+    def _radam(
+        self,
+        group: dict[str, Any],
+        params: list[torch.Tensor],
+        grads: list[torch.Tensor],
+        exp_avgs: list[torch.Tensor],
+        exp_avg_sqs: list[torch.Tensor],
+        steps: list[torch.Tensor],
+    ) -> None:
+        """torch's functional ``radam`` with the arguments ``torch.optim.RAdam.step`` gives it (its
+        ``torch._disable_dynamo`` wrapper only acts while compiling, so no torch._dynamo import)."""
+        beta1, beta2 = group["betas"]
+        torch_radam(
+            params,
+            grads,
+            exp_avgs,
+            exp_avg_sqs,
+            steps,
+            beta1=beta1,
+            beta2=beta2,
+            lr=group["lr"],
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=group["maximize"],
+            foreach=group["foreach"],
+            capturable=group["capturable"],
+            differentiable=group["differentiable"],
+            decoupled_weight_decay=group["decoupled_weight_decay"],
+            has_complex=torch.is_complex(self.param),
+        )
+
+
 class RMSprop(FlatOptimizer):
     """torch.optim.RMSprop's settings and numbers, in place on preallocated buffers.
 
@@ -400,7 +515,12 @@ class RMSprop(FlatOptimizer):
 
 
 # The plain path (``fast_paths=false``): torch.optim's own class for each of these, same settings.
-PLAIN = {Adam: torch.optim.Adam, AdamW: torch.optim.AdamW, RMSprop: torch.optim.RMSprop}
+PLAIN = {
+    Adam: torch.optim.Adam,
+    AdamW: torch.optim.AdamW,
+    RAdam: torch.optim.RAdam,
+    RMSprop: torch.optim.RMSprop,
+}
 
 
 def plain_optimizer(make_optimizer: Callable[..., Any]) -> Callable[..., Any]:

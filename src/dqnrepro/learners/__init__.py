@@ -100,6 +100,17 @@ def constant_lr(optimizer: torch.optim.Optimizer) -> None:
     return None
 
 
+def linear_over_budget(
+    optimizer: torch.optim.Optimizer, end_factor: float = 0.0, *, total_updates: int
+) -> LRSchedule:
+    """The ``lr_schedule=linear_budget`` option: the lr annealed linearly from the optimiser's to
+    ``end_factor`` x it over the ``total_updates`` gradient updates an agent's budget holds (PQN anneals
+    to 0, Gallici et al. 2024); the loop counts them from the budget and the learning schedule."""
+    if not 0.0 <= end_factor <= 1.0:
+        raise ValueError(f"end_factor ({end_factor}) must be in [0, 1]")
+    return torch.optim.lr_scheduler.LinearLR(optimizer, 1.0, end_factor, total_iters=total_updates)
+
+
 class RowLR(torch.optim.Optimizer):
     """One row's lr, for one row's own lr schedule (torch's schedulers drive an optimiser's param group):
     a param group without parameters; ``step`` does nothing (the learner's optimiser steps the row)."""

@@ -1,0 +1,220 @@
+"""The rollout store (``replay=rollout``): the ``replay`` group's option for learners that learn over
+their last rollout instead of sampling a replay of old transitions (PQN, Gallici et al. 2024).
+
+Interface (the replay memories', ``replay.ReplayMemory``): ``add(...)`` writes one step of every env of
+every agent (numpy arrays ``[K * E, ...]``, agent k's E envs at ``k * E ...``) at the rollout's next
+position; ``sample(batch_size, rows)`` hands out the minibatches of the learning phase in order;
+``row_sizes()`` says how much of the rollout is written; ``state_dict()`` / ``load_state_dict()`` keep a
+rollout half written (a checkpoint may fall anywhere inside one). Plus ``updates``: when learning phases
+come and what each holds (``Updates``), which for a rollout the store says, not ``agent.*``.
+
+A rollout is ``num_steps`` steps of each of an agent's E envs (``[K, T, E, ...]`` tensors). When it is
+full, a learning phase runs ``update_epochs`` passes over it, each a fresh permutation of its T x E
+transitions (drawn from the agent's own ``replay`` stream) cut into ``num_minibatches`` minibatches. At
+the phase's first minibatch the store asks the learner for the rollout's regression targets
+(``targets_of``, bound at build time: PQN's Q(lambda) returns from the network as it is before the
+phase's first update), and every minibatch carries its transitions' targets (``Batch.target``). After
+the phase's last minibatch the rollout starts afresh.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from dqnrepro.clocks import Updates
+from dqnrepro.replay import Batch
+
+
+class Rollout(NamedTuple):
+    """One rollout of every agent: ``[K, T, E, ...]`` (T steps of each of the E envs)."""
+
+    obs: torch.Tensor
+    action: torch.Tensor  # int64
+    reward: torch.Tensor  # float32, as the reward_clip group transformed it
+    next_obs: torch.Tensor  # the true last observation where an episode ended
+    terminated: torch.Tensor  # bool: no bootstrap (for learning: Atari's lost life too)
+    truncated: torch.Tensor  # bool: cut by a time limit
+    episode_end: torch.Tensor  # bool: the env's episode ended here (the next step is another episode's)
+
+
+TargetsOf = Callable[[Rollout], torch.Tensor]  # a rollout -> its regression targets [K, T, E]
+
+
+class RolloutStore:
+    """The last ``num_steps`` steps of each env of each agent, learned over in ``update_epochs`` passes
+    of ``num_minibatches`` minibatches."""
+
+    def __init__(
+        self,
+        num_steps: int,
+        update_epochs: int,
+        num_minibatches: int,
+        *,
+        num_agents: int,
+        obs_shape: Sequence[int],
+        obs_dtype: torch.dtype,
+        device: torch.device,
+        sample_generators: Sequence[np.random.Generator],
+        envs_per_agent: int = 1,
+        gamma: float = 0.99,  # the learner's; the store does not discount
+        frame_stack: int = 0,
+    ) -> None:
+        for key, value in (
+            ("num_steps", num_steps),
+            ("update_epochs", update_epochs),
+            ("num_minibatches", num_minibatches),
+        ):
+            if int(value) < 1:
+                raise ValueError(f"{key} ({value}) must be >= 1")
+        if frame_stack:
+            raise ValueError(
+                f"frame_stack: the rollout store keeps whole observations; env.frame_stack ({frame_stack}) "
+                "needs a replay memory"
+            )
+        self.num_steps, self.envs = int(num_steps), int(envs_per_agent)
+        self.update_epochs, self.num_minibatches = int(update_epochs), int(num_minibatches)
+        if (self.num_steps * self.envs) % self.num_minibatches:
+            raise ValueError(
+                f"num_minibatches ({num_minibatches}) must divide a rollout's num_steps x env.num_envs "
+                f"({self.num_steps} x {self.envs}) transitions"
+            )
+        if len(sample_generators) != num_agents:
+            raise ValueError(f"one sample generator per agent ({num_agents}), got {len(sample_generators)}")
+        self.capacity = self.num_steps * self.envs  # transitions per agent
+        self.num_agents, self.device = num_agents, device
+        self.rngs = list(sample_generators)
+        K, T, E = num_agents, self.num_steps, self.envs
+        self.buffers = Rollout(
+            torch.zeros((K, T, E, *obs_shape), dtype=obs_dtype, device=device),
+            torch.zeros((K, T, E), dtype=torch.int64, device=device),
+            torch.zeros((K, T, E), dtype=torch.float32, device=device),
+            torch.zeros((K, T, E, *obs_shape), dtype=obs_dtype, device=device),
+            torch.zeros((K, T, E), dtype=torch.bool, device=device),
+            torch.zeros((K, T, E), dtype=torch.bool, device=device),
+            torch.zeros((K, T, E), dtype=torch.bool, device=device),
+        )
+        self.pos = 0  # steps of the rollout written
+        self.handed_out = 0  # minibatches of this learning phase handed out
+        self.targets_of: TargetsOf | None = None
+        self._targets: torch.Tensor | None = None  # [K, T * E], this phase's
+        self._order: torch.Tensor | None = None  # [K, T * E], this epoch's permutation per agent
+
+    @property
+    def updates(self) -> Updates:
+        """A learning phase per full rollout (T steps of E envs), from the first one on."""
+        return Updates(self.capacity, 0, self.capacity // self.num_minibatches, self.phase_length)
+
+    @property
+    def phase_length(self) -> int:
+        return self.update_epochs * self.num_minibatches
+
+    def bind(self, targets_of: TargetsOf) -> None:
+        self.targets_of = targets_of
+
+    def __len__(self) -> int:
+        return self.pos * self.envs
+
+    def row_sizes(self) -> np.ndarray:
+        """Transitions of the rollout under way, per row (the rows fill in lockstep)."""
+        return np.full(self.num_agents, self.pos * self.envs)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        episode_end: np.ndarray | None = None,
+    ) -> None:
+        """Step ``pos`` of every env of every agent (``[K * E, ...]`` arrays)."""
+        if self.pos == self.num_steps:
+            raise RuntimeError("the rollout is full: its learning phase comes before the next step")
+        if episode_end is None:
+            episode_end = terminated | truncated
+        shape = (self.num_agents, self.envs)
+        for buffer, value in zip(
+            self.buffers, (obs, action, reward, next_obs, terminated, truncated, episode_end), strict=True
+        ):
+            buffer[:, self.pos] = torch.as_tensor(np.asarray(value)).view(*shape, *buffer.shape[3:])
+        self.pos += 1
+
+    def rollout(self) -> Rollout:
+        return self.buffers
+
+    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch:
+        """The learning phase's next minibatch: ``batch_size`` transitions of each agent's rollout, the
+        next slice of its epoch's permutation, with their targets."""
+        if rows is not None:
+            raise ValueError("a rollout learns all its rows at once (refilling is refused at build time)")
+        if self.pos != self.num_steps:
+            raise RuntimeError(
+                f"a learning phase needs a full rollout ({self.pos} of {self.num_steps} steps)"
+            )
+        if batch_size * self.num_minibatches != self.capacity:
+            raise ValueError(
+                f"a rollout's minibatch holds {self.capacity // self.num_minibatches} transitions"
+            )
+        if self.handed_out == 0:
+            assert self.targets_of is not None, "the store's targets come from its learner (bind)"
+            self._targets = self.targets_of(self.buffers).reshape(self.num_agents, -1)
+        minibatch = self.handed_out % self.num_minibatches
+        if minibatch == 0:  # a new epoch: each agent's own permutation of its rollout
+            self._order = torch.from_numpy(np.stack([g.permutation(self.capacity) for g in self.rngs])).to(
+                self.device
+            )
+        assert self._order is not None and self._targets is not None
+        index = self._order[:, minibatch * batch_size : (minibatch + 1) * batch_size]  # [K, B]
+        batch = self._gather(index)
+        self.handed_out += 1
+        if self.handed_out == self.phase_length:  # the phase is over: the next rollout begins
+            self.pos, self.handed_out, self._targets, self._order = 0, 0, None, None
+        return batch
+
+    def _gather(self, index: torch.Tensor) -> Batch:
+        flat = [b.reshape(self.num_agents, self.capacity, *b.shape[3:]) for b in self.buffers]
+
+        def pick(buffer: torch.Tensor) -> torch.Tensor:
+            at = index.view(*index.shape, *[1] * (buffer.dim() - 2)).expand(*index.shape, *buffer.shape[2:])
+            return buffer.gather(1, at)
+
+        obs, action, reward, next_obs, terminated, truncated, _ = (pick(b) for b in flat)
+        assert self._targets is not None
+        return Batch(obs, action, reward, next_obs, terminated, truncated, target=pick(self._targets))
+
+    def update_priorities(
+        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
+    ) -> None:
+        return None
+
+    def keep_agents(self, index: np.ndarray) -> None:
+        """Keep the agents at positions ``index`` (in that order): their rollouts and generators."""
+        rows = torch.as_tensor(index, dtype=torch.long, device=self.device)
+        self.buffers = Rollout(*(b.index_select(0, rows) for b in self.buffers))
+        self.rngs = [self.rngs[i] for i in index]
+        self.num_agents = len(index)
+
+    def reset_row(self, row: int, sample_generator: np.random.Generator) -> None:
+        raise NotImplementedError("a rollout store does not hand rows on (refused at build time)")
+
+    def state_dict(self) -> dict:
+        """The rollout so far (all T slots; those at and after ``pos`` are not read) and the streams."""
+        return {
+            **{name: t.cpu() for name, t in self.buffers._asdict().items()},
+            "pos": self.pos,
+            "rng_states": [rng.bit_generator.state for rng in self.rngs],
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name, buffer in self.buffers._asdict().items():
+            buffer.copy_(state[name].to(self.device))
+        self.pos, self.handed_out = int(state["pos"]), 0
+        if len(state["rng_states"]) != len(self.rngs):
+            raise ValueError(f"rng_states holds {len(state['rng_states'])} streams, not {len(self.rngs)}")
+        for rng, rng_state in zip(self.rngs, state["rng_states"], strict=True):
+            rng.bit_generator.state = rng_state

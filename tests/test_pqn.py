@@ -1,0 +1,231 @@
+"""PQN (learner=pqn, replay=rollout): Q(lambda) returns on hand-worked rollouts, the rollout store's
+minibatches, the population contract (K agents as each alone, exact resume mid-rollout) and the
+refusals of what does not fit together."""
+
+from __future__ import annotations
+
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import compose_config
+from dqnrepro.checkpoint import load_checkpoint
+from dqnrepro.config import ConfigError
+from dqnrepro.learners.pqn import q_lambda_returns
+from dqnrepro.losses import discount
+from dqnrepro.rollout import RolloutStore
+from dqnrepro.train import run_training
+
+
+def _column(values, dtype=torch.float32):
+    return torch.tensor(values, dtype=dtype).view(1, -1, 1)  # [K=1, T, E=1]
+
+
+# One env, four steps, gamma 0.5, lambda 0.5: rewards 1 2 3 4, next-state values 10 20 30 40; the
+# episode terminates at step 1, and the rollout ends at step 3 with a time-limit cut.
+REWARD, VALUE = _column([1.0, 2.0, 3.0, 4.0]), _column([10.0, 20.0, 30.0, 40.0])
+TERMINATED = _column([False, True, False, False], torch.bool)
+TRUNCATED = _column([False, False, False, True], torch.bool)
+ENDS = TERMINATED | TRUNCATED
+
+
+def _returns(q_lambda, bootstrap_on_truncation=True):
+    d = discount(0.5, TERMINATED, TRUNCATED, bootstrap_on_truncation)
+    return q_lambda_returns(REWARD, d, VALUE, ENDS, q_lambda).flatten().tolist()
+
+
+def test_q_lambda_returns_on_a_hand_worked_rollout():
+    # G3 = 4 + 0.5 * 40 = 24 (a time-limit cut bootstraps from the true last state)
+    # G2 = 3 + 0.5 * (0.5 * 30 + 0.5 * 24) = 16.5
+    # G1 = 2 (terminated: nothing after it)
+    # G0 = 1 + 0.5 * (0.5 * 10 + 0.5 * 2) = 4
+    assert _returns(0.5) == [4.0, 2.0, 16.5, 24.0]
+    # the seed paper's flaw, a cut taken as terminal: G3 = 4, G2 = 3 + 0.5 * (15 + 2) = 11.5
+    assert _returns(0.5, bootstrap_on_truncation=False) == [4.0, 2.0, 11.5, 4.0]
+
+
+def test_lambda_zero_is_the_one_step_target_and_lambda_one_is_monte_carlo():
+    # lambda 0: r + d * V at every step
+    assert _returns(0.0) == [1 + 0.5 * 10, 2.0, 3 + 0.5 * 30, 4 + 0.5 * 40]
+    # lambda 1: rewards summed to the episode's or the rollout's end, bootstrapped only there
+    assert _returns(1.0) == [1 + 0.5 * 2, 2.0, 3 + 0.5 * 24, 24.0]
+
+
+def test_a_time_limit_inside_the_rollout_stops_the_chain_but_bootstraps():
+    truncated = _column([False, True, False, False], torch.bool)
+    terminated = torch.zeros_like(truncated)
+    d = discount(0.5, terminated, truncated, True)
+    got = q_lambda_returns(REWARD, d, VALUE, truncated, 0.5).flatten().tolist()
+    # G3 = 24, G2 = 16.5, G1 = 2 + 0.5 * 20 = 12 (the next step is another episode's: no lambda part),
+    # G0 = 1 + 0.5 * (0.5 * 10 + 0.5 * 12) = 6.5
+    assert got == [6.5, 12.0, 16.5, 24.0]
+
+
+def test_the_recursion_equals_the_lambda_weighted_mix_of_n_step_returns():
+    # Without episode ends, G^lambda_t = (1 - lambda) sum_n lambda^(n-1) G^(n)_t, the last n-step return
+    # (to the rollout's end) taking the remaining weight lambda^(N-1): the definition, computed directly
+    rng = np.random.default_rng(3)
+    T, gamma, lam = 7, 0.9, 0.7
+    r, v = rng.normal(size=T), rng.normal(size=T)
+    expected = []
+    for t in range(T):
+        horizon = T - t
+        n_step = [
+            sum(gamma**i * r[t + i] for i in range(n)) + gamma**n * v[t + n - 1]
+            for n in range(1, horizon + 1)
+        ]
+        weights = [(1 - lam) * lam ** (n - 1) for n in range(1, horizon)] + [lam ** (horizon - 1)]
+        expected.append(sum(w * g for w, g in zip(weights, n_step, strict=True)))
+    no_end = torch.zeros((1, T, 1), dtype=torch.bool)
+    got = q_lambda_returns(
+        torch.tensor(r).view(1, T, 1),
+        torch.full((1, T, 1), gamma, dtype=torch.float64),
+        torch.tensor(v).view(1, T, 1),
+        no_end,
+        lam,
+    )
+    np.testing.assert_allclose(got.flatten().numpy(), expected, rtol=1e-12)
+
+
+def _store(K=2, T=4, E=3, epochs=2, minibatches=3):
+    return RolloutStore(
+        T,
+        epochs,
+        minibatches,
+        num_agents=K,
+        obs_shape=(2,),
+        obs_dtype=torch.float32,
+        device=torch.device("cpu"),
+        sample_generators=[np.random.default_rng(k) for k in range(K)],
+        envs_per_agent=E,
+    )
+
+
+def test_each_epoch_hands_out_every_transition_once_with_its_own_target():
+    K, T, E = 2, 4, 3
+    store = _store(K, T, E)
+    store.bind(lambda rollout: rollout.reward * 10)  # a target that names its transition
+    for t in range(T):
+        ids = np.arange(K * E, dtype=np.float32) + 100 * t  # transition id: agent, env and step
+        store.add(
+            np.stack([ids, ids], 1),
+            np.zeros(K * E, np.int64),
+            ids,
+            np.stack([ids, ids], 1),
+            np.zeros(K * E, bool),
+            np.zeros(K * E, bool),
+        )
+    assert (
+        store.updates.every == T * E and store.updates.batch_size == T * E // 3 and store.updates.steps == 6
+    )
+    epochs = []
+    for _ in range(2):
+        seen = [store.sample(store.updates.batch_size) for _ in range(3)]
+        rewards = torch.cat([b.reward for b in seen], dim=1)  # [K, T * E]
+        for b in seen:
+            assert torch.equal(b.target, b.reward * 10) and torch.equal(b.obs[..., 0], b.reward)
+        for k in range(K):  # each agent draws only its own transitions, each once per epoch
+            own = sorted(float(i + 100 * t) for t in range(T) for i in range(k * E, (k + 1) * E))
+            assert sorted(rewards[k].tolist()) == own
+        epochs.append(rewards)
+    assert not torch.equal(epochs[0], epochs[1])  # a fresh permutation per epoch
+    assert len(store) == 0  # the phase is over: the next rollout begins
+    with pytest.raises(RuntimeError, match="full rollout"):
+        store.sample(4)
+
+
+PQN = [
+    "learner=pqn",
+    "replay=rollout",
+    "loss=mse",
+    "optimizer=adam",
+    "lr_schedule=linear_budget",
+    "env.num_envs=4",
+    "replay.num_steps=16",
+    "replay.num_minibatches=2",
+    "replay.update_epochs=2",
+    "exploration.decay_steps=1000",
+    "eval.episodes=2",
+    "logging.train_every_env_steps=256",
+]
+
+
+def test_agents_train_in_a_population_as_each_alone(train):
+    args = [*PQN, "budget.env_steps=3200"]
+    population = train([*args, "num_seeds=3", "seed=60"], study="pqn-pop")
+    alone = train([*args, "num_seeds=1", "seed=62"], study="pqn-alone")
+    ours, theirs = population.agents[2], alone.agents[0]
+    np.testing.assert_array_equal(ours.episode_returns, theirs.episode_returns)
+    assert ours.final_eval_mean == theirs.final_eval_mean
+    weights = [load_checkpoint(a.checkpoint)["online"] for a in (ours, theirs)]
+    for name, tensor in weights[0].items():
+        assert torch.equal(tensor, weights[1][name]), name
+    # 3200 env steps = 50 rollouts of 16 x 4, each two epochs of two minibatches
+    assert ours.summary["updates"] == 50 * 4
+    assert not np.array_equal(population.agents[0].episode_returns, ours.episode_returns)
+
+
+def test_a_job_stopped_mid_rollout_and_resumed_equals_the_uninterrupted_job(tmp_path):
+    from test_refill import _finish, _train, _wait_for_glob  # the real processes and signals
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    # checkpoints every 200 env steps: mid-rollout (a rollout is 64), the stop lands where it lands
+    args = [
+        *PQN,
+        "budget.env_steps=12800",
+        "num_seeds=2",
+        "checkpoint.every_env_steps=200",
+        "logging.progress=false",
+        f"tracking_uri={uri}",
+    ]
+    _finish(_train([*args, f"output_dir={tmp_path / 'A'}", "study=A"], tmp_path))
+    b = _train([*args, f"output_dir={tmp_path / 'B'}", "study=B"], tmp_path)
+    _wait_for_glob(tmp_path / "B", "checkpoint.json", b)
+    b.send_signal(signal.SIGTERM)
+    _finish(b, expect=128 + signal.SIGTERM)
+    stopped = torch.load(tmp_path / "B" / "checkpoint.pt", weights_only=True)
+    assert 0 < stopped["env_step"] < 12800
+    _finish(_train([*args, f"resume={tmp_path / 'B' / 'checkpoint.pt'}"], tmp_path))
+    for seed in ("0", "1"):
+        assert (tmp_path / "A" / f"seed{seed}" / "episodes.csv").read_text() == (
+            tmp_path / "B" / f"seed{seed}" / "episodes.csv"
+        ).read_text()
+        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)
+        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
+        for name in policy_a:
+            assert torch.equal(policy_a[name], policy_b[name]), name
+
+
+def test_a_checkpoint_inside_a_rollout_keeps_the_rollout_so_far(train):
+    result = train([*PQN, "budget.env_steps=200", "checkpoint.every_env_steps=100"], study="pqn-mid")
+    saved = load_checkpoint(result.output_dir / "checkpoint.pt")
+    # the last population checkpoint, at 100 env steps = 25 iterations of 4 envs: one rollout of 16
+    # steps learned, nine steps of the second held
+    assert saved["env_step"] == 100 and saved["replay"]["pos"] == 9
+    assert saved["replay"]["reward"][0, :9].abs().sum() > 0  # the steps so far are kept, not zeros
+    assert saved["replay"]["obs"].shape == (1, 16, 4, 4)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["learner=pqn"], "learns over rollouts, not from UniformReplay: choose replay=rollout"),
+        (["replay=rollout"], "which learner DQNLearner does not learn from: choose learner=pqn"),
+        ([*PQN, "agent.batch_size=32", "agent.train_every=4"], "agent.batch_size=32, agent.train_every=4"),
+        ([*PQN, "num_seeds=3", "population_size=2"], "cannot hand a row to a new agent mid-rollout"),
+        ([*PQN, "replay.num_minibatches=3"], r"num_minibatches \(3\) must divide .* \(16 x 4\)"),
+        ([*PQN, "learner.q_lambda=1.5"], r"learner.q_lambda \(1.5\) must be in \[0, 1\]"),
+        ([*PQN, "replay.num_steps=0"], r"replay.num_steps \(0\) must be >= 1"),
+        ([*PQN, "env=atari_pong"], "frame_stack"),
+        ([*PQN, "budget.env_steps=null", "budget.episodes=5"], "anneals over the budget's updates"),
+    ],
+)
+def test_what_does_not_fit_a_rollout_is_refused_by_name(tmp_path, overrides, message):
+    if "env=atari_pong" in overrides:
+        pytest.importorskip("ale_py")
+    cfg = compose_config([*overrides, f"output_dir={tmp_path / 'out'}", "logging.mlflow=false"])
+    with pytest.raises(ConfigError, match=message):
+        run_training(cfg, overrides)
+    assert not (tmp_path / "out").exists()  # refused before anything was written
