@@ -6,7 +6,7 @@
 
 Each seed is one process (``python -m dqnrepro.train ... num_seeds=1``, or Stable-Baselines3's DQN with
 RL Zoo's settings through ``benchmarks/zoo.py``), two at a time (both cores busy, as a study runs);
-a row of ONE_PROCESS trains its 20 seeds as one population in one process (beside the others), each
+a row of ONE_PROCESS trains its seeds as populations (all 20 in one process, or 10 per process), each
 seed charged the process's core seconds over 20. A process's CPU time is its own and every process it
 started (the MLflow process included: this script is their subreaper, so orphans are waited for and
 counted), read from ``getrusage``. Per row: seeds
@@ -57,11 +57,13 @@ ROWS: dict[str, list[str] | None] = {  # None: the peer
     "cartpole": ["+experiment=cartpole"],
     "cartpole_k20": ["+experiment=cartpole"],
     "cartpole_corrected": ["+experiment=cartpole_corrected"],
+    "cartpole_pqn": ["+experiment=cartpole_pqn"],
+    "cartpole_pqn_k10": ["+experiment=cartpole_pqn"],
     "sb3_dqn_rl_zoo": None,
 }
-# rows whose seeds train together, as one population in one process (num_seeds = every seed of the
-# run): each seed's line holds its share of the process's core seconds (the process's over its seeds)
-ONE_PROCESS = {"cartpole_k20"}
+# rows whose seeds train together, N consecutive seeds as one population per process (None: every seed
+# of the run in one): each seed's line holds its share of its process's core seconds (over its seeds)
+ONE_PROCESS: dict[str, int | None] = {"cartpole_k20": None, "cartpole_pqn_k10": 10}
 # `--pilot`: the envs per agent tried on seeds of their own before the table's run picked its best E
 PILOT_SEEDS = [500, 501, 502, 503]
 PILOT_ROWS: dict[str, list[str] | None] = {
@@ -237,13 +239,21 @@ def table(rows: list[dict], cpu: str) -> str:
         median_tts = f"{np.median(tts):.1f} ({k}/{n})" if tts else "n/a"
         words = ROWS[name] or ["SB3 DQN, RL Zoo's CartPole-v1 settings"]
         if name in ONE_PROCESS:
-            words = [*words, f"num_seeds={n}"]
-        overrides = f"`{' '.join(words)}`" + (" (one process)" if name in ONE_PROCESS else "")
+            per_process = ONE_PROCESS[name] or n
+            words = [*words, f"num_seeds={per_process}"]
+        processes = "" if name not in ONE_PROCESS else f" ({-(-n // (ONE_PROCESS[name] or n))} process(es))"
+        overrides = f"`{' '.join(words)}`{processes}"
         lines.append(
             f"| {name} | {overrides} | {k}/{n} [{100 * low:.0f}, {100 * high:.0f}]% | {per_solved} | "
             f"{median_tts} | {np.median(core):.1f} | {np.median([float(r['wall_s']) for r in d]):.1f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def chunks(seeds: list[int], size: int | None) -> list[list[int]]:
+    """The seeds in runs of ``size`` consecutive ones (None: all in one)."""
+    size = size or len(seeds)
+    return [seeds[i : i + size] for i in range(0, len(seeds), size)]
 
 
 def main() -> None:
@@ -279,7 +289,13 @@ def main() -> None:
     kept = [r for r in kept if (r["row"], int(r["seed"])) in done or r["cpu"] != cpu or r["row"] not in rows]
     # a population first (its one long process beside the other lane's short ones), rerun whole if any
     # of its seeds is missing
-    todo = [(row, seeds) for row in rows if row in ONE_PROCESS and any((row, s) not in done for s in seeds)]
+    todo = [
+        (row, part)
+        for row in rows
+        if row in ONE_PROCESS
+        for part in chunks(seeds, ONE_PROCESS[row])
+        if any((row, s) not in done for s in part)
+    ]
     todo += [
         (row, [seed]) for row in rows if row not in ONE_PROCESS for seed in seeds if (row, seed) not in done
     ]
