@@ -229,3 +229,41 @@ def test_what_does_not_fit_a_rollout_is_refused_by_name(tmp_path, overrides, mes
     with pytest.raises(ConfigError, match=message):
         run_training(cfg, overrides)
     assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+@pytest.mark.slow
+def test_the_cartpole_pqn_preset_solves_seeds_and_stops_when_solved(train):
+    # The preset on four seeds no search, validation or check used, as one population: each agent stops
+    # at its first periodic greedy eval of 500 and its final greedy eval (10 fresh episodes) decides. It
+    # solved 20/20 validation seeds here; a CPU with other kernels changes each seed's luck, so one miss
+    # in four is allowed, never a collapse (a random policy lasts ~22 steps).
+    result = train(["+experiment=cartpole_pqn", "seed=710", "num_seeds=4"])
+    evals = [(a.seed, a.final_eval_mean) for a in result.agents]
+    solved = [a for a in result.agents if a.final_eval_mean >= 475]
+    assert len(solved) >= 3 and min(e for _, e in evals) >= 200, evals
+    for agent in solved:  # stopped at a periodic evaluation, long before the 200k budget
+        assert agent.summary["env_steps"] < 200_000
+        assert agent.summary["time_to_solve_env_steps"] <= agent.summary["env_steps"]
+
+
+@pytest.mark.slow
+def test_the_minatar_pqn_preset_learns_breakout_above_random(train):
+    """minatar_pqn (128 envs per agent, rollouts of 32 steps) for ten rollouts, 41k frames, epsilon over
+    the first 20k: both seeds' greedy returns are several times a uniform random policy's (~0.4)."""
+    pytest.importorskip("minatar")
+    from test_atari_minatar import _random_policy_mean, _spec
+
+    random_mean = _random_policy_mean(_spec("minatar_breakout"))
+    result = train(
+        [
+            "+experiment=minatar_pqn",
+            "num_seeds=2",
+            "budget.env_steps=40960",
+            "exploration.decay_steps=20000",
+            "eval.episodes=20",
+            "checkpoint.every_env_steps=null",
+        ]
+    )
+    evals = [a.final_eval_mean for a in result.agents]
+    assert 0.2 < random_mean < 0.6
+    assert min(evals) > 5 * random_mean, (evals, random_mean)
