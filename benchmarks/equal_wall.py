@@ -53,7 +53,7 @@ def job(preset: str, core: int, seeds: int, extra: list[str], out: Path) -> tupl
         "logging.progress=false",
         "checkpoint.every_env_steps=null",
         f"output_dir={out}",
-        f"hydra.run.dir={out}/hydra",
+        f"hydra.run.dir={out}-hydra",
         *extra,
     ]
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MLFLOW_DISABLE_TELEMETRY": "true"}
