@@ -3,13 +3,15 @@ core of its own, both at once, for the same wall-clock time.
 
     python benchmarks/equal_wall.py                              # 600 s, 5 seeds, Breakout
     python benchmarks/equal_wall.py --seconds 60 --seeds 2       # a short look
+    python benchmarks/equal_wall.py --presets minatar_dqn_short   # one more row, on one core
 
 The loop has budgets in env steps, not seconds: each preset first runs a short timed pilot on its core
 (its learning included: DQN's with ``agent.learning_starts=0``), whose env steps per second set its
 ``budget.env_steps`` for ``--seconds`` (start-up left out, so a job's wall is a little over). What each
 preset schedules in fractions of its budget follows the budget (PQN's epsilon over the first 10%, its lr
 annealed to 0 over all of it); DQN's schedule is in frames (epsilon over 100k after a 5k random start,
-the paper's) and stays. Both jobs then train at once, one per core (``os.sched_setaffinity``), MLflow
+the paper's) and stays; ``minatar_dqn_short`` is DQN with settings for a short budget (four envs per
+agent, an update per four frames, Adam 1e-3, epsilon over its first 10%). Both jobs then train at once, one per core (``os.sched_setaffinity``), MLflow
 off, each seed's final greedy evaluation over 30 episodes. Results: ``benchmarks/results/equal_wall.csv``
 (one line per preset and seed, with the CPU and the commit) and ``equal_wall.md``; docs/pqn.md quotes it.
 """
@@ -32,10 +34,26 @@ from zoo import cpu_name  # benchmarks/ is this script's folder, so on sys.path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 SEED = 3000  # the first of the seeds; no search used them
-PRESETS = {"minatar_dqn": ["+experiment=minatar_dqn"], "minatar_pqn": ["+experiment=minatar_pqn"]}
+PRESETS = {
+    "minatar_dqn": ["+experiment=minatar_dqn"],
+    "minatar_pqn": ["+experiment=minatar_pqn"],
+    # DQN given a short budget's settings (the MinAtar learning test's): four envs per agent and an
+    # update per iteration (per four frames), Adam 1e-3, a 1k-frame random start, target every 500 frames
+    "minatar_dqn_short": [
+        "+experiment=minatar_dqn",
+        "env.num_envs=4",
+        "optimizer=adam",
+        "optimizer.lr=1e-3",
+        "agent.learning_starts=1000",
+        "exploration.warmup_steps=1000",
+        "target_update.period=500",
+    ],
+}
+DECAY_OVER_TENTH = {"minatar_pqn", "minatar_dqn_short"}  # epsilon over the first 10% of the budget
 PILOT = {  # env steps per agent, learning on from the start
     "minatar_dqn": ["budget.env_steps=2000", "agent.learning_starts=0", "exploration.warmup_steps=0"],
     "minatar_pqn": ["budget.env_steps=16384"],  # four rollouts of 128 envs x 32 steps
+    "minatar_dqn_short": ["budget.env_steps=4000", "agent.learning_starts=0", "exploration.warmup_steps=0"],
 }
 FIELDS = ["preset", "seed", "cpu", "commit", "seconds", "env_steps", "wall_s", "final_eval", "eval_std"]
 
@@ -83,10 +101,13 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=600.0)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--csv", type=Path, default=RESULTS / "equal_wall.csv")
+    parser.add_argument("--presets", default="minatar_dqn,minatar_pqn", help=f"two or one of {list(PRESETS)}")
     args = parser.parse_args()
     cpu, rev, tmp = cpu_name(), commit(), Path(os.environ.get("TMPDIR", "/tmp")) / f"equal-wall-{os.getpid()}"
     cores = sorted(os.sched_getaffinity(0))[:2]
-    presets = list(PRESETS)
+    presets = args.presets.split(",")
+    if not 1 <= len(presets) <= len(cores) or any(p not in PRESETS for p in presets):
+        parser.error(f"--presets: one or two of {list(PRESETS)}, one per core")
 
     def pilot(i: int) -> int:
         preset = presets[i]
@@ -98,13 +119,13 @@ def main() -> None:
         )
         return budget
 
-    with ThreadPoolExecutor(2) as pool:
-        budgets = list(pool.map(pilot, range(2)))
+    with ThreadPoolExecutor(len(presets)) as pool:
+        budgets = list(pool.map(pilot, range(len(presets))))
 
     def train(i: int) -> list[dict]:
         preset, budget = presets[i], budgets[i]
         extra = [f"budget.env_steps={budget}"]
-        if preset == "minatar_pqn":
+        if preset in DECAY_OVER_TENTH:
             extra.append(f"exploration.decay_steps={max(1, budget // 10)}")  # its first 10%
         wall, report = job(preset, cores[i], args.seeds, extra, tmp / f"run-{i}")
         finals = re.findall(r"seed (\d+): final eval ([-0-9.]+) \+- ([0-9.]+)", report)
@@ -120,10 +141,13 @@ def main() -> None:
             for s, m, sd in finals
         ]
 
-    with ThreadPoolExecutor(2) as pool:
-        rows = [r for part in pool.map(train, range(2)) for r in part]
+    with ThreadPoolExecutor(len(presets)) as pool:
+        rows = [r for part in pool.map(train, range(len(presets))) for r in part]
     for r in rows:
         r.update(cpu=cpu, commit=rev, seconds=args.seconds)
+    if args.csv.exists():  # the other presets' lines stay
+        with args.csv.open() as f:
+            rows = [r for r in csv.DictReader(f) if r["preset"] not in presets] + rows
     with args.csv.open("w", newline="") as f:
         writer = csv.DictWriter(f, FIELDS)
         writer.writeheader()
@@ -138,16 +162,19 @@ def table(rows: list[dict], cpu: str, seconds: float) -> str:
 
     lines = [
         f"MinAtar Breakout, {seconds:.0f} s of wall per preset, each on one core of {cpu} (both at once), "
-        f"{len({r['seed'] for r in rows})} seeds each as one population; final greedy eval over 30 episodes:",
+        f"{len({r['seed'] for r in rows})} seeds each as one population; final greedy eval over 30 episodes "
+        "(two presets of a row pair ran at once, one per core; the commit and CPU of each are in the CSV):",
         "",
         "| preset | env steps per agent | job wall (s) | final eval per seed | mean | median |",
         "|---|---|---|---|---|---|",
     ]
     for preset in PRESETS:
         d = [r for r in rows if r["preset"] == preset]
-        evals = np.array([r["final_eval"] for r in d])
+        if not d:
+            continue
+        evals = np.array([float(r["final_eval"]) for r in d])
         lines.append(
-            f"| {preset} | {d[0]['env_steps']:,} | {d[0]['wall_s']:.0f} | "
+            f"| {preset} | {int(d[0]['env_steps']):,} | {float(d[0]['wall_s']):.0f} | "
             f"{', '.join(f'{e:.1f}' for e in evals)} | {evals.mean():.2f} | {np.median(evals):.2f} |"
         )
     return "\n".join(lines) + "\n"

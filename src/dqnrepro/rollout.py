@@ -144,9 +144,6 @@ class RolloutStore:
             buffer[:, self.pos] = torch.as_tensor(np.asarray(value)).view(*shape, *buffer.shape[3:])
         self.pos += 1
 
-    def rollout(self) -> Rollout:
-        return self.buffers
-
     def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch:
         """The learning phase's next minibatch: ``batch_size`` transitions of each agent's rollout, the
         next slice of its epoch's permutation, with their targets."""

@@ -55,13 +55,13 @@ class PQNLearner(PopulationLearner):
     """Q(lambda) regression over each rollout, for a population (no target network is read)."""
 
     def __init__(self, q_lambda: float = 0.65, **shared: Any) -> None:
-        if not 0.0 <= q_lambda <= 1.0:
-            raise ValueError(f"q_lambda ({q_lambda}) must be in [0, 1]")
+        self.network_settings(q_lambda)
         super().__init__(**shared)
         self.q_lambda = float(q_lambda)
 
     @classmethod
     def network_settings(cls, q_lambda: float = 0.65, **_: Any) -> dict[str, int]:
+        """One value per action, as DQN's; checks ``q_lambda`` before anything is built."""
         if not 0.0 <= q_lambda <= 1.0:
             raise ValueError(f"q_lambda ({q_lambda}) must be in [0, 1]")
         return {}
