@@ -24,7 +24,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test test-fast lint report study zoo bench bench-revisions bench-learners bench-atari bench-gpu ui server screenshot clean
+.PHONY: help install train test test-fast lint report study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -80,6 +80,9 @@ bench-revisions: install ## this working tree against git revision OLD on dqnrep
 
 bench-learners: install ## env steps/s per agent of dqn, c51, qr, iqn, noisy dqn and rainbow -> benchmarks/results/learners.md (~15 min)
 	$(BIN)/python benchmarks/learners.py $(ARGS)
+
+bench-pqn: install ## minatar_pqn against minatar_dqn on Breakout at equal wall, one core each, 5 seeds (~12 min) -> benchmarks/results/equal_wall.md
+	$(BIN)/python benchmarks/equal_wall.py $(ARGS)
 
 bench-gpu: install ## the GPU checks on a CUDA machine: tests/test_cuda.py, CartPole K = 1..1000, Pong K = 1, 8 (ARGS=--quick)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"

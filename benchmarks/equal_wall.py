@@ -7,13 +7,15 @@ core of its own, both at once, for the same wall-clock time.
 
 The loop has budgets in env steps, not seconds: each preset first runs a short timed pilot on its core
 (its learning included: DQN's with ``agent.learning_starts=0``), whose env steps per second set its
-``budget.env_steps`` for ``--seconds`` (start-up left out, so a job's wall is a little over). What each
-preset schedules in fractions of its budget follows the budget (PQN's epsilon over the first 10%, its lr
-annealed to 0 over all of it); DQN's schedule is in frames (epsilon over 100k after a 5k random start,
-the paper's) and stays; ``minatar_dqn_short`` is DQN with settings for a short budget (four envs per
-agent, an update per four frames, Adam 1e-3, epsilon over its first 10%). Both jobs then train at once, one per core (``os.sched_setaffinity``), MLflow
-off, each seed's final greedy evaluation over 30 episodes. Results: ``benchmarks/results/equal_wall.csv``
-(one line per preset and seed, with the CPU and the commit) and ``equal_wall.md``; docs/pqn.md quotes it.
+``budget.env_steps`` for ``--seconds`` (start-up left out; the pilot's pace decides, so a job's wall may
+differ from ``--seconds``: the table gives the wall each job took). What each preset schedules in
+fractions of its budget follows the budget (PQN's epsilon over the first 10%, its lr annealed to 0 over
+all of it); DQN's schedule is in frames (epsilon over 100k after a 5k random start, the paper's) and
+stays; ``minatar_dqn_short`` is DQN with settings for a short budget (four envs per agent, an update per
+four frames, Adam 1e-3, epsilon over its first 10%). Both jobs then train at once, one per core
+(``os.sched_setaffinity``), MLflow off, each seed's final greedy evaluation over 30 episodes. Results:
+``benchmarks/results/equal_wall.csv`` (one line per preset and seed, with the CPU and the commit) and
+``equal_wall.md``; docs/pqn.md quotes it.
 """
 
 from __future__ import annotations

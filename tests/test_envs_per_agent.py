@@ -153,7 +153,7 @@ def test_a_refilling_population_with_four_envs_each_trains_every_seed_as_alone(t
 
 
 def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_job(tmp_path):
-    from test_refill import _finish, _train, _wait_for_glob  # the real processes and signals
+    from test_refill import _finish, _same_outputs, _train, _wait_for_glob  # real processes and signals
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     args = [
@@ -177,14 +177,7 @@ def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_
     assert 0 < stopped["env_step"] < 12000 and stopped["env_step"] % 4 == 0
     assert stopped["obs"].shape[0] == 8 and len(stopped["envs"]) == 8  # 2 agents x 4 envs
     _finish(_train([*args, f"resume={tmp_path / 'B' / 'checkpoint.pt'}"], tmp_path))
-    for seed in ("0", "1"):
-        assert (tmp_path / "A" / f"seed{seed}" / "episodes.csv").read_text() == (
-            tmp_path / "B" / f"seed{seed}" / "episodes.csv"
-        ).read_text()
-        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)
-        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
-        for name in policy_a:
-            assert torch.equal(policy_a[name], policy_b[name]), name
+    _same_outputs(tmp_path / "A", tmp_path / "B", (0, 1))
 
 
 SOLVES_SOON = [  # a low bar the greedy policy reaches within a few thousand env steps

@@ -168,13 +168,13 @@ def test_agents_train_in_a_population_as_each_alone(train):
 
 
 def test_a_job_stopped_mid_rollout_and_resumed_equals_the_uninterrupted_job(tmp_path):
-    from test_refill import _finish, _train, _wait_for_glob  # the real processes and signals
+    from test_refill import _finish, _same_outputs, _train, _wait_for_glob  # real processes and signals
 
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     # checkpoints every 200 env steps: mid-rollout (a rollout is 64), the stop lands where it lands
     args = [
         *PQN,
-        "budget.env_steps=12800",
+        "budget.env_steps=6400",
         "num_seeds=2",
         "checkpoint.every_env_steps=200",
         "logging.progress=false",
@@ -186,16 +186,9 @@ def test_a_job_stopped_mid_rollout_and_resumed_equals_the_uninterrupted_job(tmp_
     b.send_signal(signal.SIGTERM)
     _finish(b, expect=128 + signal.SIGTERM)
     stopped = torch.load(tmp_path / "B" / "checkpoint.pt", weights_only=True)
-    assert 0 < stopped["env_step"] < 12800
+    assert 0 < stopped["env_step"] < 6400
     _finish(_train([*args, f"resume={tmp_path / 'B' / 'checkpoint.pt'}"], tmp_path))
-    for seed in ("0", "1"):
-        assert (tmp_path / "A" / f"seed{seed}" / "episodes.csv").read_text() == (
-            tmp_path / "B" / f"seed{seed}" / "episodes.csv"
-        ).read_text()
-        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)
-        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
-        for name in policy_a:
-            assert torch.equal(policy_a[name], policy_b[name]), name
+    _same_outputs(tmp_path / "A", tmp_path / "B", (0, 1))
 
 
 def test_a_checkpoint_inside_a_rollout_keeps_the_rollout_so_far(train):

@@ -131,6 +131,18 @@ def _wait_for_glob(root: Path, pattern: str, proc: subprocess.Popen) -> list[Pat
     raise AssertionError(f"nothing matched {pattern}")
 
 
+def _same_outputs(a: Path, b: Path, seeds) -> None:
+    """Two jobs' folders hold the same episodes and the same final policy, seed by seed."""
+    for seed in seeds:
+        assert (a / f"seed{seed}" / "episodes.csv").read_text() == (
+            b / f"seed{seed}" / "episodes.csv"
+        ).read_text()
+        policy_a = torch.load(a / f"seed{seed}" / "policy.pt", weights_only=True)
+        policy_b = torch.load(b / f"seed{seed}" / "policy.pt", weights_only=True)
+        for name in policy_a:
+            assert torch.equal(policy_a[name], policy_b[name]), name
+
+
 def _runs(client: MlflowClient, study: str) -> dict:
     experiment = client.get_experiment_by_name("cartpole_paper")
     return {
