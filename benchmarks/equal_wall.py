@@ -163,9 +163,10 @@ def table(rows: list[dict], cpu: str, seconds: float) -> str:
     import numpy as np
 
     lines = [
-        f"MinAtar Breakout, {seconds:.0f} s of wall per preset, each on one core of {cpu} (both at once), "
-        f"{len({r['seed'] for r in rows})} seeds each as one population; final greedy eval over 30 episodes "
-        "(two presets of a row pair ran at once, one per core; the commit and CPU of each are in the CSV):",
+        f"MinAtar Breakout on {cpu}, each preset's budget set by a pilot for {seconds:.0f} s of one core, "
+        f"{len({int(r['seed']) for r in rows})} seeds each as one population, the job pinned to one core "
+        "(jobs of one run at once, one per core; each line's commit in the CSV); final greedy eval over 30 "
+        "episodes:",
         "",
         "| preset | env steps per agent | job wall (s) | final eval per seed | mean | median |",
         "|---|---|---|---|---|---|",
