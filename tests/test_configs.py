@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 
 from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
 from dqnrepro.build import learner_network_settings
-from dqnrepro.config import CONF_DIR, apply_command_line_choices, build, validate
+from dqnrepro.config import CONF_DIR, ROLLOUT_STORE, apply_command_line_choices, build, validate
 from dqnrepro.seeding import numpy_generators, torch_generators
 
 RUNTIME = {
@@ -113,6 +113,12 @@ def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
     # a small replay (Nature's 1M frames would take 7 GB per agent), episodes cut at 150 steps (an
     # evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari update is ~0.4 s here)
     smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150", "agent.learning_starts=280"]
+    if compose_config([f"+experiment={experiment}"]).replay._target_ == ROLLOUT_STORE:
+        # a rollout of one step per env, learned over at every iteration (agent.* is the store's to say)
+        smoke = [k for k in SMOKE if not k.startswith("agent.")] + [
+            "env.max_episode_steps=150",
+            "replay.num_steps=1",
+        ]
     result = train([f"+experiment={experiment}", "num_seeds=2", *smoke])
     # E envs per agent step E env steps per iteration: the budget ends at the first multiple of E past 300
     envs = compose_config([f"+experiment={experiment}"]).env.num_envs

@@ -42,6 +42,25 @@ def test_every_learner_trains_on_cuda_and_its_checkpoint_loads_on_the_cpu(varian
         assert all(torch.isfinite(t).all() for t in saved["online"].values())
 
 
+@pytest.mark.parametrize(
+    "variant",
+    [
+        ["+experiment=cartpole_pqn"],
+        ["+experiment=minatar_pqn", "replay.num_steps=2", "env.max_episode_steps=150"],
+    ],
+    ids=["cartpole_pqn", "minatar_pqn"],
+)
+def test_pqn_trains_on_cuda_and_its_checkpoint_loads_on_the_cpu(variant, train):
+    # the rollout store's tensors, LayerNorm and RAdam on the GPU (agent.* is the store's to say)
+    short = [k for k in SHORT if not k.startswith("agent.")]
+    result = train([*variant, "num_seeds=2", "seed=3", *short, "budget.stop_when_solved=false"])
+    assert len(result.agents) == 2 and all(np.isfinite(a.final_eval_mean) for a in result.agents)
+    for agent in result.agents:
+        assert agent.summary["updates"] > 0
+        saved = load_checkpoint(agent.checkpoint)
+        assert all(t.device.type == "cpu" and torch.isfinite(t).all() for t in saved["online"].values())
+
+
 def test_on_cuda_a_seed_repeats_and_trains_the_same_alone_as_in_a_population(train):
     population = train(["+experiment=cartpole_corrected", "num_seeds=3", "seed=40", *SHORT], study="cuda-pop")
     again = train(["+experiment=cartpole_corrected", "num_seeds=3", "seed=40", *SHORT], study="cuda-again")
