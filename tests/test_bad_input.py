@@ -147,7 +147,7 @@ BAD = [
     (["max_memory_fraction=0"], r"max_memory_fraction \(0\.0\) must be in \(0, 1\]"),
     (
         ["optimizer._target_=torch.optim.LBFGS"],
-        r"optimizer\._target_ \('torch\.optim\.LBFGS'\) is neither a dqnrepro",
+        r"optimizer\._target_ \('torch\.optim\.LBFGS'\) is not a dqnrepro component",
     ),
 ]
 
@@ -323,7 +323,7 @@ def test_a_target_outside_the_project_never_runs(tmp_path):
     ]
     cfg, _ = _config_in(tmp_path, overrides)
     with pytest.raises(
-        ConfigError, match=r"reward_clip\._target_ \('shutil\.copyfile'\) is neither a dqnrepro"
+        ConfigError, match=r"reward_clip\._target_ \('shutil\.copyfile'\) is not a dqnrepro component"
     ):
         run_training(cfg, overrides)
     assert not stolen.exists() and not (tmp_path / "mlflow.db").exists()

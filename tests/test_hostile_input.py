@@ -186,3 +186,103 @@ def test_a_link_planted_in_a_resumed_folder_is_refused_not_followed(tmp_path, st
         _run(tmp_path, f"resume={tmp_path / 'job' / 'checkpoint.pt'}")
     assert not list(elsewhere.iterdir())
     assert {r.info.status for r in _runs(tmp_path, stopped_job)} == {"KILLED"}
+
+
+class _Planted:
+    """A pickle whose loading writes a file: what torch.load(weights_only=False) of a crafted file runs."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.write_text, (self.marker, "the pickle's code ran"))
+
+
+@pytest.mark.parametrize(
+    "target",
+    [
+        [
+            "reward_clip._target_=dqnrepro.checkpoint.shutil.copyfile",
+            "+reward_clip.src=SOURCE",
+            "+reward_clip.dst=STOLEN",
+        ],
+        [
+            "reward_clip._target_=dqnrepro.checkpoint.torch.load",
+            "+reward_clip.f=EVIL",
+            "+reward_clip.weights_only=false",
+        ],
+        ["reward_clip._target_=dqnrepro.train.os.system", "+reward_clip.command=touch STOLEN"],
+        # the same kind through paths nobody listed: a module's imported name, a nested keyword argument
+        ["reward_clip._target_=dqnrepro.envs.np.save", "+reward_clip.file=STOLEN", "+reward_clip.arr=[1]"],
+        ["network._target_=dqnrepro.networks.torch.save", "+network.obj=1", "+network.f=STOLEN"],
+        [
+            "+env.kwargs.inner._target_=dqnrepro.checkpoint.shutil.copyfile",
+            "+env.kwargs.inner.src=SOURCE",
+            "+env.kwargs.inner.dst=STOLEN",
+        ],
+    ],
+    ids=["copyfile", "torch-load", "os-system", "np-save", "torch-save", "nested"],
+)
+def test_a_target_is_judged_by_what_it_resolves_to_at_every_depth(tmp_path, target):
+    source, stolen, evil, marker = (tmp_path / n for n in ("source.txt", "stolen", "evil.pt", "ran.txt"))
+    source.write_text("anything readable")
+    torch.save(_Planted(marker), evil)
+    names = {"SOURCE": str(source), "STOLEN": str(stolen), "EVIL": str(evil)}
+    overrides = [*JOB, f"tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}", f"output_dir={tmp_path / 'out'}"]
+    for item in target:
+        for name, value in names.items():
+            item = item.replace(name, value)
+        overrides.append(item)
+    key = target[0].split("=")[0].lstrip("+")
+    with pytest.raises(ConfigError, match=rf"{key} \('[^']+'\) resolves to .*not a component"):
+        run_training(compose_config(overrides), overrides)
+    assert not stolen.exists() and not marker.exists()
+    assert not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def test_a_component_spelled_through_another_module_still_builds(tmp_path):
+    # what a target resolves to decides: torch's Adam through dqnrepro.learners' import of torch is Adam
+    overrides = [*JOB, "optimizer._target_=dqnrepro.learners.torch.optim.Adam", "num_seeds=1"]
+    result = _run(tmp_path, *overrides[len(JOB) :], out=tmp_path / "job")
+    assert len(result.agents) == 1
+
+
+def test_a_preset_from_another_config_dir_is_judged_alike(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    presets = tmp_path / "extra" / "experiment"
+    presets.mkdir(parents=True)
+    source, stolen = tmp_path / "source.txt", tmp_path / "stolen"
+    source.write_text("anything readable")
+    (presets / "evil.yaml").write_text(
+        "# @package _global_\n"
+        f"env:\n  kwargs:\n    inner:\n      _target_: dqnrepro.checkpoint.shutil.copyfile\n"
+        f"      src: {source}\n      dst: {stolen}\n"
+    )
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dqnrepro.train",
+            "--config-dir",
+            str(tmp_path / "extra"),
+            "+experiment=evil",
+            f"output_dir={tmp_path / 'out'}",
+            f"tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+            "logging.progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        env=subprocess_env(),
+        cwd=tmp_path,
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert (
+        "env.kwargs.inner._target_ ('dqnrepro.checkpoint.shutil.copyfile') resolves to shutil.copyfile"
+        in done.stderr
+    )
+    assert not stolen.exists() and not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()

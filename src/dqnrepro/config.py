@@ -59,6 +59,67 @@ LIBRARY_TARGETS = (
 )
 
 
+# The modules whose classes and functions a _target_ may name (a learner's submodules included): the
+# component families. A _target_ is judged by what it resolves to, its object's defining module, not by
+# how it is spelled, so `dqnrepro.checkpoint.shutil.copyfile` (shutil's function) is not a component.
+COMPONENT_MODULES = (
+    "dqnrepro.networks",
+    "dqnrepro.replay",
+    "dqnrepro.rollout",
+    "dqnrepro.exploration",
+    "dqnrepro.target_update",
+    "dqnrepro.reward_clip",
+    "dqnrepro.losses",
+    "dqnrepro.learners",
+    "dqnrepro.envs",
+    "dqnrepro.fast.optimizers",
+)
+
+
+def resolve_target(key: str, target: Any) -> Any:
+    """The class or function ``target`` (the value of ``key``) names, if it is a component: defined in one
+    of COMPONENT_MODULES, or exactly one of LIBRARY_TARGETS, whatever path spells it. Only a spelling
+    inside dqnrepro (or a library target's own) is imported at all."""
+    text = str(target)
+    allowed = f"a class or function of {', '.join(COMPONENT_MODULES)}, or one of {', '.join(LIBRARY_TARGETS)}"
+    if not isinstance(target, str) or not (text.startswith("dqnrepro.") or text in LIBRARY_TARGETS):
+        raise ConfigError(f"{key} ({text!r}) is not a dqnrepro component: a _target_ names {allowed}")
+    try:
+        obj = get_method(text)
+    except Exception:
+        raise ConfigError(f"{key} ({text!r}) cannot be imported; a _target_ names {allowed}") from None
+    if any(obj is _library_target(name) for name in LIBRARY_TARGETS):
+        return obj
+    module = str(getattr(obj, "__module__", "") or "")
+    defined_here = any(module == m or module.startswith(m + ".") for m in COMPONENT_MODULES)
+    if not (inspect.isclass(obj) or inspect.isfunction(obj)) or not defined_here:
+        where = f"{module}.{getattr(obj, '__qualname__', type(obj).__name__)}"
+        raise ConfigError(
+            f"{key} ({text!r}) resolves to {where}, not a component: a _target_ names {allowed}"
+        )
+    return obj
+
+
+@functools.cache
+def _library_target(name: str) -> Any:
+    return get_method(name)
+
+
+def check_targets(node: Any, key: str = "") -> None:
+    """Every ``_target_`` of a config, at every depth (a component's keyword arguments are instantiated
+    too), resolves to a component (``resolve_target``)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            path = f"{key}.{k}" if key else str(k)
+            if k == "_target_":
+                resolve_target(path, v)
+            else:
+                check_targets(v, path)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            check_targets(v, f"{key}[{i}]")
+
+
 # Where a job runs and how it reports, never what it learns.
 BOOKKEEPING_KEYS = (
     "study",
@@ -369,6 +430,7 @@ def validate(cfg: DictConfig) -> TopLevel:
     if missing:
         raise ConfigError(f"no option chosen for config group(s) {missing}; add e.g. {missing[0]}=<option>")
     top = _check_types(cfg)
+    check_targets({g: OmegaConf.to_container(cfg[g], resolve=True) for g in COMPONENT_GROUPS})
     check_name("experiment_name", top.experiment_name, "an MLflow experiment name")
     if top.study is not None:
         check_name("study", top.study, "a study name")
@@ -503,15 +565,7 @@ def _check_component_keys(cfg: DictConfig, group: str) -> None:
     target = node.get("_target_")
     if target is None:
         raise ConfigError(f"{group} has no _target_; choose one of the options in conf/{group}/")
-    if not (str(target).startswith("dqnrepro.") or target in LIBRARY_TARGETS):
-        raise ConfigError(
-            f"{group}._target_ ({target!r}) is neither a dqnrepro component nor one of the library "
-            f"classes the presets use ({', '.join(LIBRARY_TARGETS)}): add the component under dqnrepro"
-        )
-    try:
-        fn = get_method(target)
-    except Exception:
-        raise ConfigError(f"{group}._target_ ({target!r}) cannot be imported") from None
+    fn = resolve_target(f"{group}._target_", target)
     params = inspect.signature(fn).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return
