@@ -286,3 +286,71 @@ def test_a_preset_from_another_config_dir_is_judged_alike(tmp_path):
         in done.stderr
     )
     assert not stolen.exists() and not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def test_one_job_per_folder_while_it_runs_and_a_killed_jobs_folder_resumes(tmp_path, capsys):
+    import signal
+    import time
+
+    from test_refill import _finish, _train, _wait_for_glob  # the real processes and signals
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    args = [*JOB, "budget.env_steps=200000", "num_seeds=2", f"tracking_uri={uri}", "logging.progress=false"]
+    folder = tmp_path / "job"
+    running = _train([*args, f"output_dir={folder}"], tmp_path)
+    try:
+        _wait_for_glob(folder, "checkpoint.json", running)
+        client = MlflowClient(uri)
+        [experiment] = [e for e in client.search_experiments() if e.name == "cartpole_corrected"]
+        before = {r.info.run_id: r.data.tags for r in client.search_runs([experiment.experiment_id])}
+        resume = [*args, f"resume={folder / 'checkpoint.pt'}"]
+        with pytest.raises(ConfigError, match=r"is in use: a job is running in its folder now"):
+            run_training(compose_config(resume), resume)
+        auto = [*args, "resume=auto", f"output_dir={folder}"]  # passes over the folder, naming it, and
+        with pytest.raises(ConfigError, match=r"output_dir: .* is in use"):  # starts nothing in it
+            run_training(compose_config(auto), auto)
+        assert (
+            f"resume=auto passes over {folder / 'checkpoint.pt'}: a job is running" in capsys.readouterr().err
+        )
+        copy = tmp_path / "copy"  # a copy of the folder is another folder, but the same runs
+        shutil.copytree(folder, copy)
+        from_copy = [*args, f"resume={copy / 'checkpoint.pt'}"]
+        with pytest.raises(ConfigError, match=r"run \w+ \(seed 0\) is being trained by another job now"):
+            run_training(compose_config(from_copy), from_copy)
+        after = {r.info.run_id: r.data.tags for r in client.search_runs([experiment.experiment_id])}
+        assert after.keys() == before.keys()  # no run started, none reopened or retagged
+        assert all("resumed_at_env_step" not in tags for tags in after.values())
+    finally:
+        running.send_signal(signal.SIGKILL)
+        _finish(running, expect=-signal.SIGKILL)
+    # the kernel dropped the killed job's lock with its process: its folder resumes (the same config, so
+    # the same budget: stopped by SIGTERM once it has written a checkpoint of its own)
+    written = (folder / "checkpoint.json").stat().st_mtime_ns
+    again = _train([*args, f"resume={folder / 'checkpoint.pt'}"], tmp_path)
+    while (folder / "checkpoint.json").stat().st_mtime_ns == written:
+        assert again.poll() is None, again.communicate()[0][-3000:]
+        time.sleep(0.02)
+    again.send_signal(signal.SIGTERM)
+    assert "dqnrepro: resumed" in _finish(again, expect=128 + signal.SIGTERM)
+
+
+def test_a_run_id_swapped_into_a_checkpoint_is_refused_and_that_run_untouched(tmp_path, stopped_job):
+    third = _run(tmp_path, "study=third", out=tmp_path / "third")  # another job's FINISHED run
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    victim = third.agents[0].run_id
+    before = client.get_run(victim)
+    artifacts = sorted(a.path for a in client.list_artifacts(victim))
+    path = tmp_path / "job" / "checkpoint.pt"
+    payload = load_checkpoint(path)
+    payload["run_ids"][0] = victim
+    torch.save(payload, path)
+    with pytest.raises(
+        ConfigError, match=rf"run {victim} is not agent 0 of study .*\(its own tags say study 'third'"
+    ):
+        _run(tmp_path, f"resume={path}")
+    after = client.get_run(victim)
+    assert after.info.status == "FINISHED" and after.data.tags == before.data.tags
+    assert after.data.metrics == before.data.metrics
+    assert sorted(a.path for a in client.list_artifacts(victim)) == artifacts
+    for run in _runs(tmp_path, stopped_job):  # nor were the job's own runs reopened
+        assert run.info.status == "KILLED" and "resumed_at_env_step" not in run.data.tags

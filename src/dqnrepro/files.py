@@ -51,3 +51,70 @@ def _new_temporary(path: Path) -> str:
 
 def atomic_write_text(path: Path, text: str) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+JOB_IN_FOLDER = "a job is running in its folder now (it holds the folder's lock)"
+
+
+def _lock_dir() -> Path:
+    """This user's folder of job locks (the temporary folder's, 0700): no lock file lands in a job's
+    folder, whose files a refused job must leave as they were."""
+    import tempfile
+
+    folder = Path(tempfile.gettempdir()) / f"dqnrepro-locks-{os.getuid()}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    return folder
+
+
+class JobLock:
+    """One job at a time for a thing (a job's folder, an MLflow run): an exclusive OS lock (``flock``) on
+    a file named by the thing's key, held from ``acquire`` until ``release`` or the process's end. The
+    kernel drops it when the process ends, however it ends (SIGKILL, a crash), so a stopped job never
+    leaves a lock for the next one to trip on; the empty file that stays behind locks nothing."""
+
+    def __init__(self, key: str) -> None:
+        import hashlib
+
+        self.key = key
+        self.path = _lock_dir() / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.lock"
+        self.fd: int | None = None
+
+    @classmethod
+    def for_folder(cls, folder: Path) -> JobLock:
+        return cls(f"folder:{os.path.realpath(folder)}")  # the folder however it is spelled or linked to
+
+    @classmethod
+    def for_run(cls, tracking_uri: str, run_id: str) -> JobLock:
+        return cls(f"run:{tracking_uri}:{run_id}")
+
+    def acquire(self) -> bool:
+        """Take the lock if no other job holds it (never waits); False when one does."""
+        import fcntl
+
+        if self.fd is not None:
+            return True
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return False
+        self.fd = fd
+        return True
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # closing the file drops the lock
+            self.fd = None
+
+    def __del__(self) -> None:  # a job given up before it ran (a refusal while preparing) frees its hold
+        self.release()
+
+    def held_elsewhere(self) -> bool:
+        """Does another open file (another job) hold this lock now?"""
+        if self.fd is not None:
+            return False
+        if self.acquire():
+            self.release()
+            return False
+        return True

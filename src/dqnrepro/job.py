@@ -30,7 +30,7 @@ from dqnrepro.config import (
     validate,
 )
 from dqnrepro.fast import tracker_process
-from dqnrepro.files import atomic_write_text
+from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
 from dqnrepro.tracking import NullTracker, RunTracker, Tracker, flatten, git_state, resolve_tracking_uri
@@ -49,6 +49,7 @@ class Job:
     out: Path  # absolute
     tracker: RunTracker
     resumed: dict | None = None  # the population checkpoint this job continues
+    locks: list[JobLock] = field(default_factory=list)  # held for the job's life: its folder's, its runs'
     run_tags: dict[int, dict[str, str]] = field(default_factory=dict)  # seed -> its run's tags, to start it
 
     def agent_dir(self, seed: int, make: bool = True) -> Path:
@@ -70,15 +71,18 @@ class Job:
         assert self.resumed is not None
         done = {int(k) for k in self.resumed["results"]} | {int(k) for k in self.resumed["failed_agents"]}
         started = {s: r for s, r in zip(self.seeds, self.resumed["run_ids"], strict=True) if r}
-        self.tracker.attach(
-            started, reopen=[s for k, s in enumerate(self.seeds) if k not in done and s in started]
-        )
+        reopen = [s for k, s in enumerate(self.seeds) if k not in done and s in started]
+        for seed in reopen:  # one live job per run, whatever folder it is resumed from
+            self.hold_run(seed, started[seed])
+        self.tracker.attach(started, reopen=reopen, study=self.study)
 
     def start_agent_runs(self, seeds: list[int]) -> None:
         """Start the MLflow runs of ``seeds`` (tagged, with every parameter and the config files)."""
         names = [f"{self.name}/seed{s}" for s in seeds]
         try:
-            self.tracker.start_runs(seeds, names, [self.run_tags[s] for s in seeds], flatten(self.resolved))
+            runs = self.tracker.start_runs(
+                seeds, names, [self.run_tags[s] for s in seeds], flatten(self.resolved)
+            )
         except ConfigError as err:  # the runs already created end FAILED, now or through unsent.json
             unsent = self.tracker.close(self.out / "unsent.json", give_up=lambda: True)
             where = (
@@ -88,8 +92,22 @@ class Job:
             )
             raise ConfigError(f"{err}{where}") from None
         for seed in seeds:
+            self.hold_run(seed, runs[seed])  # a new run: no other job can hold it yet
             self.tracker.log_artifact(seed, self.out / "config.yaml")
             self.tracker.log_artifact(seed, self.out / "overrides.yaml")
+
+    def hold_run(self, seed: int, run_id: str) -> None:
+        """This job trains ``run_id`` until it ends: refused while another live job does (a resume of a
+        copy of this folder, say). Nothing to hold without MLflow."""
+        if isinstance(self.tracker, NullTracker):
+            return
+        lock = JobLock.for_run(self.tracker.tracking_uri, run_id)
+        if not lock.acquire():
+            raise ConfigError(
+                f"resume: run {run_id} (seed {seed}) is being trained by another job now (resumed from "
+                "another folder: a copy of this one?); one job per run: wait for that job to end or stop it"
+            )
+        self.locks.append(lock)
 
     @property
     def checkpoint_path(self) -> Path:
@@ -139,8 +157,10 @@ def prepare_job(
         len(seeds),
         settings.output_dir,
     )
+    lock = None
     if resumed is not None:  # the resumed job's own folder, runs and study
         out, study = resumed["path"].parent, resumed["study"]
+        lock = _lock_folder(out, f"resume ({settings.resume})")
     else:
         out = Path(settings.output_dir or output_dir or Path.cwd() / "outputs" / name / stamp).resolve()
         _check_output_folder(out, resolved, again=settings.resume == "auto")
@@ -148,8 +168,9 @@ def prepare_job(
     # the store is checked before the folder is made
     tracker = _open_tracker(tracking_uri, name, logging, settings.fast_paths)
     _check_writable(out, make=True)
+    lock = lock or _lock_folder(out, "output_dir")
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
-    job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed)
+    job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed, locks=[lock])
     job.run_tags = _run_tags(job, [o for o in overrides if not o.startswith("resume=")], sweep, job_num)
     if resumed is None:
         _start_runs(job, overrides)
@@ -196,6 +217,21 @@ def _check_output_folder(folder: Path, resolved: dict, again: bool) -> None:
         f"{' and more' if len(present) > 5 else ''}: a new job never writes over another job's or your "
         "files; choose an empty or new folder, or resume=<its checkpoint.pt> to continue the job there"
     )
+
+
+def _lock_folder(folder: Path, key: str) -> JobLock:
+    """The job's hold on its folder, for its whole life; refused while another job holds it."""
+    lock = JobLock.for_folder(folder)
+    try:
+        taken = lock.acquire()
+    except OSError as err:
+        raise ConfigError(f"{key}: {str(folder)!r} cannot be locked for this job ({err})") from None
+    if not taken:
+        raise ConfigError(
+            f"{key}: {str(folder)!r} is in use: {JOB_IN_FOLDER}; wait for that job to end or stop it (it "
+            "checkpoints on SIGTERM), then resume; one job per folder"
+        )
+    return lock
 
 
 def _check_writable(folder: Path, make: bool = False) -> None:

@@ -25,6 +25,7 @@ from dqnrepro.checkpoint import (
     read_population_metadata,
 )
 from dqnrepro.config import BOOKKEEPING_KEYS, ConfigError, default_config, is_under
+from dqnrepro.files import JOB_IN_FOLDER, JobLock
 
 # What a resumed run may change.
 RESUME_MAY_DIFFER = (*BOOKKEEPING_KEYS, "hydra")
@@ -123,6 +124,11 @@ def load_resume(
         return _checked_resume(path, resolved, num_agents, defaults)
     roots = auto_resume_roots(name, output_dir, resolved)
     for path in auto_checkpoint_candidates(roots, resolved, RESUME_MAY_DIFFER, defaults):
+        if JobLock.for_folder(
+            path.parent
+        ).held_elsewhere():  # its job is still running: not this one's to take
+            print(f"dqnrepro: resume=auto passes over {path}: {JOB_IN_FOLDER}", file=sys.stderr)
+            continue
         try:
             return _checked_resume(path, resolved, num_agents, defaults)
         except CheckpointError as err:  # someone else's or a damaged file: it must not block every resume

@@ -347,7 +347,7 @@ class RunTracker(Protocol):
         self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
     ) -> dict[int, str]: ...
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None: ...
+    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None: ...
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None: ...
 
@@ -452,9 +452,11 @@ class Tracker:
             raise store_error(self.tracking_uri, err, doing) from None
         return self.runs
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
+    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None:
         """Continue existing runs (a resumed population): the agents of seeds ``reopen`` go back to
-        RUNNING, and for each of their metrics the steps already stored are not logged again."""
+        RUNNING, and for each of their metrics the steps already stored are not logged again. Each run
+        must be its agent's (its own tags name ``study`` and the seed): a run id swapped into a
+        checkpoint is refused before any run is changed."""
         from mlflow.exceptions import MlflowException
 
         runs = {}
@@ -467,6 +469,14 @@ class Tracker:
                     f"resume: run {run_id} of the checkpoint is not in {self.tracking_uri} "
                     f"({str(err)[:120]}); resume with the tracking_uri the run was logged to"
                 ) from None
+        for seed, run in runs.items():
+            tags = run.data.tags
+            if study is not None and (tags.get("study"), tags.get("seed")) != (study, str(seed)):
+                raise ConfigError(
+                    f"resume: run {run.info.run_id} is not agent {seed} of study {study!r} (its own tags say "
+                    f"study {tags.get('study')!r}, seed {tags.get('seed')!r}): a checkpoint reopens only its "
+                    "job's own runs; resume that job's own checkpoint.pt"
+                )
         if runs and all(run.info.status == "FINISHED" for run in runs.values()):
             # every agent the checkpoint would continue finished later: its job is over (an agent that
             # finished after the checkpoint while others were killed is simply trained again)
@@ -668,7 +678,7 @@ class NullTracker:
         self.runs.update({seed: f"offline-{len(self.runs) + k}" for k, seed in enumerate(seeds)})
         return self.runs
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int]) -> None:
+    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None:
         self.runs = dict(run_ids)
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:

@@ -99,6 +99,15 @@ def run_training(
 ) -> TrainResult:
     """Prepare the job, restore it if resuming, run the loop, return what the agents reached."""
     job, components = prepare_job(cfg, list(overrides or []), output_dir, sweep, job_num)
+    try:
+        return train_job(job, components)
+    finally:
+        for lock in job.locks:  # everything is logged and saved: the folder and runs are free again
+            lock.release()
+
+
+def train_job(job: Job, components: Components) -> TrainResult:
+    """Restore the prepared job if it resumes, run the loop, return what the agents reached."""
     state = initial_state(job, components)
     checkpointer = PopulationCheckpointer(
         job.checkpoint_path,
