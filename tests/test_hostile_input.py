@@ -354,3 +354,46 @@ def test_a_run_id_swapped_into_a_checkpoint_is_refused_and_that_run_untouched(tm
     assert sorted(a.path for a in client.list_artifacts(victim)) == artifacts
     for run in _runs(tmp_path, stopped_job):  # nor were the job's own runs reopened
         assert run.info.status == "KILLED" and "resumed_at_env_step" not in run.data.tags
+
+
+def test_another_applications_sqlite_database_is_refused_untouched(tmp_path):
+    import sqlite3
+
+    db = tmp_path / "app.db"
+    with sqlite3.connect(db) as con:
+        con.execute("CREATE TABLE patients (id INTEGER, name TEXT)")
+        con.execute("INSERT INTO patients VALUES (1, 'x')")
+    before = db.read_bytes()
+    overrides = [
+        *JOB,
+        f"tracking_uri=sqlite:///{db}",
+        f"output_dir={tmp_path / 'out'}",
+        "logging.progress=false",
+    ]
+    with pytest.raises(
+        ConfigError, match=r"is an SQLite database of something else \(its tables: patients\)"
+    ):
+        run_training(compose_config(overrides), overrides)
+    assert db.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["app.db"]
+
+
+def test_a_stores_password_is_never_logged_saved_or_printed(tmp_path, mlflow_server):
+    from dqnrepro.train import report
+
+    host = mlflow_server.split("://", 1)[1]
+    uri = f"http://someone:s3cret-word@{host}"
+    overrides = [
+        *JOB,
+        "num_seeds=1",
+        f"tracking_uri={uri}",
+        f"output_dir={tmp_path / 'out'}",
+        "logging.progress=false",
+    ]
+    result = run_training(compose_config(overrides), overrides)
+    assert "s3cret" not in report(result) and result.tracking_uri == mlflow_server
+    run = MlflowClient(mlflow_server).get_run(result.agents[0].run_id)
+    logged = json.dumps([run.data.params, run.data.tags])
+    assert "s3cret" not in logged and f"tracking_uri={mlflow_server}" in run.data.tags["overrides"]
+    for path in (tmp_path / "out").rglob("*"):  # config.yaml, overrides.yaml, checkpoints, episodes
+        if path.is_file():
+            assert b"s3cret" not in path.read_bytes(), path

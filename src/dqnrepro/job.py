@@ -33,7 +33,16 @@ from dqnrepro.fast import tracker_process
 from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
-from dqnrepro.tracking import NullTracker, RunTracker, Tracker, flatten, git_state, resolve_tracking_uri
+from dqnrepro.tracking import (
+    NullTracker,
+    RunTracker,
+    Tracker,
+    flatten,
+    git_state,
+    redact_overrides,
+    resolve_tracking_uri,
+    without_credentials,
+)
 
 
 @dataclass
@@ -134,6 +143,7 @@ def prepare_job(
     """Validate, build, decide the output folder and the runs; MLflow runs start only once all of that
     worked. Inside a sweep, the runs join the sweep's study and nest under its parent run."""
     cfg = apply_command_line_choices(cfg, overrides)
+    overrides = redact_overrides(overrides)  # what is logged and saved of them: no store's password
     settings = validate(cfg)
     torch.set_num_threads(settings.torch_threads)
     torch.set_flush_denormal(settings.flush_denormal)
@@ -147,6 +157,8 @@ def prepare_job(
     resolved = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(resolved, dict)
     resolved.pop("hydra", None)
+    if resolved.get("tracking_uri"):
+        resolved["tracking_uri"] = without_credentials(str(resolved["tracking_uri"]))
     tracking_uri = resolve_tracking_uri(settings.tracking_uri)
     logging = settings.logging
     resumed = load_resume(

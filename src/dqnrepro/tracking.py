@@ -41,6 +41,26 @@ def sqlite_path(uri: str) -> Path | None:
     return Path(uri[len(SQLITE_PREFIX) :]) if uri.startswith(SQLITE_PREFIX) else None
 
 
+def without_credentials(uri: str) -> str:
+    """``uri`` without a user and password (``http://user:secret@host:port/...`` -> ``http://host:port/...``):
+    what is logged, saved and printed of a store's address. MLflow's client alone gets the whole URI."""
+    from urllib.parse import urlsplit, urlunsplit
+
+    parts = urlsplit(uri)
+    if "@" not in parts.netloc:
+        return uri
+    return urlunsplit(parts._replace(netloc=parts.netloc.rpartition("@")[2]))
+
+
+def redact_overrides(overrides: list[str]) -> list[str]:
+    """The command line's overrides as they may be logged: a tracking_uri's credentials left out."""
+    out = []
+    for o in overrides:
+        key, sep, value = o.partition("=")
+        out.append(f"{key}={without_credentials(value)}" if sep and key.lstrip("+~") == "tracking_uri" else o)
+    return out
+
+
 def default_store_uri(cwd: Path | None = None) -> str:
     """MLflow 3's own default store, ``mlflow.db`` in the folder the command runs from, made absolute."""
     return f"{SQLITE_PREFIX}{(cwd or Path.cwd()).resolve() / 'mlflow.db'}"
@@ -232,6 +252,31 @@ def check_local_store(tracking_uri: str) -> None:
         raise store_error(tracking_uri, err, "opening the store") from None
 
 
+MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}  # what every MLflow SQLite store holds
+
+
+def check_mlflow_schema(tracking_uri: str) -> None:
+    """An SQLite file with tables and none of MLflow's is another application's database: refused,
+    opened read-only to look (MLflow would write its 71 tables into it). A store another job is
+    creating right now holds MLflow's tables or none, so it is never mistaken for one."""
+    import sqlite3
+
+    db = sqlite_path(tracking_uri)
+    if db is None or not db.is_file() or db.stat().st_size == 0:
+        return
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as con:
+            tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.Error as err:
+        raise OSError(f"{db} cannot be read as an SQLite database ({err})") from None
+    if tables and not tables & MLFLOW_TABLES:
+        shown = ", ".join(sorted(tables)[:5]) + (" ..." if len(tables) > 5 else "")
+        raise ConfigError(
+            f"tracking_uri ({tracking_uri!r}) is an SQLite database of something else (its tables: {shown}), "
+            "not an MLflow store; it is left as it is: give a new file or an MLflow store's"
+        )
+
+
 # --- writes other than metrics, kept in order while a server is away and saved to unsent.json
 @dataclass(frozen=True)
 class TagsWrite:
@@ -382,7 +427,7 @@ class Tracker:
         give_up_after_s: float = 60.0,
         locked_wait_s: float = LOCKED_WAIT_S,
     ) -> None:
-        self.tracking_uri = tracking_uri
+        self.tracking_uri = without_credentials(tracking_uri)  # what messages, results and tags show
         if tracking_uri.startswith("http"):
             # MLflow's own retries would block the loop for minutes per call during an outage;
             # the tracker retries at every flush instead.
@@ -390,14 +435,17 @@ class Tracker:
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
         self.locked_wait_s = locked_wait_s
         check_local_store(tracking_uri)
+        check_mlflow_schema(tracking_uri)  # before the creation lock: nothing lands beside another's file
         from mlflow.tracking import MlflowClient
 
         try:
             with store_creation_lock(tracking_uri):  # the first use builds a fresh store's schema
                 self.client = MlflowClient(tracking_uri=tracking_uri)
                 self.experiment_id = self._call(self._get_or_create_experiment, experiment_name)
+        except ConfigError:
+            raise
         except Exception as err:
-            raise store_error(tracking_uri, err, "opening the store") from None
+            raise store_error(self.tracking_uri, err, "opening the store") from None
         self.flush_every_s = flush_every_s
         self.give_up_after_s = give_up_after_s
         self.runs: dict[int, str] = {}

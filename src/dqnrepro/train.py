@@ -58,7 +58,7 @@ from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
 from dqnrepro.summary import iqm
 from dqnrepro.sweep import JobRecord, SweepContext
-from dqnrepro.tracking import sqlite_path
+from dqnrepro.tracking import redact_overrides, sqlite_path
 
 __all__ = ["AgentResult", "TrainResult", "TrainingInterrupted", "report", "run_training", "variant_of"]
 
@@ -358,7 +358,8 @@ def main(cfg: DictConfig) -> float:
         return result.objective
     # One job of a sweep: a failure is recorded for the sweep's summary instead of ending the sweep
     # (Hydra would stop at, and report, only the first failed job); the sweeper sees NaN.
-    record = JobRecord(job_num=int(hc.job.num), overrides=overrides, variant=variant_of(overrides))
+    logged = redact_overrides(overrides)  # no store's password in the sweep's records
+    record = JobRecord(job_num=int(hc.job.num), overrides=logged, variant=variant_of(overrides))
     try:
         result = run_training(cfg, overrides, hc.runtime.output_dir, sweep=sweep, job_num=record.job_num)
         record.status, record.objective = "FINISHED", result.objective
