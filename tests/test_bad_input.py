@@ -1,5 +1,6 @@
 """Bad input stops the program before training or any MLflow run starts, naming the key and the fix."""
 
+import os
 import subprocess
 import sys
 
@@ -37,7 +38,7 @@ BAD = [
         r"does not apply to learner QRLearner, whose loss is its own \(quantile Huber\)",
     ),
     (["network.noisy=true", "network.sigma0=0"], r"network\.sigma0 \(0\) must be > 0 for a noisy layer"),
-    (["optimizer.lr=-0.001"], r"optimizer\.lr \(-0\.001\) must be > 0"),
+    (["optimizer.lr=-0.001"], r"optimizer\.lr \(-0\.001\) must be a finite number > 0"),
     (["env.num_envs=0"], r"env\.num_envs \(0\) must be >= 1"),
     (
         ["env.num_envs=3"],
@@ -129,7 +130,7 @@ BAD = [
     (["+network.tau_embedding_dim=8"], r"network\.tau_embedding_dim is set by the loop at build time"),
     (["divergence.check_every_env_steps=0"], r"divergence\.check_every_env_steps \(0\) must be >= 1"),
     # names that would be paths, and targets from outside the project
-    (["study=.."], r"study \('\.\.'\) must be a study name: a name of 1-200 characters without '/'"),
+    (["study=.."], r"study \('\.\.'\) must be a study name: a name of 1-200 bytes without '/'"),
     (
         ["experiment_name=../../../x"],
         r"experiment_name \('\.\./\.\./\.\./x'\) must be an MLflow experiment name",
@@ -145,6 +146,12 @@ BAD = [
     ),
     (["network.hidden_sizes=[10000000000]"], r"needs about .*networks and optimiser \d+\.\d GiB"),
     (["max_memory_fraction=0"], r"max_memory_fraction \(0\.0\) must be in \(0, 1\]"),
+    # refused with the right key, not the learner's (an infinite lr passed the old "> 0" check)
+    (["optimizer.lr=inf"], r"optimizer\.lr \(inf\) must be a finite number > 0"),
+    (["optimizer=adam", "optimizer.eps=nan"], r"optimizer\.eps \(nan\) must be a finite number >= 0"),
+    # a deleted component setting would silently take its class default
+    (["~optimizer.lr"], r"~optimizer\.lr: a component's setting is not deleted"),
+    (["experiment_name=" + "x" * 300], r"experiment_name \('x+'\.\.\.\) must be .* 1-200 bytes"),
     (
         ["optimizer._target_=torch.optim.LBFGS"],
         r"optimizer\._target_ \('torch\.optim\.LBFGS'\) is not a dqnrepro component",
@@ -206,7 +213,28 @@ def _code(tmp_path):
     return path
 
 
+def _folder(tmp_path):
+    (tmp_path / "a_folder").mkdir()
+    return tmp_path / "a_folder"
+
+
+def _fifo(tmp_path):
+    os.mkfifo(tmp_path / "pipe.pt")  # reading it would wait forever
+    return tmp_path / "pipe.pt"
+
+
+def _endless(tmp_path):
+    (tmp_path / "zero.pt").symlink_to("/dev/zero")  # reading it would never end
+    return tmp_path / "zero.pt"
+
+
 BAD_FILES = [
+    (
+        _folder,
+        r"resume \('.*a_folder'\) is a folder: give the job's checkpoint\.pt \(e\.g\. resume=.*a_folder/",
+    ),
+    (_fifo, r"resume \('.*pipe\.pt'\) is not a regular file"),
+    (_endless, r"resume \('.*zero\.pt'\) is not a regular file"),
     (
         _corrupt,
         r"checkpoint '.*corrupt/checkpoint\.pt' cannot be read .*it is corrupt or not a dqnrepro checkpoint",
@@ -217,7 +245,11 @@ BAD_FILES = [
 ]
 
 
-@pytest.mark.parametrize("make_file,message", BAD_FILES, ids=["corrupt", "other-format", "per-agent", "code"])
+@pytest.mark.parametrize(
+    "make_file,message",
+    BAD_FILES,
+    ids=["folder", "fifo", "dev-zero", "corrupt", "other-format", "per-agent", "code"],
+)
 def test_bad_checkpoint_is_refused_before_any_run(make_file, message, tmp_path):
     overrides = [f"resume={make_file(tmp_path)}"]
     cfg, _ = _config_in(tmp_path, overrides)

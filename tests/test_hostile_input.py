@@ -397,3 +397,60 @@ def test_a_stores_password_is_never_logged_saved_or_printed(tmp_path, mlflow_ser
     for path in (tmp_path / "out").rglob("*"):  # config.yaml, overrides.yaml, checkpoints, episodes
         if path.is_file():
             assert b"s3cret" not in path.read_bytes(), path
+
+
+def _cli(tmp_path: Path, *args: str):
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    flags = [a for a in args if a.startswith("-")]  # Hydra's flags (-m) before the overrides
+    overrides = [
+        "+experiment=cartpole_corrected",
+        "logging.progress=false",
+        *(a for a in args if a not in flags),
+    ]
+    command = [sys.executable, "-m", "dqnrepro.train", *flags, *overrides]
+    return subprocess.run(command, capture_output=True, text=True, env=subprocess_env(), cwd=tmp_path)
+
+
+def _finished_looking_job(folder: Path) -> dict[Path, bytes]:
+    (folder / ".hydra").mkdir(parents=True)
+    files = {
+        folder / n: n.encode() for n in ("config.yaml", "checkpoint.json", ".hydra/config.yaml", "train.log")
+    }
+    for path, content in files.items():
+        path.write_bytes(content)
+    return files
+
+
+@pytest.mark.parametrize(
+    "case", ["job-folder", "planted-links", "interpolation", "long-name", "multirun-name"]
+)
+def test_what_hydra_would_write_is_judged_before_it_writes(tmp_path, case):
+    victim, job = tmp_path / "victim.txt", tmp_path / "job"
+    kept: dict[Path, bytes] = {}
+    if case == "job-folder":  # another job's folder: Hydra would rewrite its .hydra/ and log
+        kept = _finished_looking_job(job)
+        done, message = _cli(tmp_path, f"hydra.run.dir={job}"), "is another job's folder (it holds"
+    elif case == "planted-links":  # links where Hydra writes: it would write through them
+        (job / ".hydra").mkdir(parents=True)
+        (job / "train.log").symlink_to(victim)
+        (job / ".hydra" / "config.yaml").symlink_to(victim)
+        done, message = _cli(tmp_path, f"hydra.run.dir={job}"), "holds links where Hydra writes"
+    elif case == "interpolation":
+        done, message = (
+            _cli(tmp_path, "study=${no_such_key}"),
+            "study: Interpolation key 'no_such_key' not found",
+        )
+    elif case == "long-name":
+        done, message = _cli(tmp_path, "experiment_name=" + "x" * 300), "must be an MLflow experiment name"
+    else:  # a multirun: refused before its store and parent run exist
+        done, message = _cli(tmp_path, "-m", "study=../../etc", "seed=0,1"), "study ('../../etc') must be"
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "dqnrepro: configuration error: " in done.stderr and message in done.stderr, done.stderr[-2000:]
+    assert "Traceback" not in done.stderr
+    assert not victim.exists() and all(path.read_bytes() == content for path, content in kept.items())
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == (["job"] if job.exists() else []), left  # no outputs/, multirun/ or mlflow.db

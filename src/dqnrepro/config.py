@@ -300,15 +300,76 @@ def check_name(key: str, value: str, what: str = "a name") -> None:
     bad = (
         not value
         or value in (".", "..")
-        or len(value) > 200
+        or len(value.encode()) > 200  # bytes: a folder name's limit is 255 of them
         or any(c in value for c in "/\\")
         or any(ord(c) < 32 for c in value)
     )
     if bad:
         raise ConfigError(
-            f"{key} ({value!r}) must be {what}: a name of 1-200 characters without '/', '\\' or control "
+            f"{key} ({value[:80]!r}{'...' if len(value) > 80 else ''}) must be {what}: a name of 1-200 bytes "
+            "without '/', '\\' or control "
             "characters, and not '.' or '..'"
         )
+
+
+JOB_FILES = ("config.yaml", "overrides.yaml", "checkpoint.pt", "checkpoint.json", "unsent.json")
+
+
+def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
+    """What must hold before Hydra writes anything (its run folder, ``.hydra/`` and its log): every value
+    resolves (an unknown interpolation is named, not a traceback), the experiment and study are names,
+    and, for a single run, ``hydra.run.dir`` is neither planted with links where Hydra writes nor another
+    job's folder (unless this job resumes, which may reuse a fixed run folder)."""
+    for key in config:
+        if key == "hydra":
+            continue
+        try:
+            OmegaConf.to_container(OmegaConf.masked_copy(config, [str(key)]), resolve=True)
+        except OmegaConfBaseException as err:
+            where = str(getattr(err, "full_key", "") or key)
+            first = str(getattr(err, "msg", err)).splitlines()[0]
+            raise ConfigError(f"{where}: {first}; fix or remove the interpolation") from None
+    for key, what in (("experiment_name", "an MLflow experiment name"), ("study", "a study name")):
+        value = config.get(key)
+        if value is not None:
+            check_name(key, str(value), what)
+    if not run_dir:
+        return
+    folder = Path(str(OmegaConf.select(config, "hydra.run.dir")))
+    hydra_files = [
+        folder / ".hydra",
+        *(folder / ".hydra" / f"{n}.yaml" for n in ("config", "hydra", "overrides")),
+    ]
+    planted = [p for p in [*hydra_files, *folder.glob("*.log")] if p.is_symlink()]
+    if planted:
+        raise ConfigError(
+            f"hydra.run.dir ({str(folder)!r}) holds links where Hydra writes "
+            f"({', '.join(p.name for p in planted)}): nothing is written through a planted link; remove "
+            "them or choose another folder"
+        )
+    held = [n for n in JOB_FILES if (folder / n).exists()] + [p.name for p in folder.glob("seed*")]
+    if held and not config.get("resume"):
+        raise ConfigError(
+            f"hydra.run.dir ({str(folder)!r}) is another job's folder (it holds "
+            f"{', '.join(sorted(held)[:4])}): Hydra would write its .hydra/ and log over that job's; leave "
+            "hydra.run.dir at its default (a new folder), or resume=<its checkpoint.pt> to continue that job"
+        )
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_deletions(overrides: list[str]) -> None:
+    """``~group.key`` would leave a component's setting to its class default without a word (and log no
+    value for it): refused, naming it; set the value instead."""
+    for o in overrides:
+        key = o.split("=", 1)[0]
+        if key.startswith("~") and key[1:].split(".")[0] in COMPONENT_GROUPS and "." in key:
+            raise ConfigError(
+                f"{key}: a component's setting is not deleted (its class's default would be used and no "
+                f"value logged); set it instead, e.g. {key[1:]}=<value>"
+            )
 
 
 def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
@@ -509,10 +570,10 @@ def validate(cfg: DictConfig) -> TopLevel:
             "raise replay.capacity or lower agent.batch_size"
         )
     lr = cfg.optimizer.get("lr")
-    _require(lr is None or lr > 0, "optimizer.lr", lr, "must be > 0")
+    _require(lr is None or (_finite(lr) and lr > 0), "optimizer.lr", lr, "must be a finite number > 0")
     for key in ("eps", "weight_decay", "momentum", "alpha"):
         v = cfg.optimizer.get(key)
-        _require(v is None or v >= 0, f"optimizer.{key}", v, "must be >= 0")
+        _require(v is None or (_finite(v) and v >= 0), f"optimizer.{key}", v, "must be a finite number >= 0")
     if top.rows < top.num_seeds:
         _check_refilling(top, str(cfg.optimizer.get("_target_")))
     return top

@@ -26,6 +26,7 @@ from dqnrepro.config import (
     LoggingSettings,
     TopLevel,
     apply_command_line_choices,
+    check_deletions,
     is_under,
     validate,
 )
@@ -142,6 +143,7 @@ def prepare_job(
 ) -> tuple[Job, Components]:
     """Validate, build, decide the output folder and the runs; MLflow runs start only once all of that
     worked. Inside a sweep, the runs join the sweep's study and nest under its parent run."""
+    check_deletions(overrides)
     cfg = apply_command_line_choices(cfg, overrides)
     overrides = redact_overrides(overrides)  # what is logged and saved of them: no store's password
     settings = validate(cfg)

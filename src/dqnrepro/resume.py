@@ -119,6 +119,12 @@ def load_resume(
     if resume != "auto":
         if Path(resume).suffix == ".pt" or "/" in resume or Path(resume).exists():
             path = Path(resume).expanduser().resolve()
+            if path.exists() and not path.is_file():  # a folder, a FIFO, a link to /dev/zero
+                kind = "a folder" if path.is_dir() else "not a regular file"
+                raise ConfigError(
+                    f"resume ({resume!r}) is {kind}: give the job's checkpoint.pt"
+                    + (f" (e.g. resume={Path(resume) / POPULATION_CHECKPOINT})" if path.is_dir() else "")
+                )
         else:
             path = _checkpoint_of_run(resume, tracking_uri)
         return _checked_resume(path, resolved, num_agents, defaults)

@@ -23,8 +23,9 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
+from dqnrepro.config import ConfigError, check_before_hydra
 from dqnrepro.summary import iqm
-from dqnrepro.tracking import Tracker, resolve_tracking_uri
+from dqnrepro.tracking import Tracker, redact_overrides, resolve_tracking_uri
 
 if TYPE_CHECKING:  # pandas is imported by the sweep's summary alone: a job does not need it
     import pandas as pd
@@ -116,14 +117,29 @@ def refuse_exposed_ray(config: DictConfig) -> None:
         sys.exit(2)
 
 
+def _refuse_before_hydra(config: DictConfig, run_dir: bool) -> None:
+    """``config.check_before_hydra``, said in one line as the entry point says a configuration error."""
+    try:
+        check_before_hydra(config, run_dir)
+    except ConfigError as err:
+        print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
 class SweepCallback(Callback):
-    """Registered in conf/train.yaml under hydra.callbacks; acts only in multirun mode."""
+    """Registered in conf/train.yaml under hydra.callbacks: the checks before Hydra writes (a run or a
+    multirun), then a multirun's MLflow parent run."""
 
     def __init__(self) -> None:
         self.context: SweepContext | None = None
         self.tracker: Tracker | None = None
 
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """A single run: judged before Hydra makes or writes its run folder."""
+        _refuse_before_hydra(config, run_dir=True)
+
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        _refuse_before_hydra(config, run_dir=False)  # before the store and the parent run
         refuse_exposed_ray(config)
         name = str(config.experiment_name)
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -137,7 +153,7 @@ class SweepCallback(Callback):
             tags={
                 "study": study,
                 "sweep": "parent",
-                "overrides": " ".join(config.hydra.overrides.task)[:5000],
+                "overrides": " ".join(redact_overrides(list(config.hydra.overrides.task)))[:5000],
             },
         )
         records_dir = Path(str(config.hydra.sweep.dir)).resolve() / ".dqnrepro-jobs"
