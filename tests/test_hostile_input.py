@@ -454,3 +454,20 @@ def test_what_hydra_would_write_is_judged_before_it_writes(tmp_path, case):
     assert not victim.exists() and all(path.read_bytes() == content for path, content in kept.items())
     left = sorted(p.name for p in tmp_path.iterdir())
     assert left == (["job"] if job.exists() else []), left  # no outputs/, multirun/ or mlflow.db
+
+
+@pytest.mark.parametrize("version", ["v1", "v2"])
+def test_a_cgroup_memory_limit_of_either_version_bounds_the_memory_available(tmp_path, version):
+    from dqnrepro.memory import _meminfo_available, available_bytes
+
+    gib = 2**30
+    v1 = ("memory/memory.limit_in_bytes", "memory/memory.usage_in_bytes")
+    limit, usage = v1 if version == "v1" else ("memory.max", "memory.current")
+    (tmp_path / limit).parent.mkdir(parents=True, exist_ok=True)
+    (tmp_path / limit).write_text(f"{3 * gib // 2}\n")  # 1.5 GiB, the review's limit
+    (tmp_path / usage).write_text(f"{gib // 4}\n")
+    have = available_bytes(torch.device("cpu"), tmp_path)
+    assert have == min(_meminfo_available(), 3 * gib // 2 - gib // 4)
+    # "no limit": v1 writes a huge number, v2 "max"
+    (tmp_path / limit).write_text("9223372036854771712\n" if version == "v1" else "max\n")
+    assert available_bytes(torch.device("cpu"), tmp_path) == _meminfo_available()

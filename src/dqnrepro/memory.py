@@ -5,7 +5,7 @@ The estimate counts the replay (observations, actions, rewards, flags, PER's sum
 writing one agent's checkpoint (a copy of its replay rows when the population has several agents).
 A job that would need more than ``max_memory_fraction`` of the available memory is refused, naming
 the keys that set the big terms. Available: MemAvailable, or the cgroup's limit less its usage when
-lower; on CUDA, the device's free memory.
+lower (cgroup v2's memory.max or v1's memory.limit_in_bytes); on CUDA, the device's free memory.
 """
 
 from __future__ import annotations
@@ -47,17 +47,25 @@ def network_parameters(
     return sum(p.numel() for p in network.parameters())
 
 
-def available_bytes(device: torch.device) -> int:
+CGROUP = Path("/sys/fs/cgroup")
+# cgroup v2's limit and usage files, then v1's memory controller's (v1 says "no limit" with a huge number)
+CGROUP_FILES = (
+    ("memory.max", "memory.current"),
+    ("memory/memory.limit_in_bytes", "memory/memory.usage_in_bytes"),
+)
+
+
+def available_bytes(device: torch.device, cgroup: Path = CGROUP) -> int:
     if device.type == "cuda":
         return int(torch.cuda.mem_get_info(device)[0])
     free = _meminfo_available()
-    cgroup = Path("/sys/fs/cgroup")
-    try:
-        limit = (cgroup / "memory.max").read_text().strip()
-        if limit != "max":
-            free = min(free, int(limit) - int((cgroup / "memory.current").read_text()))
-    except (OSError, ValueError):
-        pass
+    for limit_file, usage_file in CGROUP_FILES:
+        try:
+            limit = (cgroup / limit_file).read_text().strip()
+            if limit != "max" and int(limit) < 1 << 60:
+                free = min(free, int(limit) - int((cgroup / usage_file).read_text()))
+        except (OSError, ValueError):
+            continue
     return free
 
 
