@@ -265,9 +265,11 @@ def check_mlflow_schema(tracking_uri: str) -> None:
     if db is None or not db.is_file() or db.stat().st_size == 0:
         return
     try:
-        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as con:
+        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0)) as con:
             tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
     except sqlite3.Error as err:
+        if "locked" in str(err):  # another process writes it now: the store's own wait says so in time
+            return
         raise OSError(f"{db} cannot be read as an SQLite database ({err})") from None
     if tables and not tables & MLFLOW_TABLES:
         shown = ", ".join(sorted(tables)[:5]) + (" ..." if len(tables) > 5 else "")
