@@ -4,6 +4,7 @@ nothing lost. Real short trainings into real SQLite stores."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import shutil
@@ -426,7 +427,8 @@ def _finished_looking_job(folder: Path) -> dict[Path, bytes]:
 
 
 @pytest.mark.parametrize(
-    "case", ["job-folder", "planted-links", "interpolation", "long-name", "multirun-name"]
+    "case",
+    ["job-folder", "planted-links", "interpolation", "long-name", "multirun-name", "chdir", "ftp-store"],
 )
 def test_what_hydra_would_write_is_judged_before_it_writes(tmp_path, case):
     victim, job = tmp_path / "victim.txt", tmp_path / "job"
@@ -446,8 +448,17 @@ def test_what_hydra_would_write_is_judged_before_it_writes(tmp_path, case):
         )
     elif case == "long-name":
         done, message = _cli(tmp_path, "experiment_name=" + "x" * 300), "must be an MLflow experiment name"
-    else:  # a multirun: refused before its store and parent run exist
+    elif case == "multirun-name":  # a multirun: refused before its store and parent run exist
         done, message = _cli(tmp_path, "-m", "study=../../etc", "seed=0,1"), "study ('../../etc') must be"
+    elif case == "chdir":  # each job would put a store of its own in its folder
+        done, message = (
+            _cli(tmp_path, "hydra.job.chdir=true"),
+            "hydra.job.chdir (true): a job would run inside",
+        )
+    else:  # not a store at all, named so, its password not echoed
+        done = _cli(tmp_path, "tracking_uri=ftp://someone:s3cret@127.0.0.1/x")
+        message = "tracking_uri ('ftp://127.0.0.1/x'): ftp:// is not a store MLflow can keep runs in"
+        assert "s3cret" not in done.stderr
     assert done.returncode == 2, done.stderr[-2000:]
     assert "dqnrepro: configuration error: " in done.stderr and message in done.stderr, done.stderr[-2000:]
     assert "Traceback" not in done.stderr
@@ -471,3 +482,18 @@ def test_a_cgroup_memory_limit_of_either_version_bounds_the_memory_available(tmp
     # "no limit": v1 writes a huge number, v2 "max"
     (tmp_path / limit).write_text("9223372036854771712\n" if version == "v1" else "max\n")
     assert available_bytes(torch.device("cpu"), tmp_path) == _meminfo_available()
+
+
+def test_a_database_store_without_its_driver_is_named_so_without_its_password(tmp_path):
+    if importlib.util.find_spec("psycopg2") is not None:
+        pytest.skip("psycopg2 is installed here")
+    overrides = [
+        *JOB,
+        "tracking_uri=postgresql://someone:s3cret@127.0.0.1/runs",
+        f"output_dir={tmp_path / 'out'}",
+    ]
+    with pytest.raises(
+        ConfigError, match=r"postgresql:// needs its database driver, the Python module 'psycopg2'"
+    ) as err:
+        run_training(compose_config(overrides), overrides)
+    assert "s3cret" not in str(err.value) and not (tmp_path / "out").exists()

@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import inspect
 import math
+import os
 import types
 import typing
 from dataclasses import dataclass, field, fields
@@ -29,6 +30,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
 from dqnrepro.errors import ConfigError
+from dqnrepro.uris import check_store_scheme
 
 COMPONENT_GROUPS = (
     "network",
@@ -333,6 +335,12 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
         value = config.get(key)
         if value is not None:
             check_name(key, str(value), what)
+    check_store_scheme(os.environ.get("MLFLOW_TRACKING_URI") or str(config.get("tracking_uri") or ""))
+    if OmegaConf.select(config, "hydra.job.chdir") is True:
+        raise ConfigError(
+            "hydra.job.chdir (true): a job would run inside its output folder and put a store of its own "
+            "there (dqnrepro makes every path absolute and keeps your folder); leave hydra.job.chdir=false"
+        )
     if not run_dir:
         return
     folder = Path(str(OmegaConf.select(config, "hydra.run.dir")))

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
+from dqnrepro.uris import check_store_scheme, without_credentials
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
@@ -39,17 +40,6 @@ SQLITE_PREFIX = "sqlite:///"
 def sqlite_path(uri: str) -> Path | None:
     """The database file of a ``sqlite:///`` URI (as written: relative stays relative); None otherwise."""
     return Path(uri[len(SQLITE_PREFIX) :]) if uri.startswith(SQLITE_PREFIX) else None
-
-
-def without_credentials(uri: str) -> str:
-    """``uri`` without a user and password (``http://user:secret@host:port/...`` -> ``http://host:port/...``):
-    what is logged, saved and printed of a store's address. MLflow's client alone gets the whole URI."""
-    from urllib.parse import urlsplit, urlunsplit
-
-    parts = urlsplit(uri)
-    if "@" not in parts.netloc:
-        return uri
-    return urlunsplit(parts._replace(netloc=parts.netloc.rpartition("@")[2]))
 
 
 def redact_overrides(overrides: list[str]) -> list[str]:
@@ -71,6 +61,7 @@ def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str
     uri = os.environ.get("MLFLOW_TRACKING_URI") or config_uri
     if not uri:
         return default_store_uri(cwd)
+    check_store_scheme(uri)
     path = sqlite_path(uri)
     if path is not None and not path.is_absolute():
         return f"{SQLITE_PREFIX}{((cwd or Path.cwd()).resolve() / path).resolve()}"
