@@ -114,6 +114,31 @@ def test_a_finished_jobs_checkpoint_copied_alone_does_not_reopen_its_runs(tmp_pa
     assert all("resumed_at_env_step" not in r.data.tags for r in runs)
 
 
+def test_an_agent_that_finished_after_the_checkpoint_keeps_its_result(tmp_path, finished_job):
+    """Seed 0 FINISHED after the checkpoint of env step 200, seed 1 was killed: the resume trains seed 1
+    alone, and seed 0's run, files and result stay exactly as they were."""
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    kept, killed = finished_job.agents
+    client.set_terminated(killed.run_id, "KILLED")
+    meta = tmp_path / "job" / "checkpoint.json"
+    meta.write_text(json.dumps({**json.loads(meta.read_text()), "finished": False}))
+    shutil.rmtree(tmp_path / "job" / "seed1")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "job" / "seed0").iterdir()}
+    history_before = client.get_metric_history(kept.run_id, "summary/final_eval_mean")
+    resumed = _run(tmp_path, "resume=auto", out=tmp_path / "job")
+    again = {a.seed: a for a in resumed.agents}
+    assert again[0].final_eval_mean == kept.final_eval_mean and again[0].summary == kept.summary
+    assert len(again[0].episode_returns) == len(kept.episode_returns)
+    timings = {"core_s", "wall_time_s", "env_steps_per_s"}
+    trained = {k: v for k, v in again[1].summary.items() if k not in timings}
+    assert trained == {k: v for k, v in killed.summary.items() if k not in timings}  # exact resume
+    assert {p.name: p.read_bytes() for p in (tmp_path / "job" / "seed0").iterdir()} == before
+    run = client.get_run(kept.run_id)
+    assert run.info.status == "FINISHED" and "resumed_at_env_step" not in run.data.tags
+    assert client.get_metric_history(kept.run_id, "summary/final_eval_mean") == history_before
+    assert client.get_run(killed.run_id).data.tags["resumed_at_env_step"] == "200"
+
+
 def test_resume_auto_looks_in_the_given_output_dir(tmp_path, stopped_job):
     resumed = _run(tmp_path, "resume=auto", out=tmp_path / "job")
     assert resumed.output_dir == tmp_path / "job"

@@ -75,16 +75,18 @@ class Job:
             folder.mkdir(exist_ok=True)
         return folder
 
-    def reopen_runs(self) -> None:
+    def reopen_runs(self) -> dict[int, dict[str, float]]:
         """A resumed job continues its agents' MLflow runs: the unfinished ones go back to RUNNING (a
-        queued seed has no run yet: it starts when the seed takes a row)."""
+        queued seed has no run yet: it starts when the seed takes a row). Returns the runs that FINISHED
+        after the checkpoint was written, seed -> its metrics: their agents keep those results."""
         assert self.resumed is not None
         done = {int(k) for k in self.resumed["results"]} | {int(k) for k in self.resumed["failed_agents"]}
         started = {s: r for s, r in zip(self.seeds, self.resumed["run_ids"], strict=True) if r}
         reopen = [s for k, s in enumerate(self.seeds) if k not in done and s in started]
+        queued = any(k not in done and s not in started for k, s in enumerate(self.seeds))
         for seed in reopen:  # one live job per run, whatever folder it is resumed from
             self.hold_run(seed, started[seed])
-        self.tracker.attach(started, reopen=reopen, study=self.study)
+        return self.tracker.attach(started, reopen=reopen, study=self.study, queued=queued)
 
     def start_agent_runs(self, seeds: list[int]) -> None:
         """Start the MLflow runs of ``seeds`` (tagged, with every parameter and the config files)."""

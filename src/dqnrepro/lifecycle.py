@@ -16,12 +16,16 @@
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import NoReturn, Protocol
 
+import numpy as np
 import torch
 
 from dqnrepro import __version__
@@ -29,6 +33,7 @@ from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock
 from dqnrepro.config import Budget, DebugSettings, EvalSettings
+from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write, atomic_write_text
 from dqnrepro.learners import agent_slice
 from dqnrepro.seeding import env_seeds
@@ -86,6 +91,17 @@ def stop_signals() -> Iterator[list[str]]:
             signal.signal(sig, handler)
 
 
+def episode_returns_of(path: Path) -> np.ndarray:
+    """The returns in an agent's ``episodes.csv`` (none if the file is not there: a copied folder)."""
+    try:
+        rows = list(csv.DictReader(io.StringIO(path.read_text())))
+        return np.array([float(row["return"] or "nan") for row in rows], dtype=np.float64)
+    except FileNotFoundError:
+        return np.zeros(0)
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"resume: {str(path)!r} is not an episodes.csv of dqnrepro ({err})") from None
+
+
 class AgentLifecycle:
     def __init__(
         self,
@@ -126,6 +142,32 @@ class AgentLifecycle:
             if not queued:
                 return
             self.enter(queued.pop(0), row)
+
+    def keep_finished(self, finished: dict[int, dict[str, float]]) -> None:
+        """A resumed job: the agents whose runs FINISHED after its checkpoint (seed -> the run's metrics)
+        keep what they reached, read back from the run and the agent's folder, and are not trained
+        again; their rows go to queued seeds as if they had just finished."""
+        records, state = self.records, self.state
+        for seed, metrics in finished.items():
+            k = records.seeds.index(seed)
+            summary = {
+                key.removeprefix("summary/"): v for key, v in metrics.items() if key.startswith("summary/")
+            }
+            agent_dir = records.agent_dir(seed, make=False)
+            state.results[seed] = AgentResult(
+                seed,
+                records.tracker.runs[seed],
+                summary.get("final_eval_mean", float("nan")),
+                summary.get("final_eval_std", float("nan")),
+                summary,
+                agent_dir / "checkpoint.pt",
+                episode_returns_of(agent_dir / "episodes.csv"),
+            )
+            state.population.retire(k)
+            print(f"dqnrepro: seed {seed} finished after the checkpoint; its result stands", file=sys.stderr)
+        if finished:
+            self.refill()
+            state.population.drop_retired(state.holders())
 
     def enter(self, k: int, row: int) -> None:
         records, state, c = self.records, self.state, self.state.components

@@ -385,7 +385,9 @@ class RunTracker(Protocol):
         self, seeds: list[int], run_names: list[str], tags: list[dict[str, str]], params: dict[str, str]
     ) -> dict[int, str]: ...
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None: ...
+    def attach(
+        self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None, queued: bool = False
+    ) -> dict[int, dict[str, float]]: ...
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None: ...
 
@@ -493,11 +495,15 @@ class Tracker:
             raise store_error(self.tracking_uri, err, doing) from None
         return self.runs
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None:
+    def attach(
+        self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None, queued: bool = False
+    ) -> dict[int, dict[str, float]]:
         """Continue existing runs (a resumed population): the agents of seeds ``reopen`` go back to
         RUNNING, and for each of their metrics the steps already stored are not logged again. Each run
         must be its agent's (its own tags name ``study`` and the seed): a run id swapped into a
-        checkpoint is refused before any run is changed."""
+        checkpoint is refused before any run is changed. A run that FINISHED after the checkpoint was
+        written stays as it is: returned, seed -> its latest metrics, so that its agent keeps its result
+        (all of them FINISHED with no seed still ``queued``: the job is over, refused)."""
         from mlflow.exceptions import MlflowException
 
         runs = {}
@@ -518,9 +524,8 @@ class Tracker:
                     f"study {tags.get('study')!r}, seed {tags.get('seed')!r}): a checkpoint reopens only its "
                     "job's own runs; resume that job's own checkpoint.pt"
                 )
-        if runs and all(run.info.status == "FINISHED" for run in runs.values()):
-            # every agent the checkpoint would continue finished later: its job is over (an agent that
-            # finished after the checkpoint while others were killed is simply trained again)
+        finished = {seed: run for seed, run in runs.items() if run.info.status == "FINISHED"}
+        if finished and not queued and len(finished) == len(runs):
             ids = ", ".join(r.info.run_id for r in runs.values())
             raise ConfigError(
                 f"resume: the runs of this checkpoint's job ({ids}) all FINISHED after it was written: "
@@ -528,7 +533,9 @@ class Tracker:
             )
         self.runs = dict(run_ids)
         self._pending = {run_id: [] for run_id in self.runs.values()}
-        for run in runs.values():
+        for seed, run in runs.items():
+            if seed in finished:  # it ended after the checkpoint: its result stands, it is not reopened
+                continue
             run_id = run.info.run_id
             for key in run.data.metrics:
                 steps = [m.step for m in self.client.get_metric_history(run_id, key)]
@@ -537,6 +544,7 @@ class Tracker:
             self._call(self.client.update_run, run_id, "RUNNING")
             if "status_reason" in run.data.tags:  # why it stopped no longer holds
                 self._call(self.client.delete_tag, run_id, "status_reason")
+        return {seed: dict(run.data.metrics) for seed, run in finished.items()}
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
         self.log_metrics_at(seed, metrics, step, int(time.time() * 1000))
@@ -719,8 +727,11 @@ class NullTracker:
         self.runs.update({seed: f"offline-{len(self.runs) + k}" for k, seed in enumerate(seeds)})
         return self.runs
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None:
+    def attach(
+        self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None, queued: bool = False
+    ) -> dict[int, dict[str, float]]:
         self.runs = dict(run_ids)
+        return {}  # no store to say which runs finished
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
         pass

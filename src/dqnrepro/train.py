@@ -124,7 +124,7 @@ def train_job(job: Job, components: Components) -> TrainResult:
             seeds = [s for seed in job.seeds for s in env_seeds(seed, components.spec.num_envs)]
             state.obs, _ = components.envs.reset(seed=seeds)  # type: ignore[arg-type]
             if job.resumed is not None:
-                restore(job, state)
+                restore(job, state, lifecycle)
             train_loop(job, state, monitor, lifecycle, stop)
         except TrainingInterrupted:
             raise
@@ -160,9 +160,10 @@ def initial_state(job: Job, components: Components) -> LoopState:
     return state
 
 
-def restore(job: Job, state: LoopState) -> None:
+def restore(job: Job, state: LoopState, lifecycle: AgentLifecycle) -> None:
     """Put every piece of state back where the resumed checkpoint left it, then reopen its runs (a
-    checkpoint that does not fit this job is refused before any run is touched)."""
+    checkpoint that does not fit this job is refused before any run is touched); an agent whose run
+    FINISHED after the checkpoint keeps that result and is not trained again."""
     assert job.resumed is not None
     try:
         state.load_state_dict(job.resumed)
@@ -171,7 +172,7 @@ def restore(job: Job, state: LoopState) -> None:
             f"resume: {str(job.resumed['path'])!r} does not fit this job ({type(err).__name__}: "
             f"{str(err)[:300]}); resume from another checkpoint, or start afresh"
         ) from None
-    job.reopen_runs()
+    lifecycle.keep_finished(job.reopen_runs())
     for k in state.population.active_agents():
         job.tracker.set_tags(job.seeds[k], {"resumed_at_env_step": str(state.env_step)})
     print(f"dqnrepro: resumed {job.resumed['path']} at env step {state.env_step}", file=sys.stderr)

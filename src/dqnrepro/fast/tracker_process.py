@@ -199,8 +199,10 @@ class TrackerProcess:
     ) -> dict[int, str]:
         return dict(self._call("start_runs", seeds, run_names, tags, params))
 
-    def attach(self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None) -> None:
-        self._call("attach", dict(run_ids), list(reopen), study)
+    def attach(
+        self, run_ids: Mapping[int, str], reopen: list[int], study: str | None = None, queued: bool = False
+    ) -> dict[int, dict[str, float]]:
+        return dict(self._call("attach", dict(run_ids), list(reopen), study, queued))
 
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
         self._metrics.append((seed, dict(metrics), step, int(time.time() * 1000)))
