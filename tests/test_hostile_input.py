@@ -197,6 +197,114 @@ def test_a_crafted_unsent_file_changes_nothing(tmp_path, finished_job, capsys):
     assert "secret.txt" not in [f.path for f in client.list_artifacts(run_id)]
 
 
+def _store_state(tmp_path: Path) -> list:
+    """Every run of the store: its status, tags, latest metrics and number of metric points."""
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = client.search_runs([e.experiment_id for e in client.search_experiments()])
+    points = {
+        r.info.run_id: sum(len(client.get_metric_history(r.info.run_id, key)) for key in r.data.metrics)
+        for r in runs
+    }
+    return sorted(
+        (r.info.run_id, r.info.status, r.data.tags, r.data.metrics, points[r.info.run_id]) for r in runs
+    )
+
+
+def _unsent(tmp_path: Path, runs: dict, **extra) -> Path:
+    record = {"tracking_uri": f"sqlite:///{tmp_path / 'mlflow.db'}", "runs": runs, **extra}
+    path = tmp_path / "job" / "unsent.json"
+    path.write_text(json.dumps(record))
+    return path
+
+
+def _point(key="episode/return", value=1.0, step=10_000):
+    return [key, value, 1_797_390_480_097, step]
+
+
+CRAFTED = {  # (the file's runs, given the job's KILLED and FINISHED runs' ids) -> the message
+    "a FINISHED run": (
+        lambda a, b: {b: {"metrics": [_point("eval/return_mean", 500.0)]}},
+        r"it is FINISHED in the store; an import writes only into RUNNING or KILLED runs",
+    ),
+    "bookkeeping tags": (
+        lambda a, b: {a: {"tags": {"study": "other", "resume_checkpoint": "/elsewhere/c.pt"}}},
+        r"tags \['resume_checkpoint', 'study'\] are a run's bookkeeping, never imported",
+    ),
+    "a malformed second run": (
+        lambda a, b: {a: {"metrics": [_point()]}, b: {"metrics": [["episode/return", "x", 0, 0]]}},
+        r"run '[0-9a-f]{32}': each metric is \[key, number, timestamp, step\]",
+    ),
+    "an unknown part": (
+        lambda a, b: {a: {"metrics": [_point()], "params": {"lr": "1"}}},
+        r"a run holds only \['artifacts', 'metrics', 'status', 'tags'\]",
+    ),
+    "a status no job ends with": (
+        lambda a, b: {a: {"status": "RUNNING"}},
+        r"status 'RUNNING' is not one of \['FAILED', 'FINISHED', 'KILLED'\]",
+    ),
+    "not a run id": (lambda a, b: {"../x": {}}, r"run '../x': not an MLflow run id"),
+}
+
+
+@pytest.mark.parametrize("case", CRAFTED, ids=list(CRAFTED))
+def test_a_crafted_unsent_file_is_refused_whole_before_anything_is_sent(case, tmp_path, stopped_job):
+    """In the job's own folder, naming its own runs (one KILLED, one FINISHED after it): nothing is written."""
+    crafted, message = CRAFTED[case]
+    a, b = (agent.run_id for agent in stopped_job.agents)
+    MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}").set_terminated(b, "FINISHED")
+    path = _unsent(tmp_path, crafted(a, b))
+    before = _store_state(tmp_path)
+    with pytest.raises(ConfigError, match=message):
+        import_unsent(path)
+    assert _store_state(tmp_path) == before
+    assert path.is_file() and not path.with_name("unsent.json.imported").exists()
+
+
+def test_an_unsent_file_naming_a_store_that_does_not_exist_creates_none(tmp_path, stopped_job):
+    nowhere = tmp_path / "anywhere" / "created.db"
+    path = _unsent(tmp_path, {stopped_job.agents[0].run_id: {"metrics": [_point()]}})
+    path.write_text(json.dumps({**json.loads(path.read_text()), "tracking_uri": f"sqlite:///{nowhere}"}))
+    with pytest.raises(ConfigError, match=r"created\.db' does not exist \(an import never creates one\)"):
+        import_unsent(path)
+    assert not nowhere.parent.exists()
+    with pytest.raises(ConfigError, match=r"does not exist \(an import never creates one\)"):
+        import_unsent(path, f"file://{tmp_path / 'no-such-store'}")
+    assert not (tmp_path / "no-such-store").exists()
+
+
+def test_an_import_into_a_silent_server_stops_with_the_trainings_timeout(tmp_path, stopped_job, monkeypatch):
+    import socket
+    import time
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(8)  # connections are taken into the backlog and never answered
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "2")
+    path = _unsent(tmp_path, {stopped_job.agents[0].run_id: {"metrics": [_point()]}})
+    before = _store_state(tmp_path)
+    started = time.monotonic()
+    try:
+        with pytest.raises(ConfigError, match=r"cannot be reached \(reading the runs to import"):
+            import_unsent(path, f"http://127.0.0.1:{silent.getsockname()[1]}")
+    finally:
+        silent.close()
+    assert time.monotonic() - started < 30
+    assert _store_state(tmp_path) == before and path.is_file()
+
+
+def test_an_unsent_file_of_the_jobs_killed_runs_imports_once(tmp_path, stopped_job):
+    a, b = (agent.run_id for agent in stopped_job.agents)
+    path = _unsent(
+        tmp_path, {a: {"metrics": [_point()], "tags": {"status_reason": "stopped"}}, b: {"status": "FAILED"}}
+    )
+    assert import_unsent(path) == 1
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    assert client.get_run(a).data.tags["status_reason"] == "stopped"
+    assert max(m.step for m in client.get_metric_history(a, "episode/return")) == 10_000
+    assert client.get_run(b).info.status == "FAILED"
+    assert not path.exists() and path.with_name("unsent.json.imported").is_file()  # kept, renamed
+
+
 def test_a_damaged_checkpoint_json_is_named(tmp_path, stopped_job):
     (tmp_path / "job" / "checkpoint.json").write_text('{"config": {"trunc')
     with pytest.raises(ConfigError, match=r"checkpoint\.json' is not readable JSON .*delete it"):
