@@ -146,6 +146,10 @@ BAD = [
     ),
     (["network.hidden_sizes=[10000000000]"], r"needs about .*networks and optimiser \d+\.\d GiB"),
     (["max_memory_fraction=0"], r"max_memory_fraction \(0\.0\) must be in \(0, 1\]"),
+    (  # a video's frames wait in memory until its GIF is written
+        ["eval.video=true", "eval.episodes=100", "eval.video_episodes=100", "eval.video_max_frames=10000000"],
+        r"needs about .*videos \d+\.\d GiB: eval\.video_episodes x eval\.video_max_frames frames",
+    ),
     # refused with the right key, not the learner's (an infinite lr passed the old "> 0" check)
     (["optimizer.lr=inf"], r"optimizer\.lr \(inf\) must be a finite number > 0"),
     (["optimizer=adam", "optimizer.eps=nan"], r"optimizer\.eps \(nan\) must be a finite number >= 0"),
@@ -213,6 +217,24 @@ def _code(tmp_path):
     return path
 
 
+def _inflating(tmp_path):
+    """A torch checkpoint whose tensor record is 256 MiB of zeros, deflated into a file of ~0.3 MiB."""
+    import zipfile
+
+    plain, path = tmp_path / "plain.pt", tmp_path / "bomb" / "checkpoint.pt"
+    path.parent.mkdir()
+    torch.save({"kind": "population", "x": torch.zeros(4)}, plain)
+    with zipfile.ZipFile(plain) as source, zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as bomb:
+        for entry in source.infolist():
+            if entry.filename.endswith("/data/0"):
+                with bomb.open(entry.filename, "w", force_zip64=True) as record:
+                    for _ in range(256):
+                        record.write(bytes(2**20))
+            else:
+                bomb.writestr(entry.filename, source.read(entry))
+    return path
+
+
 def _folder(tmp_path):
     (tmp_path / "a_folder").mkdir()
     return tmp_path / "a_folder"
@@ -242,13 +264,17 @@ BAD_FILES = [
     (_other_format, r"is in checkpoint format 2 \(written by dqnrepro 9\.0\.0\).*reads format 1"),
     (_per_agent, r"is not a population checkpoint .*resume from the job folder's checkpoint\.pt"),
     (_code, r"holds objects other than tensors and plain data.*never load it with weights_only=False"),
+    (
+        _inflating,
+        r"holds compressed entries \('.*' and \d more, 0\.25 GiB once inflated from a 0\.\d MiB file\)",
+    ),
 ]
 
 
 @pytest.mark.parametrize(
     "make_file,message",
     BAD_FILES,
-    ids=["folder", "fifo", "dev-zero", "corrupt", "other-format", "per-agent", "code"],
+    ids=["folder", "fifo", "dev-zero", "corrupt", "other-format", "per-agent", "code", "inflating"],
 )
 def test_bad_checkpoint_is_refused_before_any_run(make_file, message, tmp_path):
     overrides = [f"resume={make_file(tmp_path)}"]
@@ -256,6 +282,16 @@ def test_bad_checkpoint_is_refused_before_any_run(make_file, message, tmp_path):
     with pytest.raises(ConfigError, match=message):
         run_training(cfg, overrides)
     assert not (tmp_path / "mlflow.db").exists()
+
+
+def test_a_checkpoint_is_sized_from_its_zip_directory_before_it_is_loaded(tmp_path):
+    from dqnrepro.checkpoint import CheckpointError, check_entries
+
+    path = save_checkpoint(tmp_path / "checkpoint.pt", {"kind": "population", "x": torch.zeros(2**18)})
+    size = check_entries(path)
+    assert 2**20 <= size <= path.stat().st_size  # the tensor's 1 MiB and the rest, never more than the file
+    with pytest.raises(CheckpointError, match=r"needs 0\.0 GiB to load and this machine has 0\.0 GiB"):
+        check_entries(path, max_bytes=2**19)
 
 
 def test_resume_from_an_unknown_run_id_is_refused_and_starts_no_run(tmp_path):

@@ -248,7 +248,7 @@ CRAFTED = {  # (the file's runs, given the job's KILLED and FINISHED runs' ids) 
 
 @pytest.mark.parametrize("case", CRAFTED, ids=list(CRAFTED))
 def test_a_crafted_unsent_file_is_refused_whole_before_anything_is_sent(case, tmp_path, stopped_job):
-    """In the job's own folder, naming its own runs (one KILLED, one FINISHED after it): nothing is written."""
+    """In the job's folder, naming its own runs (one KILLED, one FINISHED after it): nothing is written."""
     crafted, message = CRAFTED[case]
     a, b = (agent.run_id for agent in stopped_job.agents)
     MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}").set_terminated(b, "FINISHED")

@@ -74,6 +74,24 @@ def test_gif_writer_on_hand_made_frames(tmp_path):
         as_frame(np.zeros((4, 4)))
 
 
+def test_frames_are_kept_at_the_gifs_size_and_counted_in_the_memory_estimate():
+    """A 600x400 render is kept at 300x200 while its episode is recorded (a quarter of the bytes), the
+    same pixels the GIF writer would have made of it; the estimate counts what one agent's videos hold."""
+    from types import SimpleNamespace
+
+    from dqnrepro.memory import VIDEO_COPIES, video_bytes
+
+    render = np.random.default_rng(0).integers(0, 256, (400, 600, 3), dtype=np.uint8)
+    kept = as_frame(render, max_width=320)
+    assert kept.shape == (200, 300, 3) and kept.nbytes == render.nbytes // 4
+    np.testing.assert_array_equal(kept, np.asarray(Image.fromarray(render).reduce(2)))
+    assert as_frame(render, max_width=600).shape == render.shape  # fits: as rendered
+    e = SimpleNamespace(video=True, video_episodes=3, episodes=2, video_max_frames=1_000)
+    # 2 episodes recorded (no more than are played) x 1,000 frames x 180,000 bytes x the copies
+    assert video_bytes(kept.nbytes, SimpleNamespace(eval=e)) == int(2 * 1_000 * 180_000 * VIDEO_COPIES)
+    assert video_bytes(kept.nbytes, SimpleNamespace(eval=SimpleNamespace(**{**vars(e), "video": False}))) == 0
+
+
 def test_the_report_shows_each_variants_median_seed(train, store_uri, tmp_path):
     from analysis.report import main
 

@@ -24,13 +24,14 @@ from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ExplorationSchedule
 from dqnrepro.fast.optimizers import plain_optimizer
 from dqnrepro.learners import PopulationLearner
-from dqnrepro.memory import check_memory
+from dqnrepro.memory import check_memory, video_bytes
 from dqnrepro.networks import flatten_parameters
 from dqnrepro.replay import ReplayMemory
 from dqnrepro.reward_clip import RewardTransform
 from dqnrepro.rollout import RolloutStore
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.target_update import TargetUpdate
+from dqnrepro.video import as_frame
 
 
 @dataclass
@@ -77,12 +78,12 @@ def build_components(
     spec: EnvSpec = build(cfg, "env")
     render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
     probe = spec.make(render_mode)  # one env's spaces size the memory estimate before K envs exist
-    if render_mode:
-        check_rendering(probe, spec.id)
+    frame_bytes = check_rendering(probe, spec.id, settings.eval.video_max_width) if render_mode else 0
     space = probe.observation_space
     assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
     head = learner_network_settings(cfg)  # a distributional learner's atoms, IQN's embedding
-    check_memory(cfg, settings, space.shape, space.dtype, int(probe.action_space.n), spec.frame_stack, head)
+    video = video_bytes(frame_bytes, settings)
+    check_memory(cfg, settings, space.shape, space.dtype, probe.action_space.n, spec.frame_stack, head, video)
     probe.close()
     envs = spec.make_vector(K)
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
@@ -210,8 +211,9 @@ def build_lr_schedule(cfg: DictConfig, settings: TopLevel, updates: Updates) -> 
     return build(cfg, "lr_schedule", total_updates=max(1, phases * updates.steps))
 
 
-def check_rendering(env: gym.Env, env_id: str) -> None:
-    """eval.video needs the env to render: refused now, before any run starts, if it cannot."""
+def check_rendering(env: gym.Env, env_id: str, max_width: int) -> int:
+    """eval.video needs the env to render: refused now, before any run starts, if it cannot. Returns the
+    bytes of one frame as a video keeps it (scaled to ``max_width``), for the memory estimate."""
     try:
         env.reset(seed=0)
         frame = env.render()
@@ -222,6 +224,7 @@ def check_rendering(env: gym.Env, env_id: str) -> None:
         ) from None
     if not isinstance(frame, np.ndarray) or frame.ndim != 3:
         raise ConfigError(f"eval.video (true): {env_id} renders no RGB frames; set eval.video=false")
+    return as_frame(frame, max_width).nbytes
 
 
 def learner_network_settings(cfg: DictConfig) -> dict[str, int]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import errno
 import json
 import shutil
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -50,19 +51,53 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> Path:
         ) from None
 
 
-def load_checkpoint(path: Path) -> dict[str, Any]:
+def load_checkpoint(path: Path, max_bytes: int | None = None) -> dict[str, Any]:
+    """A checkpoint's payload, its entries sized first (``check_entries``)."""
+    check_entries(path, max_bytes)
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
-def read_population_checkpoint(path: Path, version: str) -> dict[str, Any]:
-    """Load a population checkpoint, refusing a missing, unreadable or foreign file by name."""
+def check_entries(path: Path, max_bytes: int | None = None) -> int:
+    """What loading ``path`` will hold, read from its zip directory before anything is inflated: refused
+    if an entry is compressed (``torch.save`` stores every entry as it is, so a file's entries never
+    hold more than its own size; a crafted 2 MB file could inflate to gigabytes) or if they come to more
+    than ``max_bytes``. Returns their size."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            entries = archive.infolist()
+    except (zipfile.BadZipFile, OSError) as err:
+        raise CheckpointError(
+            f"resume: checkpoint {str(path)!r} cannot be read ({type(err).__name__}: {str(err)[:200]}); "
+            "it is corrupt or not a dqnrepro checkpoint (torch's zip format): resume from another one, "
+            "or start afresh"
+        ) from None
+    packed = [e for e in entries if e.compress_type != zipfile.ZIP_STORED or e.file_size > e.compress_size]
+    total = sum(e.file_size for e in entries)
+    if packed:
+        raise CheckpointError(
+            f"resume: {str(path)!r} holds compressed entries ({packed[0].filename!r} and {len(packed) - 1} "
+            f"more, {total / 2**30:.2f} GiB once inflated from a {path.stat().st_size / 2**20:.1f} MiB "
+            "file): torch.save never compresses, so it was not written by dqnrepro; it is not loaded"
+        )
+    if max_bytes is not None and total > max_bytes:
+        raise CheckpointError(
+            f"resume: {str(path)!r} needs {total / 2**30:.1f} GiB to load and this machine has "
+            f"{max_bytes / 2**30:.1f} GiB available: resume it on a machine with more memory"
+        )
+    return total
+
+
+def read_population_checkpoint(path: Path, version: str, max_bytes: int | None = None) -> dict[str, Any]:
+    """Load a population checkpoint, refusing a missing, unreadable, oversized or foreign file by name."""
     if not path.is_file():
         raise CheckpointError(
             f"resume: checkpoint {str(path)!r} does not exist; give a checkpoint.pt path, "
             "an MLflow run id, or resume=auto"
         )
     try:
-        payload = load_checkpoint(path)
+        payload = load_checkpoint(path, max_bytes)
+    except CheckpointError:
+        raise
     except Exception as err:
         if "weights_only" in str(err) or "Weights only load failed" in str(err):
             raise CheckpointError(

@@ -68,10 +68,12 @@ class Evaluator:
         epsilon: float,
         record: int = 0,
         max_frames: int = 0,
+        max_width: int | None = None,
     ) -> dict[int, np.ndarray]:
         """Play ``episodes`` episodes with each agent in ``agents`` (agent ``agents[i]`` is row ``rows[i]``
         of the learner); returns their episode returns by agent. The first ``record`` episodes of each
-        are rendered into ``self.recorded`` (at most ``max_frames`` frames each, the first included)."""
+        are rendered into ``self.recorded`` (at most ``max_frames`` frames each, the first included),
+        each frame scaled down to at most ``max_width`` pixels wide as soon as it is rendered."""
         returns: dict[int, list[float]] = {k: [] for k in agents}
         self.recorded = {k: [] for k in agents} if record else {}
         if episodes == 0:
@@ -88,7 +90,7 @@ class Evaluator:
             if first:
                 videos.append([])
             if len(videos[-1]) < max_frames and len(returns[k]) < record:
-                videos[-1].append(as_frame(self.envs[k].render()))  # type: ignore[arg-type]
+                videos[-1].append(as_frame(self.envs[k].render(), max_width))  # type: ignore[arg-type]
 
         for k in playing:
             net_obs[row[k]] = self._reset(k)

@@ -206,7 +206,14 @@ class AgentLifecycle:
         settings = self.eval_settings
         record = settings.video_episodes if settings.video else 0
         ret = c.evaluator.run(
-            c.learner, [k], [row], settings.episodes, settings.epsilon, record, settings.video_max_frames
+            c.learner,
+            [k],
+            [row],
+            settings.episodes,
+            settings.epsilon,
+            record,
+            settings.video_max_frames,
+            settings.video_max_width,
         )[k]
         eval_mean = float(ret.mean()) if ret.size else float("nan")
         eval_std = float(ret.std()) if ret.size else float("nan")

@@ -2,7 +2,9 @@
 
 The estimate counts the replay (observations, actions, rewards, flags, PER's sum trees), the learner
 (online and target weights, gradients, up to three optimiser states, all per agent) and the peak of
-writing one agent's checkpoint (a copy of its replay rows when the population has several agents).
+writing one agent's checkpoint (a copy of its replay rows when the population has several agents),
+and, with ``eval.video``, the frames of one agent's final evaluation, which wait in memory until its
+GIFs are written (``video_bytes``: frames x the size of one as it is kept x ``VIDEO_COPIES``).
 A job that would need more than ``max_memory_fraction`` of the available memory is refused, naming
 the keys that set the big terms. Available: MemAvailable, or the cgroup's limit less its usage when
 lower (cgroup v2's memory.max or v1's memory.limit_in_bytes); on CUDA, the device's free memory.
@@ -21,6 +23,18 @@ from omegaconf import DictConfig
 from dqnrepro.config import ConfigError, TopLevel, build
 
 LEARNER_COPIES = 6  # online, target, gradient and three optimiser states (Adam with amsgrad)
+# the recorded frames, and what writing one GIF holds beside them (Pillow's RGB copy, 4 bytes a pixel, and
+# the indexed one): 3,000 CartPole-sized frames kept at 300x200 (540 MB) took a job's peak from 0.33 to
+# 1.10 GB (x1.4), measured on an AMD EPYC
+VIDEO_COPIES = 1.5
+
+
+def video_bytes(frame_bytes: int, settings: TopLevel) -> int:
+    """What one agent's recorded final evaluation holds at its peak (0 without ``eval.video``)."""
+    e = settings.eval
+    if not e.video:
+        return 0
+    return int(min(e.video_episodes, e.episodes) * e.video_max_frames * frame_bytes * VIDEO_COPIES)
 
 
 def replay_bytes(
@@ -87,21 +101,28 @@ def check_memory(
     n_actions: int,
     frames: int,
     head: Mapping[str, int] | None = None,
+    video: int = 0,
 ) -> None:
+    """Refuse a job whose estimate (``video``: ``video_bytes``) exceeds what the machine can give it."""
     K = settings.rows  # the rows held at once (population_size; the other seeds queue)
     replay = replay_bytes(cfg, K, obs_shape, np.dtype(obs_dtype).itemsize, frames)
     learner = LEARNER_COPIES * 4 * K * network_parameters(cfg, obs_shape, n_actions, head)
     checkpoint_copy = replay // K if K > 1 else 0
-    needed = replay + learner + checkpoint_copy
+    needed = replay + learner + checkpoint_copy + video
     device = torch.device(settings.device)
     have = available_bytes(device)
     if needed > settings.max_memory_fraction * have:
         gib = 2**30
+        videos = (
+            f"; videos {video / gib:.1f} GiB: eval.video_episodes x eval.video_max_frames frames"
+            if video
+            else ""
+        )
         raise ConfigError(
             f"this job needs about {needed / gib:.1f} GiB (replay {replay / gib:.1f} GiB: replay.capacity "
             f"{cfg.replay.get('capacity')} x {K} rows; networks and optimiser {learner / gib:.1f} GiB: "
-            f"network.* x {K} rows) but {device.type} has {have / gib:.1f} GiB available and "
+            f"network.* x {K} rows{videos}) but {device.type} has {have / gib:.1f} GiB available and "
             f"max_memory_fraction is {settings.max_memory_fraction}: lower replay.capacity, num_seeds, "
-            "population_size (rows trained at once; the other seeds queue) or the network's size, or raise "
-            "max_memory_fraction if you know better"
+            "population_size (rows trained at once; the other seeds queue), the network's size or the "
+            "videos' frames, or raise max_memory_fraction if you know better"
         )

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
@@ -26,6 +27,7 @@ from dqnrepro.checkpoint import (
 )
 from dqnrepro.config import BOOKKEEPING_KEYS, ConfigError, default_config, is_under
 from dqnrepro.files import JOB_IN_FOLDER, JobLock
+from dqnrepro.memory import available_bytes
 
 # What a resumed run may change.
 RESUME_MAY_DIFFER = (*BOOKKEEPING_KEYS, "hydra")
@@ -149,7 +151,7 @@ def load_resume(
 
 def _checked_resume(path: Path, resolved: dict, num_agents: int, defaults: dict) -> dict:
     """A population checkpoint's payload, once its structure, its finished flag and its config check."""
-    payload = read_population_checkpoint(path, __version__)
+    payload = read_population_checkpoint(path, __version__, available_bytes(torch.device("cpu")))
     envs_per_agent = int((resolved.get("env") or {}).get("num_envs", 1))
     check_population_payload(payload, path, num_agents, envs_per_agent)
     if payload.get("finished") or read_population_metadata(path).get("finished"):

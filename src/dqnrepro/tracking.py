@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import json
 import os
 import subprocess
@@ -663,7 +664,7 @@ def read_unsent(path: Path) -> tuple[str, dict[str, dict], list[EndJobRuns]]:
     if not isinstance(uri, str) or not isinstance(runs, dict):
         bad("the file", "it needs a tracking_uri (text) and runs (an object)")
     for run_id, run in runs.items():
-        _check_unsent_run(run_id, run, lambda why, r=run_id: bad(f"run {r!r}", why))
+        _check_unsent_run(run_id, run, functools.partial(bad, f"run {run_id!r}"))
     ends = record.get("end_job_runs", [])
     if not isinstance(ends, list) or not all(_is_job_end(e) for e in ends):
         bad("end_job_runs", "each entry is [experiment id, checkpoint, FINISHED/FAILED/KILLED, reason]")

@@ -5,10 +5,12 @@ One palette of up to 256 colours, taken from frames spread over the episode, ser
 consecutive frames into one longer frame, so a file's frame count is its playing time over one
 frame's delay (``gif_frames``).
 
-Interface: ``as_frame(image)`` -> one uint8 RGB frame; ``write_gif(frames, path, fps, max_width)``.
-A frame wider than ``max_width`` is scaled down by the smallest whole factor that fits; a tiny one
-(MinAtar's 10x10 grid) is scaled up by a whole factor with nearest-neighbour sampling, so its cells
-stay sharp squares.
+Interface: ``as_frame(image, max_width)`` -> one uint8 RGB frame as it is kept while recording;
+``write_gif(frames, path, fps, max_width)``. A frame wider than ``max_width`` is scaled down by the
+smallest whole factor that fits as soon as it is rendered (a video's frames wait in memory until the
+evaluation ends: CartPole's 600x400 renders are kept at 300x200, a quarter of the bytes); a tiny one
+(MinAtar's 10x10 grid) is scaled up by a whole factor with nearest-neighbour sampling when the GIF is
+written, so its cells stay sharp squares.
 """
 
 from __future__ import annotations
@@ -23,22 +25,28 @@ MIN_WIDTH = 160  # pixels: smaller frames are enlarged to at least this
 PALETTE_SAMPLES = 16  # frames the shared palette is drawn from
 
 
-def as_frame(image: np.ndarray) -> np.ndarray:
-    """An ``env.render()`` image as uint8 RGB ``[H, W, 3]`` (MinAtar renders floats in [0, 1])."""
+def as_frame(image: np.ndarray, max_width: int | None = None) -> np.ndarray:
+    """An ``env.render()`` image as uint8 RGB ``[H, W, 3]`` (MinAtar renders floats in [0, 1]), scaled
+    down to at most ``max_width`` pixels wide (None: as rendered)."""
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] not in (3, 4):
         raise ValueError(f"a rendered frame must be [H, W, 3] or [H, W, 4], got shape {image.shape}")
     if image.dtype != np.uint8:
         image = np.clip(np.rint(image * 255.0 if image.max(initial=0) <= 1.0 else image), 0, 255)
-    return np.ascontiguousarray(image[..., :3], dtype=np.uint8)
+    frame = np.ascontiguousarray(image[..., :3], dtype=np.uint8)
+    if max_width is not None and frame.shape[1] > max_width:
+        # by a whole factor: a box filter over factor x factor pixels, fast and clean
+        frame = np.asarray(Image.fromarray(frame).reduce(-(-frame.shape[1] // max_width)))
+    return frame
 
 
-def _resized(image: Image.Image, max_width: int) -> Image.Image:
+def _enlarged(image: Image.Image, max_width: int) -> Image.Image:
+    """A frame narrower than ``MIN_WIDTH`` (and ``max_width``) scaled up by a whole factor."""
     w, h = image.size
-    if w > max_width:  # by a whole factor: a box filter over factor x factor pixels, fast and clean
+    if w > max_width:  # a frame recorded without its scaling
         return image.reduce(-(-w // max_width))
-    if w < MIN_WIDTH:
-        factor = -(-MIN_WIDTH // w)  # ceil
+    if w < min(MIN_WIDTH, max_width):
+        factor = max(1, min(-(-MIN_WIDTH // w), max_width // w))  # ceil, within max_width
         return image.resize((w * factor, h * factor), Image.Resampling.NEAREST)
     return image
 
@@ -48,7 +56,7 @@ def write_gif(frames: Sequence[np.ndarray], path: Path, fps: float, max_width: i
     milliseconds, at least 20). Written to a temporary name first, so a crash leaves no half file."""
     if not frames:
         raise ValueError("no frames to write")
-    images = [_resized(Image.fromarray(f), max_width) for f in frames]
+    images = [_enlarged(Image.fromarray(f), max_width) for f in frames]
     picks = np.linspace(0, len(images) - 1, min(PALETTE_SAMPLES, len(images))).round().astype(int)
     w, h = images[0].size
     mosaic = Image.new("RGB", (w, h * len(picks)))
