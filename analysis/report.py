@@ -11,6 +11,7 @@ per-episode metric, are listed in the report and left out of every number.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import html
 import os
 import re
@@ -21,16 +22,26 @@ import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from xml.etree import ElementTree
 
 import markdown
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from markdown.treeprocessors import Treeprocessor
 from matplotlib.figure import Figure
 
 from analysis import figures
 from analysis.replication import PAPER_EXPERIMENT, replication_table
-from analysis.runs import ReportError, StudyRuns, list_studies, load_study, open_store, short_labels
+from analysis.runs import (
+    ReportError,
+    StudyRuns,
+    list_studies,
+    load_study,
+    open_store,
+    short_labels,
+    without_credentials,
+)
 from analysis.statistics import (
     CONFIDENCE,
     RANDOM_STATE,
@@ -58,8 +69,33 @@ def default_store() -> str:
 
 
 def _slug(text: str) -> str:
-    """A file or folder name from any text: never a path, never '.' or '..'."""
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_.")[:80] or "variant"
+    """A file or folder name from any text: never a path, never '.' or '..', and distinct for distinct
+    texts (``my study`` and ``my_study`` are two studies: a text the name does not spell exactly gets a
+    hash of itself)."""
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_.")[:80] or "variant"
+    if slug == text and not HASHED.fullmatch(text):
+        return slug
+    return f"{slug}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
+
+
+HASHED = re.compile(r".*-[0-9a-f]{8}")  # what a hashed name looks like: a text that does is hashed too
+
+
+def md_text(text: object) -> str:
+    """Text from the store (study, run and variant names, reasons, tags) as inert Markdown: no link, image,
+    HTML or autolink can form from it, and a table's cell stays one cell."""
+    out = str(text).replace("\\", "\\\\")
+    for char, escaped in (("[", "\\["), ("]", "\\]"), ("|", "\\|"), ("`", "\\`"), ("*", "\\*")):
+        out = out.replace(char, escaped)
+    return out.replace("<", "&lt;").replace(">", "&gt;").replace("\n", " ")
+
+
+def md_code(text: object) -> str:
+    """Text from the store as a code span (``x``), which nothing in the text can close."""
+    text = str(text).replace("\n", " ")
+    fence = "`" * (max((len(run) for run in re.findall(r"`+", text)), default=0) + 1)
+    pad = " " if text.startswith("`") or text.endswith("`") else ""
+    return f"{fence}{pad}{text}{pad}{fence}"
 
 
 def check_study_name(study: str) -> None:
@@ -71,12 +107,31 @@ def check_study_name(study: str) -> None:
         )
 
 
-def to_html(page: str) -> str:
+class OwnFilesOnly(Treeprocessor):
+    """No live link or image but the report's own files: any other ``<a>`` or ``<img>`` (whatever text
+    from the store made it) becomes plain text."""
+
+    def __init__(self, md: markdown.Markdown, own: set[str]) -> None:
+        super().__init__(md)
+        self.own = own
+
+    def run(self, root: ElementTree.Element) -> None:
+        for element in root.iter():
+            if element.tag == "a" or (element.tag == "img" and element.get("src") not in self.own):
+                text = element.get("alt") if element.tag == "img" else None
+                element.tag = "span"
+                element.attrib.clear()
+                if text is not None:
+                    element.text = text
+
+
+def to_html(page: str, own: set[str] | None = None) -> str:
     """The page's Markdown as HTML with any raw HTML in it (from run names, tags, study names: text
-    that came from the store) shown as text, never interpreted."""
+    that came from the store) shown as text, never interpreted, and images only of ``own`` files."""
     md = markdown.Markdown(extensions=["tables"])
     md.preprocessors.deregister("html_block")
     md.inlinePatterns.deregister("html")
+    md.treeprocessors.register(OwnFilesOnly(md, own or set()), "own_files_only", 0)
     return md.convert(page)
 
 
@@ -339,17 +394,21 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
 
 
 def _md_table(df: pd.DataFrame) -> str:
-    return df.to_markdown(index=False, floatfmt=".3g")
+    """A table whose text cells (from the store) are inert Markdown."""
+    text = df.select_dtypes(include=["object", "string"]).columns
+    shown = df.assign(**{c: df[c].map(lambda v: v if pd.isna(v) else md_text(v)) for c in text})
+    return shown.rename(columns=md_text).to_markdown(index=False, floatfmt=".3g")
 
 
 def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float) -> str:
     d = study.data
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
-        f"# Study `{d.study}`",
+        f"# Study {md_code(d.study)}",
         "",
-        f"{len(d.runs)} finished run(s) in {len(study.labels)} variant(s), read from `{d.tracking_uri}` "
-        f"on {now}. A *round* is one independent run (one seed), as in the seed paper.",
+        f"{len(d.runs)} finished run(s) in {len(study.labels)} variant(s), read from "
+        f"{md_code(d.tracking_uri)} on {now}. A *round* is one independent run (one seed), as in the seed "
+        "paper.",
         "",
     ]
     if not d.left_out.empty:
@@ -361,8 +420,9 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
             "",
         ]
     if d.shared_overrides:
-        lines += [f"Overrides shared by every variant (left out of their names): `{d.shared_overrides}`", ""]
-    lines += [f"Note: {n}." for n in d.notes] + ([""] if d.notes else [])
+        shared = md_code(d.shared_overrides)
+        lines += [f"Overrides shared by every variant (left out of their names): {shared}", ""]
+    lines += [f"Note: {md_text(n)}." for n in d.notes] + ([""] if d.notes else [])
     lines += ["## Summary per variant", "", _md_table(study.table), ""]
     if study.replication is not None:
         rep = study.replication
@@ -370,12 +430,12 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
             "## Replication of the seed paper",
             "",
             '"Reviving DeepMind\'s DQN: A Replication Study" (DQN on CartPole-v1, 10 rounds x 1000 '
-            f"episodes). Column `{study.paper_label}` is the paper's algorithm as its code ran; the verdict "
-            "applies the test in the next column to it. The other columns measure the same thing for the "
-            "study's other variants (the corrected and tuned presets when `make study` ran them). Budgets "
-            "differ (the paper's preset trains 1000 episodes, the others a fixed number of env steps; see "
-            "the summary table), so compare training-episode rates with that in mind; the final greedy "
-            "evaluation below is the like-for-like comparison.",
+            f"episodes). Column {md_code(study.paper_label)} is the paper's algorithm as its code ran; "
+            "the verdict applies the test in the next column to it. The other columns measure the same "
+            "thing for the study's other variants (the corrected and tuned presets when `make study` ran "
+            "them). Budgets differ (the paper's preset trains 1000 episodes, the others a fixed number of "
+            "env steps; see the summary table), so compare training-episode rates with that in mind; the "
+            "final greedy evaluation below is the like-for-like comparison.",
             "",
             _md_table(rep),
             "",
@@ -396,7 +456,7 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
         "",
     ]
     for label in study.labels:
-        lines += [f"![Learning curves of {label}]({drawn[f'curves:{label}']})", ""]
+        lines += [f"![Learning curves of {md_text(label)}]({drawn[f'curves:{label}']})", ""]
     with_video = [label for label in study.labels if f"video:{label}" in drawn]
     if with_video:
         lines += [
@@ -408,9 +468,9 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
         ]
         for label in with_video:
             lines += [
-                f"![{label}]({drawn[f'video:{label}']})",
+                f"![{md_text(label)}]({drawn[f'video:{label}']})",
                 "",
-                f"`{label}`: {drawn[f'video_seed:{label}']}",
+                f"{md_code(label)}: {drawn[f'video_seed:{label}']}",
                 "",
             ]
     lines += [
@@ -526,7 +586,7 @@ def fetch_videos(client, study: Study, folder: Path) -> dict[str, str]:
 def build_report(client, tracking_uri: str, study: str, experiment: str | None, out: Path) -> Path:
     """Write reports/<study>/ and return the folder."""
     start = time.perf_counter()
-    data = load_study(client, study, experiment, tracking_uri)
+    data = load_study(client, study, experiment, without_credentials(tracking_uri))
     s = analyse(data)
     folder = out / _slug(study)
     folder.mkdir(parents=True, exist_ok=True)
@@ -545,7 +605,7 @@ def build_report(client, tracking_uri: str, study: str, experiment: str | None, 
     page = write_page(s, drawn, folder, time.perf_counter() - start)
     (folder / "report.md").write_text(page)
     title = html.escape(f"dqnrepro study {study}")
-    (folder / "report.html").write_text(HTML.format(title=title, body=to_html(page)))
+    (folder / "report.html").write_text(HTML.format(title=title, body=to_html(page, set(drawn.values()))))
     print(f"study {study!r}: {len(data.runs)} run(s), {len(s.labels)} variant(s) -> {folder / 'report.md'}")
     if not data.left_out.empty:
         for r in data.left_out.itertuples():
@@ -587,11 +647,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"report: {err}", file=sys.stderr)
         return 2
     failed = 0
-    for study in studies:
+    for study in studies:  # one study's failure, whatever it is, does not stop the others
         try:
             build_report(client, uri, study, args.experiment, args.out)
         except ReportError as err:
             print(f"report: {err}", file=sys.stderr)
+            failed += 1
+        except Exception as err:
+            print(f"report: study {study!r} failed ({type(err).__name__}: {str(err)[:300]})", file=sys.stderr)
             failed += 1
     return 2 if failed == len(studies) else (1 if failed else 0)
 

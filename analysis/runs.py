@@ -7,6 +7,8 @@ per-episode metric are reported and left out, never mixed in.
 
 from __future__ import annotations
 
+import contextlib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,6 +16,9 @@ import numpy as np
 import pandas as pd
 from mlflow.entities import Run, ViewType
 from mlflow.tracking import MlflowClient
+
+# what a report prints of a store, and how it asks one for a study's runs
+from dqnrepro.uris import credentials_removed, tag_filter, without_credentials
 
 EPISODE_METRIC = "episode/return"
 EPISODE_STEP_METRIC = "episode/env_step"  # the env step at which each episode ended
@@ -58,22 +63,58 @@ RUN_COLUMNS = [
 COST_METRICS = ("core_s", "time_to_solve_env_steps", "time_to_solve_wall_s", "time_to_solve_core_s")
 
 
+MLFLOW_TABLES = {"experiments", "runs"}  # what every MLflow SQLite store holds
+SQLITE_HEADER = b"SQLite format 3\x00"
+
+
+def _check_sqlite_store(path: Path) -> None:
+    """A report only reads: the file must already be an MLflow store (MLflow would write its schema
+    into an empty or foreign file). Looked at read-only."""
+    import sqlite3
+
+    if not path.is_file():
+        raise ReportError(
+            f"no MLflow store at {path}: train first (make train, make study) or point "
+            "STORE=... / --store / MLFLOW_TRACKING_URI at an existing store"
+        )
+    with open(path, "rb") as f:
+        header = f.read(len(SQLITE_HEADER))
+    if header != SQLITE_HEADER:
+        what = "an empty file" if not header else f"not an SQLite database (it starts with {header[:8]!r})"
+        raise ReportError(f"--store {path} is {what}, not an MLflow store; it is left as it is")
+    try:
+        uri = f"file:{path}?mode=ro"
+        with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=5)) as con:
+            tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    except sqlite3.Error as err:
+        raise ReportError(f"--store {path} cannot be read as an SQLite database ({err})") from None
+    if not tables >= MLFLOW_TABLES:
+        shown = ", ".join(sorted(tables)[:5]) or "none"
+        raise ReportError(
+            f"--store {path} is an SQLite database but not an MLflow store (its tables: {shown})"
+        )
+
+
 def open_store(tracking_uri: str) -> MlflowClient:
-    """A client on an existing store; a missing SQLite file or an unreachable server is an error here
-    (MLflow itself would silently create an empty database)."""
+    """A client on an existing store, read without writing: a missing, empty or foreign SQLite file, a
+    file store's missing folder or an unreachable server is an error here (MLflow itself would create an
+    empty store, or wait minutes on a server that does not answer)."""
     if tracking_uri.startswith("sqlite:///"):
-        path = Path(tracking_uri[len("sqlite:///") :])
-        if not path.is_file():
-            raise ReportError(
-                f"no MLflow store at {path}: train first (make train, make study) or point "
-                "STORE=... / --store / MLFLOW_TRACKING_URI at an existing store"
-            )
+        _check_sqlite_store(Path(tracking_uri[len("sqlite:///") :]))
+    elif "://" not in tracking_uri or tracking_uri.startswith("file:"):
+        folder = Path(tracking_uri.removeprefix("file://"))
+        if not folder.is_dir():
+            raise ReportError(f"--store {tracking_uri}: no MLflow file store there (no such folder)")
+    elif tracking_uri.startswith("http"):  # a server that does not answer is named within seconds
+        os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
+        os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
     client = MlflowClient(tracking_uri=tracking_uri)
     try:
         client.search_experiments(max_results=1)
     except Exception as err:
         raise ReportError(
-            f"cannot read the MLflow store {tracking_uri}: {type(err).__name__}: {err}"
+            f"cannot read the MLflow store {without_credentials(tracking_uri)}: {type(err).__name__}: "
+            f"{credentials_removed(str(err))[:300]}"
         ) from None
     return client
 
@@ -191,8 +232,8 @@ def load_study(
     experiments = _experiments(client, experiment)
     found = [
         r
-        for r in _search(client, list(experiments), f"tags.study = '{study}'")
-        if r.data.tags.get("sweep") != "parent"
+        for r in _search(client, list(experiments), tag_filter("study", study))
+        if r.data.tags.get("study") == study and r.data.tags.get("sweep") != "parent"
     ]
     if not found:
         known = list_studies(client, experiment)

@@ -6,6 +6,7 @@ trains two real variants first.
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -385,3 +386,87 @@ def test_time_to_solve_columns_on_hand_worked_numbers():
     assert none["time to solve, env steps: median [IQR]"] == "n/a (4/4 never solved)"
     # runs from before core seconds were logged: no cost per solved seed rather than a wrong one
     assert time_to_solve_columns(runs.assign(core_s=np.nan))["core s per solved seed"] == "n/a"
+
+
+def _report_of(folder: Path) -> tuple[str, str]:
+    return (folder / "report.md").read_text(), (folder / "report.html").read_text()
+
+
+def test_links_and_images_from_the_store_are_inert(store, tmp_path):
+    """Markdown in names (an experiment, a variant) makes no live link or image: the HTML's only images
+    are the report's own files, it has no links, and report.md escapes what would form one."""
+    import re
+
+    uri, client, _ = store
+    hostile_exp = client.create_experiment("[click me](javascript:alert(1))")
+    for seed, scores in SCORES.items():
+        variant = "![x](https://tracker.invalid/p.png) <https://tracker.invalid/q> [y][1]"
+        log_run(client, hostile_exp, "links", variant, seed, scores, FINALS[seed])
+    folder = build_report(client, uri, "links", None, tmp_path / "r")
+    page, html = _report_of(folder)
+    assert "<a " not in html and "href" not in html
+    images = re.findall(r'<img [^>]*src="([^"]*)"', html)
+    assert images and all((folder / src).is_file() for src in images)
+    assert "javascript:" in html and "tracker.invalid" in html  # shown, as text
+    assert "](javascript:" not in page.replace("\\]", "")  # escaped in the Markdown too
+
+
+def test_distinct_study_names_get_distinct_folders_and_any_name_is_found(store, tmp_path):
+    uri, client, exp = store
+    names = ["my study", "my_study", "o'brien", 'it\'s "both"', "it_s _both_"]
+    for n, study in enumerate(names):  # each study a different number of seeds: its own runs only
+        for seed in range(n + 2):
+            log_run(client, exp, study, "v", seed, SCORES[seed % 4], FINALS[seed % 4])
+    folders = [build_report(client, uri, study, None, tmp_path / "r") for study in names]
+    assert len(set(folders)) == len(names)
+    assert folders[1] == tmp_path / "r" / "my_study"  # a name that is already a folder name stays as it is
+    for n, folder in enumerate(folders):
+        assert len(pd.read_csv(folder / "per_run.csv")) == n + 2, names[n]
+
+
+def test_one_studys_failure_does_not_stop_the_others(store, tmp_path, capsys):
+    uri, client, exp = store
+    fill_known(client, exp, "first")
+    fill_known(client, exp, "second")
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "first").write_text("a file where the study's folder would go")
+    assert main(["--store", uri, "--out", str(tmp_path / "r")]) == 1
+    assert "report: study 'first' failed (FileExistsError" in capsys.readouterr().err
+    assert (tmp_path / "r" / "second" / "report.html").is_file()
+    assert (tmp_path / "r" / "first").read_text() == "a file where the study's folder would go"
+
+
+def test_a_store_that_is_not_one_is_refused_untouched(tmp_path, capsys, monkeypatch):
+    import socket
+    import sqlite3
+
+    text, empty, foreign = tmp_path / "notes.txt", tmp_path / "empty.db", tmp_path / "app.db"
+    text.write_text("my notes\n")
+    empty.write_bytes(b"")
+    with sqlite3.connect(foreign) as con:
+        con.execute("CREATE TABLE customers (name TEXT)")
+    before = {p: p.read_bytes() for p in (text, empty, foreign)}
+    cases = [
+        (text, r"is not an SQLite database \(it starts with b'my notes'\)"),
+        (empty, r"is an empty file, not an MLflow store"),
+        (foreign, r"is an SQLite database but not an MLflow store \(its tables: customers\)"),
+    ]
+    for path, message in cases:
+        assert main(["--store", f"sqlite:///{path}", "--out", str(tmp_path / "r")]) == 2
+        assert re.search(message, capsys.readouterr().err), path
+    assert {p: p.read_bytes() for p in before} == before
+    assert main(["--store", str(tmp_path / "no-folder"), "--out", str(tmp_path / "r")]) == 2
+    assert "no MLflow file store there" in capsys.readouterr().err and not (tmp_path / "no-folder").exists()
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(8)  # connections wait in the backlog, never answered
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "2")
+    started = time.monotonic()
+    try:
+        assert main(["--store", f"http://u:s3cret@127.0.0.1:{silent.getsockname()[1]}"]) == 2
+    finally:
+        silent.close()
+    err = capsys.readouterr().err
+    assert time.monotonic() - started < 30 and "cannot read the MLflow store http://127.0.0.1" in err
+    assert "s3cret" not in err
+    assert not (tmp_path / "r").exists()

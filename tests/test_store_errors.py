@@ -161,3 +161,53 @@ def test_a_disk_that_fills_mid_run_fails_the_runs_with_the_reason_and_keeps_the_
     [run] = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     assert run.info.status == "FAILED" and "no space left to write" in run.data.tags["status_reason"]
     assert client.get_metric_history(run.info.run_id, "episode/return")  # what was logged stays
+
+
+def test_credentials_are_removed_from_any_text_that_quotes_a_url():
+    from dqnrepro.uris import credentials_removed
+
+    said = "API request to http://u:s3cret@127.0.0.1:5000/api/2.0 failed; see https://a@b.example/x"
+    assert (
+        credentials_removed(said)
+        == "API request to http://127.0.0.1:5000/api/2.0 failed; see https://b.example/x"
+    )
+    assert (
+        credentials_removed("sqlite:////tmp/m.db and user@example.org")
+        == "sqlite:////tmp/m.db and user@example.org"
+    )
+
+
+def test_a_tag_filter_finds_a_value_with_either_quote_and_both(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    from dqnrepro.uris import tag_filter
+
+    assert tag_filter("study", "plain") == "tags.study = 'plain'"
+    assert tag_filter("study", "o'brien") == 'tags.study = "o\'brien"'
+    assert tag_filter("study", 'it\'s "both"') == "tags.study LIKE 'it_s _both_'"
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    experiment = client.create_experiment("quotes")
+    values = ["plain", "o'brien", 'say "hi"', 'it\'s "both"', "back\\slash"]
+    for value in values:
+        client.create_run(experiment, tags={"study": value})
+    for value in values:
+        found = [r.data.tags["study"] for r in client.search_runs([experiment], tag_filter("study", value))]
+        assert value in found, value
+
+
+def test_mlflows_locked_store_tracebacks_are_left_to_the_trackers_one_line(tmp_path, capsys):
+    """MLflow logs each "database is locked" with its traceback (28 of them for one lock mid-run); the
+    tracker says it once in its own words and drops those records, and no other."""
+    import logging
+
+    Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", "quiet")
+    log = logging.getLogger("mlflow.store.db.utils")
+    locked = log.makeRecord(
+        log.name, logging.ERROR, __file__, 1, "SQLAlchemy database error.\n(x) database is locked", (), None
+    )
+    other = log.makeRecord(
+        log.name, logging.ERROR, __file__, 1, "SQLAlchemy database error.\n(x) disk I/O error", (), None
+    )
+    assert not log.filter(locked) and log.filter(other)
+    Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", "quiet")  # a second tracker adds no second filter
+    assert sum(type(f).__name__ == "_NotLocked" for f in log.filters) == 1

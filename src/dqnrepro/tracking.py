@@ -11,6 +11,7 @@ import contextlib
 import fcntl
 import functools
 import json
+import logging
 import os
 import subprocess
 import sys
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
-from dqnrepro.uris import check_store_scheme, without_credentials
+from dqnrepro.uris import check_store_scheme, credentials_removed, tag_filter, without_credentials
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
@@ -155,6 +156,19 @@ def with_retry(fn: Callable[..., T], *args: Any, patience_s: float = LOCKED_WAIT
             delay = min(delay * 2, 10.0)
 
 
+class _NotLocked(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "database is locked" not in record.getMessage()
+
+
+def quiet_locked_store_errors() -> None:
+    """MLflow logs every SQLite "database is locked" with its whole traceback; the tracker waits such a
+    lock out and says so in one line, so those records are dropped (once per process)."""
+    log = logging.getLogger("mlflow.store.db.utils")
+    if not any(isinstance(f, _NotLocked) for f in log.filters):
+        log.addFilter(_NotLocked())
+
+
 def _chunks(items: list, size: int) -> Iterable[list]:
     for i in range(0, len(items), size):
         yield items[i : i + size]
@@ -217,6 +231,7 @@ def store_error(tracking_uri: str, err: BaseException, doing: str) -> ConfigErro
 
 
 def _first_line(text: str) -> str:
+    text = credentials_removed(text)  # MLflow's errors quote the URL they asked
     return text.strip().splitlines()[0][:200] if text.strip() else text
 
 
@@ -332,10 +347,11 @@ def send(client: MlflowClient, write: Write, patience_s: float = LOCKED_WAIT_S) 
 
 def job_runs_still_running(client: MlflowClient, experiment_id: str, resume_checkpoint: str) -> list:
     """The RUNNING runs tagged as the job's whose checkpoint is ``resume_checkpoint``."""
-    quoted = resume_checkpoint.replace("'", "\\'")
-    return client.search_runs(
-        [experiment_id], f"tags.resume_checkpoint = '{quoted}' and attributes.status = 'RUNNING'"
+    found = client.search_runs(
+        [experiment_id],
+        f"{tag_filter('resume_checkpoint', resume_checkpoint)} and attributes.status = 'RUNNING'",
     )
+    return [run for run in found if run.data.tags.get("resume_checkpoint") == resume_checkpoint]
 
 
 def unsent_entry(record: dict[str, Any], write: Write) -> None:
@@ -430,6 +446,7 @@ class Tracker:
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
             os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
         self.locked_wait_s = locked_wait_s
+        quiet_locked_store_errors()
         check_local_store(tracking_uri)
         check_mlflow_schema(tracking_uri)  # before the creation lock: nothing lands beside another's file
         from mlflow.tracking import MlflowClient
@@ -567,25 +584,26 @@ class Tracker:
     def flush(self) -> bool:
         """Send what is pending; True if everything went. During an outage, keep it for the next try."""
         self._last_flush = time.monotonic()
-        try:
+        try:  # no waiting on a store another process holds locked: the next flush tries again
             for run_id, pending in self._pending.items():
                 while pending:
                     chunk = pending[:METRICS_PER_BATCH]
-                    self._call(self.client.log_batch, run_id, metrics=chunk)
+                    with_retry(self.client.log_batch, run_id, patience_s=0, metrics=chunk)
                     del pending[: len(chunk)]
             while self._deferred:
-                send(self.client, self._deferred[0], self.locked_wait_s)
+                send(self.client, self._deferred[0], patience_s=0)
                 self._deferred.pop(0)
         except Exception as err:
             if not is_outage(err):
                 raise
             if self.outage_since is None:
                 self.outage_since = time.monotonic()
-                print(
-                    f"dqnrepro: tracking server unreachable ({str(err)[:120]}); training goes on, "
-                    "metrics are kept and retried",
-                    file=sys.stderr,
+                away = (
+                    "the store is locked by another process"
+                    if "database is locked" in str(err)
+                    else f"tracking server unreachable ({_first_line(str(err))[:120]})"
                 )
+                print(f"dqnrepro: {away}; training goes on, metrics are kept and retried", file=sys.stderr)
             return False
         if self.outage_since is not None:
             print(

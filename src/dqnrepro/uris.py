@@ -1,10 +1,13 @@
 """Store URIs as the project shows and checks them: without their credentials (``without_credentials``:
-what is logged, saved and printed), and whether MLflow can keep runs at one (``check_store_scheme``).
+what is logged, saved and printed; ``credentials_removed`` from any text), whether MLflow can keep runs at
+one (``check_store_scheme``), and how to ask one for runs by a tag's value (``tag_filter``).
 
 Base layer beside ``errors``: no torch, no MLflow, so the tracker's own process imports it cheaply.
 """
 
 from __future__ import annotations
+
+import re
 
 from dqnrepro.errors import ConfigError
 
@@ -18,6 +21,11 @@ def without_credentials(uri: str) -> str:
     if "@" not in parts.netloc:
         return uri
     return urlunsplit(parts._replace(netloc=parts.netloc.rpartition("@")[2]))
+
+
+def credentials_removed(text: str) -> str:
+    """Any URI's user and password taken out of a text (an error message that quotes the URL it asked)."""
+    return re.sub(r"(\w[\w+.-]*://)[^/@\s]*@", r"\1", text)
 
 
 # what MLflow can keep runs in, by URI scheme, and the module a database scheme needs (None: none)
@@ -46,3 +54,15 @@ def check_store_scheme(uri: str) -> None:
                 f"tracking_uri ({shown!r}): {scheme}:// needs its database driver, the Python module "
                 f"{module!r}, which is not installed; install it into .venv, or use sqlite:///<file>"
             )
+
+
+def tag_filter(key: str, value: str) -> str:
+    """A search filter for runs whose tag ``key`` is ``value``, or a few more (check each run's tag):
+    MLflow's filters quote with ' or " and cannot escape either, so a value holding both is matched by
+    LIKE with those characters as wildcards."""
+    if "'" not in value:
+        return f"tags.{key} = '{value}'"
+    if '"' not in value:
+        return f'tags.{key} = "{value}"'
+    pattern = value.replace("'", "_").replace('"', "_")
+    return f"tags.{key} LIKE '{pattern}'"
