@@ -154,6 +154,26 @@ NON_VARIANT_KEYS = (
 )
 
 
+def variant_hash(resolved: dict) -> str:
+    """What the agents learn, as 16 hex digits: the resolved config without the keys that change no
+    agent's numbers (``NON_VARIANT_KEYS``: seeds, bookkeeping). Two runs with the same hash trained the
+    same settings, however their overrides spelled them; a preset whose settings change gets a new one."""
+    import hashlib
+    import json
+
+    def kept(section: dict, prefix: str = "") -> dict:
+        out = {}
+        for key, value in section.items():
+            dotted = f"{prefix}{key}"
+            if is_under(dotted, NON_VARIANT_KEYS):
+                continue
+            out[key] = kept(value, f"{dotted}.") if isinstance(value, dict) else value
+        return out
+
+    text = json.dumps(kept(resolved), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def is_under(key: str, sections: tuple[str, ...]) -> bool:
     """``key`` (dotted) is one of ``sections`` or inside one: "logging.progress" is under "logging"."""
     return any(key == s or key.startswith(f"{s}.") for s in sections)

@@ -29,6 +29,7 @@ from dqnrepro.config import (
     check_deletions,
     is_under,
     validate,
+    variant_hash,
 )
 from dqnrepro.fast import tracker_process
 from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text
@@ -40,6 +41,7 @@ from dqnrepro.tracking import (
     Tracker,
     flatten,
     git_state,
+    machine_state,
     redact_overrides,
     resolve_tracking_uri,
     without_credentials,
@@ -277,11 +279,12 @@ def _run_tags(
     if job_num is not None:
         extra["hydra.job.num"] = str(job_num)
     extra["resume_checkpoint"] = str(job.checkpoint_path)
-    source = git_state()
+    source = {**git_state(), **machine_state()}
     return {
         s: {
             "study": job.study,
             "variant": job.variant,
+            "variant_hash": variant_hash(job.resolved),
             "seed": str(s),
             "agent_index": str(k),
             "num_seeds": str(len(job.seeds)),

@@ -113,6 +113,21 @@ def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
     return out
 
 
+def machine_state() -> dict[str, str]:
+    """Where a run trained (tags cpu_model, cpu_cores: the cores this process may use): timings from two
+    machines are never compared unlabelled."""
+    model = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 0
+    return {"cpu_model": model, "cpu_cores": str(cores)}
+
+
 def git_state() -> dict[str, str]:
     """The source's commit and whether it had uncommitted changes (tags git_commit, git_dirty)."""
     here = Path(__file__).resolve().parent

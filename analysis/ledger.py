@@ -1,0 +1,253 @@
+"""The results ledger: every trained agent that a page of docs quotes, as plain CSV in the repository.
+
+An MLflow store is a build output (the next checkout starts without it); the ledger is what lasts. One
+row per trained agent in ``results/agents.csv`` (study, task, preset, variant and its hash, seed, peer,
+learner, budget, code commit, CPU, final greedy evaluation, solved, time to solve, the share of training
+episodes at the env's maximum score, env steps, wall and core seconds) and each agent's learning curve
+thinned to at most ``CURVE_POINTS`` points in ``results/curves.csv``. Written from a store by one
+command, read back without MLflow:
+
+    python -m analysis.ledger export --study zoo-cartpole [--store sqlite:///mlflow.db] [--ledger results]
+    python -m analysis.ledger show [--ledger results]
+
+A cell is (study, variant_hash, seed, peer): ``variant_hash`` is the hash of the resolved settings that
+change an agent's numbers (``dqnrepro.config.variant_hash``), so a preset whose settings change never
+keeps its old rows under the new settings; exporting a cell again replaces its row. Timings carry their
+machine (``cpu_model``, ``cpu_cores``): rows of two machines can be pooled, never confused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+LEDGER = ROOT / "results"
+AGENTS, CURVES = "agents.csv", "curves.csv"
+CURVE_POINTS = 100  # per agent: enough for the curve and profile figures, small enough for git
+MOVING_AVERAGE = 100  # episodes: each curve point is the mean of the last 100 episodes' returns
+KEY = ["study", "variant_hash", "seed", "peer"]
+
+AGENT_COLUMNS = [
+    *KEY,
+    "task",
+    "preset",
+    "variant",
+    "learner",
+    "budget_env_steps",
+    "budget_episodes",
+    "final_eval_mean",
+    "final_eval_std",
+    "eval_episodes",
+    "solved_score",
+    "solved",
+    "time_to_solve_env_steps",
+    "time_to_solve_wall_s",
+    "time_to_solve_core_s",
+    "episodes",
+    "success_score",
+    "success_rate",
+    "last100_mean",
+    "env_steps",
+    "wall_s",
+    "core_s",
+    "code_commit",
+    "code_dirty",
+    "cpu_model",
+    "cpu_cores",
+    "run_id",
+    "finished_at",
+]
+CURVE_COLUMNS = [*KEY, "episode", "env_step", "return_mean100"]
+
+
+@dataclass
+class Ledger:
+    agents: pd.DataFrame  # AGENT_COLUMNS, one row per cell
+    curves: pd.DataFrame  # CURVE_COLUMNS, at most CURVE_POINTS rows per cell
+
+    def study(self, study: str) -> Ledger:
+        return Ledger(
+            self.agents[self.agents["study"] == study].reset_index(drop=True),
+            self.curves[self.curves["study"] == study].reset_index(drop=True),
+        )
+
+    def missing_seeds(
+        self, study: str, variant_hash: str, seeds: Iterable[int], peer: str = "dqnrepro"
+    ) -> list[int]:
+        """The seeds of ``seeds`` that have no row yet for this variant of the study."""
+        a = self.agents
+        have = set(
+            a[(a["study"] == study) & (a["variant_hash"] == variant_hash) & (a["peer"] == peer)]["seed"]
+        )
+        return [s for s in seeds if s not in have]
+
+
+def read(folder: Path = LEDGER) -> Ledger:
+    """The ledger in ``folder`` (empty tables if it has none yet); no MLflow involved."""
+    agents = _read_csv(folder / AGENTS, AGENT_COLUMNS)
+    curves = _read_csv(folder / CURVES, CURVE_COLUMNS)
+    return Ledger(agents, curves)
+
+
+def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
+    if not path.is_file():
+        return pd.DataFrame(columns=columns)
+    table = pd.read_csv(path, dtype={"variant_hash": str, "code_commit": str, "run_id": str})
+    missing = [c for c in columns if c not in table.columns]
+    if missing:
+        raise ValueError(f"{path} lacks the ledger's columns {missing}: it is not a dqnrepro ledger file")
+    return table[columns]
+
+
+def write(ledger: Ledger, folder: Path = LEDGER) -> None:
+    """Both files, sorted by cell, so that the same results always give the same bytes."""
+    folder.mkdir(parents=True, exist_ok=True)
+    agents = ledger.agents.sort_values(KEY, ignore_index=True)
+    curves = ledger.curves.sort_values([*KEY, "episode"], ignore_index=True)
+    for table, name in ((agents, AGENTS), (curves, CURVES)):
+        tmp = folder / f".{name}.tmp"
+        table.to_csv(tmp, index=False, float_format="%.6g", lineterminator="\n")
+        tmp.replace(folder / name)
+
+
+def merged(ledger: Ledger, new: Ledger) -> Ledger:
+    """``ledger`` with ``new``'s cells added, each replacing the row of the same cell if there was one."""
+    cells = set(map(tuple, new.agents[KEY].astype(str).to_numpy()))
+
+    def kept(table: pd.DataFrame) -> pd.DataFrame:
+        if table.empty:
+            return table
+        return table[[tuple(row) not in cells for row in table[KEY].astype(str).to_numpy()]]
+
+    agents = pd.concat([t for t in (kept(ledger.agents), new.agents) if not t.empty], ignore_index=True)
+    curves = pd.concat([t for t in (kept(ledger.curves), new.curves) if not t.empty], ignore_index=True)
+    return Ledger(agents.reindex(columns=AGENT_COLUMNS), curves.reindex(columns=CURVE_COLUMNS))
+
+
+def thinned_curve(returns: np.ndarray, env_steps: np.ndarray, points: int = CURVE_POINTS) -> pd.DataFrame:
+    """An agent's learning curve as the ledger keeps it: the mean of the last ``MOVING_AVERAGE`` episodes'
+    returns at up to ``points`` episodes spread evenly from its first to its last."""
+    n = len(returns)
+    if n == 0:
+        return pd.DataFrame(columns=["episode", "env_step", "return_mean100"])
+    cumulative = np.concatenate([[0.0], np.cumsum(returns, dtype=np.float64)])
+    picks = np.unique(np.linspace(0, n - 1, min(points, n)).round().astype(int))
+    start = np.maximum(picks + 1 - MOVING_AVERAGE, 0)
+    means = (cumulative[picks + 1] - cumulative[start]) / (picks + 1 - start)
+    return pd.DataFrame({"episode": picks, "env_step": env_steps[picks], "return_mean100": means})
+
+
+def _preset(variant: str) -> str:
+    for token in variant.split():
+        if token.startswith("+experiment="):
+            return token.split("=", 1)[1]
+    return ""
+
+
+def _short(target: str | None) -> str:
+    """``dqnrepro.learners.dqn.DQNLearner`` -> ``DQNLearner``."""
+    return (target or "").rsplit(".", 1)[-1]
+
+
+def export(client, study: str, experiment: str | None = None) -> Ledger:
+    """The study's finished runs in the store as ledger rows (what ``load_study`` reads, with each
+    run's tags and params for where it came from)."""
+    from analysis.runs import load_study
+
+    data = load_study(client, study, experiment)
+    rows, curves = [], []
+    for r in data.runs.itertuples():
+        run = client.get_run(r.run_id)
+        tags, params, metrics = run.data.tags, run.data.params, run.data.metrics
+        peer = tags.get("peer", "dqnrepro")
+        variant_hash = (
+            tags.get("variant_hash") or hashlib.sha256(f"{peer}:{r.variant}".encode()).hexdigest()[:16]
+        )
+        cell = {"study": study, "variant_hash": variant_hash, "seed": int(r.seed), "peer": peer}
+        episodes = data.episodes[data.episodes["run_id"] == r.run_id]
+        scores = episodes["score"].to_numpy()
+        rows.append(
+            {
+                **cell,
+                "task": params.get("env.id", tags.get("env_id", "")),
+                "preset": _preset(r.variant),
+                "variant": r.variant,
+                "learner": _short(params.get("learner._target_")) or tags.get("algo", ""),
+                "budget_env_steps": params.get("budget.env_steps", ""),
+                "budget_episodes": params.get("budget.episodes", ""),
+                "final_eval_mean": r.final_eval,
+                "final_eval_std": metrics.get("summary/final_eval_std", np.nan),
+                "eval_episodes": params.get("eval.episodes", tags.get("eval_episodes", "")),
+                "solved_score": r.solved_score,
+                "solved": bool(r.final_eval >= r.solved_score) if not np.isnan(r.solved_score) else "",
+                "time_to_solve_env_steps": r.time_to_solve_env_steps,
+                "time_to_solve_wall_s": r.time_to_solve_wall_s,
+                "time_to_solve_core_s": r.time_to_solve_core_s,
+                "episodes": len(episodes),
+                "success_score": r.success_score,
+                "success_rate": float((scores >= r.success_score).mean()) if len(scores) else np.nan,
+                "last100_mean": float(scores[-MOVING_AVERAGE:].mean()) if len(scores) else np.nan,
+                "env_steps": r.env_steps,
+                "wall_s": r.wall_time_s,
+                "core_s": r.core_s,
+                "code_commit": tags.get("git_commit", "unknown"),
+                "code_dirty": tags.get("git_dirty", ""),
+                "cpu_model": tags.get("cpu_model", "unknown"),
+                "cpu_cores": tags.get("cpu_cores", ""),
+                "run_id": r.run_id,
+                "finished_at": pd.Timestamp(run.info.end_time or 0, unit="ms", tz="UTC").strftime(
+                    "%Y-%m-%dT%H:%M:%SZ"
+                ),
+            }
+        )
+        curve = thinned_curve(scores, episodes["env_step"].to_numpy())
+        curves.append(curve.assign(**cell))
+    agents = pd.DataFrame(rows, columns=AGENT_COLUMNS)
+    curve_table = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(columns=CURVE_COLUMNS)
+    return Ledger(agents, curve_table.reindex(columns=CURVE_COLUMNS))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from analysis.report import default_store
+    from analysis.runs import ReportError, open_store
+
+    parser = argparse.ArgumentParser(prog="python -m analysis.ledger", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    exp = sub.add_parser("export", help="add a study's finished runs from an MLflow store to the ledger")
+    exp.add_argument("--study", required=True, action="append", help="a study (tag); repeat for several")
+    exp.add_argument(
+        "--store", default=None, help="MLflow tracking URI (default: MLFLOW_TRACKING_URI or ./mlflow.db)"
+    )
+    exp.add_argument("--experiment", default=None, help="only runs of this MLflow experiment")
+    show = sub.add_parser("show", help="cells per study, variant and peer")
+    for p in (exp, show):
+        p.add_argument("--ledger", type=Path, default=LEDGER, help=f"default: {LEDGER.relative_to(ROOT)}/")
+    args = parser.parse_args(argv)
+    ledger = read(args.ledger)
+    if args.command == "show":
+        counts = ledger.agents.groupby(["study", "preset", "variant_hash", "peer"]).size()
+        print(counts.rename("agents").reset_index().to_string(index=False) if len(counts) else "empty")
+        return 0
+    try:
+        client = open_store(args.store or default_store())
+        for study in args.study:
+            new = export(client, study, args.experiment)
+            ledger = merged(ledger, new)
+            print(f"ledger: {study}: {len(new.agents)} agent(s) -> {args.ledger / AGENTS}")
+    except ReportError as err:
+        print(f"ledger: {err}", file=sys.stderr)
+        return 2
+    write(ledger, args.ledger)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,64 @@
+"""The results ledger: real trainings exported from a real store, read back without MLflow."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import ledger as ledger_module
+from analysis.ledger import export, merged, read, thinned_curve, write
+from conftest import SMOKE
+
+
+def test_a_curve_is_thinned_to_moving_averages_on_hand_worked_returns():
+    returns = np.arange(1.0, 251.0)  # episode i returned i + 1
+    steps = np.cumsum(returns)
+    curve = thinned_curve(returns, steps, points=5)
+    assert curve["episode"].tolist() == [0, 62, 124, 187, 249]
+    # the mean of the last 100 episodes (fewer at the start): episodes 0..62 -> 1..63, 25..124 -> 26..125
+    assert curve["return_mean100"].tolist() == [1.0, 32.0, 75.5, 138.5, 200.5]
+    assert curve["env_step"].tolist() == steps[[0, 62, 124, 187, 249]].tolist()
+    assert thinned_curve(returns[:3], steps[:3], points=100)["episode"].tolist() == [0, 1, 2]
+
+
+def test_a_study_exported_reads_back_without_mlflow_and_a_cell_is_replaced_not_doubled(
+    train, client, tmp_path, monkeypatch
+):
+    study = "ledger-e2e"
+    base = [*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2"]
+    first = train(base, study=study)
+    new = export(client, study)
+    assert len(new.agents) == 2 and set(new.agents["peer"]) == {"dqnrepro"}
+    by_seed = new.agents.set_index("seed")
+    for agent in first.agents:
+        row = by_seed.loc[agent.seed]
+        assert row["final_eval_mean"] == agent.final_eval_mean and row["run_id"] == agent.run_id
+        assert row["episodes"] == len(agent.episode_returns) and row["preset"] == "cartpole_corrected"
+        assert row["task"] == "CartPole-v1" and row["learner"] == "DQNLearner"
+        assert row["cpu_model"] not in ("", "unknown") and len(row["code_commit"]) >= 7
+    assert new.curves.groupby("seed").size().max() <= ledger_module.CURVE_POINTS
+    folder = tmp_path / "results"
+    write(merged(read(folder), new), folder)
+    saved = {p.name: p.read_bytes() for p in folder.iterdir()}
+    write(merged(read(folder), export(client, study)), folder)  # the same cells again: replaced
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == saved
+    monkeypatch.setitem(__import__("sys").modules, "mlflow", None)  # read back with no MLflow at all
+    back = read(folder)
+    pd.testing.assert_frame_equal(
+        back.agents[["seed", "final_eval_mean"]], new.agents[["seed", "final_eval_mean"]], check_dtype=False
+    )
+    monkeypatch.undo()
+    # another variant of the same study: its own cells; the seeds it lacks are named
+    train([*base, "optimizer.lr=0.01", "num_seeds=1"], study=study)
+    both = merged(back, export(client, study))
+    assert len(both.agents) == 3 and both.agents["variant_hash"].nunique() == 2
+    lr_hash = both.agents[both.agents["variant"].str.contains("lr=0.01")]["variant_hash"].iloc[0]
+    assert both.missing_seeds(study, lr_hash, [0, 1, 2]) == [1, 2]
+    assert both.missing_seeds(study, new.agents["variant_hash"].iloc[0], [0, 1]) == []
+
+
+def test_a_file_that_is_not_a_ledger_is_named(tmp_path):
+    (tmp_path / "agents.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match=r"agents\.csv lacks the ledger's columns .*not a dqnrepro ledger"):
+        read(tmp_path)
