@@ -24,7 +24,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test test-fast lint report study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot clean
+.PHONY: help install train test test-fast lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -53,6 +53,12 @@ test-fast: install ## the inner-loop subset (-m fast: tests/conftest.py's FAST_F
 report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
 	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \
 		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
+
+pages: install ## the docs pages that quote results, from the ledger in results/ alone (no MLflow store, no training)
+	$(BIN)/python -m analysis.pages
+
+ledger: install ## add studies of an MLflow store to the ledger: STUDY=<name> [STORE=...], then make pages
+	$(BIN)/python -m analysis.ledger export --store "$(STORE)" --study "$(STUDY)"
 
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
 # the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. The jobs

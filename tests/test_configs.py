@@ -220,3 +220,22 @@ def test_rainbow_ablation_variants_remove_one_ingredient_each(experiment):
             )
             assert got == expected, (overrides, got)
             assert cfg.replay.capacity == base.replay.capacity and cfg.budget == base.budget
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_preset_passes_the_check_before_hydra_writes(experiment, tmp_path):
+    """The command line's first check (SweepCallback.on_run_start) resolves each section in place:
+    a preset whose settings name another section (`beta_steps: ${budget.env_steps}`) passes, as it
+    trains (a copy of one section alone, which could not resolve them, refused rainbow_cartpole)."""
+    from hydra import compose, initialize_config_dir
+
+    from dqnrepro.config import check_before_hydra
+
+    overrides = [f"+experiment={experiment}", f"hydra.run.dir={tmp_path / 'run'}"]
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+        cfg = compose("train", overrides=overrides, return_hydra_config=True)
+    from hydra.core.hydra_config import HydraConfig
+
+    HydraConfig.instance().set_config(cfg)
+    check_before_hydra(cfg, run_dir=True)
+    assert not (tmp_path / "run").exists()

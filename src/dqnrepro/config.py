@@ -25,7 +25,7 @@ import torch
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import InstantiationException
 from hydra.utils import get_method, instantiate
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
@@ -345,8 +345,10 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
     for key in config:
         if key == "hydra":
             continue
-        try:
-            OmegaConf.to_container(OmegaConf.masked_copy(config, [str(key)]), resolve=True)
+        try:  # each section in place: its interpolations may name any other section (${budget.env_steps})
+            node = config[key]
+            if isinstance(node, DictConfig | ListConfig):
+                OmegaConf.to_container(node, resolve=True)
         except OmegaConfBaseException as err:
             where = str(getattr(err, "full_key", "") or key)
             first = str(getattr(err, "msg", err)).splitlines()[0]
