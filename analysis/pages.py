@@ -195,9 +195,16 @@ def _machines(agents: pd.DataFrame) -> str:
 
 
 def _wall(agents: pd.DataFrame) -> str:
-    """A job's wall time is its slowest agent's (they train together); the jobs' sum, in minutes."""
+    """A job's wall time is its slowest agent's (they train together): the jobs' sum, and the time from
+    the first agent's start to the last one's end (less when jobs ran at once), in minutes."""
     per_job = agents.groupby("variant")["wall_s"].max()
-    return f"{per_job.sum() / 60:.0f} minutes of training wall over its {len(per_job)} jobs"
+    ended = pd.to_datetime(agents["finished_at"])
+    started = ended - pd.to_timedelta(agents["wall_s"], unit="s")
+    elapsed = (ended.max() - started.min()).total_seconds()
+    return (
+        f"{per_job.sum() / 60:.0f} minutes of training over its {len(per_job)} jobs, "
+        f"{elapsed / 60:.0f} minutes from the first start to the last end"
+    )
 
 
 def render(ledger: Ledger, page: Page) -> tuple[str, pd.DataFrame]:
@@ -239,12 +246,16 @@ def draw_profile(profile: pd.DataFrame, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     from analysis import figures
 
     names = list(dict.fromkeys(profile["variant"]))
-    profiles = {name: profile[profile["variant"] == name] for name in names}
-    fig = figures.performance_profiles(profiles, figures.palette(names), "final eval")
+    shown = {name: name.replace("`", "") for name in names}  # a legend is not Markdown
+    profiles = {shown[name]: profile[profile["variant"] == name] for name in names}
+    fig = figures.performance_profiles(profiles, figures.palette(list(profiles)), "final eval")
     fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool = True) -> dict[Path, str]:
