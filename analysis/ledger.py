@@ -10,9 +10,11 @@ command, read back without MLflow:
     python -m analysis.ledger export --study zoo-cartpole [--store sqlite:///mlflow.db] [--ledger results]
     python -m analysis.ledger show [--ledger results]
 
-A cell is (study, variant_hash, seed, peer): ``variant_hash`` is the hash of the resolved settings that
-change an agent's numbers (``dqnrepro.config.variant_hash``), so a preset whose settings change never
-keeps its old rows under the new settings; exporting a cell again replaces its row. Timings carry their
+A cell is (study, variant_hash, seed, peer, numerics): ``variant_hash`` is the hash of the resolved
+settings that change an agent's numbers (``dqnrepro.config.variant_hash``), so a preset whose settings
+change never keeps its old rows under the new settings, and ``numerics`` the code's revision of its
+numbers (``dqnrepro.NUMERICS_REVISION``), raised by a change that makes presets train differently;
+exporting a cell again replaces its row. Timings carry their
 machine (``cpu_model``, ``cpu_cores``): rows of two machines can be pooled, never confused.
 """
 
@@ -33,7 +35,9 @@ LEDGER = ROOT / "results"
 AGENTS, CURVES = "agents.csv", "curves.csv"
 CURVE_POINTS = 100  # per agent: enough for the curve and profile figures, small enough for git
 MOVING_AVERAGE = 100  # episodes: each curve point is the mean of the last 100 episodes' returns
-KEY = ["study", "variant_hash", "seed", "peer"]
+# a cell: the study, the settings (their hash), the seed, who trained it, and the revision of the numbers
+# the code computes (dqnrepro.NUMERICS_REVISION; 1 for runs from before it was tagged)
+KEY = ["study", "variant_hash", "seed", "peer", "numerics"]
 
 AGENT_COLUMNS = [
     *KEY,
@@ -80,13 +84,13 @@ class Ledger:
         )
 
     def missing_seeds(
-        self, study: str, variant_hash: str, seeds: Iterable[int], peer: str = "dqnrepro"
+        self, study: str, variant_hash: str, seeds: Iterable[int], peer: str = "dqnrepro", numerics: int = 1
     ) -> list[int]:
-        """The seeds of ``seeds`` that have no row yet for this variant of the study."""
+        """The seeds of ``seeds`` that have no row yet for this variant of the study (at this revision
+        of the code's numbers)."""
         a = self.agents
-        have = set(
-            a[(a["study"] == study) & (a["variant_hash"] == variant_hash) & (a["peer"] == peer)]["seed"]
-        )
+        mine = (a["study"] == study) & (a["variant_hash"] == variant_hash) & (a["peer"] == peer)
+        have = set(a[mine & (a["numerics"] == numerics)]["seed"])
         return [s for s in seeds if s not in have]
 
 
@@ -171,7 +175,9 @@ def export(client, study: str, experiment: str | None = None) -> Ledger:
         variant_hash = (
             tags.get("variant_hash") or hashlib.sha256(f"{peer}:{r.variant}".encode()).hexdigest()[:16]
         )
+        numerics = int(tags.get("numerics", "1"))
         cell = {"study": study, "variant_hash": variant_hash, "seed": int(r.seed), "peer": peer}
+        cell["numerics"] = numerics
         episodes = data.episodes[data.episodes["run_id"] == r.run_id]
         scores = episodes["score"].to_numpy()
         rows.append(

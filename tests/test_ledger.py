@@ -35,7 +35,7 @@ def test_a_study_exported_reads_back_without_mlflow_and_a_cell_is_replaced_not_d
         row = by_seed.loc[agent.seed]
         assert row["final_eval_mean"] == agent.final_eval_mean and row["run_id"] == agent.run_id
         assert row["episodes"] == len(agent.episode_returns) and row["preset"] == "cartpole_corrected"
-        assert row["task"] == "CartPole-v1" and row["learner"] == "DQNLearner"
+        assert row["task"] == "CartPole-v1" and row["learner"] == "DQNLearner" and row["numerics"] == 1
         assert row["cpu_model"] not in ("", "unknown") and len(row["code_commit"]) >= 7
     assert new.curves.groupby("seed").size().max() <= ledger_module.CURVE_POINTS
     folder = tmp_path / "results"

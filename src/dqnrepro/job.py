@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro import __version__
+from dqnrepro import NUMERICS_REVISION, __version__
 from dqnrepro.build import Components, build_components
 from dqnrepro.checkpoint import POPULATION_CHECKPOINT
 from dqnrepro.config import (
@@ -289,6 +289,7 @@ def _run_tags(
             "agent_index": str(k),
             "num_seeds": str(len(job.seeds)),
             "dqnrepro_version": __version__,
+            "numerics": str(NUMERICS_REVISION),
             "overrides": " ".join(overrides)[:5000],
             **source,
             **extra,
