@@ -97,7 +97,11 @@ PAGES = [
             "was chosen on seeds 100-109), one torch thread per process. Final eval: 10 greedy episodes "
             "per agent at the end of its budget (the mean weights of a noisy network); solved: a final "
             "eval mean >= 475 (95% Wilson interval). Success rate: the share of an agent's training "
-            "episodes that reached 500. Other intervals: 95% percentile bootstrap over the seeds."
+            "episodes that reached 500. Other intervals: 95% percentile bootstrap over the seeds. Minus "
+            "its distributional head, the variant keeps the preset's noisy sigma0 0.01 and epsilon 0, so "
+            "most likely an expected-value agent hardly explores (with C51 the randomly initialised "
+            "distributions vary the greedy action more): read that row as these settings without C51, "
+            "not as DQN."
         ),
         group="rainbow_ablation",
         names=(
