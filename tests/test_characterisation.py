@@ -109,6 +109,9 @@ VOLATILE = ("config", "run_ids", "elapsed_s", "study", "rng")
 # each agent's share of the job's CPU time and its time to solve (the checkpoint's keys and the summary
 # metrics that hold them; timing, like TIMING's, which no two runs share).
 ADDED_KEYS = ("cpu_share", "solve_times")
+# tags added since the fingerprints were recorded: where a run came from (the results ledger's keys),
+# not what it trained
+ADDED_TAGS = ("variant_hash", "numerics", "cpu_model", "cpu_cores")
 ADDED_METRICS = (
     "summary/core_s",
     "summary/time_to_solve_env_steps",
@@ -195,7 +198,11 @@ def mlflow_fingerprint(client, run_id: str) -> dict[str, Any]:
     for key in sorted(k for k in run.data.metrics if k not in ADDED_METRICS):
         points = sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
         metrics[key] = digest([s for s, _ in points] if key in TIMING else points)
-    tags = sorted(k for k in run.data.tags if not k.startswith("mlflow.") or k == "mlflow.runName")
+    tags = sorted(
+        k
+        for k in run.data.tags
+        if (not k.startswith("mlflow.") or k == "mlflow.runName") and k not in ADDED_TAGS
+    )
     return {"metrics": metrics, "tags": tags, "status": run.info.status}
 
 
