@@ -71,7 +71,7 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 	$(BIN)/python -m dqnrepro.study --study "$(STUDY)" --logs "$(REPORTS)/$(STUDY)"
 	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
 
-zoo: install ## classic-control presets vs SB3 DQN / QR-DQN with RL Zoo's settings, 10 seeds -> docs/zoo.md (ARGS=--quick)
+zoo: install ## train what the ledger lacks of the classic-control zoo (vs SB3 / sb3-contrib, RL Zoo's settings), then docs/zoo.md (ARGS=--plan: what is missing, its cost)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	MLFLOW_TRACKING_URI="$(STORE)" $(BIN)/python benchmarks/zoo.py $(ARGS)
 

@@ -263,8 +263,8 @@ def draw_profile(profile: pd.DataFrame, path: Path) -> None:
 
 
 def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool = True) -> dict[Path, str]:
-    """Every page's files from the ledger in ``folder``: path -> text (the PNGs drawn if ``draw``). A
-    page whose study has no rows yet is left as it is."""
+    """Every page's files from the ledger in ``folder``: path -> text (the PNGs drawn if ``draw``). An
+    ablation page whose study has no rows yet is left as it is; the zoo's page lists what it lacks."""
     ledger = ledger_module.read(folder)
     written: dict[Path, str] = {}
     for page in PAGES:
@@ -277,6 +277,14 @@ def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool 
         )
         if draw:
             draw_profile(profile, docs / f"{page.name}_profile.png")
+    from analysis import zoo
+
+    text, profiles = zoo.render(ledger)
+    written[docs / "zoo.md"] = text
+    for stem, profile in profiles.items():
+        written[docs / f"{stem}.csv"] = profile.to_csv(index=False, float_format="%.6g", lineterminator="\n")
+        if draw:
+            draw_profile(profile, docs / f"{stem}.png")
     return written
 
 

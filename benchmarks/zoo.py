@@ -1,226 +1,48 @@
 """`make zoo`: the classic-control presets on seeds no search used, beside Stable-Baselines3's DQN and
-sb3-contrib's QR-DQN with RL Baselines3 Zoo's tuned hyperparameters, on the same seeds, budgets and
-machine; then docs/zoo.md.
+sb3-contrib's QR-DQN with RL Baselines3 Zoo's tuned settings, on the same seeds, budgets and machine;
+what the ledger (results/) lacks of it, and nothing else, then docs/zoo.md from the ledger.
 
-    make zoo                               # 10 seeds (1000-1009) per task; or:
-    python benchmarks/zoo.py --quick       # 3 seeds, a look in a fraction of the time
-    python benchmarks/zoo.py --tasks acrobot,mountaincar --rerun-peer
+    make zoo                                   # every missing cell of every task
+    python benchmarks/zoo.py --plan            # what is missing and what training it costs; trains nothing
+    python benchmarks/zoo.py --tasks acrobot --variants none --peers qrdqn
+    python benchmarks/zoo.py --tasks cartpole --variants cartpole --rerun   # train it again
 
-Each task is one study in the MLflow store (``zoo-<task>``, or ``zoo-quick-<task>``), so
-``make report STUDY=zoo-acrobot`` draws it in full. dqnrepro trains each variant as two processes of
-five seeds, both cores busy; the peer's runs, one seed per process, two at a time, go to the same store
-with the metric keys and tags the report reads (``episode/return``, ``episode/env_step``,
-``summary/final_eval_mean``, ...) plus ``peer=sb3``. A peer run already in the store for the same
-task, algorithm, settings and seed is reused (``--rerun-peer`` trains it again): the peer is slow and
-its numbers do not change with dqnrepro's code. Greedy evaluation is the same on both sides: 10
-episodes on an env of its own, actions by argmax.
+The table (tasks, variants, RL Zoo's settings and published numbers) is ``analysis/zoo.py``. A cell is
+(study ``zoo-<task>``, the variant's settings hash, seed, side, numerics): a preset whose settings
+change, or a change of the code's numbers, makes its cells missing again. dqnrepro trains a variant's
+missing seeds as two processes of half of them each, both cores busy; the peer one seed per process,
+two at a time. Runs go to an MLflow store (``--store``, else MLFLOW_TRACKING_URI, else ./mlflow.db) and
+from there into the ledger as each variant ends, so a stopped `make zoo` keeps what it finished.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
-import hashlib
-import json
 import os
 import subprocess
 import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 ROOT = Path(__file__).resolve().parents[1]
-SEEDS = list(range(1000, 1010))  # disjoint from every search's and check's seeds (presets' headers)
-EVAL_EPISODES = 10
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "src"))
 
-# RL Baselines3 Zoo's tuned settings (rl-baselines3-zoo hyperparams/dqn.yml and qrdqn.yml, the
-# versions behind its benchmark.md), by Gymnasium id; LunarLander's are for v2.
-RL_ZOO = {
-    "dqn": {
-        "CartPole-v1": dict(
-            n_timesteps=50_000,
-            learning_rate=2.3e-3,
-            batch_size=64,
-            buffer_size=100_000,
-            learning_starts=1000,
-            gamma=0.99,
-            target_update_interval=10,
-            train_freq=256,
-            gradient_steps=128,
-            exploration_fraction=0.16,
-            exploration_final_eps=0.04,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-        "Acrobot-v1": dict(
-            n_timesteps=100_000,
-            learning_rate=6.3e-4,
-            batch_size=128,
-            buffer_size=50_000,
-            learning_starts=0,
-            gamma=0.99,
-            target_update_interval=250,
-            train_freq=4,
-            gradient_steps=-1,
-            exploration_fraction=0.12,
-            exploration_final_eps=0.1,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-        "MountainCar-v0": dict(
-            n_timesteps=120_000,
-            learning_rate=4e-3,
-            batch_size=128,
-            buffer_size=10_000,
-            learning_starts=1000,
-            gamma=0.98,
-            target_update_interval=600,
-            train_freq=16,
-            gradient_steps=8,
-            exploration_fraction=0.2,
-            exploration_final_eps=0.07,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-        "LunarLander-v3": dict(
-            n_timesteps=100_000,
-            learning_rate=6.3e-4,
-            batch_size=128,
-            buffer_size=50_000,
-            learning_starts=0,
-            gamma=0.99,
-            target_update_interval=250,
-            train_freq=4,
-            gradient_steps=-1,
-            exploration_fraction=0.12,
-            exploration_final_eps=0.1,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-    },
-    "qrdqn": {
-        "CartPole-v1": dict(
-            n_timesteps=50_000,
-            learning_rate=2.3e-3,
-            batch_size=64,
-            buffer_size=100_000,
-            learning_starts=1000,
-            gamma=0.99,
-            target_update_interval=10,
-            train_freq=256,
-            gradient_steps=128,
-            exploration_fraction=0.16,
-            exploration_final_eps=0.04,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=10),
-        ),
-        "Acrobot-v1": dict(
-            n_timesteps=100_000,
-            learning_rate=6.3e-4,
-            batch_size=128,
-            buffer_size=50_000,
-            learning_starts=0,
-            gamma=0.99,
-            target_update_interval=250,
-            train_freq=4,
-            gradient_steps=-1,
-            exploration_fraction=0.12,
-            exploration_final_eps=0.1,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
-        ),
-        "MountainCar-v0": dict(
-            n_timesteps=120_000,
-            learning_rate=4e-3,
-            batch_size=128,
-            buffer_size=10_000,
-            learning_starts=1000,
-            gamma=0.98,
-            target_update_interval=600,
-            train_freq=16,
-            gradient_steps=8,
-            exploration_fraction=0.2,
-            exploration_final_eps=0.07,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
-        ),
-        # RL Zoo's QR-DQN LunarLander uses a linear lr schedule ("lin_1.5e-3"): decays to 0
-        "LunarLander-v3": dict(
-            n_timesteps=100_000,
-            learning_rate="lin_1.5e-3",
-            batch_size=128,
-            buffer_size=100_000,
-            learning_starts=10_000,
-            gamma=0.995,
-            target_update_interval=1,
-            train_freq=256,
-            gradient_steps=-1,
-            exploration_fraction=0.24,
-            exploration_final_eps=0.18,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=170),
-        ),
-    },
-}
-
-
-@dataclass
-class Task:
-    name: str
-    env_id: str
-    solved: float  # Gymnasium's reward_threshold
-    published: dict[str, str]  # RL Zoo's benchmark.md: mean +- std of its one run, by algorithm
-    published_mean: dict[str, float]
-    variants: list[tuple[str, list[str]]] = field(default_factory=list)  # dqnrepro: (name, overrides)
-
-
-TASKS = [
-    Task(
-        "cartpole",
-        "CartPole-v1",
-        475,
-        {"dqn": "500.0 +- 0.0", "qrdqn": "500.0 +- 0.0"},
-        {"dqn": 500.0, "qrdqn": 500.0},
-        [
-            ("cartpole", ["+experiment=cartpole"]),
-            ("cartpole_corrected", ["+experiment=cartpole_corrected"]),
-            ("cartpole_tuned", ["+experiment=cartpole_tuned"]),
-            (
-                "cartpole_corrected qr",
-                ["+experiment=cartpole_corrected", "learner=qr", "learner.num_quantiles=10"],
-            ),
-        ],
-    ),
-    Task(
-        "acrobot",
-        "Acrobot-v1",
-        -100,
-        {"dqn": "-76.6 +- 11.8", "qrdqn": "-69.1 +- 10.0"},
-        {"dqn": -76.6, "qrdqn": -69.1},
-        [
-            ("acrobot", ["+experiment=acrobot"]),
-            ("acrobot qr", ["+experiment=acrobot", "learner=qr", "learner.num_quantiles=25"]),
-        ],
-    ),
-    Task(
-        "mountaincar",
-        "MountainCar-v0",
-        -110,
-        {"dqn": "-100.8 +- 9.9", "qrdqn": "-106.0 +- 15.5"},
-        {"dqn": -100.8, "qrdqn": -106.0},
-        [
-            ("mountaincar", ["+experiment=mountaincar"]),
-            ("mountaincar qr", ["+experiment=mountaincar", "learner=qr", "learner.num_quantiles=25"]),
-        ],
-    ),
-    Task(
-        "lunarlander",
-        "LunarLander-v3",
-        200,
-        {"dqn": "154.4 +- 79.2 (v2)", "qrdqn": "70.2 +- 225.5 (v2)"},
-        {"dqn": 154.4, "qrdqn": 70.2},
-        [
-            ("lunarlander", ["+experiment=lunarlander"]),
-            ("lunarlander_200k", ["+experiment=lunarlander_200k"]),
-            ("lunarlander qr", ["+experiment=lunarlander", "learner=qr", "learner.num_quantiles=170"]),
-        ],
-    ),
-]
+from analysis import ledger as ledger_module  # noqa: E402
+from analysis.zoo import (  # noqa: E402
+    EVAL_EPISODES,
+    PEERS,
+    SEEDS,
+    TASKS,
+    Task,
+    peer_settings,
+    peer_variant,
+    peer_variant_hash,
+    study_of,
+)
 
 
 # ---------------------------------------------------------------- the peer (one seed per process)
@@ -229,17 +51,6 @@ def _lr(value):
         start = float(value[4:])
         return lambda progress_remaining: progress_remaining * start
     return value
-
-
-def peer_settings(algo: str, env_id: str, steps: int | None) -> dict:
-    """RL Zoo's settings; ``steps`` env steps instead of its budget when given (to check the script)."""
-    # a deep copy: the algorithms add entries to the policy_kwargs they are given
-    return copy.deepcopy({**RL_ZOO[algo][env_id], **({"n_timesteps": steps} if steps else {})})
-
-
-def peer_key(algo: str, env_id: str, seed: int, steps: int | None) -> str:
-    settings = json.dumps(peer_settings(algo, env_id, steps), sort_keys=True)
-    return f"{algo}:{env_id}:{seed}:{hashlib.sha256(settings.encode()).hexdigest()[:12]}"
 
 
 def greedy_eval(predict, env_id: str, seed: int) -> list[float]:
@@ -258,7 +69,7 @@ def greedy_eval(predict, env_id: str, seed: int) -> list[float]:
     return returns
 
 
-def train_peer(algo: str, task: Task, seed: int, study: str, store: str, steps: int | None) -> str:
+def train_peer(algo: str, task: Task, seed: int, store: str, steps: int | None) -> str:
     """Train SB3's DQN or sb3-contrib's QR-DQN with RL Zoo's settings; log it as the report reads runs."""
     import gymnasium as gym
     import mlflow
@@ -266,6 +77,8 @@ def train_peer(algo: str, task: Task, seed: int, study: str, store: str, steps: 
     import torch
     from mlflow.entities import Metric, Param, RunTag
     from stable_baselines3.common.monitor import Monitor
+
+    from dqnrepro.tracking import git_state, machine_state
 
     torch.set_num_threads(1)
     if algo == "dqn":
@@ -276,22 +89,24 @@ def train_peer(algo: str, task: Task, seed: int, study: str, store: str, steps: 
     steps = params.pop("n_timesteps")
     params["learning_rate"] = _lr(params["learning_rate"])
     env = Monitor(gym.make(task.env_id))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     model = Algo("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **params)
     model.learn(total_timesteps=steps)
-    wall = time.perf_counter() - start
+    wall, core = time.perf_counter() - start, time.process_time() - cpu
     evals = greedy_eval(lambda obs: model.predict(obs, deterministic=True)[0], task.env_id, seed)
     client = mlflow.MlflowClient(store)
     name = f"sb3_{algo}"
     experiment = client.get_experiment_by_name(name)
     experiment_id = experiment.experiment_id if experiment else client.create_experiment(name)
     tags = {
-        "study": study,
-        "variant": task.env_id,
+        "study": study_of(task),
+        "variant": peer_variant(algo),
+        "variant_hash": peer_variant_hash(algo, task.env_id, steps if steps else None),
         "seed": str(seed),
-        "peer": "sb3",
-        "peer_key": peer_key(algo, task.env_id, seed, steps),
+        "peer": PEERS[algo][0],
         "mlflow.runName": f"{name}/{task.env_id}/seed{seed}",
+        **git_state(),
+        **machine_state(),
     }
     run_id = client.create_run(experiment_id, tags=tags).info.run_id
     now = int(time.time() * 1000)
@@ -303,6 +118,7 @@ def train_peer(algo: str, task: Task, seed: int, study: str, store: str, steps: 
         "final_eval_mean": float(np.mean(evals)),
         "final_eval_std": float(np.std(evals)),
         "wall_time_s": wall,
+        "core_s": core,
         "env_steps": float(steps),
         "env_steps_per_s": steps / wall,
     }
@@ -311,227 +127,145 @@ def train_peer(algo: str, task: Task, seed: int, study: str, store: str, steps: 
         Param("env.id", task.env_id),
         Param("env.solved_score", str(task.solved)),
         Param("env.success_score", str(task.solved)),
+        Param("eval.episodes", str(EVAL_EPISODES)),
     ]
     params_logged += [
         Param(f"rl_zoo.{k}", str(v)[:500]) for k, v in peer_settings(algo, task.env_id, steps).items()
     ]
     for i in range(0, len(metrics), 1000):
         client.log_batch(run_id, metrics=metrics[i : i + 1000], params=params_logged if i == 0 else [])
-    client.log_batch(run_id, tags=[RunTag(k, v) for k, v in tags.items() if k == "peer"])
+    client.log_batch(run_id, tags=[RunTag("finished_by", "benchmarks/zoo.py")])
     client.set_terminated(run_id, "FINISHED")
     return run_id
 
 
 def _peer_job(args: tuple) -> tuple[str, float]:
-    algo, task, seed, study, store, steps = args
+    algo, task, seed, store, steps = args
     start = time.perf_counter()
-    train_peer(algo, task, seed, study, store, steps)
+    train_peer(algo, task, seed, store, steps)
     return f"{algo} {task.env_id} seed {seed}", time.perf_counter() - start
 
 
-def finished_runs(store: str, study: str, where: str) -> list:
-    """The study's FINISHED runs that also match ``where`` (an MLflow filter), in every experiment."""
-    import mlflow
-
-    client = mlflow.MlflowClient(store)
-    experiments = [e.experiment_id for e in client.search_experiments()]
-    return client.search_runs(
-        experiments,
-        f"tags.study = '{study}' and {where} and attributes.status = 'FINISHED'",
-        max_results=50_000,
-    )
-
-
-def cached_peer_runs(store: str, study: str) -> set[str]:
-    return {r.data.tags.get("peer_key", "") for r in finished_runs(store, study, "tags.peer = 'sb3'")}
-
-
 # ---------------------------------------------------------------- dqnrepro (two processes per variant)
+def variant_hash_of(overrides: list[str]) -> str:
+    """The settings hash dqnrepro tags these overrides' runs with (``dqnrepro.config.variant_hash``)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from dqnrepro.config import CONF_DIR, variant_hash
+
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(resolved, dict)
+    return variant_hash(resolved)
+
+
+def contiguous(seeds: list[int]) -> list[list[int]]:
+    """``seeds`` as runs of consecutive seeds (a job trains seed, seed + 1, ...)."""
+    groups: list[list[int]] = []
+    for s in sorted(seeds):
+        if groups and s == groups[-1][-1] + 1:
+            groups[-1].append(s)
+        else:
+            groups.append([s])
+    return groups
+
+
+def split_in_two(seeds: list[int]) -> list[list[int]]:
+    """Two jobs of consecutive seeds with about half of ``seeds`` each (more where they are not one run)."""
+    groups = []
+    for run in contiguous(seeds):
+        half = (len(run) + 1) // 2
+        groups += [run[:half], run[half:]] if len(run) > 1 else [run]
+    return [g for g in groups if g]
+
+
 def train_dqnrepro(
     overrides: list[str], seeds: list[int], study: str, store: str, out: Path, steps: int | None
 ) -> float:
-    """One variant on ``seeds`` as two processes of half the seeds each, at once; returns the wall time."""
+    """A variant's ``seeds`` as processes of consecutive seeds, two at a time; returns the wall time."""
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MLFLOW_TRACKING_URI": store}
-    half = (len(seeds) + 1) // 2
-    groups = [seeds[:half], seeds[half:]] if len(seeds) > 1 else [seeds]
     start = time.perf_counter()
-    procs = []
-    for group in groups:
-        folder = Path(tempfile.mkdtemp(prefix="zoo-", dir=out))
-        cmd = [
-            sys.executable,
-            "-m",
-            "dqnrepro.train",
-            *overrides,
-            *([f"budget.env_steps={steps}"] if steps else []),
-            f"seed={group[0]}",
-            f"num_seeds={len(group)}",
-            f"study={study}",
-            "logging.progress=false",
-            f"output_dir={folder}",
-            f"hydra.run.dir={folder}",
-        ]
-        procs.append(
-            subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        )
-    logs = [p.communicate()[0] for p in procs]
-    if any(p.returncode for p in procs):
-        raise RuntimeError(f"{' '.join(overrides)} failed:\n" + "\n".join(log[-3000:] for log in logs))
+    groups = split_in_two(seeds)
+    for at in range(0, len(groups), 2):
+        procs = []
+        for group in groups[at : at + 2]:
+            folder = Path(tempfile.mkdtemp(prefix="zoo-", dir=out))
+            cmd = [sys.executable, "-m", "dqnrepro.train", *overrides]
+            cmd += [f"budget.env_steps={steps}"] if steps else []
+            cmd += [f"seed={group[0]}", f"num_seeds={len(group)}", f"study={study}"]
+            cmd += ["logging.progress=false", f"output_dir={folder}", f"hydra.run.dir={folder}"]
+            procs.append(
+                subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            )
+        logs = [p.communicate()[0] for p in procs]
+        if any(p.returncode for p in procs):
+            raise RuntimeError(f"{' '.join(overrides)} failed:\n" + "\n".join(log[-3000:] for log in logs))
     return time.perf_counter() - start
 
 
-def trained_seeds(store: str, study: str, variant: str) -> set[int]:
-    """Seeds of ``variant`` already FINISHED in ``study``: a rerun of `make zoo` reuses them."""
-    runs = finished_runs(store, study, f"tags.variant = '{variant}'")
-    return {int(r.data.tags["seed"]) for r in runs if r.data.tags.get("seed", "").isdigit()}
-
-
-def variant_tag(overrides: list[str]) -> str:
-    """The ``variant`` tag dqnrepro.train gives these overrides' runs (job.variant_of)."""
-    sys.path.insert(0, str(ROOT / "src"))
-    from dqnrepro.job import variant_of
-
-    return variant_of(overrides)
-
-
-# ---------------------------------------------------------------- docs/zoo.md
-def write_page(
-    tasks: list[Task], prefix: str, store: str, seeds: list[int], steps: int | None, out: Path
-) -> Path:
-    """docs/zoo.md from the store alone, so variants trained by earlier invocations count too."""
-    sys.path.insert(0, str(ROOT))
-    import matplotlib.pyplot as plt
+def append_to_ledger(store: str, study: str, variant_hash: str, seeds: list[int], peer: str) -> int:
+    """The cells just trained, from the store into the ledger (only those: the store may hold others)."""
     import mlflow
 
-    from analysis import figures
-    from analysis.report import analyse, time_to_solve_columns
-    from analysis.runs import load_study
-    from analysis.statistics import bootstrap_ci, iqm, wilson_interval
-
     client = mlflow.MlflowClient(store)
-    sections: list[str] = []
-    own_total = peer_total = 0.0
+    new = ledger_module.export(client, study)
+    a = new.agents
+    keep = (a["variant_hash"] == variant_hash) & (a["peer"] == peer) & a["seed"].isin(seeds)
+    cells = set(map(tuple, a.loc[keep, ledger_module.KEY].astype(str).to_numpy()))
+    curves = new.curves[[tuple(r) in cells for r in new.curves[ledger_module.KEY].astype(str).to_numpy()]]
+    ledger = ledger_module.merged(ledger_module.read(), ledger_module.Ledger(a[keep], curves))
+    ledger_module.write(ledger)
+    return int(keep.sum())
+
+
+# ---------------------------------------------------------------- what is missing
+def missing_cells(
+    tasks: list[Task],
+    wanted: set[str] | None,
+    algos: list[str],
+    rerun: bool,
+    steps: int | None,
+    folder: Path = ledger_module.LEDGER,
+) -> list[tuple]:
+    """(task, label, overrides or algo, variant hash, missing seeds) of every cell to train."""
+    from dqnrepro import NUMERICS_REVISION
+
+    ledger = ledger_module.read(folder)
+    todo = []
     for task in tasks:
-        study = f"{prefix}{task.name}"
-        s = analyse(load_study(client, study))
-        sections += [
-            f"## {task.env_id}",
-            "",
-            f"`make report STUDY={study}` draws every figure of the study.",
-            "",
-        ]
-        rows = []
-        for label in s.labels:
-            d = s.per_run[s.per_run["label"] == label]
-            final = d["final_eval"].dropna().to_numpy()
-            k = int((final >= task.solved).sum())
-            low, high = wilson_interval(k, len(final))
-            ci = bootstrap_ci((final,), iqm)
-            algo = "qrdqn" if ("qr" in label.split() or "learner=qr" in label or "qrdqn" in label) else "dqn"
-            peer = label.startswith("sb3_")
-            iqm_value = float(iqm(final))
-            # the peer: the sum of its one-core runs; dqnrepro: its two processes ran at once, so the
-            # slower one's training time
-            wall = float(d["wall_time_s"].sum() if peer else d["wall_time_s"].max())
-            if peer:
-                peer_total += wall
-            else:
-                own_total += wall
-            rows.append(
-                {
-                    "variant": label,
-                    "budget (env steps)": f"{d['env_steps'].median():,.0f}",
-                    "solved [95% Wilson]": f"{k}/{len(final)} [{100 * low:.0f}, {100 * high:.0f}]%",
-                    "final eval IQM [95% CI]": f"{iqm_value:.1f} [{float(ci[0]):.1f}, {float(ci[1]):.1f}]",
-                    "mean": f"{final.mean():.1f}",
-                    "RL Zoo published": task.published[algo],
-                    "IQM - RL Zoo": f"{iqm_value - task.published_mean[algo]:+.1f}",
-                    "wall (s)": f"{wall:.0f}" + (" (sum of runs, 1 core each)" if peer else " (2 at once)"),
-                    # what a seed costs on one core: comparable when the two sides ran different counts
-                    "core-s per seed": f"{(wall if peer else 2 * wall) / max(len(d), 1):.0f}",
-                    # the agents' own first periodic eval at the threshold (runs that log it)
-                    "time to solve, core s: median [IQR]": time_to_solve_columns(d)[
-                        "time to solve, core s: median [IQR]"
-                    ],
-                }
-            )
-        sections += [_md(rows), ""]
-        missing = not_in_store(task, prefix, store, seeds, steps)
-        if missing:
-            sections += [
-                "Not in the store yet (`make zoo ARGS=--tasks="
-                + task.name
-                + "` trains them): "
-                + ", ".join(missing)
-                + ".",
-                "",
-            ]
-        fig = figures.performance_profiles(
-            s.profiles, figures.palette(s.labels), f"final eval ({task.env_id})"
-        )
-        name = f"{prefix}{task.name}_profile.png"
-        fig.savefig(out.parent / name, dpi=100)
-        plt.close(fig)
-        sections += [f"![Performance profile on {task.env_id}]({name})", ""]
-    header = [
-        "# The classic-control zoo: dqnrepro beside Stable-Baselines3 with RL Zoo's settings",
-        "",
-        f"Written by `make zoo` ({'quick mode, ' if 'quick' in prefix else ''}{len(seeds)} seeds, "
-        f"{seeds[0]}-{seeds[-1]}, disjoint from every search's seeds) on {cpu_name()}, 2 cores. "
-        "Both sides train the same seeds and budgets on this machine and evaluate the greedy policy for "
-        f"{EVAL_EPISODES} episodes at the end. Solved: final eval >= Gymnasium's reward_threshold, with a "
-        "95% Wilson interval. RL Zoo's published numbers (benchmark.md of rl-baselines3-zoo) are one "
-        "run each, mean +- std of its evaluation episodes; LunarLander's are for v2, here v3.",
-        "",
-        f"Training time of the variants below: dqnrepro {own_total / 60:.1f} min on 2 cores (each variant "
-        "two processes of half the seeds, at once); the peer "
-        f"{peer_total / 60:.1f} core-minutes (one run per core, two at a time: about "
-        f"{peer_total / 120:.1f} min on 2 cores). Start-up and evaluation are not in these times.",
-        "",
-    ]
-    footer = [
-        "Wall times: dqnrepro's, the training time of the slower of the variant's two processes (both "
-        "cores); the peer's, the sum of its runs' training times, each on one core (so half of it is "
-        "the elapsed time on two cores). Columns from the MLflow store through `analysis/` (the "
-        "report's code); `IQM - RL Zoo` is the gap to RL Zoo's published mean, negative where below it; "
-        "`core-s per seed` is the wall time times the cores it held, over the seeds it trained. "
-        "`time to solve, core s` is, over the solved seeds, each agent's share of its job's CPU seconds "
-        "until its first periodic greedy evaluation at the threshold (evaluation included; its whole run "
-        "where no periodic evaluation reached it): n/a for runs trained before dqnrepro logged it "
-        "(`summary/time_to_solve_core_s`), filled in as the zoo is retrained.",
-        "",
-    ]
-    out.write_text("\n".join(header + sections + footer) + "\n")
-    return out
+        study = study_of(task)
+        for label, overrides in task.variants:
+            if wanted is not None and label not in wanted:
+                continue
+            full = overrides + ([f"budget.env_steps={steps}"] if steps else [])
+            vh = variant_hash_of(full)
+            seeds = SEEDS if rerun else ledger.missing_seeds(study, vh, SEEDS, "dqnrepro", NUMERICS_REVISION)
+            if seeds:
+                todo.append((task, label, full, vh, seeds))
+        for algo in algos:
+            vh = peer_variant_hash(algo, task.env_id, steps)
+            seeds = SEEDS if rerun else ledger.missing_seeds(study, vh, SEEDS, PEERS[algo][0], 1)
+            if seeds:
+                todo.append((task, PEERS[algo][1], algo, vh, seeds))
+    return todo
 
 
-def not_in_store(task: Task, prefix: str, store: str, seeds: list[int], steps: int | None) -> list[str]:
-    """The task's variants (dqnrepro's and the peer's) lacking some of ``seeds`` in the store, and how
-    many of them each has."""
-    study = f"{prefix}{task.name}"
-    budget = [f"budget.env_steps={steps}"] if steps else []
-    have = {
-        label: len(set(seeds) & trained_seeds(store, study, variant_tag(overrides + budget)))
-        for label, overrides in task.variants
-    }
-    cached = cached_peer_runs(store, study)
-    for algo in RL_ZOO:
-        have[f"sb3_{algo}"] = sum(peer_key(algo, task.env_id, s, steps) in cached for s in seeds)
-    return [f"{label} ({n} of {len(seeds)} seeds)" for label, n in have.items() if n < len(seeds)]
-
-
-def _md(rows: list[dict]) -> str:
-    head = list(rows[0])
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    out += ["| " + " | ".join(str(r[h]) for h in head) + " |" for r in rows]
-    return "\n".join(out)
-
-
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "this machine"
+def plan(todo: list) -> None:
+    """What is missing, and dqnrepro's side's estimate from ``plan=true`` (the peer's is its seeds' count)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    for task, label, what, _, seeds in todo:
+        print(f"{task.name}: {label}: {len(seeds)} seed(s) missing ({seeds[0]}-{seeds[-1]})", flush=True)
+        if isinstance(what, list):
+            for group in split_in_two(seeds)[:1]:
+                cmd = [sys.executable, "-m", "dqnrepro.train", *what, f"seed={group[0]}"]
+                cmd += [f"num_seeds={len(group)}", "plan=true"]
+                done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                lines = [line for line in done.stdout.splitlines() if "one job:" in line]
+                print(
+                    f"  each of its jobs (2 at a time): {lines[0].strip() if lines else done.stderr[-300:]}"
+                )
 
 
 def main() -> None:
@@ -541,31 +275,15 @@ def main() -> None:
     parser.add_argument(
         "--store", default=os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{ROOT / 'mlflow.db'}"
     )
-    parser.add_argument("--quick", action="store_true", help="3 seeds: a look, not the table")
     parser.add_argument("--tasks", default=",".join(t.name for t in TASKS))
     parser.add_argument(
-        "--variants", help="dqnrepro's variants to train (their labels, comma-separated); default all"
+        "--variants", help="dqnrepro's variants (their labels, comma-separated), or none; default all"
     )
+    parser.add_argument("--peers", default="dqn,qrdqn", help="the peer's algorithms (dqn, qrdqn), or none")
     parser.add_argument(
-        "--retrain",
-        action="store_true",
-        help="train dqnrepro's variants even where the store has them (after a preset changed; the "
-        "report counts the newest run of each seed)",
+        "--rerun", action="store_true", help="train the chosen cells even where the ledger has them"
     )
-    parser.add_argument("--rerun-peer", action="store_true", help="train the peer's runs again")
-    parser.add_argument("--skip-peer", action="store_true", help="dqnrepro's side only")
-    parser.add_argument(
-        "--page-only", action="store_true", help="train nothing: write the page from what the store holds"
-    )
-    parser.add_argument(
-        "--peer-seeds",
-        type=int,
-        help="train the peer on the first N seeds only (the rest later: runs in the store are reused)",
-    )
-    parser.add_argument(
-        "--peer-algos", default="dqn,qrdqn", help="the peer's algorithms (dqn, qrdqn), comma-separated"
-    )
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "zoo.md")
+    parser.add_argument("--plan", action="store_true", help="say what is missing and its cost; train nothing")
     parser.add_argument(
         "--steps", type=int, help="env steps per run instead of each budget: checks the script"
     )
@@ -575,60 +293,43 @@ def main() -> None:
     if unknown:
         parser.error(f"--tasks: unknown {unknown}; choose from {sorted(known)}")
     tasks = [known[n] for n in args.tasks.split(",")]
-    algos = args.peer_algos.split(",")
-    if not set(algos) <= set(RL_ZOO):
+    algos = [] if args.peers == "none" else args.peers.split(",")
+    if not set(algos) <= set(PEERS):
         parser.error(
-            f"--peer-algos: unknown {sorted(set(algos) - set(RL_ZOO))}; choose from {sorted(RL_ZOO)}"
+            f"--peers: unknown {sorted(set(algos) - set(PEERS))}; choose from {sorted(PEERS)} or none"
         )
-    if args.peer_seeds is not None and not 1 <= args.peer_seeds <= len(SEEDS):
-        parser.error(f"--peer-seeds: {args.peer_seeds}; give 1 to {len(SEEDS)}")
     labels = {label for t in tasks for label, _ in t.variants}
-    strange = sorted(set(args.variants.split(",")) - labels) if args.variants else []
-    if strange:
-        parser.error(f"--variants: unknown {strange}; the chosen tasks have {sorted(labels)}")
-    seeds = SEEDS[:3] if args.quick else SEEDS
-    prefix = "zoo-quick-" if args.quick else "zoo-"
-    out = (
-        args.out if not args.quick or args.out != ROOT / "docs" / "zoo.md" else ROOT / "docs" / "zoo_quick.md"
+    wanted = (
+        None if not args.variants else set() if args.variants == "none" else set(args.variants.split(","))
     )
-    out.parent.mkdir(parents=True, exist_ok=True)  # before any training: a bad --out fails at once
+    if wanted and wanted - labels:
+        parser.error(f"--variants: unknown {sorted(wanted - labels)}; the chosen tasks have {sorted(labels)}")
+    todo = missing_cells(tasks, wanted, algos, args.rerun, args.steps)
+    if args.plan or not todo:
+        print("zoo: nothing is missing from the ledger" if not todo else "zoo: --plan, nothing trained")
+        plan(todo) if args.plan else None
+        return
     work = Path(tempfile.mkdtemp(prefix="zoo-outputs-"))
-    wanted = set(args.variants.split(",")) if args.variants else None
-
-    start = time.perf_counter()
-    for task in tasks:
-        for label, overrides in task.variants:
-            if args.page_only or (wanted is not None and label not in wanted):
-                continue
-            budget = [f"budget.env_steps={args.steps}"] if args.steps else []
-            study = f"{prefix}{task.name}"
-            if not args.retrain and set(seeds) <= trained_seeds(
-                args.store, study, variant_tag(overrides + budget)
-            ):
-                print(f"dqnrepro {label}: in the store already, reused", flush=True)
-                continue
-            wall = train_dqnrepro(overrides, seeds, study, args.store, work, args.steps)
-            print(f"dqnrepro {label}: {len(seeds)} seeds in {wall:.0f} s", flush=True)
-    print(f"dqnrepro's side: {(time.perf_counter() - start) / 60:.1f} min", flush=True)
-
-    start = time.perf_counter()
-    if not (args.skip_peer or args.page_only):
-        jobs = []
-        for task in tasks:
-            done = set() if args.rerun_peer else cached_peer_runs(args.store, f"{prefix}{task.name}")
-            for algo in algos:
-                jobs += [
-                    (algo, task, s, f"{prefix}{task.name}", args.store, args.steps)
-                    for s in seeds[: args.peer_seeds]
-                    if peer_key(algo, task.env_id, s, args.steps) not in done
-                ]
-        print(f"peer: {len(jobs)} run(s) to train", flush=True)
-        with ProcessPoolExecutor(max_workers=2) as pool:
-            for what, wall in pool.map(_peer_job, jobs):
-                print(f"  peer {what}: {wall:.0f} s", flush=True)
-        print(f"peer's side: {(time.perf_counter() - start) / 60:.1f} min", flush=True)
-    page = write_page(tasks, prefix, args.store, seeds, args.steps, out)
-    print(f"-> {page}")
+    began = time.perf_counter()
+    for task, label, what, vh, seeds in todo:
+        study = study_of(task)
+        if isinstance(what, list):
+            wall = train_dqnrepro(what, seeds, study, args.store, work, args.steps)
+            rows = append_to_ledger(args.store, study, vh, seeds, "dqnrepro")
+        else:
+            jobs = [(what, task, s, args.store, args.steps) for s in seeds]
+            start = time.perf_counter()
+            with ProcessPoolExecutor(max_workers=2) as pool:
+                for done, seconds in pool.map(_peer_job, jobs):
+                    print(f"  peer {done}: {seconds:.0f} s", flush=True)
+            wall = time.perf_counter() - start
+            rows = append_to_ledger(args.store, study, vh, seeds, PEERS[what][0])
+        print(
+            f"zoo: {task.name}: {label}: {len(seeds)} seed(s) in {wall:.0f} s -> {rows} ledger row(s)",
+            flush=True,
+        )
+    print(f"zoo: {(time.perf_counter() - began) / 60:.1f} min of training", flush=True)
+    subprocess.run([sys.executable, "-m", "analysis.pages"], cwd=ROOT, check=True)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ objective: iqm             # what a job returns to a sweeper: iqm | mean of its 
                            # seed / 10^4 (minimise; docs/sweeps.md)
 ray_accept_exposure: false # hydra/launcher=ray_local: Ray listens on every address; without this, such a
                            # sweep runs only inside a loopback-only network namespace (unshare -n)
+plan: false                # true: compose and check every job, time a few-second pilot of each distinct one,
+                           # print the launch's estimated wall time and memory, then exit having written nothing
 max_memory_fraction: 0.8   # refuse a job whose estimated memory (replay, networks, optimiser) exceeds
                            # this share of the memory available (MemAvailable or the cgroup's limit)
 resume: null               # continue a stopped job: a checkpoint.pt path, an MLflow run id of it, or auto

@@ -61,6 +61,7 @@ class Components:
     device: torch.device
     newcomer: Callable[[int], Newcomer]  # seed -> what it starts from in a refilled row
     updates: Updates  # when learning phases come and what each holds
+    memory_bytes: int = 0  # the job's memory estimate (memory.check_memory)
 
 
 def _torch_dtype(np_dtype: np.dtype) -> torch.dtype:
@@ -77,14 +78,8 @@ def build_components(
     first = seeds[:rows]
     spec: EnvSpec = build(cfg, "env")
     render_mode = "rgb_array" if settings.eval.video else None  # evaluation envs render for eval.video
-    probe = spec.make(render_mode)  # one env's spaces size the memory estimate before K envs exist
-    frame_bytes = check_rendering(probe, spec.id, settings.eval.video_max_width) if render_mode else 0
-    space = probe.observation_space
-    assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
     head = learner_network_settings(cfg)  # a distributional learner's atoms, IQN's embedding
-    video = video_bytes(frame_bytes, settings)
-    check_memory(cfg, settings, space.shape, space.dtype, probe.action_space.n, spec.frame_stack, head, video)
-    probe.close()
+    memory = probe_memory(cfg, settings, spec, render_mode, head)
     envs = spec.make_vector(K)
     obs_space, action_space = envs.single_observation_space, envs.single_action_space
     assert isinstance(obs_space, gym.spaces.Box) and isinstance(action_space, gym.spaces.Discrete)
@@ -166,7 +161,26 @@ def build_components(
             numpy_generators([seed], "replay")[0],
         ),
         updates,
+        memory,
     )
+
+
+def probe_memory(
+    cfg: DictConfig, settings: TopLevel, spec: EnvSpec, render_mode: str | None, head: dict[str, int]
+) -> int:
+    """The memory estimate from one env's spaces, before K envs exist: a job that would not fit is refused
+    here (``memory.check_memory``). Returns the estimate in bytes."""
+    probe = spec.make(render_mode)
+    frame_bytes = check_rendering(probe, spec.id, settings.eval.video_max_width) if render_mode else 0
+    space = probe.observation_space
+    assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
+    video = video_bytes(frame_bytes, settings)
+    try:
+        return check_memory(
+            cfg, settings, space.shape, space.dtype, probe.action_space.n, spec.frame_stack, head, video
+        )
+    finally:
+        probe.close()
 
 
 def updates_of(replay: ReplayMemory, settings: TopLevel) -> Updates:

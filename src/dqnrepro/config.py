@@ -136,6 +136,7 @@ BOOKKEEPING_KEYS = (
     "divergence",
     "max_memory_fraction",
     "ray_accept_exposure",
+    "plan",
     # videos of the final evaluation: what is recorded, never what is played
     "eval.video",
     "eval.video_episodes",
@@ -302,6 +303,7 @@ class TopLevel:
     objective: str = "iqm"
     resume: str | None = None
     ray_accept_exposure: bool = False  # a local Ray sweep outside a loopback-only network namespace
+    plan: bool = False  # estimate the launch's cost (plan.py) and exit before anything is written
     max_memory_fraction: float = 0.8  # refuse a job whose estimated memory exceeds this share of what is free
     budget: Budget = field(default_factory=Budget)
     agent: AgentSettings = field(default_factory=AgentSettings)

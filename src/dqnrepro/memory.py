@@ -102,8 +102,9 @@ def check_memory(
     frames: int,
     head: Mapping[str, int] | None = None,
     video: int = 0,
-) -> None:
-    """Refuse a job whose estimate (``video``: ``video_bytes``) exceeds what the machine can give it."""
+) -> int:
+    """Refuse a job whose estimate (``video``: ``video_bytes``) exceeds what the machine can give it;
+    returns the estimate (bytes)."""
     K = settings.rows  # the rows held at once (population_size; the other seeds queue)
     replay = replay_bytes(cfg, K, obs_shape, np.dtype(obs_dtype).itemsize, frames)
     learner = LEARNER_COPIES * 4 * K * network_parameters(cfg, obs_shape, n_actions, head)
@@ -126,3 +127,4 @@ def check_memory(
             "population_size (rows trained at once; the other seeds queue), the network's size or the "
             "videos' frames, or raise max_memory_fraction if you know better"
         )
+    return needed

@@ -126,6 +126,29 @@ def _refuse_before_hydra(config: DictConfig, run_dir: bool) -> None:
         sys.exit(2)
 
 
+def _plan_and_exit(config: DictConfig, multirun: bool) -> None:
+    """``plan=true``: the launch's estimate (``plan.py``), then exit 0 with nothing written."""
+    if config.get("plan") is not True:
+        if config.get("plan") not in (False, None):
+            print(
+                f"dqnrepro: configuration error: plan ({config.get('plan')!r}) must be true or false",
+                file=sys.stderr,
+            )
+            sys.exit(2)
+        return
+    from dqnrepro.plan import plan_launch
+
+    try:
+        print(plan_launch(config, multirun))
+    except ConfigError as err:
+        print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except Exception as err:  # never a launch in its place: Hydra would only warn and train for real
+        print(f"dqnrepro: plan: {type(err).__name__}: {err}", file=sys.stderr)
+        sys.exit(1)
+    sys.exit(0)
+
+
 class SweepCallback(Callback):
     """Registered in conf/train.yaml under hydra.callbacks: the checks before Hydra writes (a run or a
     multirun), then a multirun's MLflow parent run."""
@@ -137,10 +160,12 @@ class SweepCallback(Callback):
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         """A single run: judged before Hydra makes or writes its run folder."""
         _refuse_before_hydra(config, run_dir=True)
+        _plan_and_exit(config, multirun=False)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         _refuse_before_hydra(config, run_dir=False)  # before the store and the parent run
         refuse_exposed_ray(config)
+        _plan_and_exit(config, multirun=True)
         name = str(config.experiment_name)
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         study = str(config.study) if config.get("study") else f"{name}-sweep-{stamp}"

@@ -1,0 +1,396 @@
+"""The classic-control zoo: its tasks, the variants of each side (dqnrepro's presets; Stable-Baselines3's
+DQN and sb3-contrib's QR-DQN with RL Baselines3 Zoo's tuned settings), RL Zoo's published numbers, and
+docs/zoo.md drawn from the ledger's rows alone (``render``, called by ``analysis/pages.py``).
+
+benchmarks/zoo.py trains what the ledger lacks of this table; this file says what the table is.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from analysis.ledger import Ledger
+from analysis.statistics import bootstrap_ci, iqm, performance_profile, wilson_interval
+
+SEEDS = list(range(1000, 1010))  # disjoint from every search's and check's seeds (presets' headers)
+EVAL_EPISODES = 10
+
+# RL Baselines3 Zoo's tuned settings (rl-baselines3-zoo hyperparams/dqn.yml and qrdqn.yml, the
+# versions behind its benchmark.md), by Gymnasium id; LunarLander's are for v2.
+RL_ZOO = {
+    "dqn": {
+        "CartPole-v1": dict(
+            n_timesteps=50_000,
+            learning_rate=2.3e-3,
+            batch_size=64,
+            buffer_size=100_000,
+            learning_starts=1000,
+            gamma=0.99,
+            target_update_interval=10,
+            train_freq=256,
+            gradient_steps=128,
+            exploration_fraction=0.16,
+            exploration_final_eps=0.04,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        "Acrobot-v1": dict(
+            n_timesteps=100_000,
+            learning_rate=6.3e-4,
+            batch_size=128,
+            buffer_size=50_000,
+            learning_starts=0,
+            gamma=0.99,
+            target_update_interval=250,
+            train_freq=4,
+            gradient_steps=-1,
+            exploration_fraction=0.12,
+            exploration_final_eps=0.1,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        "MountainCar-v0": dict(
+            n_timesteps=120_000,
+            learning_rate=4e-3,
+            batch_size=128,
+            buffer_size=10_000,
+            learning_starts=1000,
+            gamma=0.98,
+            target_update_interval=600,
+            train_freq=16,
+            gradient_steps=8,
+            exploration_fraction=0.2,
+            exploration_final_eps=0.07,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+        "LunarLander-v3": dict(
+            n_timesteps=100_000,
+            learning_rate=6.3e-4,
+            batch_size=128,
+            buffer_size=50_000,
+            learning_starts=0,
+            gamma=0.99,
+            target_update_interval=250,
+            train_freq=4,
+            gradient_steps=-1,
+            exploration_fraction=0.12,
+            exploration_final_eps=0.1,
+            policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+    },
+    "qrdqn": {
+        "CartPole-v1": dict(
+            n_timesteps=50_000,
+            learning_rate=2.3e-3,
+            batch_size=64,
+            buffer_size=100_000,
+            learning_starts=1000,
+            gamma=0.99,
+            target_update_interval=10,
+            train_freq=256,
+            gradient_steps=128,
+            exploration_fraction=0.16,
+            exploration_final_eps=0.04,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=10),
+        ),
+        "Acrobot-v1": dict(
+            n_timesteps=100_000,
+            learning_rate=6.3e-4,
+            batch_size=128,
+            buffer_size=50_000,
+            learning_starts=0,
+            gamma=0.99,
+            target_update_interval=250,
+            train_freq=4,
+            gradient_steps=-1,
+            exploration_fraction=0.12,
+            exploration_final_eps=0.1,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
+        ),
+        "MountainCar-v0": dict(
+            n_timesteps=120_000,
+            learning_rate=4e-3,
+            batch_size=128,
+            buffer_size=10_000,
+            learning_starts=1000,
+            gamma=0.98,
+            target_update_interval=600,
+            train_freq=16,
+            gradient_steps=8,
+            exploration_fraction=0.2,
+            exploration_final_eps=0.07,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
+        ),
+        # RL Zoo's QR-DQN LunarLander uses a linear lr schedule ("lin_1.5e-3"): decays to 0
+        "LunarLander-v3": dict(
+            n_timesteps=100_000,
+            learning_rate="lin_1.5e-3",
+            batch_size=128,
+            buffer_size=100_000,
+            learning_starts=10_000,
+            gamma=0.995,
+            target_update_interval=1,
+            train_freq=256,
+            gradient_steps=-1,
+            exploration_fraction=0.24,
+            exploration_final_eps=0.18,
+            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=170),
+        ),
+    },
+}
+
+
+@dataclass
+class Task:
+    name: str
+    env_id: str
+    solved: float  # Gymnasium's reward_threshold
+    published: dict[str, str]  # RL Zoo's benchmark.md: mean +- std of its one run, by algorithm
+    published_mean: dict[str, float]
+    variants: list[tuple[str, list[str]]] = field(default_factory=list)  # dqnrepro: (name, overrides)
+
+
+TASKS = [
+    Task(
+        "cartpole",
+        "CartPole-v1",
+        475,
+        {"dqn": "500.0 +- 0.0", "qrdqn": "500.0 +- 0.0"},
+        {"dqn": 500.0, "qrdqn": 500.0},
+        [
+            ("cartpole", ["+experiment=cartpole"]),
+            ("cartpole_corrected", ["+experiment=cartpole_corrected"]),
+            ("cartpole_tuned", ["+experiment=cartpole_tuned"]),
+            (
+                "cartpole_corrected qr",
+                ["+experiment=cartpole_corrected", "learner=qr", "learner.num_quantiles=10"],
+            ),
+        ],
+    ),
+    Task(
+        "acrobot",
+        "Acrobot-v1",
+        -100,
+        {"dqn": "-76.6 +- 11.8", "qrdqn": "-69.1 +- 10.0"},
+        {"dqn": -76.6, "qrdqn": -69.1},
+        [
+            ("acrobot", ["+experiment=acrobot"]),
+            ("acrobot qr", ["+experiment=acrobot", "learner=qr", "learner.num_quantiles=25"]),
+        ],
+    ),
+    Task(
+        "mountaincar",
+        "MountainCar-v0",
+        -110,
+        {"dqn": "-100.8 +- 9.9", "qrdqn": "-106.0 +- 15.5"},
+        {"dqn": -100.8, "qrdqn": -106.0},
+        [
+            ("mountaincar", ["+experiment=mountaincar"]),
+            ("mountaincar qr", ["+experiment=mountaincar", "learner=qr", "learner.num_quantiles=25"]),
+        ],
+    ),
+    Task(
+        "lunarlander",
+        "LunarLander-v3",
+        200,
+        {"dqn": "154.4 +- 79.2 (v2)", "qrdqn": "70.2 +- 225.5 (v2)"},
+        {"dqn": 154.4, "qrdqn": 70.2},
+        [
+            ("lunarlander", ["+experiment=lunarlander"]),
+            ("lunarlander_200k", ["+experiment=lunarlander_200k"]),
+            ("lunarlander qr", ["+experiment=lunarlander", "learner=qr", "learner.num_quantiles=170"]),
+        ],
+    ),
+]
+
+
+# the peer's sides: ledger ``peer`` and the row's name, by algorithm
+PEERS = {
+    "dqn": ("sb3", "SB3 DQN (RL Zoo settings)"),
+    "qrdqn": ("sb3-contrib", "sb3-contrib QR-DQN (RL Zoo settings)"),
+}
+PROFILE_TAUS = 101
+
+
+def study_of(task: Task) -> str:
+    return f"zoo-{task.name}"
+
+
+def variant_text(overrides: list[str]) -> str:
+    """The ``variant`` tag dqnrepro gives these overrides' runs (``dqnrepro.job.variant_of``: sorted)."""
+    return " ".join(sorted(overrides))
+
+
+def peer_settings(algo: str, env_id: str, steps: int | None = None) -> dict:
+    """RL Zoo's settings; ``steps`` env steps instead of its budget when given (to check the script)."""
+    # a deep copy: the algorithms add entries to the policy_kwargs they are given
+    return copy.deepcopy({**RL_ZOO[algo][env_id], **({"n_timesteps": steps} if steps else {})})
+
+
+def peer_variant_hash(algo: str, env_id: str, steps: int | None = None) -> str:
+    """A peer's cell: its algorithm, task and every setting (a change of them is a new cell)."""
+    settings = json.dumps({"algo": algo, "env": env_id, **peer_settings(algo, env_id, steps)}, sort_keys=True)
+    return hashlib.sha256(settings.encode()).hexdigest()[:16]
+
+
+def peer_variant(algo: str) -> str:
+    return PEERS[algo][1]
+
+
+# ---------------------------------------------------------------- docs/zoo.md from the ledger
+@dataclass
+class Row:
+    label: str
+    side: str  # dqnrepro, sb3, sb3-contrib
+    algo: str  # dqn | qrdqn: which of RL Zoo's published numbers it stands beside
+    agents: pd.DataFrame  # its ledger rows (empty: not trained yet)
+    make: str  # what `make zoo` is told to train it
+
+
+def _algo(overrides: list[str]) -> str:
+    return "qrdqn" if any(o in ("learner=qr",) for o in overrides) else "dqn"
+
+
+def newest_settings(agents: pd.DataFrame) -> pd.DataFrame:
+    """Of a variant's rows, those of its newest settings (the hash of its newest row) and numerics."""
+    if agents.empty:
+        return agents
+    newest = agents.sort_values("finished_at").iloc[-1]
+    return agents[
+        (agents["variant_hash"] == newest["variant_hash"]) & (agents["numerics"] == newest["numerics"])
+    ]
+
+
+def rows_of(ledger: Ledger, task: Task) -> list[Row]:
+    a = ledger.study(study_of(task)).agents
+    rows = []
+    for label, overrides in task.variants:
+        mine = a[(a["peer"] == "dqnrepro") & (a["variant"] == variant_text(overrides))]
+        make = f'python benchmarks/zoo.py --tasks {task.name} --variants "{label}" --peers none'
+        rows.append(Row(label, "dqnrepro", _algo(overrides), newest_settings(mine), make))
+    for algo, (peer, name) in PEERS.items():
+        theirs = a[(a["peer"] == peer) & (a["variant_hash"] == peer_variant_hash(algo, task.env_id))]
+        rows.append(
+            Row(
+                name,
+                peer,
+                algo,
+                theirs,
+                f"python benchmarks/zoo.py --tasks {task.name} --variants none --peers {algo}",
+            )
+        )
+    return rows
+
+
+def _iqm_ci(final: np.ndarray) -> str:
+    low, high = bootstrap_ci((final,), iqm)
+    return f"{float(iqm(final)):.1f} [{float(low):.1f}, {float(high):.1f}]"
+
+
+def _time_to_solve(d: pd.DataFrame) -> str:
+    t = d.loc[d["solved"].astype(str) == "True", "time_to_solve_core_s"].dropna().to_numpy(dtype=float)
+    if not len(t):
+        return "n/a"
+    q1, q2, q3 = np.percentile(t, [25, 50, 75])
+    return f"{q2:.0f} [{q1:.0f}, {q3:.0f}]"
+
+
+def table(task: Task, rows: list[Row]) -> pd.DataFrame:
+    out = []
+    for row in rows:
+        d = row.agents
+        if d.empty:
+            continue
+        final = d["final_eval_mean"].to_numpy(dtype=float)
+        k = int((final >= task.solved).sum())
+        low, high = wilson_interval(k, len(final))
+        value = float(iqm(final))
+        out.append(
+            {
+                "variant": row.label,
+                "seeds": len(d),
+                "budget (env steps)": f"{d['env_steps'].median():,.0f}",
+                "solved [95% Wilson]": f"{k}/{len(final)} [{100 * low:.0f}, {100 * high:.0f}]%",
+                "final eval IQM [95% CI]": _iqm_ci(final),
+                "mean": f"{final.mean():.1f}",
+                "RL Zoo published": task.published[row.algo],
+                "IQM - RL Zoo": f"{value - task.published_mean[row.algo]:+.1f}",
+                "core-s per seed": f"{d['core_s'].median():.0f}",
+                "time to solve, core-s: median [IQR]": _time_to_solve(d),
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def profile_data(rows: list[Row]) -> pd.DataFrame:
+    trained = [r for r in rows if not r.agents.empty]
+    if not trained:
+        return pd.DataFrame(columns=["variant", "tau", "fraction", "low", "high"])
+    scores = pd.concat([r.agents for r in trained])["final_eval_mean"].to_numpy(dtype=float)
+    taus = np.linspace(scores.min(), scores.max(), PROFILE_TAUS)
+    tables = [
+        performance_profile(r.agents["final_eval_mean"].to_numpy(dtype=float), taus).assign(variant=r.label)
+        for r in trained
+    ]
+    return pd.concat(tables, ignore_index=True)[["variant", "tau", "fraction", "low", "high"]]
+
+
+def _machines(agents: pd.DataFrame) -> str:
+    found = agents.groupby(["cpu_model", "cpu_cores"]).size()
+    return "; ".join(f"{model}, {int(cores)} cores ({n} agents)" for (model, cores), n in found.items())
+
+
+def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
+    """docs/zoo.md and each task's profile data (by file stem), from the ledger's rows alone."""
+    sections: list[str] = []
+    profiles: dict[str, pd.DataFrame] = {}
+    everything = []
+    for task in TASKS:
+        rows = rows_of(ledger, task)
+        everything += [r.agents for r in rows if not r.agents.empty]
+        sections += [f"## {task.env_id}", ""]
+        found = table(task, rows)
+        sections += [found.to_markdown(index=False) if len(found) else "No rows in the ledger yet.", ""]
+        missing = [r for r in rows if len(r.agents) < len(SEEDS)]
+        if missing:
+            sections.append("Not in the ledger yet (the command trains what is missing, nothing else):")
+            sections.append("")
+            sections += [f"- {r.label}: {len(r.agents)} of {len(SEEDS)} seeds; `{r.make}`" for r in missing]
+            sections.append("")
+        profile = profile_data(rows)
+        if len(profile):
+            stem = f"zoo-{task.name}_profile"
+            profiles[stem] = profile
+            sections += [f"![Performance profile on {task.env_id}]({stem}.png)", ""]
+            sections += [f"The profile's data: [{stem}.csv]({stem}.csv).", ""]
+    agents = pd.concat(everything) if everything else pd.DataFrame(columns=ledger.agents.columns)
+    measured = (
+        f"Measured: {len(agents)} agents on {_machines(agents)}; core-hours "
+        f"{agents['core_s'].sum() / 3600:.1f}."
+        if len(agents)
+        else "Nothing measured yet."
+    )
+    header = [
+        "# The classic-control zoo: dqnrepro beside Stable-Baselines3 with RL Zoo's settings",
+        "",
+        "Generated by `make pages` from the ledger (`results/`, studies `zoo-<task>`); do not edit by hand. "
+        "`make zoo` trains the cells the ledger lacks (seeds "
+        f"{SEEDS[0]}-{SEEDS[-1]}, disjoint from every search's), appends them and regenerates this page.",
+        "",
+        f"Both sides train the same seeds and budgets and evaluate the greedy policy for {EVAL_EPISODES} "
+        "episodes at the end. Solved: a final eval >= Gymnasium's reward_threshold, with a 95% Wilson "
+        "interval; IQM intervals: 95% percentile bootstrap over the seeds. RL Zoo's published numbers "
+        "(benchmark.md of rl-baselines3-zoo) are one run each, mean +- std of its evaluation episodes; "
+        "LunarLander's are for v2, here v3. `core-s per seed`: the median over seeds of an agent's share "
+        "of its job's CPU seconds (dqnrepro: K agents share a process; the peer: one process per seed, "
+        "one core). `time to solve`: over the solved seeds, the core seconds until an agent's first "
+        "periodic greedy evaluation at the threshold (n/a where none was logged).",
+        "",
+        measured,
+        "",
+    ]
+    return "\n".join(header + sections), profiles

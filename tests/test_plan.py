@@ -1,0 +1,145 @@
+"""``plan=true``: the cost model on hand-worked numbers, the launch's jobs as Hydra expands them, and a real
+plan that pilots the real loop and writes nothing at all."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from dqnrepro.config import CONF_DIR
+from dqnrepro.plan import Shape, Timings, estimate, job_seconds, jobs_of, launch_seconds, steps_range
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def shape(**changes) -> Shape:
+    base = dict(
+        agents=2,
+        rows=2,
+        envs=1,
+        budget_steps=1000,
+        budget_episodes=None,
+        stop_when_solved=False,
+        update_every=4,
+        update_starts=200,
+        update_steps=2,
+        eval_every=500,
+        eval_episodes=3,
+        max_episode_steps=100,
+        checkpoint_every=400,
+    )
+    return Shape(**{**base, **changes})
+
+
+def timings(**changes) -> Timings:
+    base = dict(
+        startup_s=5.0,
+        iteration_s=0.001,
+        update_s=0.01,
+        periodic_eval_step_s=0.0001,
+        final_eval_step_s=0.0002,
+        checkpoint_s=0.5,
+        train_episode_steps=20.0,
+        eval_episode_steps=10.0,
+        memory_bytes=1,
+        iterations=100,
+        updates=50,
+    )
+    return Timings(**{**base, **changes})
+
+
+def test_a_jobs_phases_follow_its_schedule_not_the_pilots_rate():
+    parts = job_seconds(shape(), timings(), steps=1000, eval_steps=50)
+    assert parts["start-up"] == 5.0
+    assert parts["acting"] == pytest.approx(1000 * 0.001)  # 1000 iterations of both rows
+    # learning from step 200: (1000 - 200) // 4 = 200 phases of 2 updates
+    assert parts["learning"] == pytest.approx(200 * 2 * 0.01)
+    # 2 periodic evaluations (at 500 and 1000) and the final one: 2 agents x 3 episodes x 50 steps
+    assert parts["evaluation"] == pytest.approx(2 * 3 * 50 * (2 * 0.0001 + 0.0002))
+    assert parts["checkpoints"] == pytest.approx(2 * 0.5)  # at 400 and 800
+
+
+def test_envs_per_agent_and_queued_seeds_change_the_iterations():
+    # 4 envs per agent: 250 iterations; 4 seeds on 2 rows: two waves of them
+    parts = job_seconds(shape(envs=4, agents=4), timings(), steps=1000, eval_steps=50)
+    assert parts["acting"] == pytest.approx(250 * 2 * 0.001)
+    assert parts["learning"] == pytest.approx(200 * 2 * 2 * 0.01)
+
+
+def test_a_budget_that_may_end_early_is_a_range_centred_on_the_ledger():
+    fixed = steps_range(shape(), timings(), [])
+    assert fixed == (1000, 1000, 1000)
+    s = shape(stop_when_solved=True)
+    assert steps_range(s, timings(), []) == (500, 750, 1000)  # its first periodic eval to the budget
+    assert steps_range(s, timings(), [600, 900, 700, 5000]) == (500, 900, 1000)  # median, capped
+    episodes = shape(budget_steps=None, budget_episodes=30)
+    assert steps_range(episodes, timings(), []) == (600, 1800, 3000)  # 30 x 20 steps to 30 x 100
+
+
+def test_the_estimates_range_spans_short_and_long_greedy_episodes():
+    e = estimate(shape(), timings())
+    assert e.low < e.point < e.high
+    assert e.point == pytest.approx(sum(e.parts.values()))
+    assert e.high - e.low == pytest.approx(2 * 3 * (100 - 10) * (2 * 0.0001 + 0.0002))
+
+
+def test_jobs_start_as_lanes_come_free_in_hydras_order():
+    assert launch_seconds([10, 10, 10, 10], 2) == 20
+    assert launch_seconds([30, 10, 10, 10], 2) == 30
+    assert launch_seconds([5, 5, 5], 1) == 15
+
+
+def _config(overrides: list[str]):
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        return compose("train", overrides=overrides, return_hydra_config=True)
+
+
+def test_a_multirun_expands_as_hydras_basic_sweeper_does():
+    config = _config(["+experiment=cartpole", "plan=true"])
+    config.hydra.overrides.task = ["+experiment=cartpole", "seed=0,1", "learner=dqn,qr", "plan=true"]
+    jobs, mode = jobs_of(config, multirun=True)
+    assert mode == "basic"
+    assert jobs == [
+        ["+experiment=cartpole", "seed=0", "learner=dqn"],
+        ["+experiment=cartpole", "seed=0", "learner=qr"],
+        ["+experiment=cartpole", "seed=1", "learner=dqn"],
+        ["+experiment=cartpole", "seed=1", "learner=qr"],
+    ]
+
+
+def test_an_optuna_search_is_piloted_at_the_corners_of_its_space():
+    overrides = ["+experiment=cartpole_tuned", "+hparams_search=cartpole_optuna", "plan=true"]
+    config = _config(overrides)
+    config.hydra.overrides.task = overrides
+    jobs, mode = jobs_of(config, multirun=True)
+    assert mode == "optuna"
+    low, high = jobs
+    assert "agent.batch_size=32" in low and "agent.batch_size=128" in high
+    assert "network.hidden_sizes=[64,64]" in low and "network.hidden_sizes=[256,256]" in high
+
+
+@pytest.mark.slow
+def test_plan_pilots_the_real_loop_and_writes_nothing(tmp_path):
+    """A two-job multirun planned in an empty folder: the estimate is printed, exit 0, and the folder,
+    the store it names and Hydra's sweep folder stay empty."""
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path}/store/mlflow.db"}
+    cmd = [sys.executable, "-m", "dqnrepro.train", "-m", "+experiment=cartpole", "seed=0,1"]
+    cmd += ["budget.env_steps=3000", "plan=true"]
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "plan: 2 job(s) (basic), 1 distinct to pilot" in done.stdout
+    assert "the launch: about" in done.stdout
+    assert list(tmp_path.iterdir()) == []  # no store, no multirun/ folder, no log
+
+
+def test_a_failing_plan_never_trains_in_its_place(tmp_path):
+    """Hydra only warns about a callback's exception and would run the job: plan exits non-zero."""
+    cmd = [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "plan=maybe"]
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert "plan" in done.stderr and list(tmp_path.iterdir()) == []
