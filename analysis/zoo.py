@@ -313,7 +313,7 @@ def table(task: Task, rows: list[Row]) -> pd.DataFrame:
             {
                 "variant": row.label,
                 "seeds": len(d),
-                "budget (env steps)": f"{d['env_steps'].median():,.0f}",
+                "env steps (median)": f"{d['env_steps'].median():,.0f}",
                 "solved [95% Wilson]": f"{k}/{len(final)} [{100 * low:.0f}, {100 * high:.0f}]%",
                 "final eval IQM [95% CI]": _iqm_ci(final),
                 "mean": f"{final.mean():.1f}",
@@ -388,7 +388,9 @@ def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
         "LunarLander's are for v2, here v3. `core-s per seed`: the median over seeds of an agent's share "
         "of its job's CPU seconds (dqnrepro: K agents share a process; the peer: one process per seed, "
         "one core). `time to solve`: over the solved seeds, the core seconds until an agent's first "
-        "periodic greedy evaluation at the threshold (n/a where none was logged).",
+        "periodic greedy evaluation at the threshold, or its whole run where it had no periodic evaluation "
+        "(n/a: the peer logs none). `env steps`: what an agent trained, its budget unless it stopped when "
+        "solved.",
         "",
         measured,
         "",

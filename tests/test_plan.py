@@ -69,6 +69,9 @@ def test_envs_per_agent_and_queued_seeds_change_the_iterations():
     parts = job_seconds(shape(envs=4, agents=4), timings(), steps=1000, eval_steps=50)
     assert parts["acting"] == pytest.approx(250 * 2 * 0.001)
     assert parts["learning"] == pytest.approx(200 * 2 * 2 * 0.01)
+    # an update every env step with 8 envs per agent: one phase per iteration, not eight
+    parts = job_seconds(shape(envs=8, update_every=1), timings(), steps=1000, eval_steps=50)
+    assert parts["learning"] == pytest.approx(100 * 2 * 0.01)
 
 
 def test_a_budget_that_may_end_early_is_a_range_centred_on_the_ledger():

@@ -5,6 +5,7 @@
 #   python -m dqnrepro.train -m +experiment=ablation_cartpole      # 6 jobs, then:
 #   python -m analysis.report --study <the study it printed>        # IQM with CIs, performance profile
 # The variants are the options of conf/ablation/; any one runs alone as ablation=<name>.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 17.2 min (python -m dqnrepro.train -m +experiment=ablation_cartpole).
 defaults:
   - cartpole_corrected
   - /ablation: dqn     # after the preset, so a variant's group overrides (replay=prioritized) win

@@ -4,6 +4,7 @@
 #   python -m dqnrepro.train -m +experiment=ablation_minatar
 # 1M frames per agent instead of the paper's 5M, to keep it to about a day on a 2-core CPU (30 agents
 # at ~400 frames/s per core, measured here); budget.env_steps=5_000_000 for the paper's length.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 19.7 h (between 17.5 h and 22.9 h) (python -m dqnrepro.train -m +experiment=ablation_minatar).
 defaults:
   - minatar_dqn
   - /ablation: dqn     # after the preset, so a variant's group overrides (replay=prioritized) win

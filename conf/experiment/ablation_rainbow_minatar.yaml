@@ -4,6 +4,7 @@
 #   python -m dqnrepro.train -m +experiment=ablation_rainbow_minatar      # 7 jobs, then:
 #   python -m analysis.report --study <the study it printed>          # IQM with CIs, profiles, P(X > Y)
 # The variants are the options of conf/rainbow_ablation/; any one runs alone as rainbow_ablation=<name>.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 100.6 h (between 98.3 h and 102.9 h) (python -m dqnrepro.train -m +experiment=ablation_rainbow_minatar).
 defaults:
   - rainbow_minatar
   - /rainbow_ablation: full   # after the preset, so a variant's group overrides (replay=uniform) win

@@ -8,6 +8,7 @@
 # of this CPU while two other jobs ran. `make zoo`'s check on ten unseen seeds 1000-1009 (docs/zoo.md):
 # IQM -75.9 (goal: at or above RL Zoo's -76.6: met, by 0.7), mean -97.5, 9/10 solved (one seed -299.1).
 #   python -m dqnrepro.train +experiment=acrobot num_seeds=10
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 4.7 min (python -m dqnrepro.train +experiment=acrobot).
 defaults:
   - override /network: mlp
   - override /replay: uniform

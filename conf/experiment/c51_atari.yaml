@@ -5,6 +5,7 @@
 # steps (4 frames each). Dopamine's c51.gin also starts learning after 20k steps and copies the target
 # every 8k; here the paper's DQN values (50k, 10k).
 #   python -m dqnrepro.train +experiment=c51_atari device=cuda
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 208.2 h (python -m dqnrepro.train +experiment=c51_atari).
 defaults:
   - override /network: nature_cnn
   - override /replay: uniform

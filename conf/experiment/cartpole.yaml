@@ -23,6 +23,7 @@
 # in one process: 4.4 (99 s wall), the same 19/20 with the same evals (a population trains each seed as
 # alone). Stable-Baselines3's DQN with RL Zoo's settings in the same run: 13/20, 117.0 core-s per
 # solved seed; cartpole_corrected (this preset until 2026-12-20): 7/10, 139.8.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 12 s (between 7 s and 28 s) (python -m dqnrepro.train +experiment=cartpole).
 defaults:
   - override /network: mlp
   - override /replay: uniform

@@ -4,6 +4,7 @@
 # whole budget and the loss and clipping fixed (shared/seed-paper.md). It solves about half of its seeds
 # (docs/zoo.md); `cartpole` is the preset that solves them all, fast.
 #   python -m dqnrepro.train +experiment=cartpole_corrected
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 74 s (python -m dqnrepro.train +experiment=cartpole_corrected).
 defaults:
   - override /network: mlp
   - override /replay: uniform

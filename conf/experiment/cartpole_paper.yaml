@@ -4,6 +4,7 @@
 #   python -m dqnrepro.train +experiment=cartpole_paper
 # Comments mark where it differs from DQN (Mnih et al. 2015). Known flaws kept on purpose: truncation at
 # 500 steps treated as terminal, a 1000-transition replay, epsilon ~0.1 from step 50 on.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 27.7 min (between 69 s and 54.2 min) (python -m dqnrepro.train +experiment=cartpole_paper).
 defaults:
   - override /network: mlp
   - override /replay: uniform

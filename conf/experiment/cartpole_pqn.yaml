@@ -21,6 +21,7 @@
 # time over 20, start-up included), the cheapest of the three (benchmarks/results/cartpole_pqn_search.md).
 # Checked once on 20 seeds no stage used, 2000-2019 (benchmarks/time_to_solve.py, rows cartpole_pqn and
 # cartpole_pqn_k10): docs/pqn.md.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 24 s (between 8 s and 41 s) (python -m dqnrepro.train +experiment=cartpole_pqn).
 defaults:
   - override /network: mlp
   - override /replay: rollout

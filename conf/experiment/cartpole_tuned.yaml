@@ -11,6 +11,7 @@
 # seeds 10-19. A C51 update on 128x128 costs more than that DQN's on 64x64: ten seeds (400-409, one
 # process, K = 10, MLflow on) took 9 min 18 s on one core of this CPU while another job ran on the other.
 # `make zoo`'s ten seeds 1000-1009 (two processes of five, both cores): 10/10 at 500.0 in 288 s.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 2.4 min (python -m dqnrepro.train +experiment=cartpole_tuned).
 defaults:
   - override /network: mlp
   - override /replay: uniform

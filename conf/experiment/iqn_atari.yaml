@@ -6,6 +6,7 @@
 # 20k steps before learning and a target period of 8,000; here the paper's 1-step returns and uniform
 # replay. Written from the papers as recalled and REFERENCES.md, not checked against a copy this round.
 #   python -m dqnrepro.train +experiment=iqn_atari device=cuda
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 2093.5 h (python -m dqnrepro.train +experiment=iqn_atari).
 defaults:
   - override /network: nature_cnn
   - override /replay: uniform

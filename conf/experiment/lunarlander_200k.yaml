@@ -5,6 +5,7 @@
 # seeds at 200 or more, mean 40.9: one seed collapsed to -1,261.7 and one ended at -114.2, so "solves
 # every seed" it does not; the 100k preset's IQM is 191.6.
 #   python -m dqnrepro.train +experiment=lunarlander_200k num_seeds=10
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 10.9 min (python -m dqnrepro.train +experiment=lunarlander_200k).
 defaults:
   - lunarlander
 

@@ -5,6 +5,7 @@
 #   python -m dqnrepro.train +experiment=minatar_dqn                  # the paper's 5M frames
 #   python -m dqnrepro.train +experiment=minatar_dqn budget.env_steps=500_000 num_seeds=5
 # MinAtar has no frame skip: a frame is an agent step is an env step of this loop.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 5.0 h (python -m dqnrepro.train +experiment=minatar_dqn).
 defaults:
   - override /network: minatar_cnn
   - override /replay: uniform

@@ -13,6 +13,7 @@
 # here the squared error (the same direction; RAdam is scale-free but for its eps); torch's LayerNorm eps
 # 1e-5 (flax's 1e-6); its He-normal init, here the project's default init (PyTorch's).
 # Against minatar_dqn at equal wall time: docs/pqn.md.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 28.0 min (between 25.8 min and 30.1 min) (python -m dqnrepro.train +experiment=minatar_pqn).
 defaults:
   - override /network: minatar_cnn
   - override /replay: rollout

@@ -13,6 +13,7 @@
 # Zoo's -100.8: met, by 0.5), mean -101.4, 9/10 solved (evals -100.2, -100.3, -105.7, -98.3, -100.6,
 # -100.5, -98.4, -96.4, -111.6, -101.6), 190 s for the ten on two cores (the 256x256 version: 449 s).
 #   python -m dqnrepro.train +experiment=mountaincar num_seeds=10
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 2.4 min (python -m dqnrepro.train +experiment=mountaincar).
 defaults:
   - override /network: mlp
   - override /replay: uniform

@@ -8,6 +8,7 @@
 # (50M of them are 200M emulator frames = 38.6 days at 60 Hz, the paper's "around 38 days of game
 # experience"); Dopamine reads them the same way. CleanRL reads the budget and epsilon decay as
 # emulator frames (4x fewer steps) instead.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 247.5 h (python -m dqnrepro.train +experiment=nature_dqn).
 defaults:
   - override /network: nature_cnn
   - override /replay: uniform

@@ -5,6 +5,7 @@
 # Dopamine's quantile.gin differs: 3-step returns and prioritized replay; here the paper's 1-step
 # returns and uniform replay.
 #   python -m dqnrepro.train +experiment=qr_atari device=cuda
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 339.6 h (python -m dqnrepro.train +experiment=qr_atari).
 defaults:
   - override /network: nature_cnn
   - override /replay: uniform

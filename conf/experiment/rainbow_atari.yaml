@@ -6,6 +6,7 @@
 # Dopamine's full_rainbow.gin reads the paper differently in two places: its priorities are
 # sqrt(loss) with no alpha exponent beyond that and a fixed importance exponent; here the paper's
 # alpha 0.5 and beta 0.4 -> 1 over training.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 409.7 h (python -m dqnrepro.train +experiment=rainbow_atari).
 defaults:
   - override /network: nature_cnn
   - override /replay: prioritized

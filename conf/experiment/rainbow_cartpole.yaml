@@ -24,6 +24,7 @@
 # `+rainbow_ablation=no_noisy`): with the earlier settings (sigma0 0.05, tau 0.005) 10/10 of the unseen
 # seeds 110-119, and with these settings 5/5 of seeds 0-4 in the ablation, where the preset solved 4/5
 # (docs/ablation_rainbow_cartpole.md); left as an option, since Rainbow has noisy nets.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 4.6 min (python -m dqnrepro.train +experiment=rainbow_cartpole).
 defaults:
   - override /network: mlp
   - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, 3-step returns (Table 1)

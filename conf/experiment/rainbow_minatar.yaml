@@ -15,6 +15,7 @@
 # - Their PER is Dopamine's (priorities sqrt(loss), beta fixed at 0.5); here Hessel et al.'s alpha 0.5,
 #   beta 0.4 -> 1 (replay=prioritized_rainbow).
 # MinAtar has no frame skip: a frame is an agent step is an env step of this loop.
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 8.5 h (between 8.4 h and 8.6 h) (python -m dqnrepro.train +experiment=rainbow_minatar).
 defaults:
   - override /network: minatar_cnn
   - override /replay: prioritized_rainbow   # alpha 0.5, beta 0.4 -> 1, n = 3 (update_horizon = 3)

@@ -1,6 +1,6 @@
 """One pilot of ``plan=true`` (``plan.py``): the real loop of one job for a few seconds, each phase timed.
 
-    python -m dqnrepro.pilot --out pilot.json --scratch DIR --seconds 4 --launched T -- <overrides>
+    python -m dqnrepro.pilot --out pilot.json --scratch DIR --seconds 6 --launched T -- <overrides>
 
 The job is composed from ``conf/`` with its overrides and prepared as training prepares it (the
 components built, the memory estimate made, its runs started), but in a scratch folder and a scratch
@@ -147,6 +147,7 @@ def run_pilot(overrides: list[str], scratch: Path, seconds: float, launched: flo
     step = envs.step
     stop_at: list[float] = []
     ended_episodes, env_steps = [0], [0]
+    marks: list[tuple[float, float, int]] = []  # (time, update seconds so far, updates so far)
 
     def first_step(actions):
         if watch.first_step is None:
@@ -154,6 +155,8 @@ def run_pilot(overrides: list[str], scratch: Path, seconds: float, launched: flo
             timer = threading.Timer(seconds, lambda: (stop_at.append(time.perf_counter()), _stop()))
             timer.daemon = True
             timer.start()
+        # where the loop stands at each iteration: the steady state is read from the pilot's second half
+        marks.append((time.perf_counter(), watch.seconds.get("update", 0.0), watch.calls.get("update", 0)))
         result = step(actions)
         ended_episodes[0] += int(np.count_nonzero(result[2] | result[3]))
         env_steps[0] += int(np.size(result[2]))
@@ -175,15 +178,13 @@ def run_pilot(overrides: list[str], scratch: Path, seconds: float, launched: flo
     ended = time.perf_counter()
     saves = watch.calls.get("checkpoint", 0)
     checkpoint_s = watch.seconds.get("checkpoint", 0.0) / max(1, saves)
-    loop_s = (stop_at[0] if stop_at else ended) - loop_began
-    iterations = watch.calls.get("iteration", 0)
-    updates, update_s = watch.calls.get("update", 0), watch.seconds.get("update", 0.0)
-    acting_s = loop_s - update_s
+    iterations, updates = watch.calls.get("iteration", 0), watch.calls.get("update", 0)
+    iteration_s, update_s = steady_state(marks, (stop_at[0] if stop_at else ended) - loop_began, watch)
     periodic, final, eval_len = timed_evaluation(components, settings.rows, settings.eval.epsilon)
     timings = Timings(
         startup_s=(watch.first_step or time.time()) - launched,
-        iteration_s=acting_s / max(1, iterations),
-        update_s=update_s / max(1, updates),
+        iteration_s=iteration_s,
+        update_s=update_s,
         periodic_eval_step_s=periodic,
         final_eval_step_s=final,
         checkpoint_s=checkpoint_s,
@@ -195,6 +196,22 @@ def run_pilot(overrides: list[str], scratch: Path, seconds: float, launched: flo
     )
     components.envs.close()
     return as_json(shape, timings)
+
+
+def steady_state(
+    marks: list[tuple[float, float, int]], loop_s: float, watch: Stopwatch
+) -> tuple[float, float]:
+    """Seconds per iteration (updates left out) and per update over the pilot's second half, past the
+    first calls' warm-up (allocations, caches); the whole pilot's averages if the half saw no update."""
+    iterations, updates = watch.calls.get("iteration", 0), watch.calls.get("update", 0)
+    update_total = watch.seconds.get("update", 0.0)
+    whole = ((loop_s - update_total) / max(1, iterations), update_total / max(1, updates))
+    if len(marks) < 20:
+        return whole
+    (t0, u0, c0), (t1, u1, c1) = marks[len(marks) // 2], marks[-1]
+    if c1 == c0:
+        return whole
+    return ((t1 - t0) - (u1 - u0)) / (len(marks) - 1 - len(marks) // 2), (u1 - u0) / (c1 - c0)
 
 
 def _stop() -> None:

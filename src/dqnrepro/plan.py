@@ -41,7 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro.config import ConfigError, check_before_hydra, is_under
 
-PILOT_SECONDS = 4.0  # of each pilot's loop, after its start-up
+PILOT_SECONDS = 6.0  # of each pilot's loop, after its start-up (its second half is what it measures)
 LEDGER_AGENTS = Path(__file__).resolve().parents[2] / "results" / "agents.csv"
 # keys that change nothing a job costs: one pilot serves every job that differs only in them
 FREE_KEYS = ("seed", "study", "tracking_uri", "output_dir", "resume", "plan", "experiment_name")
@@ -101,7 +101,8 @@ def job_seconds(shape: Shape, t: Timings, steps: float, eval_steps: float) -> di
     K, S, E = shape.agents, shape.rows, shape.envs
     waves = K / S  # with S < K rows, each row trains K / S agents one after another
     iterations = math.ceil(steps / E) * waves
-    phases = max(0.0, steps - shape.update_starts) // shape.update_every
+    # a phase is due when an iteration's E env steps cross a multiple of the cadence: at most one each
+    phases = max(0.0, steps - shape.update_starts) // max(shape.update_every, E)
     periodic = (steps // shape.eval_every) if shape.eval_every else 0
     # a checkpoint holds the whole preallocated replay: each costs what the pilot's did
     checkpoints = (iterations * E // shape.checkpoint_every) if shape.checkpoint_every else 0
@@ -338,7 +339,7 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
         )
         keys = keys[:0]
     return describe(
-        config, mode, where, job_overrides, keys, first, estimates, total, time.perf_counter() - began
+        config, mode, where, lanes, job_overrides, keys, first, estimates, total, time.perf_counter() - began
     )
 
 
@@ -346,6 +347,7 @@ def describe(
     config: DictConfig,
     mode: str,
     where: str,
+    lanes: int,
     job_overrides: list[list[str]],
     keys: list[str],
     first: dict[str, list[str]],
@@ -373,6 +375,9 @@ def describe(
         trials = int(OmegaConf.select(config, "hydra.sweeper.n_trials") or 1)
         lines.append(f"  {trials} trial(s) between these corners of the search space")
     lines.append(f"  the launch: {_span(total)} of wall time")
+    at_once = min(lanes, len(job_overrides)) if mode != "optuna" else lanes
+    biggest = max(t.memory_bytes for _, t, _ in estimates.values())
+    lines.append(f"  memory: about {at_once * biggest / 2**30:.2f} GiB with {at_once} job(s) at once at most")
     lines.append("plan: nothing was trained or written; launch without plan=true")
     return "\n".join(lines)
 
