@@ -205,7 +205,7 @@ def export(client, study: str, experiment: str | None = None) -> Ledger:
                 "wall_s": r.wall_time_s,
                 "core_s": r.core_s,
                 "code_commit": tags.get("git_commit", "unknown"),
-                "code_dirty": tags.get("git_dirty", ""),
+                "code_dirty": tags["git_dirty"].lower() == "true" if "git_dirty" in tags else "",
                 "cpu_model": tags.get("cpu_model", "unknown"),
                 "cpu_cores": tags.get("cpu_cores", ""),
                 "run_id": r.run_id,

@@ -137,8 +137,10 @@ def git_state() -> dict[str, str]:
         )
         if head.returncode != 0:
             return {"git_commit": "unknown"}
+        # the ledger and the pages made from it are data a study appends to while it runs, not code
         status = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ":(top)"]
+            + [":(top,exclude)results", ":(top,exclude)docs"],
             cwd=here,
             capture_output=True,
             text=True,
