@@ -136,6 +136,12 @@ def merged(ledger: Ledger, new: Ledger) -> Ledger:
     return Ledger(agents.reindex(columns=AGENT_COLUMNS), curves.reindex(columns=CURVE_COLUMNS))
 
 
+def machines(agents: pd.DataFrame) -> str:
+    """Where the rows were trained: each CPU model and core count, with its count of agents."""
+    found = agents.groupby(["cpu_model", "cpu_cores"]).size()
+    return "; ".join(f"{model}, {int(cores)} cores ({n} agents)" for (model, cores), n in found.items())
+
+
 def thinned_curve(returns: np.ndarray, env_steps: np.ndarray, points: int = CURVE_POINTS) -> pd.DataFrame:
     """An agent's learning curve as the ledger keeps it: the mean of the last ``MOVING_AVERAGE`` episodes'
     returns at up to ``points`` episodes spread evenly from its first to its last."""

@@ -193,11 +193,6 @@ def profile_data(groups: dict[str, pd.DataFrame]) -> pd.DataFrame:
     return pd.concat(tables, ignore_index=True)[["variant", "tau", "fraction", "low", "high"]]
 
 
-def _machines(agents: pd.DataFrame) -> str:
-    found = agents.groupby(["cpu_model", "cpu_cores"]).size()
-    return "; ".join(f"{model}, {int(cores)} cores ({n} agents)" for (model, cores), n in found.items())
-
-
 def _wall(agents: pd.DataFrame) -> str:
     """A job's wall time is its slowest agent's (they train together): the jobs' sum, and the time from
     the first agent's start to the last one's end (less when jobs ran at once), in minutes."""
@@ -229,8 +224,9 @@ def render(ledger: Ledger, page: Page) -> tuple[str, pd.DataFrame]:
         "",
         page.about,
         "",
-        f"Measured: {len(agents)} agents, seeds {seeds[0]}-{seeds[-1]} per variant, on {_machines(agents)}; "
-        f"code {commits}; {_wall(agents)}. Intervals: {CONFIDENCE:.0%}, {REPS_POINT:,} bootstrap resamples.",
+        f"Measured: {len(agents)} agents, seeds {seeds[0]}-{seeds[-1]} per variant, on "
+        f"{ledger_module.machines(agents)}; code {commits}; {_wall(agents)}. "
+        f"Intervals: {CONFIDENCE:.0%}, {REPS_POINT:,} bootstrap resamples.",
         "",
         variant_table(groups).to_markdown(index=False),
         "",

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from analysis.ledger import Ledger
+from analysis.ledger import Ledger, machines
 from analysis.statistics import bootstrap_ci, iqm, performance_profile, wilson_interval
 
 SEEDS = list(range(1000, 1010))  # disjoint from every search's and check's seeds (presets' headers)
@@ -339,11 +339,6 @@ def profile_data(rows: list[Row]) -> pd.DataFrame:
     return pd.concat(tables, ignore_index=True)[["variant", "tau", "fraction", "low", "high"]]
 
 
-def _machines(agents: pd.DataFrame) -> str:
-    found = agents.groupby(["cpu_model", "cpu_cores"]).size()
-    return "; ".join(f"{model}, {int(cores)} cores ({n} agents)" for (model, cores), n in found.items())
-
-
 def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
     """docs/zoo.md and each task's profile data (by file stem), from the ledger's rows alone."""
     sections: list[str] = []
@@ -369,7 +364,7 @@ def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
             sections += [f"The profile's data: [{stem}.csv]({stem}.csv).", ""]
     agents = pd.concat(everything) if everything else pd.DataFrame(columns=ledger.agents.columns)
     measured = (
-        f"Measured: {len(agents)} agents on {_machines(agents)}; core-hours "
+        f"Measured: {len(agents)} agents on {machines(agents)}; core-hours "
         f"{agents['core_s'].sum() / 3600:.1f}."
         if len(agents)
         else "Nothing measured yet."

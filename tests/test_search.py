@@ -12,7 +12,8 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from conftest import SMOKE, subprocess_env
 from dqnrepro.state import AgentResult
-from dqnrepro.train import TrainResult, solve_cost, verdict
+from dqnrepro.train import TrainResult, report, solve_cost, verdict
+from dqnrepro.uris import runs_view
 from hydra_plugins.dqnrepro_optuna_sweeper.optuna_sweeper import distribution
 
 
@@ -127,3 +128,14 @@ def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
     assert verdict(result(_agent(0, True, 9.0), _agent(1, True, 9.0))).startswith(
         "CartPole-v1: SOLVED by 2/2 seeds"
     )
+
+
+def test_the_end_of_run_hint_opens_the_runs_view_of_its_experiment():
+    """MLflow 3 opens an experiment in its GenAI view: the hint gives the address that lists the runs,
+    on `make ui` for a database, on the server itself (without its credentials) for a server."""
+    assert runs_view("sqlite:////tmp/mlflow.db", "3") == "http://127.0.0.1:5000/#/experiments/3/runs"
+    assert runs_view("http://me:pw@127.0.0.1:8080/", "7") == "http://127.0.0.1:8080/#/experiments/7/runs"
+    result = TrainResult(
+        "x", "s", "v", "sqlite:////tmp/m.db", "4", Path("out"), 1.0, 10, [_agent(0, True, 9.0)]
+    )
+    assert "  its runs: http://127.0.0.1:5000/#/experiments/4/runs" in report(result).splitlines()

@@ -59,6 +59,7 @@ from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
 from dqnrepro.summary import iqm
 from dqnrepro.sweep import JobRecord, SweepContext
 from dqnrepro.tracking import redact_overrides, sqlite_path
+from dqnrepro.uris import runs_view
 
 __all__ = ["AgentResult", "TrainResult", "TrainingInterrupted", "report", "run_training", "variant_of"]
 
@@ -309,6 +310,7 @@ def report(result: TrainResult) -> str:
     if sqlite_path(result.tracking_uri) is not None:
         mlflow = Path(sys.executable).parent / "mlflow"  # the virtualenv's, which works without activating it
         lines.append(f"  open it: {mlflow} ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
+    lines.append(f"  its runs: {runs_view(result.tracking_uri, result.experiment_id)}")
     lines.append(f"  checkpoints: {result.output_dir}/seed<N>/checkpoint.pt")
     lines.append(verdict(result))
     return "\n".join(lines)

@@ -66,3 +66,18 @@ def tag_filter(key: str, value: str) -> str:
         return f'tags.{key} = "{value}"'
     pattern = value.replace("'", "_").replace('"', "_")
     return f"tags.{key} LIKE '{pattern}'"
+
+
+LOCAL_UI = "http://127.0.0.1:5000"  # `make ui`'s address
+
+
+def runs_view(tracking_uri: str, experiment_id: str, ui: str = LOCAL_UI) -> str:
+    """The MLflow UI's address that lists an experiment's runs: MLflow 3 opens an experiment in its
+    GenAI view (traces), with the runs behind a toggle. A server store is its own UI; a database is
+    served by `make ui`."""
+    base = (
+        without_credentials(tracking_uri).rstrip("/")
+        if tracking_uri.startswith(("http://", "https://"))
+        else ui
+    )
+    return f"{base}/#/experiments/{experiment_id}/runs"
