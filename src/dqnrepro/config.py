@@ -160,19 +160,23 @@ def variant_hash(resolved: dict) -> str:
     agent's numbers (``NON_VARIANT_KEYS``: seeds, bookkeeping). Two runs with the same hash trained the
     same settings, however their overrides spelled them; a preset whose settings change gets a new one."""
     import hashlib
+
+    return hashlib.sha256(settings_text(resolved, NON_VARIANT_KEYS).encode()).hexdigest()[:16]
+
+
+def settings_text(resolved: dict, left_out: tuple[str, ...]) -> str:
+    """The resolved config as sorted JSON, without the dotted keys ``left_out`` (and what is under them)."""
     import json
 
     def kept(section: dict, prefix: str = "") -> dict:
         out = {}
         for key, value in section.items():
             dotted = f"{prefix}{key}"
-            if is_under(dotted, NON_VARIANT_KEYS):
-                continue
-            out[key] = kept(value, f"{dotted}.") if isinstance(value, dict) else value
+            if not is_under(dotted, left_out):
+                out[key] = kept(value, f"{dotted}.") if isinstance(value, dict) else value
         return out
 
-    text = json.dumps(kept(resolved), sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return json.dumps(kept(resolved), sort_keys=True, default=str)
 
 
 def is_under(key: str, sections: tuple[str, ...]) -> bool:

@@ -39,7 +39,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro.config import ConfigError, check_before_hydra, is_under
+from dqnrepro.config import ConfigError, check_before_hydra, settings_text
 
 PILOT_SECONDS = 6.0  # of each pilot's loop, after its start-up (its second half is what it measures)
 LEDGER_AGENTS = Path(__file__).resolve().parents[2] / "results" / "agents.csv"
@@ -235,16 +235,7 @@ def lanes_of(config: DictConfig, mode: str, jobs: int) -> tuple[int, str]:
 
 def cost_key(resolved: dict) -> str:
     """What sets a job's cost: its resolved config without the keys that change none of it."""
-
-    def kept(section: dict, prefix: str = "") -> dict:
-        out = {}
-        for key, value in section.items():
-            dotted = f"{prefix}{key}"
-            if not is_under(dotted, FREE_KEYS):
-                out[key] = kept(value, f"{dotted}.") if isinstance(value, dict) else value
-        return out
-
-    return json.dumps(kept(resolved), sort_keys=True, default=str)
+    return settings_text(resolved, FREE_KEYS)
 
 
 def ledger_steps(variant_hash: str, ledger: Path = LEDGER_AGENTS) -> list[float]:
