@@ -5,10 +5,11 @@ import torch
 from mlflow.entities import RunStatus
 from omegaconf import OmegaConf
 
-from conftest import EXPERIMENTS, GROUPS, SMOKE, compose_config, options
+from conftest import EXPERIMENTS, GROUPS, compose_config, options
 from dqnrepro.build import learner_network_settings
-from dqnrepro.config import CONF_DIR, ROLLOUT_STORE, apply_command_line_choices, build, validate
-from dqnrepro.seeding import numpy_generators, torch_generators
+from dqnrepro.config import CONF_DIR, apply_command_line_choices, build, validate
+from dqnrepro.policy import read_policy, rebuild
+from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 
 RUNTIME = {
     "network": dict(
@@ -110,24 +111,31 @@ def test_option_composes_and_instantiates(group, option):
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
-    # a small replay (Nature's 1M frames would take 7 GB per agent), episodes cut at 150 steps (an
-    # evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari update is ~0.4 s here)
-    smoke = [*SMOKE, "replay.capacity=2000", "env.max_episode_steps=150", "agent.learning_starts=280"]
-    if compose_config([f"+experiment={experiment}"]).replay._target_ == ROLLOUT_STORE:
-        # a rollout of one step per env, learned over at every iteration (agent.* is the store's to say)
-        smoke = [k for k in SMOKE if not k.startswith("agent.")] + [
-            "env.max_episode_steps=150",
-            "replay.num_steps=1",
-        ]
-    result = train([f"+experiment={experiment}", "num_seeds=2", *smoke])
+    # smoke=true (config.SMOKE_SETTINGS): a small replay (Nature's 1M frames would take 7 GB per agent),
+    # episodes cut at 150 steps (an evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari
+    # update is ~0.4 s here); a rollout of one step per env, learned over at every iteration
+    result = train([f"+experiment={experiment}", "num_seeds=2", "smoke=true"])
     # E envs per agent step E env steps per iteration: the budget ends at the first multiple of E past 300
-    envs = compose_config([f"+experiment={experiment}"]).env.num_envs
+    preset = compose_config([f"+experiment={experiment}"])
+    envs = preset.env.num_envs
     assert len(result.agents) == 2 and result.env_steps == -(-300 // envs) * envs
     for agent in result.agents:
         run = client.get_run(agent.run_id)
         assert run.info.status == RunStatus.to_string(RunStatus.FINISHED)
         assert run.data.tags["study"] == result.study
         assert agent.checkpoint.exists()
+    # the policy file alone rebuilds the agent: greedy on the final evaluation's env seed, it plays the
+    # very episode that evaluation scored (one episode in smoke mode; Atari evaluates with an epsilon)
+    agent = result.agents[0]
+    policy = rebuild(*read_policy(agent.checkpoint.parent / "policy.pt"), torch.device("cpu"))
+    env = policy.env.make()
+    obs, _ = env.reset(seed=stream_seed(agent.seed, "eval"))
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy.act(obs))
+        total, done = total + float(reward), terminated or truncated
+    if preset.eval.epsilon == 0:
+        assert total == agent.final_eval_mean
 
 
 def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults():

@@ -236,7 +236,15 @@ CRAFTED = {  # (the file's runs, given the job's KILLED and FINISHED runs' ids) 
     ),
     "an unknown part": (
         lambda a, b: {a: {"metrics": [_point()], "params": {"lr": "1"}}},
-        r"a run holds only \['artifacts', 'metrics', 'status', 'tags'\]",
+        r"a run holds only \['artifacts', 'metrics', 'models', 'status', 'tags'\]",
+    ),
+    "a policy model from outside the job": (
+        lambda a, b: {a: {"models": [["/etc/passwd", 300]]}},
+        r"artifact '/etc/passwd' is not a file in the job's folder",
+    ),
+    "a malformed policy model": (
+        lambda a, b: {a: {"models": [["policy.pt", "300"]]}},
+        r"each model is \[local policy file, env step\]",
     ),
     "a status no job ends with": (
         lambda a, b: {a: {"status": "RUNNING"}},

@@ -137,8 +137,8 @@ def _same_outputs(a: Path, b: Path, seeds) -> None:
         assert (a / f"seed{seed}" / "episodes.csv").read_text() == (
             b / f"seed{seed}" / "episodes.csv"
         ).read_text()
-        policy_a = torch.load(a / f"seed{seed}" / "policy.pt", weights_only=True)
-        policy_b = torch.load(b / f"seed{seed}" / "policy.pt", weights_only=True)
+        policy_a = torch.load(a / f"seed{seed}" / "policy.pt", weights_only=True)["online"]
+        policy_b = torch.load(b / f"seed{seed}" / "policy.pt", weights_only=True)["online"]
         for name in policy_a:
             assert torch.equal(policy_a[name], policy_b[name]), name
 
@@ -190,8 +190,8 @@ def test_a_refilling_job_stopped_and_resumed_equals_the_uninterrupted_job(tmp_pa
             assert (tmp_path / "A" / f"seed{seed}" / name).read_text() == (
                 tmp_path / "B" / f"seed{seed}" / name
             ).read_text()
-        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)
-        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
+        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)["online"]
+        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)["online"]
         for name in policy_a:
             assert torch.equal(policy_a[name], policy_b[name]), name
         steps = [m.step for m in client.get_metric_history(b_runs[seed].info.run_id, "episode/return")]

@@ -118,8 +118,8 @@ def test_a_job_killed_at_a_random_step_and_resumed_equals_the_uninterrupted_job(
     for seed in ("0", "1"):
         assert b_runs[seed].info.status == "FINISHED"
         assert b_runs[seed].data.tags["resumed_at_env_step"] == str(killed_after)
-        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)
-        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)
+        policy_a = torch.load(tmp_path / "A" / f"seed{seed}" / "policy.pt", weights_only=True)["online"]
+        policy_b = torch.load(tmp_path / "B" / f"seed{seed}" / "policy.pt", weights_only=True)["online"]
         for name in policy_a:
             assert torch.equal(policy_a[name], policy_b[name]), name  # the same weights, bit for bit
         hist_a, hist_b = _histories(client, a_runs[seed]), _histories(client, b_runs[seed])

@@ -25,8 +25,8 @@ def test_recording_changes_nothing_and_each_video_holds_its_episode(train, clien
     for a, b in zip(plain.agents, recorded.agents, strict=True):
         np.testing.assert_array_equal(a.episode_returns, b.episode_returns)
         assert a.final_eval_mean == b.final_eval_mean
-        weights_a = torch.load(Path(a.checkpoint).parent / "policy.pt")
-        weights_b = torch.load(Path(b.checkpoint).parent / "policy.pt")
+        weights_a = torch.load(Path(a.checkpoint).parent / "policy.pt", weights_only=True)["online"]
+        weights_b = torch.load(Path(b.checkpoint).parent / "policy.pt", weights_only=True)["online"]
         assert all(torch.equal(weights_a[k], weights_b[k]) for k in weights_a)
         folder = Path(b.checkpoint).parent
         videos = [folder / "eval_video.gif", folder / "eval_video_1.gif", folder / "eval_video_2.gif"]

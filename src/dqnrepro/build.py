@@ -8,6 +8,7 @@ components cannot be built leaves nothing behind.
 from __future__ import annotations
 
 import inspect
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -253,6 +254,10 @@ def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
         network_settings = learner_class.network_settings(**{str(k): v for k, v in settings.items()})
     except (TypeError, ValueError) as err:
         raise ConfigError(f"learner.{err}") from None
+    advice = getattr(learner_class, "settings_advice", None)
+    message = advice(str(cfg.env.id), **settings) if advice is not None and "env" in cfg else None
+    if message:  # a warning, not a refusal: the bounds may be meant
+        print(f"dqnrepro: warning: {message}", file=sys.stderr)
     own_loss = getattr(learner_class, "OWN_LOSS", None)
     if own_loss and OmegaConf.to_container(cfg.loss, resolve=True) != default_config()["loss"]:
         raise ConfigError(

@@ -218,6 +218,41 @@ def apply_command_line_choices(
     return cfg
 
 
+# smoke=true: any preset in seconds, to check that it runs (never a result): 300 env steps per agent,
+# 150-step episodes, one eval episode, a 2,000-transition replay (an Atari preset otherwise allocates
+# Nature's 1M frames) and 20 single updates of 32 from env step 280; a rollout store one step per env.
+SMOKE_SETTINGS = {
+    "budget.env_steps": 300,
+    "budget.episodes": None,
+    "budget.stop_when_solved": False,
+    "env.max_episode_steps": 150,
+    "eval.episodes": 1,
+    "eval.every_env_steps": None,
+    "logging.train_every_env_steps": 50,
+    "checkpoint.every_env_steps": None,
+}
+SMOKE_REPLAY = {
+    "replay.capacity": 2_000,
+    "agent.learning_starts": 280,
+    "agent.batch_size": 32,
+    "agent.train_every": 1,
+    "agent.gradient_steps": 1,
+}
+SMOKE_ROLLOUT = {"replay.num_steps": 1}
+
+
+def apply_smoke(cfg: DictConfig) -> DictConfig:
+    """``smoke=true``: the job's settings cut to a run of seconds (``SMOKE_SETTINGS``), whatever the
+    preset; the rest (networks, learner, env and its preprocessing) stays the preset's."""
+    if not cfg.get("smoke"):
+        return cfg
+    cfg = cfg.copy()
+    rollout = OmegaConf.select(cfg, "replay._target_") == ROLLOUT_STORE
+    for key, value in {**SMOKE_SETTINGS, **(SMOKE_ROLLOUT if rollout else SMOKE_REPLAY)}.items():
+        OmegaConf.update(cfg, key, value, merge=True, force_add=True)
+    return cfg
+
+
 @dataclass
 class Budget:
     env_steps: int | None = None  # env steps per agent
@@ -308,6 +343,7 @@ class TopLevel:
     resume: str | None = None
     ray_accept_exposure: bool = False  # a local Ray sweep outside a loopback-only network namespace
     plan: bool = False  # estimate the launch's cost (plan.py) and exit before anything is written
+    smoke: bool = False  # cut the job to seconds (SMOKE_SETTINGS): does the preset run at all
     max_memory_fraction: float = 0.8  # refuse a job whose estimated memory exceeds this share of what is free
     budget: Budget = field(default_factory=Budget)
     agent: AgentSettings = field(default_factory=AgentSettings)
@@ -598,7 +634,7 @@ def validate(cfg: DictConfig) -> TopLevel:
     )
 
     for group in COMPONENT_GROUPS:
-        _check_component_keys(cfg, group)
+        check_component_keys(cfg, group)
     capacity = cfg.replay.get("capacity")
     if capacity is not None and a.batch_size > capacity and not rollout:
         raise ConfigError(
@@ -657,7 +693,7 @@ def _check_refilling(top: TopLevel, optimizer: str) -> None:
         )
 
 
-def _check_component_keys(cfg: DictConfig, group: str) -> None:
+def check_component_keys(cfg: DictConfig, group: str) -> None:
     node = cfg[group]
     target = node.get("_target_")
     if target is None:

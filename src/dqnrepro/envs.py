@@ -178,9 +178,7 @@ class AtariSpec(EnvSpec):
         # the wrapper repeats actions itself, so ALE must not (frameskip=1); render_mode="rgb_array"
         # renders the game's own 210x160 colour screen, not the agent's 84x84 grey frames
         rendering: dict[str, Any] = {"render_mode": render_mode} if render_mode else {}
-        env = gym.make(
-            self.id, max_episode_steps=self.max_episode_steps, frameskip=1, **rendering, **self.kwargs
-        )
+        env = gym.make(self.id, frameskip=1, **rendering, **self.kwargs)
         env = gym.wrappers.AtariPreprocessing(
             env,
             noop_max=self.noop_max,
@@ -191,6 +189,8 @@ class AtariSpec(EnvSpec):
             scale_obs=False,  # uint8 frames; the network scales them
         )
         env = LifeLossSignal(env)
+        if self.max_episode_steps is not None:  # agent steps: the limit sits above the action repeat
+            env = gym.wrappers.TimeLimit(env, self.max_episode_steps)
         if self.stack > 1:
             env = gym.wrappers.FrameStackObservation(env, self.stack, padding_type="zero")
         check_spaces(self.id, env.observation_space, env.action_space)

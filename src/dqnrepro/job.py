@@ -26,6 +26,7 @@ from dqnrepro.config import (
     LoggingSettings,
     TopLevel,
     apply_command_line_choices,
+    apply_smoke,
     check_deletions,
     is_under,
     validate,
@@ -148,7 +149,7 @@ def prepare_job(
     """Validate, build, decide the output folder and the runs; MLflow runs start only once all of that
     worked. Inside a sweep, the runs join the sweep's study and nest under its parent run."""
     check_deletions(overrides)
-    cfg = apply_command_line_choices(cfg, overrides)
+    cfg = apply_smoke(apply_command_line_choices(cfg, overrides))
     overrides = redact_overrides(overrides)  # what is logged and saved of them: no store's password
     settings = validate(cfg)
     torch.set_num_threads(settings.torch_threads)

@@ -34,8 +34,9 @@ from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock
 from dqnrepro.config import Budget, DebugSettings, EvalSettings
 from dqnrepro.errors import ConfigError
-from dqnrepro.files import atomic_write, atomic_write_text
+from dqnrepro.files import atomic_write_text
 from dqnrepro.learners import agent_slice
+from dqnrepro.policy import policy_spec, save_policy
 from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
@@ -239,7 +240,9 @@ class AgentLifecycle:
         agent_dir = records.agent_dir(seed)
         atomic_write_text(agent_dir / "episodes.csv", episodes_csv(state.episodes.history[k]))
         learned = c.learner.agent_state(row)
-        atomic_write(agent_dir / "policy.pt", lambda tmp: torch.save(learned["online"], tmp))
+        policy = save_policy(
+            agent_dir / "policy.pt", self.policy_spec(k, env_step, eval_mean), learned["online"]
+        )
         checkpoint = save_checkpoint(
             agent_dir / "checkpoint.pt",
             {
@@ -258,12 +261,28 @@ class AgentLifecycle:
         videos = self.write_videos(k, agent_dir)
         for path in [agent_dir / name for name in ("episodes.csv", "policy.pt", "checkpoint.pt")] + videos:
             tracker.log_artifact(seed, path)
+        tracker.log_model(seed, policy, step=env_step)
         tracker.set_tags(seed, {"checkpoint": str(checkpoint)})
         tracker.end_run(seed, "FINISHED")
         state.results[seed] = AgentResult(
             seed, tracker.runs[seed], eval_mean, eval_std, summary, checkpoint, returns
         )
         state.population.retire(k)
+
+    def policy_spec(self, k: int, env_step: int, eval_mean: float) -> dict:
+        """What agent k's policy file says of itself (``policy.policy_spec``) and where it came from."""
+        records, c = self.records, self.state.components
+        resolved, seed = records.resolved, records.seeds[k]
+        trained = {
+            "seed": seed,
+            "run_id": records.tracker.runs[seed],
+            "experiment": resolved.get("experiment_name"),
+            "study": resolved.get("study"),
+            "env_steps": env_step,
+            "final_eval_mean": eval_mean,
+        }
+        evaluator = c.evaluator
+        return policy_spec(resolved, evaluator.obs_shape, evaluator.obs_dtype, c.n_actions, trained)
 
     def time_to_solve(self, k: int, env_step: int) -> dict[str, float]:
         """Agent k solved (its final evaluation reached the threshold): its time to solve is its first

@@ -289,7 +289,7 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
     """Compose and check every job, pilot each distinct one, and say what the launch will cost."""
     from hydra import compose
 
-    from dqnrepro.config import validate, variant_hash
+    from dqnrepro.config import apply_command_line_choices, apply_smoke, validate, variant_hash
 
     job_overrides, mode = jobs_of(config, multirun)
     lanes, where = lanes_of(config, mode, len(job_overrides))
@@ -298,6 +298,7 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
     hashes: dict[str, str] = {}
     for overrides in job_overrides:
         cfg = compose(config_name="train", overrides=[*overrides, "plan=false"])
+        cfg = apply_smoke(apply_command_line_choices(cfg, overrides))  # as the job will see it
         check_before_hydra(cfg, run_dir=False)
         resolved = OmegaConf.to_container(cfg, resolve=True)
         assert isinstance(resolved, dict)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
+from dqnrepro.policy_model import log_policy_model
 from dqnrepro.uris import check_store_scheme, credentials_removed, tag_filter, without_credentials
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
@@ -318,6 +319,15 @@ class ArtifactWrite:
 
 
 @dataclass(frozen=True)
+class ModelWrite:
+    """The agent's policy file as the run's MLflow model (``policy_model.log_policy_model``)."""
+
+    run_id: str
+    local_path: str
+    step: int
+
+
+@dataclass(frozen=True)
 class RunEnd:
     run_id: str
     status: str
@@ -335,7 +345,7 @@ class EndJobRuns:
     reason: str
 
 
-Write = TagsWrite | ArtifactWrite | RunEnd | EndJobRuns
+Write = TagsWrite | ArtifactWrite | ModelWrite | RunEnd | EndJobRuns
 
 
 def send(client: MlflowClient, write: Write, patience_s: float = LOCKED_WAIT_S) -> None:
@@ -349,6 +359,8 @@ def send(client: MlflowClient, write: Write, patience_s: float = LOCKED_WAIT_S) 
             )
         case ArtifactWrite(run_id, local_path, artifact_path):
             client.log_artifact(run_id, local_path, artifact_path)
+        case ModelWrite(run_id, local_path, step):
+            log_policy_model(client, run_id, local_path, step)
         case RunEnd(run_id, status, reason):
             if reason:
                 with_retry(
@@ -380,6 +392,8 @@ def unsent_entry(record: dict[str, Any], write: Write) -> None:
             runs.setdefault(run_id, {}).setdefault("tags", {}).update(tags)
         case ArtifactWrite(run_id, local_path, artifact_path):
             runs.setdefault(run_id, {}).setdefault("artifacts", []).append([local_path, artifact_path])
+        case ModelWrite(run_id, local_path, step):
+            runs.setdefault(run_id, {}).setdefault("models", []).append([local_path, step])
         case RunEnd(run_id, status, reason):
             run = runs.setdefault(run_id, {})
             if reason:
@@ -428,6 +442,8 @@ class RunTracker(Protocol):
     def set_tags(self, seed: int, tags: Mapping[str, str]) -> None: ...
 
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None: ...
+
+    def log_model(self, seed: int, policy_file: Path, step: int) -> None: ...
 
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None: ...
 
@@ -643,6 +659,10 @@ class Tracker:
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
         self._write(ArtifactWrite(self.runs[seed], str(path), artifact_path))
 
+    def log_model(self, seed: int, policy_file: Path, step: int) -> None:
+        """The agent's policy file as its run's MLflow model ``policy`` (the dqnrepro flavour)."""
+        self._write(ModelWrite(self.runs[seed], str(policy_file), int(step)))
+
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:
         self._write(RunEnd(self.runs[seed], status, reason))
 
@@ -677,7 +697,7 @@ IMPORTABLE_TAGS = {"checkpoint", "resumed_at_env_step", "failed_at_env_step", "l
 IMPORTABLE_TAGS |= {"status_reason"}
 END_STATUSES = {"FINISHED", "FAILED", "KILLED"}
 WRITABLE_STATUSES = ("RUNNING", "KILLED")  # a run its job may still be writing (KILLED: a stopped job's)
-RUN_PARTS = {"metrics", "tags", "artifacts", "status"}
+RUN_PARTS = {"metrics", "tags", "artifacts", "models", "status"}
 
 
 def read_unsent(path: Path) -> tuple[str, dict[str, dict], list[EndJobRuns]]:
@@ -726,6 +746,11 @@ def _check_unsent_run(run_id: Any, run: Any, bad: Callable[[str], NoReturn]) -> 
         for a in artifacts
     ):
         bad("each artifact is [local file, artifact folder or null]")
+    models = run.get("models", [])
+    if not isinstance(models, list) or not all(
+        isinstance(m, list) and len(m) == 2 and texts(m[0]) and type(m[1]) is int for m in models
+    ):
+        bad("each model is [local policy file, env step]")
     if "status" in run and run["status"] not in END_STATUSES:
         bad(f"status {run['status']!r} is not one of {sorted(END_STATUSES)}")
 
@@ -833,6 +858,8 @@ def _send_unsent(client: MlflowClient, path: Path, uri: str, runs: dict, job_end
                 with_retry(client.log_batch, run_id, tags=[RunTag(k, v) for k, v in run["tags"].items()])
             for local, artifact_path in run.get("artifacts", []):
                 client.log_artifact(run_id, local, artifact_path)
+            for local, step in run.get("models", []):
+                log_policy_model(client, run_id, local, step)
             if run.get("status"):
                 with_retry(client.set_terminated, run_id, run["status"])
             del left[run_id]
@@ -873,12 +900,14 @@ def _import_plan(client: MlflowClient, folder: Path, run_id: str, run: dict) -> 
         refuse(f"it was not started by the job of {folder} (its resume_checkpoint tag: {checkpoint!r})")
     if stored.info.status not in WRITABLE_STATUSES:
         refuse(f"it is {stored.info.status} in the store; an import writes only into RUNNING or KILLED runs")
-    for local, _ in run.get("artifacts", []):
+    for local, _ in run.get("artifacts", []) + run.get("models", []):
         if not Path(local).resolve().is_relative_to(folder) or not Path(local).is_file():
             refuse(f"artifact {local!r} is not a file in the job's folder {folder}")
     status = run.get("status")
     changes = [f"{len(run.get('metrics', []))} metric points", f"{len(run.get('tags', {}))} tags"]
     changes.append(f"{len(run.get('artifacts', []))} artifacts")
+    if run.get("models"):
+        changes.append(f"{len(run['models'])} policy models")
     if status:
         changes.append(f"status {stored.info.status} -> {status}")
     return f"run {run_id} ({stored.info.run_name}): " + ", ".join(changes)
@@ -914,6 +943,9 @@ class NullTracker:
         pass
 
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
+        pass
+
+    def log_model(self, seed: int, policy_file: Path, step: int) -> None:
         pass
 
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:

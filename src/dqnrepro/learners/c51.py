@@ -27,6 +27,32 @@ def check_support(num_atoms: int, v_min: float, v_max: float) -> None:
         raise ValueError(f"v_min ({v_min}) must be below v_max ({v_max})")
 
 
+# The support of each conf/learner/ option of C51 and the env family it is for (env ids' prefix): a
+# return outside [v_min, v_max] is clipped to its end, so a support from another family (Atari's
+# [-10, 10] for CartPole, whose returns reach 100) caps what the agent can value.
+SUPPORTS = {
+    "c51": ("ALE/", (-10.0, 10.0)),  # clipped rewards (Bellemare et al. 2017)
+    "c51_minatar": ("MinAtar/", (-100.0, 100.0)),
+    "c51_cartpole": ("CartPole-", (0.0, 100.0)),  # +1 per step, gamma 0.99: returns in [0, 100]
+}
+
+
+def support_advice(env_id: str, v_min: float, v_max: float) -> str | None:
+    """A warning when the support is another env family's option's, naming the option that fits
+    (None when it fits, or when it is the user's own choice of bounds)."""
+    chosen = next((name for name, (_, bounds) in SUPPORTS.items() if bounds == (v_min, v_max)), None)
+    if chosen is None or env_id.startswith(SUPPORTS[chosen][0]):
+        return None
+    fitting = next((name for name, (prefix, _) in SUPPORTS.items() if env_id.startswith(prefix)), None)
+    what = (
+        f"learner {chosen}'s support [{v_min:g}, {v_max:g}] is for {SUPPORTS[chosen][0]} envs, not {env_id}"
+    )
+    if fitting is not None:
+        lo, hi = SUPPORTS[fitting][1]
+        return f"{what}: choose learner={fitting} ([{lo:g}, {hi:g}]), or set learner.v_min and learner.v_max"
+    return f"{what}: set learner.v_min and learner.v_max to the range of {env_id}'s discounted returns"
+
+
 class C51Learner(PopulationLearner):
     """Categorical distributional Q-learning for a population (network outputs: logits ``[K, B, A, N]``)."""
 
@@ -46,6 +72,11 @@ class C51Learner(PopulationLearner):
         num_atoms = settings.get("num_atoms", 51)
         check_support(num_atoms, settings.get("v_min", -10.0), settings.get("v_max", 10.0))
         return {"atoms": int(num_atoms)}
+
+    @classmethod
+    def settings_advice(cls, env_id: str, **settings: Any) -> str | None:
+        """What the build warns about: a support from another env family (``support_advice``)."""
+        return support_advice(env_id, float(settings.get("v_min", -10.0)), float(settings.get("v_max", 10.0)))
 
     def q_values(self, outputs: torch.Tensor) -> torch.Tensor:
         return (outputs.softmax(dim=-1) * self.support).sum(dim=-1)
