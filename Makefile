@@ -24,7 +24,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test test-fast lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot clean
+.PHONY: help install train test test-fast lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot check-install clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -122,6 +122,23 @@ server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend +
 
 screenshot: install ## docs/mlflow_sweep.png: the newest sweep's run comparison in the MLflow UI (needs chromium)
 	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep.png
+
+# The console scripts from a non-editable install (pip install . into a fresh virtualenv, the config files
+# as package data), run from an empty folder: help, a smoke training, its evaluation, its report.
+CHECK_DIR ?= $(shell mktemp -d)
+check-install: ## pip install . into a fresh venv (not editable) and run the console scripts from an empty folder
+	$(PYTHON) -m venv $(CHECK_DIR)/venv
+	$(CHECK_DIR)/venv/bin/python -m pip install --quiet --upgrade pip
+	$(CHECK_DIR)/venv/bin/python -m pip install --quiet "$(TORCH_SPEC)"
+	$(CHECK_DIR)/venv/bin/python -m pip install --quiet .
+	rm -rf build
+	mkdir -p $(CHECK_DIR)/run
+	cd $(CHECK_DIR)/run && time ../venv/bin/dqnrepro-train --help | grep -c experiment
+	cd $(CHECK_DIR)/run && ../venv/bin/dqnrepro-train +experiment=cartpole smoke=true logging.progress=false
+	cd $(CHECK_DIR)/run && ../venv/bin/dqnrepro-evaluate outputs/cartpole/* --episodes 3 --video --seed 1
+	cd $(CHECK_DIR)/run && ../venv/bin/dqnrepro-report --store sqlite:///$(CHECK_DIR)/run/mlflow.db --out reports
+	ls $(CHECK_DIR)/run/reports/*/report.html
+	@echo "check-install: the console scripts work from a non-editable install ($(CHECK_DIR))"
 
 clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .import_linter_cache outputs multirun reports src/*.egg-info

@@ -8,7 +8,6 @@ components cannot be built leaves nothing behind.
 from __future__ import annotations
 
 import inspect
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -20,6 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro.clocks import Updates
 from dqnrepro.config import ConfigError, TopLevel, build, default_config
+from dqnrepro.console import say
 from dqnrepro.envs import EnvSpec
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ExplorationSchedule
@@ -257,7 +257,7 @@ def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
     advice = getattr(learner_class, "settings_advice", None)
     message = advice(str(cfg.env.id), **settings) if advice is not None and "env" in cfg else None
     if message:  # a warning, not a refusal: the bounds may be meant
-        print(f"dqnrepro: warning: {message}", file=sys.stderr)
+        say(f"dqnrepro: warning: {message}", error=True)
     own_loss = getattr(learner_class, "OWN_LOSS", None)
     if own_loss and OmegaConf.to_container(cfg.loss, resolve=True) != default_config()["loss"]:
         raise ConfigError(

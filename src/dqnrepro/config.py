@@ -29,6 +29,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
+from dqnrepro.config_files import CONF_DIR  # package data; the checkout's conf/ links to it
 from dqnrepro.errors import ConfigError
 from dqnrepro.uris import check_store_scheme
 
@@ -46,7 +47,6 @@ COMPONENT_GROUPS = (
 )
 
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 # groups of presets, chosen with +group=...
 PRESET_GROUPS = ("experiment", "ablation", "rainbow_ablation", "hparams_search")
 

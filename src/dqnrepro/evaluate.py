@@ -358,7 +358,13 @@ def log_evaluation(ev: Evaluation, args: argparse.Namespace, uri: str) -> str:
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    from dqnrepro.tracking import check_local_store, check_mlflow_schema, local_artifact_root
+    from dqnrepro.tracking import (
+        EXPERIMENT_KIND,
+        TRAINING_KIND,
+        check_local_store,
+        check_mlflow_schema,
+        local_artifact_root,
+    )
 
     check_local_store(uri)
     check_mlflow_schema(uri)
@@ -375,7 +381,11 @@ def log_evaluation(ev: Evaluation, args: argparse.Namespace, uri: str) -> str:
         name = f"{agent.spec.get('trained', {}).get('experiment') or 'dqnrepro'}-evaluations"
         found = client.get_experiment_by_name(name)
         experiment_id = (
-            found.experiment_id if found else client.create_experiment(name, local_artifact_root(uri))
+            found.experiment_id
+            if found
+            else client.create_experiment(
+                name, local_artifact_root(uri), tags={EXPERIMENT_KIND: TRAINING_KIND}
+            )
         )
     tags = {"dqnrepro.kind": "evaluation", "source": str(args.source)}
     tags.update({"evaluated_run_id": agent.run_id} if agent.run_id else {})

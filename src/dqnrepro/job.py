@@ -32,6 +32,7 @@ from dqnrepro.config import (
     validate,
     variant_hash,
 )
+from dqnrepro.console import note
 from dqnrepro.fast import tracker_process
 from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
@@ -64,6 +65,18 @@ class Job:
     resumed: dict | None = None  # the population checkpoint this job continues
     locks: list[JobLock] = field(default_factory=list)  # held for the job's life: its folder's, its runs'
     run_tags: dict[int, dict[str, str]] = field(default_factory=dict)  # seed -> its run's tags, to start it
+    sweep: SweepContext | None = None  # the sweep it is one of: its runs are named by what sets it apart
+    job_num: int | None = None  # its number in the sweep
+
+    @property
+    def display_name(self) -> str:
+        """How the job is shown (progress bar): its experiment, and in a sweep its number and what sets
+        it apart (at most 48 characters)."""
+        if self.sweep is None:
+            return self.name
+        label = self.sweep.job_label(self.variant)
+        shown = f"{self.name} #{self.job_num}" + (f" {label}" if label else "")
+        return shown if len(shown) <= 48 else shown[:45] + "..."
 
     def agent_dir(self, seed: int, make: bool = True) -> Path:
         """``<out>/seed<N>``, made if missing. A link there is refused, never followed: the folder may have
@@ -93,7 +106,8 @@ class Job:
 
     def start_agent_runs(self, seeds: list[int]) -> None:
         """Start the MLflow runs of ``seeds`` (tagged, with every parameter and the config files)."""
-        names = [f"{self.name}/seed{s}" for s in seeds]
+        label = self.sweep.job_label(self.variant) if self.sweep is not None else ""
+        names = [f"{self.name}/{label}/seed{s}" if label else f"{self.name}/seed{s}" for s in seeds]
         try:
             runs = self.tracker.start_runs(
                 seeds, names, [self.run_tags[s] for s in seeds], flatten(self.resolved)
@@ -189,7 +203,8 @@ def prepare_job(
     _check_writable(out, make=True)
     lock = lock or _lock_folder(out, "output_dir")
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
-    job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed, locks=[lock])
+    job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed, [lock], sweep=sweep)
+    job.job_num = job_num
     job.run_tags = _run_tags(job, [o for o in overrides if not o.startswith("resume=")], sweep, job_num)
     if resumed is None:
         _start_runs(job, overrides)
@@ -305,3 +320,7 @@ def _start_runs(job: Job, overrides: list[str]) -> None:
     atomic_write_text(job.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
     atomic_write_text(job.out / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
     job.start_agent_runs(job.seeds[: job.settings.rows])
+    note(
+        f"job {job.display_name}: study {job.study}, seeds {job.seeds}, folder {job.out}, store "
+        f"{without_credentials(resolve_tracking_uri(job.settings.tracking_uri))}, variant {job.variant}"
+    )

@@ -19,7 +19,6 @@ import contextlib
 import csv
 import io
 import signal
-import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -33,6 +32,7 @@ from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock
 from dqnrepro.config import Budget, DebugSettings, EvalSettings
+from dqnrepro.console import note, say
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
 from dqnrepro.learners import agent_slice
@@ -165,7 +165,7 @@ class AgentLifecycle:
                 episode_returns_of(agent_dir / "episodes.csv"),
             )
             state.population.retire(k)
-            print(f"dqnrepro: seed {seed} finished after the checkpoint; its result stands", file=sys.stderr)
+            say(f"dqnrepro: seed {seed} finished after the checkpoint; its result stands", error=True)
         if finished:
             self.refill()
             state.population.drop_retired(state.holders())
@@ -264,6 +264,10 @@ class AgentLifecycle:
         tracker.log_model(seed, policy, step=env_step)
         tracker.set_tags(seed, {"checkpoint": str(checkpoint)})
         tracker.end_run(seed, "FINISHED")
+        note(
+            f"seed {seed} finished at env step {env_step}: final eval {eval_mean:.1f} +- {eval_std:.1f} "
+            f"({'solved' if solved else 'not solved'}), run {tracker.runs[seed]}, {agent_dir}"
+        )
         state.results[seed] = AgentResult(
             seed, tracker.runs[seed], eval_mean, eval_std, summary, checkpoint, returns
         )

@@ -42,11 +42,23 @@ class SweepContext:
     experiment_name: str
     parent_run_id: str
     records_dir: str  # where each job leaves its JobRecord
+    # the launch's overrides that every job shares (no sweep syntax): a job's runs are named by the rest
+    fixed_overrides: list[str] = field(default_factory=list)
+
+    def job_label(self, variant: str) -> str:
+        """What sets a job apart in the sweep: its variant's overrides of keys the launch does not fix ("" if
+        none). By key: Hydra hands a job its overrides re-spelled (``smoke=true`` becomes ``smoke=True``)."""
+        fixed = {_key(o) for o in self.fixed_overrides}
+        return " ".join(o for o in variant.split() if _key(o) not in fixed and o != "default")
 
     @classmethod
     def from_env(cls) -> SweepContext | None:
         raw = os.environ.get(ENV_VAR)
         return cls(**json.loads(raw)) if raw else None
+
+
+def _key(override: str) -> str:
+    return override.split("=", 1)[0].lstrip("+~")
 
 
 @dataclass
@@ -59,6 +71,7 @@ class JobRecord:
     objective: float = float("nan")
     final_evals: list[float] = field(default_factory=list)
     run_ids: list[str] = field(default_factory=list)
+    solved: list[bool] = field(default_factory=list)  # per agent: its final greedy eval >= the env's score
     wall_time_s: float = float("nan")
 
     def write(self, records_dir: str | Path) -> None:
@@ -80,12 +93,14 @@ def summarize(records: list[JobRecord]) -> pd.DataFrame:
     for variant in sorted({r.variant for r in records}):
         jobs = [r for r in records if r.variant == variant]
         evals = np.array([e for r in jobs if r.status == "FINISHED" for e in r.final_evals])
+        solved = [s for r in jobs if r.status == "FINISHED" for s in r.solved]
         rows.append(
             {
                 "variant": variant,
                 "jobs": len(jobs),
                 "failed": sum(r.status != "FINISHED" for r in jobs),
                 "agents": int(evals.size),
+                "solved": int(sum(solved)),
                 "objective_iqm_final_eval": iqm(evals) if evals.size else float("nan"),
                 "mean_final_eval": float(evals.mean()) if evals.size else float("nan"),
             }
@@ -183,7 +198,10 @@ class SweepCallback(Callback):
         )
         records_dir = Path(str(config.hydra.sweep.dir)).resolve() / ".dqnrepro-jobs"
         records_dir.mkdir(parents=True, exist_ok=True)
-        self.context = SweepContext(study, uri, name, parent.info.run_id, str(records_dir))
+        fixed, swept = split_overrides(list(config.hydra.overrides.task))
+        swept.update(searched_params(config))
+        log_sweep_params(self.tracker.client, parent.info.run_id, swept, fixed)
+        self.context = SweepContext(study, uri, name, parent.info.run_id, str(records_dir), fixed)
         os.environ[ENV_VAR] = json.dumps(asdict(self.context))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
@@ -196,6 +214,7 @@ class SweepCallback(Callback):
         table_path = Path(ctx.records_dir) / "sweep_summary.csv"
         table.to_csv(table_path, index=False)
         client.log_artifact(ctx.parent_run_id, str(table_path))
+        log_sweep_metrics(client, ctx, table)
         client.set_tag(ctx.parent_run_id, "jobs", str(len(records)))
         client.set_tag(ctx.parent_run_id, "failed_jobs", str(len(failed)))
         client.set_terminated(
@@ -205,6 +224,63 @@ class SweepCallback(Callback):
         os.environ.pop(ENV_VAR, None)
         if failed:
             sys.exit(1)
+
+
+def split_overrides(overrides: list[str]) -> tuple[list[str], dict[str, str]]:
+    """A launch's overrides: the ones every job shares, and the swept ones (key -> what it sweeps)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    fixed, swept = [], {}
+    for text, parsed in zip(overrides, OverridesParser.create().parse_overrides(overrides), strict=True):
+        if parsed.is_sweep_override():
+            swept[parsed.get_key_element()] = text.split("=", 1)[1]
+        else:
+            fixed.append(text)
+    return fixed, swept
+
+
+def searched_params(config: DictConfig) -> dict[str, str]:
+    """An Optuna search's parameters (``hydra.sweeper.params``), as the sweep's YAML states them."""
+    params = config.hydra.sweeper.get("params") if "sweeper" in config.hydra else None
+    return {str(k): str(v) for k, v in (params or {}).items()}
+
+
+def log_sweep_params(client: Any, run_id: str, swept: dict[str, str], fixed: list[str]) -> None:
+    """The parent run's params: each swept key with what it sweeps, each shared override's value."""
+    from mlflow.entities import Param
+
+    params = {key.lstrip("+~"): values for key, values in swept.items()}
+    for text in fixed:
+        key, _, value = text.partition("=")
+        params.setdefault(key.lstrip("+~"), value)
+    client.log_batch(run_id, params=[Param(k[:250], str(v)[:6000]) for k, v in params.items()])
+
+
+def log_sweep_metrics(client: Any, ctx: SweepContext, table: pd.DataFrame) -> None:
+    """The parent run's metrics: per variant (``v<i>/...``, its overrides in tag ``v<i>``) the IQM and mean
+    of its agents' final greedy evals and its solved share; overall the best variant's IQM."""
+    from mlflow.entities import Metric, RunTag
+
+    now = int(datetime.now().timestamp() * 1000)
+    metrics, tags = [], []
+    for i, row in enumerate(table.itertuples(index=False)):
+        agents = max(int(row.agents), 1)
+        values = {
+            "iqm_final_eval": row.objective_iqm_final_eval,
+            "mean_final_eval": row.mean_final_eval,
+            "solved_fraction": row.solved / agents,
+            "agents": row.agents,
+            "failed_jobs": row.failed,
+        }
+        metrics += [Metric(f"v{i}/{k}", float(v), now, 0) for k, v in values.items() if np.isfinite(v)]
+        tags.append(RunTag(f"v{i}", (ctx.job_label(str(row.variant)) or str(row.variant))[:5000]))
+    finite = table["objective_iqm_final_eval"].dropna() if len(table) else table
+    if len(finite):
+        metrics.append(Metric("best_iqm_final_eval", float(finite.max()), now, 0))
+        metrics.append(
+            Metric("solved_fraction", float(table["solved"].sum() / max(table["agents"].sum(), 1)), now, 0)
+        )
+    client.log_batch(ctx.parent_run_id, metrics=metrics, tags=tags)
 
 
 def format_summary(ctx: SweepContext, records: list[JobRecord], table: pd.DataFrame) -> str:

@@ -454,6 +454,12 @@ class RunTracker(Protocol):
     def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None: ...
 
 
+# MLflow 3's UI opens an experiment by its kind: without one it guesses, and shows its GenAI view (traces)
+# to an experiment of training runs; "custom_model_development" opens the runs table ("Model training").
+EXPERIMENT_KIND = "mlflow.experimentKind"
+TRAINING_KIND = "custom_model_development"
+
+
 class Tracker:
     """Runs of one population: ``runs[seed]`` is that agent's MLflow run id.
 
@@ -509,10 +515,14 @@ class Tracker:
 
         found = self.client.get_experiment_by_name(name)
         if found is not None:
+            if found.tags.get(EXPERIMENT_KIND) is None:  # one made before the kind was set
+                self.client.set_experiment_tag(found.experiment_id, EXPERIMENT_KIND, TRAINING_KIND)
             return found.experiment_id
         try:
             return self.client.create_experiment(
-                name, artifact_location=local_artifact_root(self.tracking_uri)
+                name,
+                artifact_location=local_artifact_root(self.tracking_uri),
+                tags={EXPERIMENT_KIND: TRAINING_KIND},
             )
         except MlflowException:  # created meanwhile by a parallel job
             found = self.client.get_experiment_by_name(name)

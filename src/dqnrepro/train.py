@@ -47,7 +47,8 @@ from dqnrepro.build import Components
 from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock, Rows
-from dqnrepro.config import ConfigError
+from dqnrepro.config import CONF_DIR, ConfigError
+from dqnrepro.console import say
 from dqnrepro.costs import CpuShare, SolveTimes, solve_cost, solved_count
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.job import Job, prepare_job, variant_of
@@ -119,7 +120,7 @@ def train_job(job: Job, components: Components) -> TrainResult:
         job.settings.checkpoint.every_env_steps,
     )
     lifecycle = AgentLifecycle(job, job.settings.budget, job.settings.eval, state, checkpointer)
-    monitor = Monitor(job.tracker, job.seeds, job.name, job.settings, state, lifecycle)
+    monitor = Monitor(job.tracker, job.seeds, job.display_name, job.settings, state, lifecycle)
     with stop_signals() as stop:
         try:
             seeds = [s for seed in job.seeds for s in env_seeds(seed, components.spec.num_envs)]
@@ -176,7 +177,7 @@ def restore(job: Job, state: LoopState, lifecycle: AgentLifecycle) -> None:
     lifecycle.keep_finished(job.reopen_runs())
     for k in state.population.active_agents():
         job.tracker.set_tags(job.seeds[k], {"resumed_at_env_step": str(state.env_step)})
-    print(f"dqnrepro: resumed {job.resumed['path']} at env step {state.env_step}", file=sys.stderr)
+    say(f"dqnrepro: resumed {job.resumed['path']} at env step {state.env_step}", error=True)
 
 
 def train_loop(
@@ -338,7 +339,7 @@ def verdict(result: TrainResult) -> str:
 DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)  # said in one line, not as a traceback
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
 def main(cfg: DictConfig) -> float:
     hc = HydraConfig.get()
     overrides = list(hc.overrides.task)
@@ -347,17 +348,17 @@ def main(cfg: DictConfig) -> float:
         try:
             result = run_training(cfg, overrides, output_dir=hc.runtime.output_dir)
         except ConfigError as err:
-            print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+            say(f"dqnrepro: configuration error: {err}", error=True)
             sys.exit(2)
         except TrainingInterrupted as stopped:
-            print(f"dqnrepro: {stopped}", file=sys.stderr)
+            say(f"dqnrepro: {stopped}", error=True)
             sys.exit(128 + signal.Signals[stopped.signal_name].value)
         except OSError as err:
             if err.errno not in DISK_ERRORS:
                 raise
-            print(f"dqnrepro: {err.strerror}", file=sys.stderr)  # the runs are FAILED with this reason
+            say(f"dqnrepro: {err.strerror}", error=True)  # the runs are FAILED with this reason
             sys.exit(1)
-        print(report(result))
+        say(report(result))
         return result.objective
     # One job of a sweep: a failure is recorded for the sweep's summary instead of ending the sweep
     # (Hydra would stop at, and report, only the first failed job); the sweeper sees NaN.
@@ -367,9 +368,10 @@ def main(cfg: DictConfig) -> float:
         result = run_training(cfg, overrides, hc.runtime.output_dir, sweep=sweep, job_num=record.job_num)
         record.status, record.objective = "FINISHED", result.objective
         record.final_evals = [a.final_eval_mean for a in result.agents]
+        record.solved = [a.final_eval_mean >= result.solved_score for a in result.agents]
         record.run_ids = [a.run_id for a in result.agents]
         record.wall_time_s = result.wall_time_s
-        print(report(result))
+        say(report(result))
     except TrainingInterrupted as stopped:
         # Pre-empted (SLURM sends SIGTERM or SIGUSR2): checkpointed; hand the signal on to whatever
         # handled it before (submitit's requeues the job, which then resumes with resume=auto).
@@ -380,7 +382,7 @@ def main(cfg: DictConfig) -> float:
     except Exception as err:
         record.reason = f"{type(err).__name__}: {err}"
         if isinstance(err, ConfigError):
-            print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+            say(f"dqnrepro: configuration error: {err}", error=True)
         else:
             traceback.print_exc()
     finally:

@@ -15,6 +15,7 @@ defaults:
   - learner: dqn
   - env: cartpole
   - override hydra/launcher: joblib   # multirun (-m): parallel processes, as many as the machine's cores
+  - override hydra/job_logging: dqnrepro   # train.log in the job's folder: what the job says (console.py)
   - _self_
 
 experiment_name: default   # MLflow experiment; every preset sets its own
