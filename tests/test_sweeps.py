@@ -86,6 +86,23 @@ def test_a_failing_job_is_failed_in_mlflow_and_listed_while_the_others_finish(tm
     assert failed.data.tags["status_reason"].startswith("non-finite loss")
     assert "optimizer.lr=1e+30" in failed.data.tags["variant"]
     assert parent.data.tags["failed_jobs"] == "1"
+    # runs you can find: each child named by what sets its job apart, the parent carrying the sweep
+    names = sorted(r.info.run_name for r in runs)
+    assert len(set(names)) == 4 and all(n.startswith("cartpole_corrected/optimizer.lr=") for n in names)
+    assert parent.data.params["optimizer.lr"] == "1e-3,5e-4,3e-4,1e30"
+    assert parent.data.params["experiment"] == "cartpole_corrected"
+    labels = {parent.data.tags[f"v{i}"] for i in range(4)}
+    assert labels == {n.split("/")[1] for n in names}
+    finished = [i for i in range(4) if parent.data.tags[f"v{i}"] != "optimizer.lr=1e+30"]
+    assert all(f"v{i}/iqm_final_eval" in parent.data.metrics for i in finished)
+    assert all(parent.data.metrics[f"v{i}/solved_fraction"] == 0.0 for i in finished)  # 300 steps
+    assert "best_iqm_final_eval" in parent.data.metrics
+    # each job's train.log holds its log: its start, its agent's end, its result
+    logs = sorted(tmp_path.glob("multirun/*/*/*/train.log"))
+    assert len(logs) == 4
+    first = logs[0].read_text()
+    assert "[dqnrepro][INFO] job cartpole_corrected #0 optimizer.lr=" in first
+    assert "seed 0 finished at env step 300" in first and "final eval over seeds" in first
 
 
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")

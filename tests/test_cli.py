@@ -1,0 +1,79 @@
+"""The console scripts: dqnrepro-train's --help read from the config files (every preset, group, option and
+key; a new preset file shows up), without importing torch, Hydra or MLflow; Hydra's tab completion; a
+smoke training through the script with its train.log, then its evaluation."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from conftest import CONF, subprocess_env
+from dqnrepro.cli import train_help
+
+SCRIPTS = Path(sys.executable).parent
+
+
+def test_train_help_lists_what_the_config_files_hold_without_heavy_imports(tmp_path):
+    heavy = "('torch', 'hydra', 'mlflow', 'omegaconf')"
+    probe = "import sys; from dqnrepro.cli import train_help; train_help(); "
+    probe += f"print([m for m in {heavy} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=subprocess_env())
+    assert out.stdout.strip() == "[]", out.stderr
+    text = train_help()
+    for group in ("experiment", "ablation", "rainbow_ablation", "hparams_search"):
+        for preset in (CONF / group).glob("*.yaml"):
+            assert f"  {preset.stem} " in text, preset
+    for group in ("network", "replay", "exploration", "learner", "env", "optimizer", "target_update"):
+        options = {p.stem for p in (CONF / group).glob("*.yaml")}
+        line = next(row for row in text.splitlines() if row.startswith(f"  {group} "))
+        assert set(line.split(None, 1)[1].split(" | ")) == options
+    for key in (
+        "seed=0",
+        "smoke=false",
+        "plan=false",
+        "budget.env_steps=50_000",
+        "eval.every_env_steps=null",
+    ):
+        assert any(row.split()[:1] == [key] for row in text.splitlines()), key
+    # read from the files as they are: a new preset is listed with its header's first line
+    conf = tmp_path / "conf"
+    shutil.copytree(CONF, conf)
+    (conf / "experiment" / "brand_new.yaml").write_text("# @package _global_\n# A preset added just now.\n")
+    assert "  brand_new " in train_help(conf) and "A preset added just now." in train_help(conf)
+
+
+def test_the_console_scripts_train_complete_and_evaluate(tmp_path):
+    env = subprocess_env()
+    helped = subprocess.run([SCRIPTS / "dqnrepro-train", "--help"], capture_output=True, text=True, env=env)
+    assert helped.returncode == 0 and "+experiment=PRESET" in helped.stdout
+    completion = subprocess.run(
+        [SCRIPTS / "dqnrepro-train", "-sc", "query=bash"],
+        capture_output=True,
+        text=True,
+        env={**env, "COMP_LINE": "dqnrepro-train +experiment=cartpole_t"},
+    )
+    assert completion.stdout.split() == ["+experiment=cartpole_tuned"], completion.stderr
+    trained = subprocess.run(
+        [SCRIPTS / "dqnrepro-train", "+experiment=cartpole", "smoke=true", "logging.progress=false"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert trained.returncode == 0, trained.stderr[-2000:]
+    (job,) = tmp_path.glob("outputs/cartpole/*")
+    log = (job / "train.log").read_text()
+    assert "[dqnrepro][INFO] job cartpole: study cartpole-" in log
+    assert "seed 0 finished at env step 304" in log and "final eval over seeds" in log
+    assert "CartPole-v1: NOT SOLVED" in log  # the result the job printed, in its log too
+    played = subprocess.run(
+        [SCRIPTS / "dqnrepro-evaluate", str(job), "--episodes", "2", "--seed", "3"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert played.returncode == 0 and "env seeds 3..4" in played.stdout, played.stderr[-2000:]
