@@ -120,8 +120,9 @@ server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend +
 	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow server --backend-store-uri "$(STORE)" \
 		--artifacts-destination "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
 
-screenshot: install ## docs/mlflow_sweep.png: the newest sweep's run comparison in the MLflow UI (needs chromium)
-	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep.png
+screenshot: install ## docs/mlflow_sweep_<date>.png: the newest sweep's runs table in the MLflow UI (needs chromium)
+	$(BIN)/python -m pip install --quiet -e ".[screenshot]"
+	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep_$$(date +%F).png
 
 # The console scripts from a non-editable install (pip install . into a fresh virtualenv, the config files
 # as package data), run from an empty folder: help, a smoke training, its evaluation, its report.

@@ -14,6 +14,7 @@ depend on the plotting library's version).
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -187,10 +188,12 @@ def profile_data(groups: dict[str, pd.DataFrame]) -> pd.DataFrame:
     scores = pd.concat(groups.values())["final_eval_mean"].to_numpy(dtype=float)
     taus = np.linspace(scores.min(), scores.max(), PROFILE_TAUS)
     tables = [
-        performance_profile(d["final_eval_mean"].to_numpy(dtype=float), taus).assign(variant=name)
+        performance_profile(d["final_eval_mean"].to_numpy(dtype=float), taus).assign(
+            variant=name, runs=len(d)
+        )
         for name, d in groups.items()
     ]
-    return pd.concat(tables, ignore_index=True)[["variant", "tau", "fraction", "low", "high"]]
+    return pd.concat(tables, ignore_index=True)[["variant", "runs", "tau", "fraction", "low", "high"]]
 
 
 def _wall(agents: pd.DataFrame) -> str:
@@ -251,9 +254,13 @@ def draw_profile(profile: pd.DataFrame, path: Path) -> None:
     from analysis import figures
 
     names = list(dict.fromkeys(profile["variant"]))
-    shown = {name: name.replace("`", "") for name in names}  # a legend is not Markdown
+    # a legend is not Markdown, and names its variant only: "+ Double (agent.double_dqn)" is "+ Double"
+    shown = {name: re.sub(r" \(.*\)$", "", name.replace("`", "")) for name in names}
+    if len(set(shown.values())) < len(names):
+        shown = {name: name.replace("`", "") for name in names}
     profiles = {shown[name]: profile[profile["variant"] == name] for name in names}
-    fig = figures.performance_profiles(profiles, figures.palette(list(profiles)), "final eval")
+    counts = {shown[name]: int(profile.loc[profile["variant"] == name, "runs"].iloc[0]) for name in names}
+    fig = figures.performance_profiles(profiles, figures.palette(list(profiles)), "final eval", counts)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

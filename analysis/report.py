@@ -345,6 +345,7 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
 
     colours = figures.palette([names[label] for label in study.labels])
     per_run, episodes = short(study.per_run, "label"), short(study.data.episodes, "label")
+    counts = {str(k): int(v) for k, v in per_run.groupby("label")["seed"].nunique().items()}  # each one's n
     drawn = {
         "success": _save(figures.success_rate_bars(per_run, colours), folder, "success_rate_per_round.png"),
         "mean_score": _save(figures.mean_score_bars(per_run, colours), folder, "mean_score_per_round.png"),
@@ -353,13 +354,15 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
             figures.score_distribution(episodes, colours), folder, "score_distribution.png"
         ),
         "mean_curve": _save(
-            figures.mean_learning_curves(by_name(study.bands), colours), folder, "mean_learning_curve.png"
+            figures.mean_learning_curves(by_name(study.bands), colours, counts=counts),
+            folder,
+            "mean_learning_curve.png",
         ),
     }
     step_bands = {name: band for name, band in by_name(study.step_bands).items() if not band.empty}
     if step_bands:
         drawn["step_curve"] = _save(
-            figures.mean_learning_curves(step_bands, colours, x="env_step"),
+            figures.mean_learning_curves(step_bands, colours, x="env_step", counts=counts),
             folder,
             "mean_learning_curve_by_env_step.png",
         )
@@ -372,20 +375,20 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
     if not study.estimates.empty:
         drawn["aggregates"] = _save(
             figures.aggregate_intervals(
-                short(study.estimates, "label"), colours, FINAL, score_range(study.per_run)
+                short(study.estimates, "label"), colours, FINAL, score_range(study.per_run), counts
             ),
             folder,
             "final_score_aggregates.png",
         )
         drawn["profile"] = _save(
-            figures.performance_profiles(by_name(study.profiles), colours, FINAL),
+            figures.performance_profiles(by_name(study.profiles), colours, FINAL, counts),
             folder,
             "performance_profile.png",
         )
     if not study.improvement.empty:
         drawn["improvement"] = _save(
             figures.improvement_heatmap(
-                short(study.improvement, "X", "Y"), [names[label] for label in study.profiles]
+                short(study.improvement, "X", "Y"), [names[label] for label in study.profiles], counts
             ),
             folder,
             "probability_of_improvement.png",

@@ -329,14 +329,16 @@ def table(task: Task, rows: list[Row]) -> pd.DataFrame:
 def profile_data(rows: list[Row]) -> pd.DataFrame:
     trained = [r for r in rows if not r.agents.empty]
     if not trained:
-        return pd.DataFrame(columns=["variant", "tau", "fraction", "low", "high"])
+        return pd.DataFrame(columns=["variant", "runs", "tau", "fraction", "low", "high"])
     scores = pd.concat([r.agents for r in trained])["final_eval_mean"].to_numpy(dtype=float)
     taus = np.linspace(scores.min(), scores.max(), PROFILE_TAUS)
     tables = [
-        performance_profile(r.agents["final_eval_mean"].to_numpy(dtype=float), taus).assign(variant=r.label)
+        performance_profile(r.agents["final_eval_mean"].to_numpy(dtype=float), taus).assign(
+            variant=r.label, runs=len(r.agents)
+        )
         for r in trained
     ]
-    return pd.concat(tables, ignore_index=True)[["variant", "tau", "fraction", "low", "high"]]
+    return pd.concat(tables, ignore_index=True)[["variant", "runs", "tau", "fraction", "low", "high"]]
 
 
 def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:

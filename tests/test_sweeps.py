@@ -1,5 +1,6 @@
 """Hydra multirun into MLflow with real parallel processes: nothing lost, runs nested, failures listed."""
 
+import importlib.util
 import shutil
 import subprocess
 import sys
@@ -105,7 +106,10 @@ def test_a_failing_job_is_failed_in_mlflow_and_listed_while_the_others_finish(tm
     assert "seed 0 finished at env step 300" in first and "final eval over seeds" in first
 
 
-@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
+@pytest.mark.skipif(
+    shutil.which("chromium") is None or importlib.util.find_spec("playwright") is None,
+    reason="Debian's chromium or the screenshot extra (playwright) is not installed",
+)
 def test_ui_screenshot_of_a_sweep_comparison(tmp_path):
     out = _multirun(tmp_path, "seed=0,1", "hydra.launcher.n_jobs=2")
     assert out.returncode == 0, out.stderr[-2000:]
@@ -125,5 +129,5 @@ def test_ui_screenshot_of_a_sweep_comparison(tmp_path):
         env=subprocess_env(),
     )
     assert shot.returncode == 0, shot.stderr[-2000:]
-    assert "2 runs of the sweep compared" in shot.stdout
+    assert "the runs table of sweep" in shot.stdout
     assert png.stat().st_size > 20_000  # a rendered page, not a blank one
