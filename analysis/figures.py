@@ -126,16 +126,19 @@ def score_distribution(episodes: pd.DataFrame, colours: dict) -> Figure:
     """Histogram and density of every episode's score, all rounds pooled, per variant."""
     counts = episodes.groupby("label")["seed"].nunique().to_dict()
     fig, ax = plt.subplots(figsize=(9, 4.2), layout="constrained")
-    shown = episodes.assign(label=episodes["label"].map(lambda v: with_n(v, counts)))
+    def named(label: str) -> str:
+        return wrap(with_n(label, counts), 40)
+
+    shown = episodes.assign(label=episodes["label"].map(named))
     sns.histplot(
         data=shown,
         x="score",
         hue="label",
-        hue_order=[with_n(v, counts) for v in colours],
-        palette={with_n(v, counts): c for v, c in colours.items()},
+        hue_order=[named(v) for v in colours],
+        palette={named(v): c for v, c in colours.items()},
         stat="density",
         common_norm=False,
-        kde=True,
+        kde=bool(episodes.groupby("label")["score"].nunique().min() > 1),  # one value has no density
         bins=50,
         element="step",
         alpha=0.25,
@@ -148,7 +151,7 @@ def score_distribution(episodes: pd.DataFrame, colours: dict) -> Figure:
         sns.move_legend(ax, "upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.set_xlabel(SCORE)
     ax.set_ylabel("density")
-    ax.set_title(f"Distribution of training-episode scores, all rounds pooled ({n_text(counts)})")
+    ax.set_title(f"Distribution of training-episode scores, all rounds pooled\n{n_text(counts)}")
     return fig
 
 

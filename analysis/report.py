@@ -333,8 +333,9 @@ def _save(fig: Figure, folder: Path, name: str) -> str:
     return name
 
 
-def draw(study: Study, folder: Path) -> dict[str, str]:
-    """Every figure, variants named by their short names (``Study.names``) in legends and panels."""
+def figures_of(study: Study) -> dict[str, tuple[Figure, str]]:
+    """Every figure of the study and its file name, by key; variants named by their short names
+    (``Study.names``) in legends and panels."""
     names = study.names
 
     def short(df: pd.DataFrame, *columns: str) -> pd.DataFrame:
@@ -347,53 +348,50 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
     per_run, episodes = short(study.per_run, "label"), short(study.data.episodes, "label")
     counts = {str(k): int(v) for k, v in per_run.groupby("label")["seed"].nunique().items()}  # each one's n
     drawn = {
-        "success": _save(figures.success_rate_bars(per_run, colours), folder, "success_rate_per_round.png"),
-        "mean_score": _save(figures.mean_score_bars(per_run, colours), folder, "mean_score_per_round.png"),
-        "boxplot": _save(figures.score_boxplots(episodes, colours), folder, "score_boxplot_per_round.png"),
-        "distribution": _save(
-            figures.score_distribution(episodes, colours), folder, "score_distribution.png"
-        ),
-        "mean_curve": _save(
+        "success": (figures.success_rate_bars(per_run, colours), "success_rate_per_round.png"),
+        "mean_score": (figures.mean_score_bars(per_run, colours), "mean_score_per_round.png"),
+        "boxplot": (figures.score_boxplots(episodes, colours), "score_boxplot_per_round.png"),
+        "distribution": (figures.score_distribution(episodes, colours), "score_distribution.png"),
+        "mean_curve": (
             figures.mean_learning_curves(by_name(study.bands), colours, counts=counts),
-            folder,
             "mean_learning_curve.png",
         ),
     }
     step_bands = {name: band for name, band in by_name(study.step_bands).items() if not band.empty}
     if step_bands:
-        drawn["step_curve"] = _save(
+        drawn["step_curve"] = (
             figures.mean_learning_curves(step_bands, colours, x="env_step", counts=counts),
-            folder,
             "mean_learning_curve_by_env_step.png",
         )
     for label in study.labels:
-        drawn[f"curves:{label}"] = _save(
+        drawn[f"curves:{label}"] = (
             figures.round_learning_curves(study.data.episodes, label, colours[names[label]]),
-            folder,
             f"learning_curves_{_slug(label)}.png",
         )
     if not study.estimates.empty:
-        drawn["aggregates"] = _save(
+        drawn["aggregates"] = (
             figures.aggregate_intervals(
                 short(study.estimates, "label"), colours, FINAL, score_range(study.per_run), counts
             ),
-            folder,
             "final_score_aggregates.png",
         )
-        drawn["profile"] = _save(
+        drawn["profile"] = (
             figures.performance_profiles(by_name(study.profiles), colours, FINAL, counts),
-            folder,
             "performance_profile.png",
         )
     if not study.improvement.empty:
-        drawn["improvement"] = _save(
+        drawn["improvement"] = (
             figures.improvement_heatmap(
                 short(study.improvement, "X", "Y"), [names[label] for label in study.profiles], counts
             ),
-            folder,
             "probability_of_improvement.png",
         )
     return drawn
+
+
+def draw(study: Study, folder: Path) -> dict[str, str]:
+    """Every figure saved into ``folder``: key -> file name."""
+    return {key: _save(fig, folder, name) for key, (fig, name) in figures_of(study).items()}
 
 
 def _md_table(df: pd.DataFrame) -> str:
