@@ -126,6 +126,7 @@ def score_distribution(episodes: pd.DataFrame, colours: dict) -> Figure:
     """Histogram and density of every episode's score, all rounds pooled, per variant."""
     counts = episodes.groupby("label")["seed"].nunique().to_dict()
     fig, ax = plt.subplots(figsize=(9, 4.2), layout="constrained")
+
     def named(label: str) -> str:
         return wrap(with_n(label, counts), 40)
 

@@ -25,13 +25,15 @@ from dqnrepro.video import gif_frames
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """The cartpole preset, one seed, trained until solved (a few seconds), in a store of its own."""
+    """The cartpole preset, one seed, trained until solved (a few seconds), in a store of its own, its
+    best periodic evaluation's policy kept."""
     root = tmp_path_factory.mktemp("trained")
     overrides = [
         "+experiment=cartpole",
         f"tracking_uri=sqlite:///{root / 'mlflow.db'}",
         f"output_dir={root / 'job'}",
         "logging.progress=false",
+        "eval.keep_best=true",  # the preset evaluates every 5k env steps
     ]
     return root, run_training(compose_config(overrides), overrides)
 
@@ -132,3 +134,34 @@ def test_what_is_not_a_dqnrepro_policy_is_refused_by_name_and_runs_no_code(train
     assert not (tmp_path / "none.db").exists()  # a run id is looked up, never a store created
     with pytest.raises(ConfigError, match="bare weights"):
         read_policy(tmp_path / "bare.pt")
+
+
+def test_the_best_periodic_evaluation_policy_is_kept_and_replayed(trained, capsys):
+    root, result = trained
+    agent = result.agents[0]
+    client = MlflowClient(f"sqlite:///{root / 'mlflow.db'}")
+    spec, _ = read_policy(agent.checkpoint.parent / "best_policy.pt")
+    periodic = [m.value for m in client.get_metric_history(agent.run_id, "eval/return_mean")][
+        :-1
+    ]  # the last: final
+    assert periodic and spec["trained"]["eval_mean"] == max(periodic)
+    assert spec["trained"]["evaluation"] == "best periodic evaluation"
+    (model,) = policy_models(client, agent.run_id, "best_policy")
+    assert (
+        main(
+            [
+                agent.run_id,
+                "--store",
+                f"sqlite:///{root / 'mlflow.db'}",
+                "--best",
+                "--episodes",
+                "2",
+                "--seed",
+                "4",
+            ]
+        )
+        == 0
+    )
+    from_run = _returns(capsys.readouterr().out)
+    assert main([str(root / "job"), "--best", "--episodes", "2", "--seed", "4"]) == 0
+    assert _returns(capsys.readouterr().out) == from_run  # the same policy, from the folder

@@ -239,12 +239,12 @@ CRAFTED = {  # (the file's runs, given the job's KILLED and FINISHED runs' ids) 
         r"a run holds only \['artifacts', 'metrics', 'models', 'status', 'tags'\]",
     ),
     "a policy model from outside the job": (
-        lambda a, b: {a: {"models": [["/etc/passwd", 300]]}},
+        lambda a, b: {a: {"models": [["/etc/passwd", 300, "policy"]]}},
         r"artifact '/etc/passwd' is not a file in the job's folder",
     ),
     "a malformed policy model": (
-        lambda a, b: {a: {"models": [["policy.pt", "300"]]}},
-        r"each model is \[local policy file, env step\]",
+        lambda a, b: {a: {"models": [["policy.pt", 300, "anything"]]}},
+        r"each model is \[local policy file, env step, one of",
     ),
     "a status no job ends with": (
         lambda a, b: {a: {"status": "RUNNING"}},

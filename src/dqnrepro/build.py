@@ -255,7 +255,8 @@ def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
     except (TypeError, ValueError) as err:
         raise ConfigError(f"learner.{err}") from None
     advice = getattr(learner_class, "settings_advice", None)
-    message = advice(str(cfg.env.id), **settings) if advice is not None and "env" in cfg else None
+    given = {str(k): v for k, v in settings.items()}
+    message = advice(str(cfg.env.id), **given) if advice is not None and "env" in cfg else None
     if message:  # a warning, not a refusal: the bounds may be meant
         say(f"dqnrepro: warning: {message}", error=True)
     own_loss = getattr(learner_class, "OWN_LOSS", None)

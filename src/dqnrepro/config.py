@@ -142,6 +142,7 @@ BOOKKEEPING_KEYS = (
     "eval.video_episodes",
     "eval.video_max_frames",
     "eval.video_max_width",
+    "eval.keep_best",  # which policy is kept besides the last, never what is learned
 )
 # Overrides left out of the `variant` tag: the bookkeeping, the seeds (and how many train at once),
 # flush_denormal and fast_paths (how the same update is computed, not which).
@@ -155,13 +156,18 @@ NON_VARIANT_KEYS = (
 )
 
 
+# smoke=true's settings are in the resolved values themselves (a smoke run hashes apart from the preset
+# by them); the switch itself is left out, so that a new switch leaves every existing hash as it was.
+HASH_LEFT_OUT = (*NON_VARIANT_KEYS, "smoke")
+
+
 def variant_hash(resolved: dict) -> str:
     """What the agents learn, as 16 hex digits: the resolved config without the keys that change no
     agent's numbers (``NON_VARIANT_KEYS``: seeds, bookkeeping). Two runs with the same hash trained the
     same settings, however their overrides spelled them; a preset whose settings change gets a new one."""
     import hashlib
 
-    return hashlib.sha256(settings_text(resolved, NON_VARIANT_KEYS).encode()).hexdigest()[:16]
+    return hashlib.sha256(settings_text(resolved, HASH_LEFT_OUT).encode()).hexdigest()[:16]
 
 
 def settings_text(resolved: dict, left_out: tuple[str, ...]) -> str:
@@ -287,6 +293,7 @@ class EvalSettings:
     video_episodes: int = 1
     video_max_frames: int = 1_000  # per video: a longer episode's video stops there
     video_max_width: int = 320  # pixels: larger frames are scaled down, tiny ones (MinAtar) up
+    keep_best: bool = False  # seed<N>/best_policy.pt: the policy at its best periodic evaluation
 
 
 @dataclass
@@ -527,6 +534,12 @@ def _check_eval(e: EvalSettings) -> None:
         f"must be >= 1 and at most eval.episodes ({e.episodes}): only evaluation episodes are recorded",
     )
     _require(not e.video or e.episodes >= 1, "eval.video", e.video, "needs eval.episodes >= 1")
+    _require(
+        not e.keep_best or (e.every_env_steps is not None and e.episodes >= 1),
+        "eval.keep_best",
+        e.keep_best,
+        "keeps the best periodic evaluation's policy: it needs eval.every_env_steps and eval.episodes >= 1",
+    )
     _require(e.video_max_frames >= 1, "eval.video_max_frames", e.video_max_frames, "must be >= 1")
     _require(
         16 <= e.video_max_width <= 1920, "eval.video_max_width", e.video_max_width, "must be in [16, 1920]"

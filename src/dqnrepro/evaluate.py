@@ -88,6 +88,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="env seed of the first episode (default: drawn)")
     p.add_argument("--epsilon", type=float, default=0.0, help="random actions' share (default 0: greedy)")
     p.add_argument("--agent", type=int, default=None, help="of a job's agents, only the one of this seed")
+    p.add_argument(
+        "--best", action="store_true", help="the policy of the best periodic evaluation (eval.keep_best)"
+    )
     p.add_argument("--video", action="store_true", help="record the first episode of each agent as a GIF")
     p.add_argument("--video-max-frames", type=int, default=3000, help="frames at most per video")
     p.add_argument("--out", type=Path, default=None, help="where videos go (default ./evaluations/<time>)")
@@ -114,15 +117,16 @@ def check_arguments(args: argparse.Namespace) -> None:
 
 
 # --- finding what to play
-def agents_of(source: str, store: str | None, only_seed: int | None) -> list[Agent]:
-    """The agents SOURCE names (see the module's docstring), refused by name if it names none."""
+def agents_of(source: str, store: str | None, only_seed: int | None, best: bool = False) -> list[Agent]:
+    """The agents SOURCE names (see the module's docstring), refused by name if it names none; with
+    ``best``, each one's policy of its best periodic evaluation."""
     from dqnrepro.config import ConfigError
 
     path = Path(source)
     if path.exists():
-        agents = _agents_in_folder(path) if path.is_dir() else [_agent_of_file(path, path.parent.name)]
+        agents = _agents_in_folder(path, best) if path.is_dir() else [_agent_of_file(path, path.parent.name)]
     elif RUN_ID.match(source) or MODEL_URI.match(source):
-        agents = [_agent_of_run(source, store)]
+        agents = [_agent_of_run(source, store, best)]
     else:
         raise ConfigError(
             f"{source!r} is neither a file or folder here nor an MLflow run id (32 hex digits) or "
@@ -135,10 +139,12 @@ def agents_of(source: str, store: str | None, only_seed: int | None) -> list[Age
     return agents
 
 
-def _agents_in_folder(folder: Path) -> list[Agent]:
+def _agents_in_folder(folder: Path, best: bool = False) -> list[Agent]:
     from dqnrepro.config import ConfigError
+    from dqnrepro.policy import BEST_POLICY
 
-    for name in ("policy.pt", "checkpoint.pt"):  # one agent's folder
+    files = (BEST_POLICY,) if best else ("policy.pt", "checkpoint.pt")
+    for name in files:  # one agent's folder
         if (folder / name).is_file() and re.fullmatch(r"seed\d+", folder.name):
             return [_agent_of_file(folder / name, folder.name)]
     agent_dirs = sorted(folder.glob("seed*/"), key=lambda p: _seed_number(p.name))
@@ -146,13 +152,14 @@ def _agents_in_folder(folder: Path) -> list[Agent]:
         agent_dirs = sorted(folder.glob("*/seed*/"), key=lambda p: (p.parent.name, _seed_number(p.name)))
     agents = []
     for agent_dir in agent_dirs:
-        file = agent_dir / "policy.pt" if (agent_dir / "policy.pt").is_file() else agent_dir / "checkpoint.pt"
+        file = next((agent_dir / f for f in files if (agent_dir / f).is_file()), agent_dir / files[0])
         if file.is_file() and re.fullmatch(r"seed\d+", agent_dir.name):
             agents.append(_agent_of_file(file, str(agent_dir.relative_to(folder))))
     if not agents:
+        what = f"{BEST_POLICY} (written by eval.keep_best=true)" if best else "policy.pt or checkpoint.pt"
         raise ConfigError(
-            f"{str(folder)!r} holds no trained agent (a seed<N>/ folder with policy.pt or checkpoint.pt, "
-            "written when an agent finishes): give a job's folder, an agent's folder or file, or a run id"
+            f"{str(folder)!r} holds no trained agent (a seed<N>/ folder with {what}, written when an agent "
+            "finishes): give a job's folder, an agent's folder or file, or a run id"
         )
     return agents
 
@@ -253,12 +260,13 @@ def _client(uri: str) -> Any:
     return MlflowClient(tracking_uri=uri)
 
 
-def _agent_of_run(source: str, store: str | None) -> Agent:
+def _agent_of_run(source: str, store: str | None, best: bool = False) -> Agent:
     """An agent's run (its policy model, else its policy.pt artifact), or a model URI."""
     from mlflow.exceptions import MlflowException
 
     from dqnrepro.config import ConfigError
-    from dqnrepro.policy_model import POLICY_FILE, policy_models
+    from dqnrepro.policy import BEST_MODEL
+    from dqnrepro.policy_model import MODEL_NAME, POLICY_FILE, policy_models
     from dqnrepro.tracking import without_credentials
 
     uri = store_uri(store)
@@ -270,8 +278,12 @@ def _agent_of_run(source: str, store: str | None) -> Agent:
             run_id = client.get_logged_model(model_id).source_run_id
         else:
             run_id = source
-            models = policy_models(client, run_id)
+            models = policy_models(client, run_id, BEST_MODEL if best else MODEL_NAME)
             model_id = models[0].model_id if models else None
+            if best and model_id is None:
+                raise ConfigError(
+                    f"run {run_id} has no model {BEST_MODEL} (it trained without eval.keep_best)"
+                )
         with tempfile.TemporaryDirectory(prefix="dqnrepro-evaluate-") as tmp:
             if model_id is not None:
                 import mlflow.artifacts
@@ -311,7 +323,9 @@ def play(agent: Agent, args: argparse.Namespace, seeds: list[int], video_dir: Pa
     policy = rebuild(agent.spec, agent.online, check_device(args.device))
     env = policy.env.make("rgb_array" if video_dir is not None else None)
     rng = np.random.default_rng(seeds[0])
-    returns, lengths, frames = [], [], []
+    returns: list[float] = []
+    lengths: list[int] = []
+    frames: list[np.ndarray] = []
     try:
         n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
         for i, seed in enumerate(seeds):
@@ -417,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         check_arguments(args)
-        agents = agents_of(args.source, args.store, args.agent)
+        agents = agents_of(args.source, args.store, args.agent, args.best)
         first = args.seed if args.seed is not None else secrets.randbelow(2**31 - MAX_EPISODES)
         seeds = list(range(first, first + args.episodes))
         video_dir = None

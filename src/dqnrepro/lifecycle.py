@@ -36,7 +36,7 @@ from dqnrepro.console import note, say
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
 from dqnrepro.learners import agent_slice
-from dqnrepro.policy import policy_spec, save_policy
+from dqnrepro.policy import BEST_MODEL, BEST_POLICY, best_so_far, policy_spec, save_policy
 from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
 from dqnrepro.summary import episode_summary
@@ -116,6 +116,7 @@ class AgentLifecycle:
         self.eval_settings = eval_settings
         self.max_env_steps = budget.env_steps  # None: no limit
         self.max_episodes = budget.episodes
+        self.best: dict[int, float] = {}  # eval.keep_best: seed -> its best periodic evaluation so far
 
     def finish_spent(self, clock: Clock, any_episode_ended: bool) -> None:
         """Finish the agents whose budget is spent (checked only at an episode's end or the step limit),
@@ -262,6 +263,8 @@ class AgentLifecycle:
         for path in [agent_dir / name for name in ("episodes.csv", "policy.pt", "checkpoint.pt")] + videos:
             tracker.log_artifact(seed, path)
         tracker.log_model(seed, policy, step=env_step)
+        if (agent_dir / BEST_POLICY).is_file():
+            tracker.log_model(seed, agent_dir / BEST_POLICY, step=env_step, name=BEST_MODEL)
         tracker.set_tags(seed, {"checkpoint": str(checkpoint)})
         tracker.end_run(seed, "FINISHED")
         note(
@@ -273,7 +276,21 @@ class AgentLifecycle:
         )
         state.population.retire(k)
 
-    def policy_spec(self, k: int, env_step: int, eval_mean: float) -> dict:
+    def keep_if_best(self, k: int, eval_mean: float, env_step: int) -> None:
+        """``eval.keep_best``: agent k's policy at its best periodic evaluation so far, written atomically
+        to ``seed<N>/best_policy.pt`` (a resumed job reads the best so far back from that file)."""
+        seed = self.records.seeds[k]
+        path = self.records.agent_dir(seed) / BEST_POLICY
+        if seed not in self.best:
+            self.best[seed] = best_so_far(path)
+        if not eval_mean > self.best[seed]:
+            return
+        self.best[seed] = eval_mean
+        learner = self.state.components.learner
+        online = agent_slice(learner.online.state_dict(), self.state.population.row(k), learner.num_agents)
+        save_policy(path, self.policy_spec(k, env_step, eval_mean, "best periodic evaluation"), online)
+
+    def policy_spec(self, k: int, env_step: int, eval_mean: float, which: str = "final evaluation") -> dict:
         """What agent k's policy file says of itself (``policy.policy_spec``) and where it came from."""
         records, c = self.records, self.state.components
         resolved, seed = records.resolved, records.seeds[k]
@@ -283,7 +300,8 @@ class AgentLifecycle:
             "experiment": resolved.get("experiment_name"),
             "study": resolved.get("study"),
             "env_steps": env_step,
-            "final_eval_mean": eval_mean,
+            "eval_mean": eval_mean,
+            "evaluation": which,
         }
         evaluator = c.evaluator
         return policy_spec(resolved, evaluator.obs_shape, evaluator.obs_dtype, c.n_actions, trained)

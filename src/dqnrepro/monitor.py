@@ -132,6 +132,8 @@ class Monitor:
             self.tracker.log_metrics(self.seeds[k], metrics, clock.agent(k))
             if not ret.size:
                 continue
+            if settings.keep_best:
+                self.lifecycle.keep_if_best(k, float(ret.mean()), clock.agent(k))
             if ret.mean() >= threshold and not state.solve.reached(k):  # its time to solve
                 state.solve.record(k, clock.agent(k), state.agent_elapsed_s(k), float(state.cpu.core_s[k]))
             if self.stop_when_solved and ret.mean() >= stop_at:

@@ -45,6 +45,8 @@ POLICY_KIND = "policy"
 POLICY_FORMAT = 1
 ACTING_GROUPS = ("env", "network", "learner")  # the config groups a policy needs to act
 OBS_DTYPES = ("float32", "float64", "uint8", "bool", "int64")
+BEST_POLICY = "best_policy.pt"  # eval.keep_best: seed<N>/best_policy.pt, the MLflow model best_policy
+BEST_MODEL = "best_policy"
 
 
 class PolicyError(ConfigError):
@@ -116,6 +118,17 @@ def read_policy(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
         raise refuse("its weights are not a dict of tensors")
     check_spec(spec, shown)
     return spec, online
+
+
+def best_so_far(path: Path) -> float:
+    """The evaluation a kept best policy scored (-inf if there is none, or it cannot be read)."""
+    if not path.is_file():
+        return float("-inf")
+    try:
+        spec, _ = read_policy(path)
+        return float(spec["trained"]["eval_mean"])
+    except (PolicyError, KeyError, TypeError, ValueError):
+        return float("-inf")
 
 
 def check_spec(spec: Any, where: str) -> None:

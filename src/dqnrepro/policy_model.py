@@ -24,6 +24,7 @@ from typing import Any
 
 FLAVOUR = "dqnrepro"
 MODEL_NAME = "policy"
+MODEL_NAMES = (MODEL_NAME, "best_policy")  # the final evaluation's policy, and eval.keep_best's
 MODEL_TYPE = "dqnrepro-policy"
 POLICY_FILE = "policy.pt"
 SPEC_FILE = "spec.json"
@@ -55,8 +56,10 @@ def save_model(path: str | Path, mlflow_model: Any, policy_file: str | Path) -> 
     mlflow_model.save(str(folder / "MLmodel"))
 
 
-def log_policy_model(client: Any, run_id: str, policy_file: str | Path, step: int) -> str:
-    """Log ``policy_file`` as the model ``policy`` of run ``run_id`` (its experiment's LoggedModel, the
+def log_policy_model(
+    client: Any, run_id: str, policy_file: str | Path, step: int, name: str = MODEL_NAME
+) -> str:
+    """Log ``policy_file`` as the model ``name`` of run ``run_id`` (its experiment's LoggedModel, the
     run's output at ``step``); returns the model id. A model whose files did not all arrive is FAILED."""
     from mlflow.entities import LoggedModelOutput, LoggedModelStatus
     from mlflow.models import Model
@@ -69,7 +72,7 @@ def log_policy_model(client: Any, run_id: str, policy_file: str | Path, step: in
         "network": str((spec.get("network") or {}).get("_target_")),
     }
     model = client.create_logged_model(
-        run.info.experiment_id, name=MODEL_NAME, source_run_id=run_id, params=params, model_type=MODEL_TYPE
+        run.info.experiment_id, name=name, source_run_id=run_id, params=params, model_type=MODEL_TYPE
     )
     try:
         with tempfile.TemporaryDirectory(prefix="dqnrepro-model-") as tmp:
@@ -89,11 +92,13 @@ def log_policy_model(client: Any, run_id: str, policy_file: str | Path, step: in
     return str(model.model_id)
 
 
-def policy_models(client: Any, run_id: str) -> list[Any]:
-    """The READY policy models of run ``run_id``, newest first."""
+def policy_models(client: Any, run_id: str, name: str = MODEL_NAME) -> list[Any]:
+    """The READY models ``name`` of run ``run_id`` (an id of hex digits), newest first."""
+    if name not in MODEL_NAMES or not all(c in "0123456789abcdef" for c in run_id):
+        raise ValueError(f"not a run id and policy model name: {run_id!r}, {name!r}")
     run = client.get_run(run_id)
     found = client.search_logged_models(
-        [run.info.experiment_id], filter_string=f"source_run_id = '{run_id}' AND name = '{MODEL_NAME}'"
+        [run.info.experiment_id], filter_string=f"source_run_id = '{run_id}' AND name = '{name}'"
     )
     ready = [m for m in found if str(m.status) in ("READY", "LoggedModelStatus.READY")]
     return sorted(ready, key=lambda m: m.creation_timestamp, reverse=True)

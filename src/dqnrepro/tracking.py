@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
-from dqnrepro.policy_model import log_policy_model
+from dqnrepro.policy_model import MODEL_NAME, MODEL_NAMES, log_policy_model
 from dqnrepro.uris import check_store_scheme, credentials_removed, tag_filter, without_credentials
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
@@ -325,6 +325,7 @@ class ModelWrite:
     run_id: str
     local_path: str
     step: int
+    name: str = MODEL_NAME
 
 
 @dataclass(frozen=True)
@@ -359,8 +360,8 @@ def send(client: MlflowClient, write: Write, patience_s: float = LOCKED_WAIT_S) 
             )
         case ArtifactWrite(run_id, local_path, artifact_path):
             client.log_artifact(run_id, local_path, artifact_path)
-        case ModelWrite(run_id, local_path, step):
-            log_policy_model(client, run_id, local_path, step)
+        case ModelWrite(run_id, local_path, step, name):
+            log_policy_model(client, run_id, local_path, step, name)
         case RunEnd(run_id, status, reason):
             if reason:
                 with_retry(
@@ -392,8 +393,8 @@ def unsent_entry(record: dict[str, Any], write: Write) -> None:
             runs.setdefault(run_id, {}).setdefault("tags", {}).update(tags)
         case ArtifactWrite(run_id, local_path, artifact_path):
             runs.setdefault(run_id, {}).setdefault("artifacts", []).append([local_path, artifact_path])
-        case ModelWrite(run_id, local_path, step):
-            runs.setdefault(run_id, {}).setdefault("models", []).append([local_path, step])
+        case ModelWrite(run_id, local_path, step, name):
+            runs.setdefault(run_id, {}).setdefault("models", []).append([local_path, step, name])
         case RunEnd(run_id, status, reason):
             run = runs.setdefault(run_id, {})
             if reason:
@@ -443,7 +444,7 @@ class RunTracker(Protocol):
 
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None: ...
 
-    def log_model(self, seed: int, policy_file: Path, step: int) -> None: ...
+    def log_model(self, seed: int, policy_file: Path, step: int, name: str = MODEL_NAME) -> None: ...
 
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None: ...
 
@@ -669,9 +670,9 @@ class Tracker:
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
         self._write(ArtifactWrite(self.runs[seed], str(path), artifact_path))
 
-    def log_model(self, seed: int, policy_file: Path, step: int) -> None:
-        """The agent's policy file as its run's MLflow model ``policy`` (the dqnrepro flavour)."""
-        self._write(ModelWrite(self.runs[seed], str(policy_file), int(step)))
+    def log_model(self, seed: int, policy_file: Path, step: int, name: str = MODEL_NAME) -> None:
+        """A policy file of the agent as its run's MLflow model ``name`` (the dqnrepro flavour)."""
+        self._write(ModelWrite(self.runs[seed], str(policy_file), int(step), name))
 
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:
         self._write(RunEnd(self.runs[seed], status, reason))
@@ -758,9 +759,14 @@ def _check_unsent_run(run_id: Any, run: Any, bad: Callable[[str], NoReturn]) -> 
         bad("each artifact is [local file, artifact folder or null]")
     models = run.get("models", [])
     if not isinstance(models, list) or not all(
-        isinstance(m, list) and len(m) == 2 and texts(m[0]) and type(m[1]) is int for m in models
+        isinstance(m, list)
+        and len(m) == 3
+        and texts(m[0], m[2])
+        and type(m[1]) is int
+        and m[2] in MODEL_NAMES
+        for m in models
     ):
-        bad("each model is [local policy file, env step]")
+        bad(f"each model is [local policy file, env step, one of {list(MODEL_NAMES)}]")
     if "status" in run and run["status"] not in END_STATUSES:
         bad(f"status {run['status']!r} is not one of {sorted(END_STATUSES)}")
 
@@ -868,8 +874,8 @@ def _send_unsent(client: MlflowClient, path: Path, uri: str, runs: dict, job_end
                 with_retry(client.log_batch, run_id, tags=[RunTag(k, v) for k, v in run["tags"].items()])
             for local, artifact_path in run.get("artifacts", []):
                 client.log_artifact(run_id, local, artifact_path)
-            for local, step in run.get("models", []):
-                log_policy_model(client, run_id, local, step)
+            for local, step, name in run.get("models", []):
+                log_policy_model(client, run_id, local, step, name)
             if run.get("status"):
                 with_retry(client.set_terminated, run_id, run["status"])
             del left[run_id]
@@ -910,7 +916,7 @@ def _import_plan(client: MlflowClient, folder: Path, run_id: str, run: dict) -> 
         refuse(f"it was not started by the job of {folder} (its resume_checkpoint tag: {checkpoint!r})")
     if stored.info.status not in WRITABLE_STATUSES:
         refuse(f"it is {stored.info.status} in the store; an import writes only into RUNNING or KILLED runs")
-    for local, _ in run.get("artifacts", []) + run.get("models", []):
+    for local, *_ in run.get("artifacts", []) + run.get("models", []):
         if not Path(local).resolve().is_relative_to(folder) or not Path(local).is_file():
             refuse(f"artifact {local!r} is not a file in the job's folder {folder}")
     status = run.get("status")
@@ -955,7 +961,7 @@ class NullTracker:
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
         pass
 
-    def log_model(self, seed: int, policy_file: Path, step: int) -> None:
+    def log_model(self, seed: int, policy_file: Path, step: int, name: str = MODEL_NAME) -> None:
         pass
 
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:

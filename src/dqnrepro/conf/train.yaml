@@ -73,6 +73,8 @@ eval:
   episodes: 10                  # greedy episodes at the end of each agent's budget
   epsilon: 0.0
   every_env_steps: null         # also evaluate periodically (env steps); null: only at the end
+  keep_best: false              # true: seed<N>/best_policy.pt, the policy at its best periodic evaluation (a
+                                # second MLflow model, best_policy); needs every_env_steps
   video: false                  # a GIF of each agent's first final-evaluation episode(s), in seed<N>/ and MLflow
   video_episodes: 1             # how many of those episodes
   video_max_frames: 1_000       # frames per video at most (a longer episode's video stops there)

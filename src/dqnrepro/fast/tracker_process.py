@@ -213,8 +213,8 @@ class TrackerProcess:
     def log_artifact(self, seed: int, path: Path, artifact_path: str | None = None) -> None:
         self._cast("log_artifact", seed, path, artifact_path)
 
-    def log_model(self, seed: int, policy_file: Path, step: int) -> None:
-        self._cast("log_model", seed, policy_file, step)
+    def log_model(self, seed: int, policy_file: Path, step: int, name: str = "policy") -> None:
+        self._cast("log_model", seed, policy_file, step, name)
 
     def end_run(self, seed: int, status: str = "FINISHED", reason: str | None = None) -> None:
         self._cast("end_run", seed, status, reason)
