@@ -10,14 +10,14 @@ import sys
 from pathlib import Path
 
 from conftest import CONF, subprocess_env
-from dqnrepro.cli import train_help
+from dqnrepro.usage import train_help
 
 SCRIPTS = Path(sys.executable).parent
 
 
 def test_train_help_lists_what_the_config_files_hold_without_heavy_imports(tmp_path):
     heavy = "('torch', 'hydra', 'mlflow', 'omegaconf')"
-    probe = "import sys; from dqnrepro.cli import train_help; train_help(); "
+    probe = "import sys; from dqnrepro.usage import train_help; train_help(); "
     probe += f"print([m for m in {heavy} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=subprocess_env())
     assert out.stdout.strip() == "[]", out.stderr
@@ -48,6 +48,10 @@ def test_the_console_scripts_train_complete_and_evaluate(tmp_path):
     env = subprocess_env()
     helped = subprocess.run([SCRIPTS / "dqnrepro-train", "--help"], capture_output=True, text=True, env=env)
     assert helped.returncode == 0 and "+experiment=PRESET" in helped.stdout
+    module = subprocess.run(
+        [sys.executable, "-m", "dqnrepro.train", "--help"], capture_output=True, text=True, env=env
+    )
+    assert module.returncode == 0 and module.stdout == helped.stdout  # the same page, not Hydra's
     completion = subprocess.run(
         [SCRIPTS / "dqnrepro-train", "-sc", "query=bash"],
         capture_output=True,

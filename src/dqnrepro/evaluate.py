@@ -245,18 +245,13 @@ def _client(uri: str) -> Any:
     """A client of an existing store (a run id is looked up, never a store created)."""
     from mlflow.tracking import MlflowClient
 
-    from dqnrepro.config import ConfigError
-    from dqnrepro.tracking import check_local_store, check_mlflow_schema, sqlite_path, without_credentials
+    from dqnrepro.tracking import check_existing_store
 
-    db = sqlite_path(uri)
-    if db is not None:
-        if not db.is_file() or db.stat().st_size == 0:
-            raise ConfigError(
-                f"the store {without_credentials(uri)!r} does not exist: give the store the run was logged "
-                "to with --store (a run id is looked up, never a store created)"
-            )
-        check_local_store(uri)
-        check_mlflow_schema(uri)
+    check_existing_store(
+        uri,
+        "the store {shown!r} does not exist: give the store the run was logged to with --store (a run id "
+        "is looked up, never a store created)",
+    )
     return MlflowClient(tracking_uri=uri)
 
 

@@ -793,27 +793,33 @@ def _is_job_end(entry: Any) -> bool:
     )
 
 
+IMPORT_STORE_MISSING = (
+    "import: the store {shown!r} does not exist (an import never creates one); give the store the job "
+    "logged to with --tracking-uri; nothing was imported"
+)
+
+
 def check_import_store(uri: str) -> None:
-    """An import writes into a store that exists, never creates one: an SQLite file must hold MLflow's
-    tables, a file store's folder must exist; a server is asked with the training's timeouts."""
+    """An import writes into a store that exists, never creates one (``check_existing_store``)."""
+    check_existing_store(uri, IMPORT_STORE_MISSING)
+
+
+def check_existing_store(uri: str, missing: str) -> None:
+    """A store that must exist already: an SQLite file must hold MLflow's tables, a file store's folder
+    must exist (else ``missing``, formatted with the store ``shown``); a server is asked with the
+    training's timeouts."""
     check_store_scheme(uri)
     shown = without_credentials(uri)
     db = sqlite_path(uri)
     if db is not None:
         if not db.is_file() or db.stat().st_size == 0:
-            raise ConfigError(
-                f"import: the store {shown!r} does not exist (an import never creates one); give the store "
-                "the job logged to with --tracking-uri; nothing was imported"
-            )
+            raise ConfigError(missing.format(shown=shown))
         check_local_store(uri)
         check_mlflow_schema(uri)
     elif "://" not in uri or uri.startswith("file:"):
         folder = Path(uri.removeprefix("file://"))
         if not folder.is_dir():
-            raise ConfigError(
-                f"import: the store {shown!r} does not exist (an import never creates one); nothing "
-                "was imported"
-            )
+            raise ConfigError(missing.format(shown=shown))
     elif uri.startswith("http"):  # what the training does: no minutes of MLflow's own retries per call
         os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
         os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")

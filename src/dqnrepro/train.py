@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import sys
 
-from dqnrepro import fast
+from dqnrepro import fast, usage
 
+if __name__ == "__main__" and usage.HELP_FLAGS & set(sys.argv[1:]):  # read from the config files
+    sys.exit(print(usage.train_help()))
 if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]) and not fast.off_in(sys.argv[1:]):
-    # A fast path (dqnrepro.fast): MLflow's import (longer than torch's) runs in that process while this
-    # one imports torch, composes and validates the config and builds the components; a sweep's launcher
-    # uses MLflow itself
+    # A fast path (dqnrepro.fast): MLflow's import (longer than torch's) runs in its own process while this
+    # one imports torch, composes the config and builds the components (a sweep's launcher uses MLflow)
     from dqnrepro.fast import tracker_process
 
     tracker_process.prestart()
