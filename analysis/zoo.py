@@ -215,6 +215,11 @@ PEERS = {
 }
 PROFILE_TAUS = 101
 
+# Rows too long for this machine: (task, row) -> (the estimate, measured how and where; the command that
+# runs it on a Slurm cluster). docs/zoo.md lists them as "not run here", not as missing; a row of this
+# table that the ledger holds (trained elsewhere and exported, `make ledger`) is shown as measured.
+NOT_RUN_HERE: dict[tuple[str, str], tuple[str, str]] = {}
+
 
 def study_of(task: Task) -> str:
     return f"zoo-{task.name}"
@@ -352,7 +357,15 @@ def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
         sections += [f"## {task.env_id}", ""]
         found = table(task, rows)
         sections += [found.to_markdown(index=False) if len(found) else "No rows in the ledger yet.", ""]
-        missing = [r for r in rows if len(r.agents) < len(SEEDS)]
+        away = [r for r in rows if len(r.agents) < len(SEEDS) and (task.name, r.label) in NOT_RUN_HERE]
+        if away:
+            sections.append("Not run here (hours of both cores on this machine; each estimate from a pilot):")
+            sections.append("")
+            for r in away:
+                estimate, command = NOT_RUN_HERE[(task.name, r.label)]
+                sections.append(f"- {r.label}: {estimate}; on a Slurm cluster: `{command}`")
+            sections.append("")
+        missing = [r for r in rows if len(r.agents) < len(SEEDS) and r not in away]
         if missing:
             sections.append("Not in the ledger yet (the command trains what is missing, nothing else):")
             sections.append("")

@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT / "src"))
 from analysis import ledger as ledger_module  # noqa: E402
 from analysis.zoo import (  # noqa: E402
     EVAL_EPISODES,
+    NOT_RUN_HERE,
     PEERS,
     SEEDS,
     TASKS,
@@ -137,6 +138,55 @@ def train_peer(algo: str, task: Task, seed: int, store: str, steps: int | None) 
     client.log_batch(run_id, tags=[RunTag("finished_by", "benchmarks/zoo.py")])
     client.set_terminated(run_id, "FINISHED")
     return run_id
+
+
+PILOT_SECONDS = 8.0  # of the peer's learning phase, timed after its first half (warm-up left out)
+
+
+def peer_pilot(algo: str, task: Task, seconds: float = PILOT_SECONDS) -> dict[str, float]:
+    """One peer run's cost from a short timed pilot with RL Zoo's settings: env steps before learning
+    starts (random actions), then the learning phase (its train_freq and gradient_steps) for ``seconds``,
+    its rate read from the second half; one greedy episode for the evaluation. Returns the phases'
+    seconds for a whole run (``n_timesteps`` env steps and ``EVAL_EPISODES`` greedy episodes)."""
+    import gymnasium as gym
+    import torch
+
+    torch.set_num_threads(1)
+    if algo == "dqn":
+        from stable_baselines3 import DQN as Algo
+    else:
+        from sb3_contrib import QRDQN as Algo
+    params = peer_settings(algo, task.env_id)
+    steps = int(params.pop("n_timesteps"))
+    params["learning_rate"] = _lr(params["learning_rate"])
+    starts = int(params.get("learning_starts", 100))
+    probe = 2_000
+    model = Algo("MlpPolicy", gym.make(task.env_id), seed=0, device="cpu", verbose=0, **params)
+    began = time.perf_counter()
+    model.learn(total_timesteps=min(starts, probe))
+    before = (time.perf_counter() - began) / min(starts, probe)  # per env step, no learning
+    params["learning_starts"] = int(params.get("batch_size", 32))  # straight into learning
+    model = Algo("MlpPolicy", gym.make(task.env_id), seed=0, device="cpu", verbose=0, **params)
+    chunk, done, marks = 256, 0, []
+    began = time.perf_counter()
+    while time.perf_counter() - began < seconds:
+        model.learn(total_timesteps=chunk, reset_num_timesteps=False)
+        done += chunk
+        marks.append((time.perf_counter() - began, done))
+    half = next(m for m in marks if m[0] >= marks[-1][0] / 2)
+    learning = (marks[-1][0] - half[0]) / max(marks[-1][1] - half[1], 1)  # per env step, learning
+    env, began, length = gym.make(task.env_id), time.perf_counter(), 0
+    obs, _ = env.reset(seed=0)
+    finished = False
+    while not finished:
+        obs, _, terminated, truncated, _ = env.step(int(model.predict(obs, deterministic=True)[0]))
+        length, finished = length + 1, terminated or truncated
+    episode = time.perf_counter() - began
+    return {
+        "before learning": min(starts, steps) * before,
+        "learning": max(steps - starts, 0) * learning,
+        "evaluation": EVAL_EPISODES * episode,  # an episode as long as the pilot's (up to the time limit)
+    }
 
 
 def _peer_job(args: tuple) -> tuple[str, float]:
@@ -252,20 +302,33 @@ def missing_cells(
     return todo
 
 
+def runnable_here(todo: list) -> list:
+    """The missing cells less the rows too long for this machine (``NOT_RUN_HERE``)."""
+    return [cell for cell in todo if (cell[0].name, cell[1]) not in NOT_RUN_HERE]
+
+
 def plan(todo: list) -> None:
-    """What is missing, and dqnrepro's side's estimate from ``plan=true`` (the peer's is its seeds' count)."""
+    """What is missing and what it costs here: dqnrepro's side from ``plan=true``, the peer's from a short
+    timed pilot (``peer_pilot``), each laid two at a time as ``make zoo`` runs them."""
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     for task, label, what, _, seeds in todo:
         print(f"{task.name}: {label}: {len(seeds)} seed(s) missing ({seeds[0]}-{seeds[-1]})", flush=True)
-        if isinstance(what, list):
-            for group in split_in_two(seeds)[:1]:
-                cmd = [sys.executable, "-m", "dqnrepro.train", *what, f"seed={group[0]}"]
-                cmd += [f"num_seeds={len(group)}", "plan=true"]
-                done = subprocess.run(cmd, env=env, capture_output=True, text=True)
-                lines = [line for line in done.stdout.splitlines() if "one job:" in line]
-                print(
-                    f"  each of its jobs (2 at a time): {lines[0].strip() if lines else done.stderr[-300:]}"
-                )
+        if not isinstance(what, list):
+            phases = peer_pilot(what, task)
+            run = sum(phases.values())
+            shown = ", ".join(f"{k} {v:.0f}" for k, v in phases.items())
+            rounds = -(-len(seeds) // 2)
+            print(
+                f"  each run about {run / 60:.1f} min (s: {shown}); {rounds} rounds of two: "
+                f"{rounds * run / 60:.1f} min"
+            )
+            continue
+        group = split_in_two(seeds)[0]
+        cmd = [sys.executable, "-m", "dqnrepro.train", *what, f"seed={group[0]}"]
+        cmd += [f"num_seeds={len(group)}", "plan=true"]
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        lines = [line for line in done.stdout.splitlines() if "one job:" in line]
+        print(f"  each of its jobs (2 at a time): {lines[0].strip() if lines else done.stderr[-300:]}")
 
 
 def main() -> None:
@@ -284,6 +347,9 @@ def main() -> None:
         "--rerun", action="store_true", help="train the chosen cells even where the ledger has them"
     )
     parser.add_argument("--plan", action="store_true", help="say what is missing and its cost; train nothing")
+    parser.add_argument(
+        "--long", action="store_true", help="also the rows of analysis/zoo.py's NOT_RUN_HERE (hours here)"
+    )
     parser.add_argument(
         "--steps", type=int, help="env steps per run instead of each budget: checks the script"
     )
@@ -305,6 +371,11 @@ def main() -> None:
     if wanted and wanted - labels:
         parser.error(f"--variants: unknown {sorted(wanted - labels)}; the chosen tasks have {sorted(labels)}")
     todo = missing_cells(tasks, wanted, algos, args.rerun, args.steps)
+    if not args.long:
+        for task, label, *_ in [c for c in todo if c not in runnable_here(todo)]:
+            estimate, command = NOT_RUN_HERE[(task.name, label)]
+            print(f"zoo: {task.name}: {label}: not run here ({estimate}); on a cluster: {command}")
+        todo = runnable_here(todo)
     if args.plan or not todo:
         print("zoo: nothing is missing from the ledger" if not todo else "zoo: --plan, nothing trained")
         plan(todo) if args.plan else None
