@@ -218,7 +218,21 @@ PROFILE_TAUS = 101
 # Rows too long for this machine: (task, row) -> (the estimate, measured how and where; the command that
 # runs it on a Slurm cluster). docs/zoo.md lists them as "not run here", not as missing; a row of this
 # table that the ledger holds (trained elsewhere and exported, `make ledger`) is shown as measured.
-NOT_RUN_HERE: dict[tuple[str, str], tuple[str, str]] = {}
+SLURM = "hydra/launcher=submitit_slurm hydra.launcher.timeout_min=1800 resume=auto"
+NOT_RUN_HERE: dict[tuple[str, str], tuple[str, str]] = {
+    ("lunarlander", "lunarlander qr"): (
+        "about 20.9 h for the row (2 jobs of 5 seeds at once; learning 75.0 ks of each job: 170 quantiles, "
+        "RL Zoo's update per env step), plan=true on AMD EPYC, 2 cores, 2026-12-22",
+        "python -m dqnrepro.train -m +experiment=lunarlander learner=qr learner.num_quantiles=170 "
+        f"seed=1000,1005 num_seeds=5 study=zoo-lunarlander {SLURM}; then make ledger STUDY=zoo-lunarlander",
+    ),
+    ("lunarlander", "sb3-contrib QR-DQN (RL Zoo settings)"): (
+        "about 64 h for the row (12.7 h per seed, 2 at a time: the previous round measured 5,623 of its 100k "
+        "env steps in 43 min on this kind of machine; train_freq 256 with an update per env step)",
+        "srun --cpus-per-task=2 --time=72:00:00 python benchmarks/zoo.py --tasks lunarlander --variants none "
+        "--peers qrdqn --long --store <the cluster's store>; then make ledger STUDY=zoo-lunarlander",
+    ),
+}
 
 
 def study_of(task: Task) -> str:

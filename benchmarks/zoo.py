@@ -161,19 +161,21 @@ def peer_pilot(algo: str, task: Task, seconds: float = PILOT_SECONDS) -> dict[st
     params["learning_rate"] = _lr(params["learning_rate"])
     starts = int(params.get("learning_starts", 100))
     probe = 2_000
-    model = Algo("MlpPolicy", gym.make(task.env_id), seed=0, device="cpu", verbose=0, **params)
-    began = time.perf_counter()
-    model.learn(total_timesteps=min(starts, probe))
-    before = (time.perf_counter() - began) / min(starts, probe)  # per env step, no learning
+    before = 0.0  # per env step before learning starts (RL Zoo's Acrobot learns from the first)
+    if starts:
+        model = Algo("MlpPolicy", gym.make(task.env_id), seed=0, device="cpu", verbose=0, **params)
+        began = time.perf_counter()
+        model.learn(total_timesteps=min(starts, probe))
+        before = (time.perf_counter() - began) / min(starts, probe)
     params["learning_starts"] = int(params.get("batch_size", 32))  # straight into learning
     model = Algo("MlpPolicy", gym.make(task.env_id), seed=0, device="cpu", verbose=0, **params)
-    chunk, done, marks = 256, 0, []
+    chunk, done, marks = 256, 0, [(0.0, 0)]
     began = time.perf_counter()
-    while time.perf_counter() - began < seconds:
+    while time.perf_counter() - began < seconds or len(marks) < 3:  # two chunks at least: one past warm-up
         model.learn(total_timesteps=chunk, reset_num_timesteps=False)
         done += chunk
         marks.append((time.perf_counter() - began, done))
-    half = next(m for m in marks if m[0] >= marks[-1][0] / 2)
+    half = next(m for m in marks[1:] if m[0] >= marks[-1][0] / 2 or m is marks[-2])
     learning = (marks[-1][0] - half[0]) / max(marks[-1][1] - half[1], 1)  # per env step, learning
     env, began, length = gym.make(task.env_id), time.perf_counter(), 0
     obs, _ = env.reset(seed=0)
