@@ -282,7 +282,7 @@ def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool 
             draw_profile(profile, docs / f"{page.name}_profile.png")
     from analysis import zoo
 
-    text, profiles = zoo.render(ledger)
+    text, profiles = zoo.render(ledger, zoo.read_estimate(folder))
     written[docs / "zoo.md"] = text
     for stem, profile in profiles.items():
         written[docs / f"{stem}.csv"] = profile.to_csv(index=False, float_format="%.6g", lineterminator="\n")

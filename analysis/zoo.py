@@ -10,7 +10,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -235,6 +237,17 @@ NOT_RUN_HERE: dict[tuple[str, str], tuple[str, str]] = {
 }
 
 
+# `python benchmarks/zoo.py --plan --rerun --record` writes every row's estimate from an empty ledger
+# here, in the ledger's folder: task, row, seeds, estimate_min (wall, both cores), cpu_model, cpu_cores, date
+ESTIMATE_FILE = "zoo_estimate.csv"
+ESTIMATE_COLUMNS = ["task", "row", "seeds", "estimate_min", "cpu_model", "cpu_cores", "date"]
+
+
+def read_estimate(folder: Path) -> pd.DataFrame:
+    path = folder / ESTIMATE_FILE
+    return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=ESTIMATE_COLUMNS)
+
+
 def study_of(task: Task) -> str:
     return f"zoo-{task.name}"
 
@@ -360,13 +373,75 @@ def profile_data(rows: list[Row]) -> pd.DataFrame:
     return pd.concat(tables, ignore_index=True)[["variant", "runs", "tau", "fraction", "low", "high"]]
 
 
-def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
-    """docs/zoo.md and each task's profile data (by file stem), from the ledger's rows alone."""
+def measured_minutes(row: Row) -> float:
+    """A row's wall minutes as `make zoo` runs it, from its ledger rows: dqnrepro's two jobs of half the
+    seeds side by side (its longest agent's wall), the peer's runs two at a time (half their sum)."""
+    wall = row.agents["wall_s"].to_numpy(dtype=float)
+    return float(wall.max() if row.side == "dqnrepro" else wall.sum() / 2) / 60
+
+
+def not_run_here_hours(estimate: str) -> float:
+    found = re.search(r"about ([0-9.]+) h", estimate)
+    return float(found.group(1)) if found else float("nan")
+
+
+def cost_section(all_rows: list[tuple[Task, Row]], estimate: pd.DataFrame) -> list[str]:
+    """What the whole zoo costs here: each row's estimate from an empty ledger beside what it took."""
+    lines = ["## What the zoo costs on this machine", ""]
+    away = [(t, r) for t, r in all_rows if (t.name, r.label) in NOT_RUN_HERE and len(r.agents) < len(SEEDS)]
+    away_h = sum(not_run_here_hours(NOT_RUN_HERE[(t.name, r.label)][0]) for t, r in away)
+    if estimate.empty:
+        lines.append("No estimate recorded yet: `python benchmarks/zoo.py --plan --rerun --record`.")
+    else:
+        first = estimate.iloc[0]
+        lines.append(
+            f"From an empty ledger, `make zoo` trains {len(estimate)} rows here in about "
+            f"{estimate['estimate_min'].sum() / 60:.1f} h of wall time, both cores busy (`python "
+            f"benchmarks/zoo.py --plan --rerun --record` on {first['cpu_model']}, "
+            f"{first['cpu_cores']} cores, {first['date']}: plan=true for dqnrepro's rows, a timed pilot "
+            "for the peer's); the "
+            f"{len(away)} rows not run here would add about {away_h:.0f} h. A second `make zoo` with "
+            "nothing missing trains nothing."
+        )
+    lines.append("")
+    table = []
+    for task, row in all_rows:
+        if (task.name, row.label) in NOT_RUN_HERE and row.agents.empty:
+            continue
+        e = estimate[(estimate["task"] == task.name) & (estimate["row"] == row.label)]
+        full = len(row.agents) >= len(SEEDS)
+        table.append(
+            {
+                "task": task.env_id,
+                "row": row.label,
+                "estimate, min": f"{e['estimate_min'].iloc[0]:.1f}" if len(e) else "n/a",
+                "measured, min": f"{measured_minutes(row):.1f}" if full else "not yet",
+                "measured on": machines(row.agents) if full else "",
+            }
+        )
+    done = [t for t in table if t["measured, min"] != "not yet"]
+    measured = [float(t["measured, min"]) for t in done]
+    estimated = [float(t["estimate, min"]) for t in done if t["estimate, min"] != "n/a"]
+    lines += [pd.DataFrame(table).to_markdown(index=False), ""]
+    lines.append(
+        f"Measured so far: {len(measured)} rows in {sum(measured) / 60:.1f} h (their estimates: "
+        f"{sum(estimated) / 60:.1f} h for {len(estimated)} of them). Measured: a row's wall time as "
+        "`make zoo` runs it, from the ledger (dqnrepro's two jobs side by side: its longest agent; the "
+        "peer's runs two at a time: half their sum)."
+    )
+    return lines + [""]
+
+
+def render(ledger: Ledger, recorded: pd.DataFrame | None = None) -> tuple[str, dict[str, pd.DataFrame]]:
+    """docs/zoo.md and each task's profile data (by file stem), from the ledger's rows alone (and the
+    recorded estimate of the whole zoo, ``read_estimate``)."""
     sections: list[str] = []
     profiles: dict[str, pd.DataFrame] = {}
     everything = []
+    all_rows: list[tuple[Task, Row]] = []
     for task in TASKS:
         rows = rows_of(ledger, task)
+        all_rows += [(task, r) for r in rows]
         everything += [r.agents for r in rows if not r.agents.empty]
         sections += [f"## {task.env_id}", ""]
         found = table(task, rows)
@@ -419,4 +494,5 @@ def render(ledger: Ledger) -> tuple[str, dict[str, pd.DataFrame]]:
         measured,
         "",
     ]
-    return "\n".join(header + sections), profiles
+    costs = cost_section(all_rows, pd.DataFrame(columns=ESTIMATE_COLUMNS) if recorded is None else recorded)
+    return "\n".join(header + sections + costs), profiles

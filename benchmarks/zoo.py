@@ -4,6 +4,7 @@ what the ledger (results/) lacks of it, and nothing else, then docs/zoo.md from 
 
     make zoo                                   # every missing cell of every task
     python benchmarks/zoo.py --plan            # what is missing and what training it costs; trains nothing
+    python benchmarks/zoo.py --plan --rerun --record   # every row's cost from an empty ledger -> results/
     python benchmarks/zoo.py --tasks acrobot --variants none --peers qrdqn
     python benchmarks/zoo.py --tasks cartpole --variants cartpole --rerun   # train it again
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -33,6 +35,7 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from analysis import ledger as ledger_module  # noqa: E402
 from analysis.zoo import (  # noqa: E402
+    ESTIMATE_FILE,
     EVAL_EPISODES,
     NOT_RUN_HERE,
     PEERS,
@@ -44,6 +47,8 @@ from analysis.zoo import (  # noqa: E402
     peer_variant_hash,
     study_of,
 )
+
+ESTIMATE = ROOT / "results" / ESTIMATE_FILE  # `--plan --rerun --record`: every row's estimate
 
 
 # ---------------------------------------------------------------- the peer (one seed per process)
@@ -309,10 +314,12 @@ def runnable_here(todo: list) -> list:
     return [cell for cell in todo if (cell[0].name, cell[1]) not in NOT_RUN_HERE]
 
 
-def plan(todo: list) -> None:
+def plan(todo: list) -> list[dict]:
     """What is missing and what it costs here: dqnrepro's side from ``plan=true``, the peer's from a short
-    timed pilot (``peer_pilot``), each laid two at a time as ``make zoo`` runs them."""
+    timed pilot (``peer_pilot``), each laid two at a time as ``make zoo`` runs them. Returns a row per
+    cell: its task, row, seeds and estimated minutes of wall time (both cores)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    estimates = []
     for task, label, what, _, seeds in todo:
         print(f"{task.name}: {label}: {len(seeds)} seed(s) missing ({seeds[0]}-{seeds[-1]})", flush=True)
         if not isinstance(what, list):
@@ -324,13 +331,41 @@ def plan(todo: list) -> None:
                 f"  each run about {run / 60:.1f} min (s: {shown}); {rounds} rounds of two: "
                 f"{rounds * run / 60:.1f} min"
             )
-            continue
-        group = split_in_two(seeds)[0]
-        cmd = [sys.executable, "-m", "dqnrepro.train", *what, f"seed={group[0]}"]
-        cmd += [f"num_seeds={len(group)}", "plan=true"]
-        done = subprocess.run(cmd, env=env, capture_output=True, text=True)
-        lines = [line for line in done.stdout.splitlines() if "one job:" in line]
-        print(f"  each of its jobs (2 at a time): {lines[0].strip() if lines else done.stderr[-300:]}")
+            seconds = rounds * run
+        else:
+            group = split_in_two(seeds)[0]
+            cmd = [sys.executable, "-m", "dqnrepro.train", *what, f"seed={group[0]}"]
+            cmd += [f"num_seeds={len(group)}", "plan=true"]
+            done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            lines = [line for line in done.stdout.splitlines() if "one job:" in line]
+            print(f"  each of its jobs (2 at a time): {lines[0].strip() if lines else done.stderr[-300:]}")
+            seconds = plan_seconds(lines[0]) if lines else float("nan")
+        estimates.append({"task": task.name, "row": label, "seeds": len(seeds), "estimate_min": seconds / 60})
+    total = sum(e["estimate_min"] for e in estimates)
+    print(f"zoo: about {total / 60:.1f} h of both cores for these {len(estimates)} row(s)", flush=True)
+    return estimates
+
+
+def plan_seconds(line: str) -> float:
+    """The point estimate of plan=true's "one job: about 4.8 min (...)" line, in seconds."""
+    found = re.search(r"about ([0-9.]+) (s|min|h)\b", line)
+    if not found:
+        return float("nan")
+    return float(found.group(1)) * {"s": 1, "min": 60, "h": 3600}[found.group(2)]
+
+
+def record(estimates: list[dict], path: Path = ESTIMATE) -> None:
+    """The estimate of the whole zoo from an empty ledger, with its machine and date, for docs/zoo.md."""
+    import pandas as pd
+
+    from dqnrepro.tracking import machine_state
+
+    machine = machine_state()
+    table = pd.DataFrame(estimates).assign(
+        cpu_model=machine["cpu_model"], cpu_cores=machine["cpu_cores"], date=time.strftime("%Y-%m-%d")
+    )
+    table.to_csv(path, index=False, float_format="%.2f", lineterminator="\n")
+    print(f"zoo: the estimate of every row from an empty ledger -> {path.relative_to(ROOT)}", flush=True)
 
 
 def main() -> None:
@@ -353,6 +388,11 @@ def main() -> None:
         "--long", action="store_true", help="also the rows of analysis/zoo.py's NOT_RUN_HERE (hours here)"
     )
     parser.add_argument(
+        "--record",
+        action="store_true",
+        help=f"with --plan --rerun over every task and side: write the estimate to {ESTIMATE.name}",
+    )
+    parser.add_argument(
         "--steps", type=int, help="env steps per run instead of each budget: checks the script"
     )
     args = parser.parse_args()
@@ -372,6 +412,10 @@ def main() -> None:
     )
     if wanted and wanted - labels:
         parser.error(f"--variants: unknown {sorted(wanted - labels)}; the chosen tasks have {sorted(labels)}")
+    if args.record and not (args.plan and args.rerun and len(tasks) == len(TASKS) and wanted is None):
+        parser.error("--record: the whole zoo's estimate needs --plan --rerun, every task and variant")
+    if args.record and set(algos) != set(PEERS):
+        parser.error(f"--record: the whole zoo's estimate needs every peer (--peers {','.join(PEERS)})")
     todo = missing_cells(tasks, wanted, algos, args.rerun, args.steps)
     if not args.long:
         for task, label, *_ in [c for c in todo if c not in runnable_here(todo)]:
@@ -380,7 +424,9 @@ def main() -> None:
         todo = runnable_here(todo)
     if args.plan or not todo:
         print("zoo: nothing is missing from the ledger" if not todo else "zoo: --plan, nothing trained")
-        plan(todo) if args.plan else None
+        estimates = plan(todo) if args.plan else []
+        if args.record:
+            record(estimates)
         return
     work = Path(tempfile.mkdtemp(prefix="zoo-outputs-"))
     began = time.perf_counter()

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import optuna
+import pandas as pd
 import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
@@ -139,3 +140,32 @@ def test_the_end_of_run_hint_opens_the_runs_view_of_its_experiment():
         "x", "s", "v", "sqlite:////tmp/m.db", "4", Path("out"), 1.0, 10, [_agent(0, True, 9.0)]
     )
     assert "  its runs: http://127.0.0.1:5000/#/experiments/4/runs" in report(result).splitlines()
+
+
+def test_a_studys_trials_become_a_csv_with_the_solve_costs_two_readings(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    study = optuna.create_study(study_name="s", storage=storage, direction="minimize")
+    for value in (2.0153, 0.0031):
+        trial = study.ask({"optimizer.lr": optuna.distributions.FloatDistribution(1e-4, 1e-2, log=True)})
+        study.tell(trial, value)
+    study.ask()  # a trial cut off: RUNNING, in the CSV, not among the best
+    out = tmp_path / "trials.csv"
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "search_trials.py"
+    cmd = [
+        sys.executable,
+        str(script),
+        "--storage",
+        storage,
+        "--study",
+        "s",
+        "--csv",
+        str(out),
+        "--solve-cost",
+    ]
+    printed = subprocess.run(cmd, capture_output=True, text=True, env=subprocess_env(), check=True).stdout
+    table = pd.read_csv(out)
+    assert list(table["state"]) == ["COMPLETE", "COMPLETE", "RUNNING"]
+    assert list(table["unsolved"][:2]) == [2, 0]  # "two seeds unsolved, 153 core-s per solved seed"
+    assert np.allclose(table["core_s_per_solved"][:2], [153.0, 31.0])
+    assert "2 of 3 trials completed; the 2 best:" in printed
+    assert printed.index("0.0031") < printed.index("2.015")  # minimised: the cheapest solve first

@@ -4,6 +4,7 @@ missing with the command that trains it."""
 from __future__ import annotations
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -150,3 +151,41 @@ def test_the_presets_as_they_are_still_hash_to_the_ledgers_rows():
             ]
             if not trained.empty:
                 assert script.variant_hash_of(overrides) in known, (task.name, overrides)
+
+
+def test_the_zoo_page_states_the_whole_zoos_cost_estimated_and_measured():
+    task = next(t for t in zoo.TASKS if t.name == "acrobot")
+    study = zoo.study_of(task)
+    label, overrides = task.variants[0]
+    mine = _rows(study, zoo.variant_text(overrides), "a" * 16, "dqnrepro", zoo.SEEDS)
+    mine.loc[mine.index[3], "wall_s"] = 600.0  # the two jobs ran side by side: the longest is the row's
+    peer = _rows(
+        study, "p", zoo.peer_variant_hash("dqn", task.env_id), "sb3", zoo.SEEDS
+    )  # 10 x 60 s, 2 at a time
+    ledger = ledger_module.Ledger(pd.concat([mine, peer]), pd.DataFrame(columns=ledger_module.CURVE_COLUMNS))
+    recorded = pd.DataFrame(
+        [
+            {"task": "acrobot", "row": label, "seeds": 10, "estimate_min": 12.0},
+            {"task": "acrobot", "row": "SB3 DQN (RL Zoo settings)", "seeds": 10, "estimate_min": 6.0},
+            {"task": "mountaincar", "row": "mountaincar", "seeds": 10, "estimate_min": 42.0},
+        ]
+    ).assign(cpu_model="test CPU", cpu_cores=2, date="2026-12-22")
+    section = zoo.render(ledger, recorded)[0].split("## What the zoo costs on this machine")[1]
+    assert "trains 3 rows here in about 1.0 h of wall time" in section  # (12 + 6 + 42) min
+    assert "on test CPU, 2 cores, 2026-12-22" in section
+    hours_away = sum(zoo.not_run_here_hours(e) for e, _ in zoo.NOT_RUN_HERE.values())
+    assert f"rows not run here would add about {hours_away:.0f} h" in section
+    assert "| Acrobot-v1     | acrobot  " in section and "| 12.0 " in section and "| 10.0 " in section
+    assert "| 6.0 " in section and "| 5.0 " in section  # the peer's 600 s over two lanes
+    assert "Measured so far: 2 rows in 0.2 h (their estimates: 0.3 h for 2 of them)" in section
+    assert "| mountaincar " in section and "not yet" in section
+    nothing = zoo.render(ledger)[0]
+    assert "No estimate recorded yet: `python benchmarks/zoo.py --plan --rerun --record`." in nothing
+
+
+def test_the_zoo_reads_plan_trues_point_estimate():
+    script = _zoo_script()
+    assert script.plan_seconds("    one job: about 4.8 min (between 37 s and 9.0 min) (s: ...)") == 4.8 * 60
+    assert script.plan_seconds("    one job: about 95 s (s: start-up 4)") == 95
+    assert script.plan_seconds("    one job: about 2.5 h (between 1.0 h and 3.0 h)") == 2.5 * 3600
+    assert math.isnan(script.plan_seconds("no estimate"))

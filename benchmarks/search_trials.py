@@ -1,0 +1,70 @@
+"""An Optuna study's trials as a CSV and a Markdown table of the best, for a search's results page.
+
+    python benchmarks/search_trials.py --storage sqlite:///benchmarks/results/lunarlander_solve_cost.db \
+        --study lunarlander_solve_cost --csv benchmarks/results/lunarlander_search_trials.csv --best 10
+
+Every trial goes to the CSV (its number, state, value, params and its batch's wall seconds: a trial is
+asked and told with its batch-mates, so its duration is its batch's); the best completed trials are
+printed as a Markdown table. For the objective ``unsolved_then_core_s`` the value is split into its two
+readings: seeds unsolved and core seconds per solved seed (see dqnrepro.costs.solve_cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import optuna
+import pandas as pd
+
+from dqnrepro.costs import SOLVE_COST_SCALE
+
+
+def trials_table(study: optuna.Study) -> pd.DataFrame:
+    rows = []
+    for t in study.trials:
+        ended = t.datetime_complete is not None and t.datetime_start is not None
+        rows.append(
+            {
+                "trial": t.number,
+                "state": t.state.name,
+                "value": t.value,
+                "batch_wall_s": (t.datetime_complete - t.datetime_start).total_seconds() if ended else None,
+                **t.params,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def split_solve_cost(table: pd.DataFrame) -> pd.DataFrame:
+    """``unsolved`` and ``core_s_per_solved`` from the objective's one number."""
+    out = table.copy()
+    out.insert(3, "unsolved", out["value"] // 1)
+    out.insert(4, "core_s_per_solved", (out["value"] % 1) * SOLVE_COST_SCALE)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--storage", required=True, help="the study's RDB URL")
+    parser.add_argument("--study", required=True, help="the study's name")
+    parser.add_argument("--csv", help="write every trial here")
+    parser.add_argument("--best", type=int, default=10, help="how many of the best to print")
+    parser.add_argument("--solve-cost", action="store_true", help="the objective is unsolved_then_core_s")
+    args = parser.parse_args()
+    study = optuna.load_study(study_name=args.study, storage=args.storage)
+    table = trials_table(study)
+    if args.solve_cost:
+        table = split_solve_cost(table)
+    if args.csv:
+        table.to_csv(args.csv, index=False)
+    done = table[table["state"] == "COMPLETE"]
+    ascending = study.direction == optuna.study.StudyDirection.MINIMIZE
+    best = done.sort_values("value", ascending=ascending).head(args.best)
+    print(f"{len(done)} of {len(table)} trials completed; the {len(best)} best:")
+    print(best.drop(columns=["state"]).to_markdown(index=False, floatfmt=".4g"))
+
+
+if __name__ == "__main__":
+    main()
