@@ -5,8 +5,9 @@
 # Double DQN. Every count is in env steps. No search of its own: checked as it is on seeds 200-204
 # (five seeds in one process, 100k env steps, 10 greedy eval episodes): 5/5 solved, evals -70.7,
 # -69.7, -82.7, -78.1, -76.1, IQM -75.0 (RL Zoo's one run: -76.6), ~16 min for the five on one core
-# of this CPU while two other jobs ran. `make zoo`'s check on ten unseen seeds 1000-1009 (docs/zoo.md):
-# IQM -75.9 (goal: at or above RL Zoo's -76.6: met, by 0.7), mean -97.5, 9/10 solved (one seed -299.1).
+# of this CPU while two other jobs ran. `make zoo`'s check on ten unseen seeds 1000-1009, retrained for
+# the ledger (docs/zoo.md): IQM -75.5 [-86.9, -71.0] (goal: at or above RL Zoo's -76.6: met, by 1.1),
+# mean -80.1, 9/10 solved (one seed -121.7); 1174 s for the ten (two processes of five, AMD EPYC, 2 cores).
 #   python -m dqnrepro.train +experiment=acrobot num_seeds=10
 # Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 4.7 min (python -m dqnrepro.train +experiment=acrobot).
 defaults:

@@ -10,7 +10,8 @@
 # 84-100%). The preset it replaces (DQN, 64x64, 25k env steps) solved 5/10 of seeds 0-9 and 5/10 of
 # seeds 10-19. A C51 update on 128x128 costs more than that DQN's on 64x64: ten seeds (400-409, one
 # process, K = 10, MLflow on) took 9 min 18 s on one core of this CPU while another job ran on the other.
-# `make zoo`'s ten seeds 1000-1009 (two processes of five, both cores): 10/10 at 500.0 in 288 s.
+# `make zoo`'s ten seeds 1000-1009 (two processes of five, both cores): 10/10 at 500.0 in 288 s; retrained
+# for the ledger (docs/zoo.md): 10/10 at 500.0, 415 s for the ten (AMD EPYC, 2 cores).
 # Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 2.4 min (python -m dqnrepro.train +experiment=cartpole_tuned).
 defaults:
   - override /network: mlp

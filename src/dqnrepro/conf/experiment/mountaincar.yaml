@@ -9,9 +9,11 @@
 # Before the search, on seeds 200-204: RL Zoo's values with Double DQN solved 3/5 (IQM -108.2), with
 # 3-step returns 4/5 (IQM -99.8); on `make zoo`'s unseen seeds 1000-1009 the latter (256x256, lr 4e-3,
 # epsilon to 0.07, target every 600 steps) got IQM -106.6, 7/10 solved, below RL Zoo's -100.8.
-# These settings on the same unseen seeds 1000-1009 (docs/zoo.md): IQM -100.3 (goal: at or above RL
-# Zoo's -100.8: met, by 0.5), mean -101.4, 9/10 solved (evals -100.2, -100.3, -105.7, -98.3, -100.6,
-# -100.5, -98.4, -96.4, -111.6, -101.6), 190 s for the ten on two cores (the 256x256 version: 449 s).
+# These settings on the same unseen seeds 1000-1009: IQM -100.3 (goal: at or above RL Zoo's -100.8:
+# met, by 0.5), mean -101.4, 9/10 solved, 190 s for the ten on two cores (the 256x256 version: 449 s).
+# Retrained once for the ledger (docs/zoo.md, AMD EPYC, 2 cores, 304 s): IQM -102.6 [-109.4, -99.3],
+# short of RL Zoo's -100.8 by 1.8, mean -105.0, 9/10 solved (evals -105.1, -97.9, -106.8, -105.4,
+# -133.3, -103.8, -98.5, -96.4, -100.2, -102.3): the goal is within the interval, not met on this run.
 #   python -m dqnrepro.train +experiment=mountaincar num_seeds=10
 # Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 2.4 min (python -m dqnrepro.train +experiment=mountaincar).
 defaults:
