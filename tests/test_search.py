@@ -140,6 +140,13 @@ def test_the_end_of_run_hint_opens_the_runs_view_of_its_experiment():
         "x", "s", "v", "sqlite:////tmp/m.db", "4", Path("out"), 1.0, 10, [_agent(0, True, 9.0)]
     )
     assert "  its runs: http://127.0.0.1:5000/#/experiments/4/runs" in report(result).splitlines()
+    offline = TrainResult(
+        "x", "s", "v", "sqlite:////tmp/m.db", "", Path("out"), 1.0, 10, [_agent(0, True, 9.0)]
+    )
+    hint = report(offline)  # logging.mlflow=false: no experiment, so no address that would show nothing
+    assert (
+        "MLflow: off (logging.mlflow=false)" in hint and "#/experiments" not in hint and "ui --" not in hint
+    )
 
 
 def test_a_studys_trials_become_a_csv_with_the_solve_costs_two_readings(tmp_path):

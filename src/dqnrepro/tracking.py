@@ -24,7 +24,13 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
 from dqnrepro.policy_model import MODEL_NAME, MODEL_NAMES, log_policy_model
-from dqnrepro.uris import check_store_scheme, credentials_removed, tag_filter, without_credentials
+from dqnrepro.uris import (
+    check_store_scheme,
+    credentials_removed,
+    runs_view,
+    tag_filter,
+    without_credentials,
+)
 
 PARAM_VALUE_LIMIT = 6000  # MLflow's cap; longer values would be cut silently
 TRUNCATION_MARKER = "...[truncated]"
@@ -43,6 +49,18 @@ SQLITE_PREFIX = "sqlite:///"
 def sqlite_path(uri: str) -> Path | None:
     """The database file of a ``sqlite:///`` URI (as written: relative stays relative); None otherwise."""
     return Path(uri[len(SQLITE_PREFIX) :]) if uri.startswith(SQLITE_PREFIX) else None
+
+
+def where_to_look(tracking_uri: str, experiment_id: str) -> list[str]:
+    """The end of run's lines on the MLflow store: the store, how to open it, the runs view; or that
+    nothing was logged (``logging.mlflow=false``: no experiment)."""
+    if not experiment_id:
+        return ["  MLflow: off (logging.mlflow=false), no run logged; the job's folder has its results"]
+    lines = [f"  MLflow store: {tracking_uri} (experiment id {experiment_id})"]
+    if sqlite_path(tracking_uri) is not None:
+        mlflow = Path(sys.executable).parent / "mlflow"  # the virtualenv's, which works without activating it
+        lines.append(f"  open it: {mlflow} ui --backend-store-uri {tracking_uri} --host 127.0.0.1")
+    return [*lines, f"  its runs: {runs_view(tracking_uri, experiment_id)}"]
 
 
 def redact_overrides(overrides: list[str]) -> list[str]:

@@ -60,8 +60,7 @@ from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
 from dqnrepro.summary import iqm
 from dqnrepro.sweep import JobRecord, SweepContext
-from dqnrepro.tracking import redact_overrides, sqlite_path
-from dqnrepro.uris import runs_view
+from dqnrepro.tracking import redact_overrides, where_to_look
 
 __all__ = ["AgentResult", "TrainResult", "TrainingInterrupted", "report", "run_training", "variant_of"]
 
@@ -308,11 +307,7 @@ def report(result: TrainResult) -> str:
         lines.append(f"  seed {seed}: FAILED, {reason}")
     evals = np.array([a.final_eval_mean for a in result.agents])
     lines.append(f"  final eval over seeds: IQM {iqm(evals):.1f}, mean {evals.mean():.1f}")
-    lines.append(f"  MLflow store: {result.tracking_uri} (experiment id {result.experiment_id})")
-    if sqlite_path(result.tracking_uri) is not None:
-        mlflow = Path(sys.executable).parent / "mlflow"  # the virtualenv's, which works without activating it
-        lines.append(f"  open it: {mlflow} ui --backend-store-uri {result.tracking_uri} --host 127.0.0.1")
-    lines.append(f"  its runs: {runs_view(result.tracking_uri, result.experiment_id)}")
+    lines += where_to_look(result.tracking_uri, result.experiment_id)
     lines.append(f"  checkpoints: {result.output_dir}/seed<N>/checkpoint.pt")
     lines.append(verdict(result))
     return "\n".join(lines)
