@@ -13,7 +13,8 @@ The table (tasks, variants, RL Zoo's settings and published numbers) is ``analys
 change, or a change of the code's numbers, makes its cells missing again. dqnrepro trains a variant's
 missing seeds as two processes of half of them each, both cores busy; the peer one seed per process,
 two at a time. Runs go to an MLflow store (``--store``, else MLFLOW_TRACKING_URI, else ./mlflow.db) and
-from there into the ledger as each variant ends, so a stopped `make zoo` keeps what it finished.
+from there into the ledger as each variant ends, so a stopped `make zoo` keeps what it finished. Every
+row's estimate (``--plan``'s) is printed before anything trains, and each row's wall time beside it.
 """
 
 from __future__ import annotations
@@ -428,9 +429,11 @@ def main() -> None:
         if args.record:
             record(estimates)
         return
+    # every row's estimate before anything trains (--steps, a check of the script, has none)
+    estimates = [] if args.steps else plan(todo)
     work = Path(tempfile.mkdtemp(prefix="zoo-outputs-"))
     began = time.perf_counter()
-    for task, label, what, vh, seeds in todo:
+    for i, (task, label, what, vh, seeds) in enumerate(todo):
         study = study_of(task)
         if isinstance(what, list):
             wall = train_dqnrepro(what, seeds, study, args.store, work, args.steps)
@@ -443,11 +446,14 @@ def main() -> None:
                     print(f"  peer {done}: {seconds:.0f} s", flush=True)
             wall = time.perf_counter() - start
             rows = append_to_ledger(args.store, study, vh, seeds, PEERS[what][0])
+        against = f" (estimate {estimates[i]['estimate_min']:.1f} min)" if estimates else ""
         print(
-            f"zoo: {task.name}: {label}: {len(seeds)} seed(s) in {wall:.0f} s -> {rows} ledger row(s)",
+            f"zoo: {task.name}: {label}: {len(seeds)} seed(s) in {wall:.0f} s{against} -> "
+            f"{rows} ledger row(s)",
             flush=True,
         )
-    print(f"zoo: {(time.perf_counter() - began) / 60:.1f} min of training", flush=True)
+    total = f" (estimate {sum(e['estimate_min'] for e in estimates):.1f} min)" if estimates else ""
+    print(f"zoo: {(time.perf_counter() - began) / 60:.1f} min of training{total}", flush=True)
     subprocess.run([sys.executable, "-m", "analysis.pages"], cwd=ROOT, check=True)
 
 
