@@ -7,6 +7,12 @@ Every trial goes to the CSV (its number, state, value, params and its batch's wa
 asked and told with its batch-mates, so its duration is its batch's); the best completed trials are
 printed as a Markdown table. For the objective ``unsolved_then_core_s`` the value is split into its two
 readings: seeds unsolved and core seconds per solved seed (see dqnrepro.costs.solve_cost).
+
+Before a piece of the search runs, two chores on the same study:
+
+    --fail-stale          trials a cut-off piece left RUNNING are marked FAIL (not counted, not resumed)
+    --enqueue FILE.yaml   informed trials (a list of {why: ..., params: {...}}) are queued: the next
+                          `-m ... +hparams_search=...` piece runs them first, then the sampler goes on
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import argparse
 
 import optuna
 import pandas as pd
+import yaml
 
 from dqnrepro.costs import SOLVE_COST_SCALE
 
@@ -29,6 +36,7 @@ def trials_table(study: optuna.Study) -> pd.DataFrame:
                 "state": t.state.name,
                 "value": t.value,
                 "batch_wall_s": (t.datetime_complete - t.datetime_start).total_seconds() if ended else None,
+                "why": t.user_attrs.get("why", ""),
                 **t.params,
             }
         )
@@ -43,6 +51,25 @@ def split_solve_cost(table: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
+def fail_stale(study: optuna.Study) -> list[int]:
+    """Mark trials a cut-off piece left RUNNING as FAIL, so no later piece counts them."""
+    stale = [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
+    for t in stale:
+        study._storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
+    return [t.number for t in stale]
+
+
+def enqueue(study: optuna.Study, path: str) -> int:
+    """Queue the informed trials of a YAML file; each entry's ``why`` is kept as a user attribute."""
+    with open(path) as f:
+        entries = yaml.safe_load(f)
+    if not isinstance(entries, list) or not all(isinstance(e, dict) and "params" in e for e in entries):
+        raise SystemExit(f"{path}: expected a list of entries, each {{why: ..., params: {{...}}}}")
+    for entry in entries:
+        study.enqueue_trial(entry["params"], user_attrs={"why": entry.get("why", "")}, skip_if_exists=True)
+    return len(entries)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -52,8 +79,14 @@ def main() -> None:
     parser.add_argument("--csv", help="write every trial here")
     parser.add_argument("--best", type=int, default=10, help="how many of the best to print")
     parser.add_argument("--solve-cost", action="store_true", help="the objective is unsolved_then_core_s")
+    parser.add_argument("--fail-stale", action="store_true", help="mark RUNNING trials as FAIL")
+    parser.add_argument("--enqueue", metavar="FILE", help="queue the informed trials of this YAML file")
     args = parser.parse_args()
     study = optuna.load_study(study_name=args.study, storage=args.storage)
+    if args.fail_stale:
+        print(f"marked FAIL (left RUNNING by a cut-off piece): {fail_stale(study)}")
+    if args.enqueue:
+        print(f"queued {enqueue(study, args.enqueue)} informed trials from {args.enqueue}")
     table = trials_table(study)
     if args.solve_cost:
         table = split_solve_cost(table)
