@@ -176,3 +176,31 @@ def test_a_studys_trials_become_a_csv_with_the_solve_costs_two_readings(tmp_path
     assert np.allclose(table["core_s_per_solved"][:2], [153.0, 31.0])
     assert "2 of 3 trials completed; the 2 best:" in printed
     assert printed.index("0.0031") < printed.index("2.015")  # minimised: the cheapest solve first
+
+
+def test_search_trials_fails_a_cut_off_pieces_trials_and_queues_informed_ones(tmp_path):
+    """Before a piece: the trials a cut-off piece left RUNNING become FAIL, and the informed trials of a
+    YAML file are queued with their why; a real Optuna study in SQLite, the script as a user runs it."""
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    study = optuna.create_study(study_name="s", storage=storage, direction="minimize")
+    study.tell(study.ask({"lr": optuna.distributions.FloatDistribution(1e-4, 1e-2, log=True)}), 1.5)
+    study.ask()  # cut off
+    queued = tmp_path / "informed.yaml"
+    queued.write_text("- why: the paper's lr\n  params: {lr: 2.5e-4}\n- params: {lr: 1.0e-3}\n")
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "search_trials.py"
+    cmd = [sys.executable, str(script), "--storage", storage, "--study", "s", "--fail-stale"]
+    printed = subprocess.run(
+        [*cmd, "--enqueue", str(queued)], capture_output=True, text=True, env=subprocess_env(), check=True
+    ).stdout
+    assert "marked FAIL (left RUNNING by a cut-off piece): [1]" in printed and "queued 2" in printed
+    states = [t.state.name for t in optuna.load_study(study_name="s", storage=storage).trials]
+    assert states == ["COMPLETE", "FAIL", "WAITING", "WAITING"]
+    trial = optuna.load_study(study_name="s", storage=storage).ask()  # the next piece's first trial
+    assert trial.suggest_float("lr", 1e-4, 1e-2, log=True) == 2.5e-4  # what the sweeper's ask gives
+    assert trial.user_attrs["why"] == "the paper's lr"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("lr: 1.0\n")
+    refused = subprocess.run(
+        [*cmd, "--enqueue", str(bad)], capture_output=True, text=True, env=subprocess_env()
+    )
+    assert refused.returncode != 0 and "expected a list of entries" in refused.stderr
