@@ -30,7 +30,7 @@ def test_the_cartpole_preset_solves_seeds_trained_together_and_stops_when_solved
     # what `make train` prints last: solved or not against the env's threshold, with the time it took
     last = report(result).splitlines()[-1]
     assert last.startswith(
-        f"CartPole-v1: {'SOLVED' if len(solved) == 4 else 'NOT SOLVED'} by {len(solved)}/4 seeds"
+        f"CartPole-v1: {'SOLVED' if len(solved) == 4 else 'NOT SOLVED'}, {len(solved)}/4 seeds solved"
     )
     assert f"in {result.wall_time_s:.1f} s" in last
 

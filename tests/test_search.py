@@ -96,7 +96,7 @@ def test_a_job_returns_the_objective_it_was_given(train):
     assert result.objective == solve_cost(result.agents)
     # 300 env steps never balance 475: both unsolved, the cost part capped
     assert result.objective == pytest.approx(2 + 9_999 / 10_000)
-    assert verdict(result).startswith("CartPole-v1: NOT SOLVED by 0/2 seeds")
+    assert verdict(result).startswith("CartPole-v1: NOT SOLVED, 0/2 seeds solved")
 
 
 def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
@@ -127,7 +127,7 @@ def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
         "(the env's reward_threshold)"
     )
     assert verdict(result(_agent(0, True, 9.0), _agent(1, True, 9.0))).startswith(
-        "CartPole-v1: SOLVED by 2/2 seeds"
+        "CartPole-v1: SOLVED, 2/2 seeds solved"
     )
 
 

@@ -327,7 +327,7 @@ def verdict(result: TrainResult) -> str:
             f"{threshold}, {took}"
         )
     return (
-        f"{result.env_id}: {'SOLVED' if solved == seeds else 'NOT SOLVED'} by {solved}/{seeds} seeds "
+        f"{result.env_id}: {'SOLVED' if solved == seeds else 'NOT SOLVED'}, {solved}/{seeds} seeds solved "
         f"(a greedy eval over {result.eval_episodes} episodes >= {threshold}), {took}"
     )
 
