@@ -167,6 +167,7 @@ TASKS = [
             ("cartpole", ["+experiment=cartpole"]),
             ("cartpole_corrected", ["+experiment=cartpole_corrected"]),
             ("cartpole_tuned", ["+experiment=cartpole_tuned"]),
+            ("rainbow_cartpole", ["+experiment=rainbow_cartpole"]),
             (
                 "cartpole_corrected qr",
                 ["+experiment=cartpole_corrected", "learner=qr", "learner.num_quantiles=10"],
@@ -203,8 +204,11 @@ TASKS = [
         {"dqn": 154.4, "qrdqn": 70.2},
         [
             ("lunarlander", ["+experiment=lunarlander"]),
-            ("lunarlander_200k", ["+experiment=lunarlander_200k"]),
-            ("lunarlander qr", ["+experiment=lunarlander", "learner=qr", "learner.num_quantiles=170"]),
+            ("lunarlander_rlzoo", ["+experiment=lunarlander_rlzoo"]),
+            (
+                "lunarlander_rlzoo qr",
+                ["+experiment=lunarlander_rlzoo", "learner=qr", "learner.num_quantiles=170"],
+            ),
         ],
     ),
 ]
@@ -222,10 +226,10 @@ PROFILE_TAUS = 101
 # table that the ledger holds (trained elsewhere and exported, `make ledger`) is shown as measured.
 SLURM = "hydra/launcher=submitit_slurm hydra.launcher.timeout_min=1800 resume=auto"
 NOT_RUN_HERE: dict[tuple[str, str], tuple[str, str]] = {
-    ("lunarlander", "lunarlander qr"): (
+    ("lunarlander", "lunarlander_rlzoo qr"): (
         "about 20.9 h for the row (2 jobs of 5 seeds at once; learning 75.0 ks of each job: 170 quantiles, "
         "RL Zoo's update per env step), plan=true on AMD EPYC, 2 cores, 2026-12-22",
-        "python -m dqnrepro.train -m +experiment=lunarlander learner=qr learner.num_quantiles=170 "
+        "python -m dqnrepro.train -m +experiment=lunarlander_rlzoo learner=qr learner.num_quantiles=170 "
         f"seed=1000,1005 num_seeds=5 study=zoo-lunarlander {SLURM}; then make ledger STUDY=zoo-lunarlander",
     ),
     ("lunarlander", "sb3-contrib QR-DQN (RL Zoo settings)"): (

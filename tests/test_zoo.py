@@ -102,17 +102,19 @@ def test_a_row_too_long_for_this_machine_stands_as_not_run_here_with_its_estimat
     empty = ledger_module.Ledger(
         pd.DataFrame(columns=ledger_module.AGENT_COLUMNS), pd.DataFrame(columns=ledger_module.CURVE_COLUMNS)
     )
-    monkeypatch.setitem(zoo.NOT_RUN_HERE, ("lunarlander", "lunarlander qr"), ("about 11 h here", "sbatch x"))
+    monkeypatch.setitem(
+        zoo.NOT_RUN_HERE, ("lunarlander", "lunarlander_rlzoo qr"), ("about 11 h here", "sbatch x")
+    )
     section = zoo.render(empty)[0].split("## LunarLander-v3")[1]
-    assert "- lunarlander qr: about 11 h here; on a Slurm cluster: `sbatch x`" in section
+    assert "- lunarlander_rlzoo qr: about 11 h here; on a Slurm cluster: `sbatch x`" in section
     missing = section.split("Not in the ledger yet")[1]
-    assert "lunarlander qr:" not in missing and "lunarlander_200k: 0 of 10 seeds" in missing
+    assert "lunarlander_rlzoo qr:" not in missing and "lunarlander_rlzoo: 0 of 10 seeds" in missing
     script = _zoo_script()
     task = next(t for t in zoo.TASKS if t.name == "lunarlander")
     labels = [
         cell[1] for cell in script.runnable_here(script.missing_cells([task], None, ["dqn"], False, None))
     ]
-    assert "lunarlander qr" not in labels and "lunarlander" in labels  # make zoo leaves it to a cluster
+    assert "lunarlander_rlzoo qr" not in labels and "lunarlander" in labels  # make zoo leaves it to a cluster
 
 
 def test_the_zoo_page_shows_the_newest_settings_and_names_what_is_missing():

@@ -7,7 +7,7 @@
 # episodes) stays below 200 first, then core-seconds per solved seed, its evaluations included.
 # Left out to keep a trial within minutes: more than half an update per env step (RL Zoo's one per env
 # step costs ~2x a half, docs/performance.md), the C51 learner (its support is a per-task choice) and lr schedules.
-#   python -m dqnrepro.train -m +experiment=lunarlander +hparams_search=lunarlander_solve_cost
+#   python -m dqnrepro.train -m +experiment=lunarlander_rlzoo +hparams_search=lunarlander_solve_cost
 # The study lives in benchmarks/results/lunarlander_solve_cost.db (committed): the same command from the
 # project's root resumes it and adds n_trials trials; a trial cut off mid-way stays RUNNING and is not
 # counted. Its trials, their costs and the check on the zoo's seeds: benchmarks/results/lunarlander_search.md.
