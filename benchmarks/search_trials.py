@@ -11,8 +11,9 @@ readings: seeds unsolved and core seconds per solved seed (see dqnrepro.costs.so
 Before a piece of the search runs, two chores on the same study:
 
     --fail-stale          trials a cut-off piece left RUNNING are marked FAIL (not counted, not resumed)
-    --enqueue FILE.yaml   informed trials (a list of {why: ..., params: {...}}) are queued: the next
-                          `-m ... +hparams_search=...` piece runs them first, then the sampler goes on
+    --enqueue FILE.yaml   informed trials (a list of {why: ..., params: {...}}) are queued (the study
+                          created if new, --direction minimize): the next `-m ... +hparams_search=...`
+                          piece runs them first, then the sampler goes on
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from dqnrepro.costs import SOLVE_COST_SCALE
 def trials_table(study: optuna.Study) -> pd.DataFrame:
     rows = []
     for t in study.trials:
-        ended = t.datetime_complete is not None and t.datetime_start is not None
+        ended = t.state == optuna.trial.TrialState.COMPLETE  # a FAIL marked later has no batch time
         rows.append(
             {
                 "trial": t.number,
@@ -81,7 +82,14 @@ def main() -> None:
     parser.add_argument("--solve-cost", action="store_true", help="the objective is unsolved_then_core_s")
     parser.add_argument("--fail-stale", action="store_true", help="mark RUNNING trials as FAIL")
     parser.add_argument("--enqueue", metavar="FILE", help="queue the informed trials of this YAML file")
+    parser.add_argument(
+        "--direction", default="minimize", help="a study --enqueue creates: the sweeper's direction"
+    )
     args = parser.parse_args()
+    if args.enqueue:  # a search's first piece: its study is created here, as the sweeper would
+        optuna.create_study(
+            study_name=args.study, storage=args.storage, direction=args.direction, load_if_exists=True
+        )
     study = optuna.load_study(study_name=args.study, storage=args.storage)
     if args.fail_stale:
         print(f"marked FAIL (left RUNNING by a cut-off piece): {fail_stale(study)}")

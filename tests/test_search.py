@@ -198,6 +198,15 @@ def test_search_trials_fails_a_cut_off_pieces_trials_and_queues_informed_ones(tm
     trial = optuna.load_study(study_name="s", storage=storage).ask()  # the next piece's first trial
     assert trial.suggest_float("lr", 1e-4, 1e-2, log=True) == 2.5e-4  # what the sweeper's ask gives
     assert trial.user_attrs["why"] == "the paper's lr"
+    fresh = f"sqlite:///{tmp_path / 'fresh.db'}"  # a search's first piece: the study does not exist yet
+    subprocess.run(
+        [sys.executable, str(script), "--storage", fresh, "--study", "new", "--enqueue", str(queued)],
+        check=True,
+        env=subprocess_env(),
+        capture_output=True,
+    )
+    new = optuna.load_study(study_name="new", storage=fresh)
+    assert new.direction == optuna.study.StudyDirection.MINIMIZE and len(new.trials) == 2
     bad = tmp_path / "bad.yaml"
     bad.write_text("lr: 1.0\n")
     refused = subprocess.run(

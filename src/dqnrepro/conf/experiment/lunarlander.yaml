@@ -7,8 +7,14 @@
 # next, so it stops with a margin over 200, and a solved agent is not trained on into a collapse.
 # Found by an Optuna search (conf/hparams_search/lunarlander_solve_cost.yaml: four-seed trials on
 # seeds 700-703, stopped when solved, objective seeds unsolved then core-seconds per solved seed;
-# benchmarks/results/lunarlander_search.md has every trial): SEARCH_COUNTS
-# CHECK_COUNTS
+# benchmarks/results/lunarlander_search.md has every trial): 14 trials in two pieces, ~74 min of both
+# cores (AMD EPYC), 4 of them queued by hand; the best, trial 12 (TPE's), solved 4/4 (final evals
+# 251.2, 244.9, 220.3, 252.3) at 236 core-seconds per solved seed; RL Zoo's lr 6.3e-4 at the same
+# rate 3/4; dueling with 3-step returns 2/4; fewer than an update per 8 env steps at most 2/4.
+# Checked once on the zoo's seeds 1000-1009, never used in the search (`make zoo`, docs/zoo.md; AMD
+# EPYC, 2 cores, 2026-12-23): 9/10 solved (95% Wilson interval 60-98%), final evals 134.6, 219.6,
+# 268.0, 244.5, 224.1, 279.6, 260.9, 232.9, 228.2, 238.9, IQM 238.3 [213.3, 256.9] (RL Zoo's one run
+# of v2 at 100k steps: 154.4); median 175k env steps, 1,226 s for the ten (two jobs of five at once).
 #   python -m dqnrepro.train +experiment=lunarlander num_seeds=10
 defaults:
   - lunarlander_rlzoo
