@@ -61,14 +61,18 @@ def fail_stale(study: optuna.Study) -> list[int]:
 
 
 def enqueue(study: optuna.Study, path: str) -> int:
-    """Queue the informed trials of a YAML file; each entry's ``why`` is kept as a user attribute."""
-    with open(path) as f:
-        entries = yaml.safe_load(f)
+    """Queue the informed trials of a YAML file that the study lacks; each ``why`` kept with its trial."""
+    try:
+        with open(path) as f:
+            entries = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as err:
+        raise SystemExit(f"{path}: not a readable YAML file ({err})") from None
     if not isinstance(entries, list) or not all(isinstance(e, dict) and "params" in e for e in entries):
         raise SystemExit(f"{path}: expected a list of entries, each {{why: ..., params: {{...}}}}")
-    for entry in entries:
+    waiting = len(study.get_trials(states=(optuna.trial.TrialState.WAITING,)))
+    for entry in entries:  # an entry already in the study (run or queued before) is skipped
         study.enqueue_trial(entry["params"], user_attrs={"why": entry.get("why", "")}, skip_if_exists=True)
-    return len(entries)
+    return len(study.get_trials(states=(optuna.trial.TrialState.WAITING,))) - waiting
 
 
 def main() -> None:

@@ -198,6 +198,10 @@ def test_search_trials_fails_a_cut_off_pieces_trials_and_queues_informed_ones(tm
     trial = optuna.load_study(study_name="s", storage=storage).ask()  # the next piece's first trial
     assert trial.suggest_float("lr", 1e-4, 1e-2, log=True) == 2.5e-4  # what the sweeper's ask gives
     assert trial.user_attrs["why"] == "the paper's lr"
+    again = subprocess.run(  # the next piece's file keeps the earlier entries: only new ones queue
+        [*cmd, "--enqueue", str(queued)], capture_output=True, text=True, env=subprocess_env(), check=True
+    ).stdout
+    assert "queued 0 informed trials" in again
     fresh = f"sqlite:///{tmp_path / 'fresh.db'}"  # a search's first piece: the study does not exist yet
     subprocess.run(
         [sys.executable, str(script), "--storage", fresh, "--study", "new", "--enqueue", str(queued)],
@@ -213,3 +217,9 @@ def test_search_trials_fails_a_cut_off_pieces_trials_and_queues_informed_ones(tm
         [*cmd, "--enqueue", str(bad)], capture_output=True, text=True, env=subprocess_env()
     )
     assert refused.returncode != 0 and "expected a list of entries" in refused.stderr
+    bad.write_text("- why: a: b\n")  # a colon in an unquoted why: said with the file, not a traceback
+    refused = subprocess.run(
+        [*cmd, "--enqueue", str(bad)], capture_output=True, text=True, env=subprocess_env()
+    )
+    assert refused.returncode != 0 and "bad.yaml: not a readable YAML file" in refused.stderr
+    assert "Traceback" not in refused.stderr
