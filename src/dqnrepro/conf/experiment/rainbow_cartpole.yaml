@@ -39,12 +39,21 @@ defaults:
 
 experiment_name: rainbow_cartpole
 
+env:
+  num_envs: 8                 # envs per agent: one forward over eight observations per iteration
+
 budget:
-  env_steps: 50_000
+  env_steps: 50_000           # per agent, at most
   episodes: null
+  stop_when_solved: true
+  stop_score: 500             # every periodic eval episode at the time limit, as `cartpole`
+
+eval:
+  episodes: 10
+  every_env_steps: 5_000
 
 network:
-  hidden_sizes: [64, 64]
+  hidden_sizes: [128, 128]
   dueling: true
   noisy: true
   sigma0: 0.01        # the papers' 0.5 (Fortunato et al. 2018; Rainbow Table 1) solved 4/10 seeds here
@@ -52,22 +61,22 @@ network:
 replay:
   capacity: 50_000
 
-target_update:
-  tau: 0.01           # the cartpole preset's 0.005: 8/10 with sigma0 0.02
+target_update:               # Polyak, every iteration (eight env steps), as `cartpole`
+  tau: 0.254
   every_env_steps: 1
 
 optimizer:
-  lr: 1.0e-3
+  lr: 9.1e-3                  # `cartpole`'s 9.1035e-3 as the search queued it
   amsgrad: true
 
-lr_schedule:                  # lr decays linearly to 10% of its start over the budget
-  end_factor: 0.1             # 1%: 8/10 of seeds 120-129 and 6/10 of 140-149 (this: 9/10 and 7/10)
+lr_schedule:                  # constant: the search's trial ran the linear schedule at end factor 1
+  end_factor: 1.0             # (decaying to 10%: 6/6 too, at 12 core-s per solved seed against 10)
   total_iters: ${budget.env_steps}
 
 agent:
   gamma: 0.99
-  batch_size: 128
-  learning_starts: 1_000
+  batch_size: 64
+  learning_starts: 250        # env steps
   train_every: 1
   gradient_steps: 1
   double_dqn: true
