@@ -94,6 +94,17 @@ class Ledger:
         return [s for s in seeds if s not in have]
 
 
+def newest_settings(agents: pd.DataFrame) -> pd.DataFrame:
+    """Of a variant's rows, those of its newest settings (the hash of its newest row) and numerics: a
+    preset changed since keeps its old rows in the ledger, and a page shows what it trains now."""
+    if agents.empty:
+        return agents
+    newest = agents.sort_values("finished_at").iloc[-1]
+    return agents[
+        (agents["variant_hash"] == newest["variant_hash"]) & (agents["numerics"] == newest["numerics"])
+    ]
+
+
 def read(folder: Path = LEDGER) -> Ledger:
     """The ledger in ``folder`` (empty tables if it has none yet); no MLflow involved."""
     agents = _read_csv(folder / AGENTS, AGENT_COLUMNS)

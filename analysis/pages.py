@@ -91,18 +91,19 @@ PAGES = [
         ),
         about=(
             "The `rainbow_cartpole` preset (C51 with 51 atoms on [0, 100], Double, dueling, noisy layers "
-            "with sigma0 0.01 and epsilon 0, PER with alpha 0.5 and beta 0.4 -> 1, 3-step returns; MLP "
-            "64x64, AdamW 1e-3 decaying linearly to 10%, soft target tau 0.01, batch 128, replay 50k, 50k "
-            "env steps) and the preset minus each of its six ingredients (`conf/rainbow_ablation/`), as in "
-            "Hessel et al. 2018, Fig. 3; five seeds per variant in one process of five agents (the preset "
-            "was chosen on seeds 100-109), one torch thread per process. Final eval: 10 greedy episodes "
-            "per agent at the end of its budget (the mean weights of a noisy network); solved: a final "
-            "eval mean >= 475 (95% Wilson interval). Success rate: the share of an agent's training "
-            "episodes that reached 500. Other intervals: 95% percentile bootstrap over the seeds. Minus "
-            "its distributional head, the variant keeps the preset's noisy sigma0 0.01 and epsilon 0, so "
-            "most likely an expected-value agent hardly explores (with C51 the randomly initialised "
-            "distributions vary the greedy action more): read that row as these settings without C51, "
-            "not as DQN."
+            "with sigma0 0.01 and epsilon 0, PER with alpha 0.5 and beta 0.4 -> 1, 3-step returns; 8 envs "
+            "per agent, MLP 128x128, AdamW 9.1e-3, soft target 0.254 per iteration, batch 64 after 250 env "
+            "steps, replay 50k, at most 50k env steps, stopped at its first periodic greedy eval of 500; "
+            "chosen by a search on seeds 900-905) and the preset minus each of its six ingredients "
+            "(`conf/rainbow_ablation/`), as in Hessel et al. 2018, Fig. 3; five seeds per variant in one "
+            "process of five agents, one torch thread per process. Final eval: 10 fresh greedy episodes "
+            "per agent when it stopped or at the end of its budget (the mean weights of a noisy network); "
+            "solved: a final eval mean >= 475 (95% Wilson interval). Success rate: the share of an agent's "
+            "training episodes that reached 500. Other intervals: 95% percentile bootstrap over the seeds. "
+            "Minus its distributional head, the variant keeps the preset's noisy sigma0 0.01 and epsilon 0: "
+            "read that row as these settings without C51, not as DQN. The ledger keeps the runs of the "
+            "preset's earlier settings (64x64, lr 1e-3, tau 0.01, no stop: 4/5 for the full Rainbow); this "
+            "page shows each variant's newest."
         ),
         group="rainbow_ablation",
         names=(
@@ -140,14 +141,19 @@ def _option(variant: str, group: str) -> str:
 
 
 def rows_by_variant(ledger: Ledger, page: Page) -> dict[str, pd.DataFrame]:
-    """The page's rows, by row name in the table's order (a variant with no rows is left out)."""
+    """The page's rows, by row name in the table's order (a variant with no rows is left out), each
+    variant's of its newest settings only (an ablation rerun after its preset changed replaces the old)."""
     agents = ledger.study(page.study).agents
     options = agents["variant"].map(lambda v: _option(v, page.group))
     names = dict(page.names)
     unknown = sorted(set(options) - set(names))
     if unknown:
         raise ValueError(f"{page.study}: rows of variants {unknown} that the page does not name")
-    return {name: agents[options == option] for option, name in page.names if (options == option).any()}
+    return {
+        name: ledger_module.newest_settings(agents[options == option])
+        for option, name in page.names
+        if (options == option).any()
+    }
 
 
 def variant_table(groups: dict[str, pd.DataFrame]) -> pd.DataFrame:

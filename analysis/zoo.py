@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.ledger import Ledger, machines
+from analysis.ledger import Ledger, machines, newest_settings
 from analysis.statistics import bootstrap_ci, iqm, performance_profile, wilson_interval
 
 SEEDS = list(range(1000, 1010))  # disjoint from every search's and check's seeds (presets' headers)
@@ -289,16 +289,6 @@ class Row:
 
 def _algo(overrides: list[str]) -> str:
     return "qrdqn" if any(o in ("learner=qr",) for o in overrides) else "dqn"
-
-
-def newest_settings(agents: pd.DataFrame) -> pd.DataFrame:
-    """Of a variant's rows, those of its newest settings (the hash of its newest row) and numerics."""
-    if agents.empty:
-        return agents
-    newest = agents.sort_values("finished_at").iloc[-1]
-    return agents[
-        (agents["variant_hash"] == newest["variant_hash"]) & (agents["numerics"] == newest["numerics"])
-    ]
 
 
 def rows_of(ledger: Ledger, task: Task) -> list[Row]:

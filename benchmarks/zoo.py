@@ -20,6 +20,7 @@ row's estimate (``--plan``'s) is printed before anything trains, and each row's 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import re
 import subprocess
@@ -406,6 +407,12 @@ def main() -> None:
     if not set(algos) <= set(PEERS):
         parser.error(
             f"--peers: unknown {sorted(set(algos) - set(PEERS))}; choose from {sorted(PEERS)} or none"
+        )
+    lacking = [m for m in ("stable_baselines3", "sb3_contrib") if importlib.util.find_spec(m) is None]
+    if algos and lacking:
+        parser.error(
+            f"--peers {','.join(algos)}: {', '.join(lacking)} not installed; `make zoo` installs them "
+            "(the bench extra: pip install -e '.[bench]'), or give --peers none"
         )
     labels = {label for t in tasks for label, _ in t.variants}
     wanted = (

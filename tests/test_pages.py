@@ -72,6 +72,21 @@ def test_a_page_says_what_its_rows_hold(monkeypatch):
         pages.render(other, page)
 
 
+def test_a_page_shows_each_variants_newest_settings_only():
+    """An ablation rerun after its preset changed: the old settings' rows stay in the ledger, the page
+    reads the new ones (the hash of each variant's newest row)."""
+    old = [
+        {**_row("dqn", s, 100.0, 0.1, 400.0), "variant_hash": "old", "finished_at": "2026-12-01"}
+        for s in (0, 1)
+    ]
+    new = [{**_row("dqn", s, 500.0, 0.1, 400.0), "variant_hash": "new"} for s in (0, 1, 2)]
+    ledger = Ledger(pd.DataFrame(old + new, columns=AGENT_COLUMNS), pd.DataFrame(columns=CURVE_COLUMNS))
+    page = pages.Page("hand", "hand", "A page", ("a command",), "What it is.", "ablation", (("dqn", "DQN"),))
+    [rows] = pages.rows_by_variant(ledger, page).values()
+    assert list(rows["variant_hash"]) == ["new"] * 3
+    assert pages.variant_table({"DQN": rows}).set_index("variant").loc["DQN", "final eval mean"] == "500.0"
+
+
 def test_the_committed_pages_are_what_the_committed_ledger_gives():
     """make pages on a fresh clone changes nothing: every page whose study is in the ledger is compared."""
     ledger = ledger_module.read()

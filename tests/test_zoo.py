@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from analysis import ledger as ledger_module
 from analysis import zoo
@@ -114,7 +115,7 @@ def test_a_row_too_long_for_this_machine_stands_as_not_run_here_with_its_estimat
     labels = [
         cell[1] for cell in script.runnable_here(script.missing_cells([task], None, ["dqn"], False, None))
     ]
-    assert "lunarlander_rlzoo qr" not in labels and "lunarlander" in labels  # make zoo leaves it to a cluster
+    assert "lunarlander_rlzoo qr" not in labels and "lunarlander_rlzoo" in labels  # left to a cluster
 
 
 def test_the_zoo_page_shows_the_newest_settings_and_names_what_is_missing():
@@ -191,3 +192,21 @@ def test_the_zoo_reads_plan_trues_point_estimate():
     assert script.plan_seconds("    one job: about 95 s (s: start-up 4)") == 95
     assert script.plan_seconds("    one job: about 2.5 h (between 1.0 h and 3.0 h)") == 2.5 * 3600
     assert math.isnan(script.plan_seconds("no estimate"))
+
+
+def test_the_peers_without_their_libraries_are_refused_before_anything_runs(monkeypatch, capsys):
+    """A careless `python benchmarks/zoo.py` outside `make zoo` (no bench extra): refused with what to
+    install, not a traceback after the dqnrepro rows' pilots."""
+    script = _zoo_script()
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        script.importlib.util,
+        "find_spec",
+        lambda name, *a: None if name in ("stable_baselines3", "sb3_contrib") else real(name, *a),
+    )
+    monkeypatch.setattr(sys, "argv", ["zoo.py", "--plan", "--tasks", "cartpole"])
+    with pytest.raises(SystemExit) as refused:
+        script.main()
+    assert refused.value.code == 2
+    said = capsys.readouterr().err
+    assert "stable_baselines3, sb3_contrib not installed" in said and "--peers none" in said

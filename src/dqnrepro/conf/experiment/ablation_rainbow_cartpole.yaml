@@ -4,7 +4,7 @@
 #   python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole      # 7 jobs, then:
 #   python -m analysis.report --study <the study it printed>          # IQM with CIs, profiles, P(X > Y)
 # The variants are the options of conf/rainbow_ablation/; any one runs alone as rainbow_ablation=<name>.
-# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 33.8 min (python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole).
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-23): about 4.2 min (between 67 s and 7.3 min) (python -m dqnrepro.train -m +experiment=ablation_rainbow_cartpole).
 defaults:
   - rainbow_cartpole
   - /rainbow_ablation: full   # after the preset, so a variant's group overrides (replay=uniform) win

@@ -16,6 +16,7 @@
 # 268.0, 244.5, 224.1, 279.6, 260.9, 232.9, 228.2, 238.9, IQM 238.3 [213.3, 256.9] (RL Zoo's one run
 # of v2 at 100k steps: 154.4); median 175k env steps, 1,226 s for the ten (two jobs of five at once).
 #   python -m dqnrepro.train +experiment=lunarlander num_seeds=10
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-23): about 4.6 min (between 20 s and 5.1 min) (python -m dqnrepro.train +experiment=lunarlander).
 defaults:
   - lunarlander_rlzoo
 

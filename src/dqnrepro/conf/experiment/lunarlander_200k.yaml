@@ -6,7 +6,7 @@
 # every seed" it does not; the 100k preset's IQM is 191.6. `lunarlander`, searched at the same
 # budget with stop_when_solved, replaces it in the zoo.
 #   python -m dqnrepro.train +experiment=lunarlander_200k num_seeds=10
-# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 10.9 min (python -m dqnrepro.train +experiment=lunarlander_200k).
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-23): about 10.8 min (python -m dqnrepro.train +experiment=lunarlander_200k).
 defaults:
   - lunarlander_rlzoo
 

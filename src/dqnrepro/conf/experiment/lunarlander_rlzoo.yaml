@@ -10,7 +10,7 @@
 # on ten unseen seeds 1000-1009 (docs/zoo.md): IQM 191.6, mean 187.3, 4/10 at 200 (evals 244.3, 77.4,
 # 173.4, 278.9, 156.5, 154.8, 197.6, 223.8, 243.7, 123.1): at or above RL Zoo's 154.4, as the goal asks.
 #   python -m dqnrepro.train +experiment=lunarlander_rlzoo num_seeds=10
-# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-22): about 4.7 min (python -m dqnrepro.train +experiment=lunarlander_rlzoo).
+# Estimate (plan=true, AMD EPYC, 2 cores, 2026-12-23): about 5.3 min (python -m dqnrepro.train +experiment=lunarlander_rlzoo).
 defaults:
   - override /network: mlp
   - override /replay: uniform
