@@ -101,6 +101,7 @@ def test_no_two_tick_labels_overlap_and_no_setting_is_cut_inside_a_word(studies)
 def test_an_all_zero_variant_has_an_axis_from_zero_and_no_label_under_the_mean_line(studies):
     for study, key in [(s, k) for s in ("four", "zero", "high") for k in ("success", "mean_score")]:
         fig = studies[study][key]
+        fig.canvas.draw()  # its constrained layout done on this canvas, where the texts are measured
         renderer = fig.canvas.get_renderer()
         for ax in fig.axes:
             low, high = ax.get_ylim()

@@ -59,6 +59,8 @@ EPISODES = ["budget.env_steps=null", "budget.episodes=12", "agent.learning_start
         # steps, periodic evaluation
         [
             "+experiment=rainbow_cartpole",
+            "env.num_envs=1",  # one env per agent and no stop: agents end their 12 episodes apart
+            "budget.stop_when_solved=false",
             "target_update=hard",
             "target_update.period=40",
             "lr_schedule.total_iters=300",
