@@ -56,7 +56,7 @@ def fail_stale(study: optuna.Study) -> list[int]:
     """Mark trials a cut-off piece left RUNNING as FAIL, so no later piece counts them."""
     stale = [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
     for t in stale:
-        study._storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)
+        study.tell(t.number, state=optuna.trial.TrialState.FAIL)
     return [t.number for t in stale]
 
 
@@ -87,7 +87,10 @@ def main() -> None:
     parser.add_argument("--fail-stale", action="store_true", help="mark RUNNING trials as FAIL")
     parser.add_argument("--enqueue", metavar="FILE", help="queue the informed trials of this YAML file")
     parser.add_argument(
-        "--direction", default="minimize", help="a study --enqueue creates: the sweeper's direction"
+        "--direction",
+        default="minimize",
+        choices=("minimize", "maximize"),
+        help="a study --enqueue creates: the sweeper's direction",
     )
     args = parser.parse_args()
     if args.enqueue:  # a search's first piece: its study is created here, as the sweeper would
