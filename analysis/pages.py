@@ -233,7 +233,7 @@ def render(ledger: Ledger, page: Page) -> tuple[str, pd.DataFrame]:
         "",
         page.about,
         "",
-        f"Measured: {len(agents)} agents, seeds {seeds[0]}-{seeds[-1]} per variant, on "
+        f"Measured: seeds {seeds[0]}-{seeds[-1]} per variant, on "
         f"{ledger_module.machines(agents)}; code {commits}; {_wall(agents)}. "
         f"Intervals: {CONFIDENCE:.0%}, {REPS_POINT:,} bootstrap resamples.",
         "",

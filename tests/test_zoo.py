@@ -173,7 +173,9 @@ def test_the_zoo_page_states_the_whole_zoos_cost_estimated_and_measured():
             {"task": "mountaincar", "row": "mountaincar", "seeds": 10, "estimate_min": 42.0},
         ]
     ).assign(cpu_model="test CPU", cpu_cores=2, date="2026-12-22")
-    section = zoo.render(ledger, recorded)[0].split("## What the zoo costs on this machine")[1]
+    page = zoo.render(ledger, recorded)[0]
+    assert "Measured on test CPU, 2 cores (20 agents); core-hours" in page  # the count said once
+    section = page.split("## What the zoo costs on this machine")[1]
     assert "trains 3 rows here in about 1.0 h of wall time" in section  # (12 + 6 + 42) min
     assert "on test CPU, 2 cores, 2026-12-22" in section
     hours_away = sum(zoo.not_run_here_hours(e) for e, _ in zoo.NOT_RUN_HERE.values())
