@@ -462,8 +462,7 @@ def render(ledger: Ledger, recorded: pd.DataFrame | None = None) -> tuple[str, d
             sections += [f"The profile's data: [{stem}.csv]({stem}.csv).", ""]
     agents = pd.concat(everything) if everything else pd.DataFrame(columns=ledger.agents.columns)
     measured = (
-        f"Measured on {machines(agents)}; core-hours "
-        f"{agents['core_s'].sum() / 3600:.1f}."
+        f"Measured on {machines(agents)}; core-hours {agents['core_s'].sum() / 3600:.1f}."
         if len(agents)
         else "Nothing measured yet."
     )
