@@ -112,8 +112,9 @@ def test_a_row_too_long_for_this_machine_stands_as_not_run_here_with_its_estimat
     assert "lunarlander_rlzoo qr:" not in missing and "lunarlander_rlzoo: 0 of 10 seeds" in missing
     script = _zoo_script()
     task = next(t for t in zoo.TASKS if t.name == "lunarlander")
+    # rerun=True: every cell, whatever the committed ledger holds already
     labels = [
-        cell[1] for cell in script.runnable_here(script.missing_cells([task], None, ["dqn"], False, None))
+        cell[1] for cell in script.runnable_here(script.missing_cells([task], None, ["dqn"], True, None))
     ]
     assert "lunarlander_rlzoo qr" not in labels and "lunarlander_rlzoo" in labels  # left to a cluster
 
