@@ -417,8 +417,9 @@ def cost_section(all_rows: list[tuple[Task, Row]], estimate: pd.DataFrame) -> li
     measured = [float(t["measured, min"]) for t in done]
     estimated = [float(t["estimate, min"]) for t in done if t["estimate, min"] != "n/a"]
     lines += [pd.DataFrame(table).to_markdown(index=False), ""]
+    so_far = "so far:" if len(done) < len(table) else "all"
     lines.append(
-        f"Measured so far: {len(measured)} rows in {sum(measured) / 60:.1f} h (their estimates: "
+        f"Measured {so_far} {len(measured)} rows in {sum(measured) / 60:.1f} h (their estimates: "
         f"{sum(estimated) / 60:.1f} h for {len(estimated)} of them). Measured: a row's wall time as "
         "`make zoo` runs it, from the ledger (dqnrepro's two jobs side by side: its longest agent; the "
         "peer's runs two at a time: half their sum)."

@@ -185,6 +185,9 @@ def test_the_zoo_page_states_the_whole_zoos_cost_estimated_and_measured():
     assert "| 6.0 " in section and "| 5.0 " in section  # the peer's 600 s over two lanes
     assert "Measured so far: 2 rows in 0.2 h (their estimates: 0.3 h for 2 of them)" in section
     assert "| mountaincar " in section and "not yet" in section
+    trained = [(task, row) for row in zoo.rows_of(ledger, task) if len(row.agents) == len(zoo.SEEDS)]
+    every_row_trained = "\n".join(zoo.cost_section(trained, recorded[recorded["task"] == "acrobot"]))
+    assert "Measured all 2 rows in 0.2 h (their estimates: 0.3 h for 2 of them)" in every_row_trained
     nothing = zoo.render(ledger)[0]
     assert "No estimate recorded yet: `python benchmarks/zoo.py --plan --rerun --record`." in nothing
 
