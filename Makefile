@@ -24,7 +24,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test test-fast lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot check-install clean
+.PHONY: help install train test test-fast characterise lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot check-install clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
@@ -49,6 +49,9 @@ test: install ## run the whole test suite on every core (learning tests included
 
 test-fast: install ## the inner-loop subset (-m fast: tests/conftest.py's FAST_FILES), on every core, ~2 min
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist worksteal -m fast $(ARGS)
+
+characterise: install ## record this machine's behaviour-guard entry from the reference commit (a git worktree), for committing; ARGS="--reference <commit>" after a change of numerics its issue names
+	$(BIN)/python tests/characterise.py $(ARGS)
 
 report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
 	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \

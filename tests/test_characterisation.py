@@ -3,15 +3,18 @@
 A fingerprint holds, per agent, hashes of its final weights (online and target), optimiser state,
 replay contents, exploration stream and per-episode returns, plus the population checkpoint's keys,
 and, for the configs marked ``mlflow``, every metric key with its steps and values (timing metrics:
-steps only) and the tag keys of the runs. They were recorded with the code as it stood before the loop
-redesign; every later change that an issue does not name as a change of numerics must reproduce them.
+steps only) and the tag keys of the runs. Every change that an issue does not name as a change of
+numerics must reproduce the reference commit's fingerprints (``reference_commit`` in
+``fingerprints/characterisation.json``).
 
-Fingerprints depend on the CPU's kernels and the library versions, so they are kept per machine key
-(CPU model and flags, torch, numpy and gymnasium versions); on a machine without an entry the
-comparisons skip and say so. To record this machine's entry (a new machine, or an issue that names a
-change of numerics, said in the commit):
-
-    DQNREPRO_RECORD_FINGERPRINTS=1 .venv/bin/python -m pytest tests/test_characterisation.py
+Fingerprints depend on the CPU's kernels and the library versions. Each config compares, on this
+machine, with (tests/characterise.py): the entry recorded for this box; else the entry of its kind
+(vendor, torch's kernel level, the instruction sets the kernels use, library versions), where the kinds'
+boxes agree; else the reference computed here and now: the reference commit's code, in a git worktree,
+fingerprints the same configs on this machine (about a minute; cached under build/characterisation/).
+It never skips. The summary's "characterisation" section says which reference each config met and what
+it cost. ``make characterise`` records this machine's entry from the reference commit, for committing;
+``DQNREPRO_FINGERPRINT_SOURCE=computed`` compares with the computed reference even where an entry exists.
 
 ``fingerprints/old_checkpoint.pt`` is a population checkpoint written by the code before the redesign
 (commit c35766e: the ``resumed`` config's checkpoint at env step 1500): it must resume with today's
@@ -25,27 +28,24 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 import shutil
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+from characterise import OUT, differences, load, machine_profile, reference_for
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.train import TrainResult
 
 HERE = Path(__file__).resolve().parent / "fingerprints"
-FINGERPRINTS = HERE / "characterisation.json"
 OLD_CHECKPOINT = HERE / "old_checkpoint.pt"
 OLD_UNSENT = HERE / "old_unsent.json"
 # the CPU that wrote old_checkpoint.pt: its weights and replay are that CPU's kernels' results, so only
 # there does a job trained to env step 1500 reach the same state (elsewhere it must still resume)
 OLD_CHECKPOINT_CPU = "Intel(R) Xeon(R) Processor | flags fc7df03f53a7 |"
-RECORD = os.environ.get("DQNREPRO_RECORD_FINGERPRINTS") == "1"
 TIMING = ("train/sps", "summary/wall_time_s", "summary/env_steps_per_s")  # the clock's, not the agent's
 
 RESUMED = [
@@ -120,23 +120,6 @@ ADDED_METRICS = (
 )
 
 
-def machine_key() -> str:
-    cpu, flags = platform.processor() or platform.machine(), ""
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():
-        for line in cpuinfo.read_text().splitlines():
-            name, _, value = line.partition(":")
-            if name.strip() == "model name" and cpu in ("", platform.machine(), platform.processor()):
-                cpu = value.strip()
-            if name.strip() == "flags" and not flags:
-                flags = " ".join(sorted(value.split()))
-    flags_hash = hashlib.sha256(flags.encode()).hexdigest()[:12]
-    return (
-        f"{cpu} | flags {flags_hash} | torch {torch.__version__} | numpy {np.__version__} "
-        f"| gymnasium {gym.__version__}"
-    )
-
-
 def digest(value: Any) -> str:
     """A hash of a nested state: tensors and arrays by dtype, shape and bytes; other values by repr."""
     h = hashlib.sha256()
@@ -206,32 +189,28 @@ def mlflow_fingerprint(client, run_id: str) -> dict[str, Any]:
     return {"metrics": metrics, "tags": tags, "status": run.info.status}
 
 
-def _stored() -> dict[str, Any]:
-    return json.loads(FINGERPRINTS.read_text()) if FINGERPRINTS.is_file() else {}
-
-
-def _record_or_compare(name: str, found: dict[str, Any]) -> None:
-    key = machine_key()
-    everything = _stored()
-    if RECORD:
-        everything.setdefault(key, {})[name] = found
-        FINGERPRINTS.parent.mkdir(parents=True, exist_ok=True)
-        FINGERPRINTS.write_text(json.dumps(everything, indent=1, sort_keys=True) + "\n")
+def _compare(name: str, found: dict[str, Any], record_property) -> None:
+    """``found`` against this machine's reference (``characterise.reference_for``), said in the summary.
+    With DQNREPRO_FINGERPRINTS_OUT set (this file run as a reference commit's, by tests/characterise.py),
+    the fingerprint is written there instead."""
+    if os.environ.get(OUT):
+        out = Path(os.environ[OUT])
+        written = json.loads(out.read_text()) if out.is_file() else {}
+        out.write_text(json.dumps({**written, name: found}, indent=1, sort_keys=True) + "\n")
         return
-    expected = everything.get(key, {}).get(name)
-    if expected is None:
-        pytest.skip(
-            f"no fingerprint of {name!r} for this machine ({key}); fingerprints hold only for the machine "
-            "and library versions that recorded them (see this file's docstring to record them)"
-        )
-    assert found == expected
+    reference = reference_for(name, found, load(), machine_profile())
+    record_property("characterisation", f"{name}: compared with {reference.source}")
+    assert found == reference.fingerprint, (
+        f"{name} no longer trains as {reference.source}; it differs at: "
+        + "; ".join(differences(found, reference.fingerprint))
+    )
 
 
 @pytest.mark.parametrize("name", [n for n in CONFIGS if n != "resumed"])
-def test_presets_train_as_the_recorded_fingerprints(name, train, client):
+def test_presets_train_as_the_recorded_fingerprints(name, train, client, record_property):
     overrides, with_mlflow = CONFIGS[name]
     result = train(overrides)
-    _record_or_compare(name, fingerprint(result, client if with_mlflow else None))
+    _compare(name, fingerprint(result, client if with_mlflow else None), record_property)
 
 
 def _population_state(path: Path) -> dict[str, str]:
@@ -239,7 +218,9 @@ def _population_state(path: Path) -> dict[str, str]:
     return {k: digest(v) for k, v in payload.items() if k not in VOLATILE + ADDED_KEYS}
 
 
-def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_job(train, client, tmp_path):
+def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_job(
+    train, client, tmp_path, record_property
+):
     uninterrupted = train(RESUMED, study="uninterrupted")
     found = fingerprint(uninterrupted, client)
     # the job's last population checkpoint is the one of env step 1500: the same state, key for key
@@ -247,8 +228,8 @@ def test_a_checkpoint_of_the_old_code_resumes_and_finishes_as_the_uninterrupted_
     old = load_checkpoint(OLD_CHECKPOINT)
     assert sorted(k for k in load_checkpoint(new_checkpoint) if k not in ADDED_KEYS) == sorted(old)
     assert old["env_step"] == 1500 and old["format_version"] == 1
-    _record_or_compare("resumed", found)  # skips (after the checks above) on a machine without an entry
-    same_cpu = machine_key().startswith(OLD_CHECKPOINT_CPU)
+    _compare("resumed", found, record_property)
+    same_cpu = machine_profile()["machine_key"].startswith(OLD_CHECKPOINT_CPU)
     if same_cpu:
         assert _population_state(new_checkpoint) == _population_state(OLD_CHECKPOINT)
 
