@@ -11,7 +11,7 @@ command, read back without MLflow:
     python -m analysis.ledger show [--ledger results]
 
 A cell is (study, variant_hash, seed, peer, numerics): ``variant_hash`` is the hash of the resolved
-settings that change an agent's numbers (``dqnrepro.config.variant_hash``), so a preset whose settings
+settings that change an agent's numbers (``dqnrepro.identity.variant_hash``), so a preset whose settings
 change never keeps its old rows under the new settings, and ``numerics`` the code's revision of its
 numbers (``dqnrepro.NUMERICS_REVISION``), raised by a change that makes presets train differently;
 exporting a cell again replaces its row. Timings carry their

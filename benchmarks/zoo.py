@@ -207,17 +207,10 @@ def _peer_job(args: tuple) -> tuple[str, float]:
 
 # ---------------------------------------------------------------- dqnrepro (two processes per variant)
 def variant_hash_of(overrides: list[str]) -> str:
-    """The settings hash dqnrepro tags these overrides' runs with (``dqnrepro.config.variant_hash``)."""
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
+    """The settings hash dqnrepro tags these overrides' runs with (``dqnrepro.identity.variant_hash``)."""
+    from dqnrepro.identity import settings_of, variant_hash
 
-    from dqnrepro.config import CONF_DIR, variant_hash
-
-    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(resolved, dict)
-    return variant_hash(resolved)
+    return variant_hash(settings_of(overrides))
 
 
 def contiguous(seeds: list[int]) -> list[list[int]]:

@@ -156,20 +156,6 @@ NON_VARIANT_KEYS = (
 )
 
 
-# smoke=true's settings are in the resolved values themselves (a smoke run hashes apart from the preset
-# by them); the switch itself is left out, so that a new switch leaves every existing hash as it was.
-HASH_LEFT_OUT = (*NON_VARIANT_KEYS, "smoke")
-
-
-def variant_hash(resolved: dict) -> str:
-    """What the agents learn, as 16 hex digits: the resolved config without the keys that change no
-    agent's numbers (``NON_VARIANT_KEYS``: seeds, bookkeeping). Two runs with the same hash trained the
-    same settings, however their overrides spelled them; a preset whose settings change gets a new one."""
-    import hashlib
-
-    return hashlib.sha256(settings_text(resolved, HASH_LEFT_OUT).encode()).hexdigest()[:16]
-
-
 def settings_text(resolved: dict, left_out: tuple[str, ...]) -> str:
     """The resolved config as sorted JSON, without the dotted keys ``left_out`` (and what is under them)."""
     import json

@@ -30,11 +30,11 @@ from dqnrepro.config import (
     check_deletions,
     is_under,
     validate,
-    variant_hash,
 )
 from dqnrepro.console import note
 from dqnrepro.fast import tracker_process
 from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text
+from dqnrepro.identity import variant_hash
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
 from dqnrepro.tracking import (

@@ -289,7 +289,8 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
     """Compose and check every job, pilot each distinct one, and say what the launch will cost."""
     from hydra import compose
 
-    from dqnrepro.config import apply_command_line_choices, apply_smoke, validate, variant_hash
+    from dqnrepro.config import apply_command_line_choices, apply_smoke, validate
+    from dqnrepro.identity import variant_hash
 
     job_overrides, mode = jobs_of(config, multirun)
     lanes, where = lanes_of(config, mode, len(job_overrides))
