@@ -40,6 +40,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 FINGERPRINTS = ROOT / "tests" / "fingerprints" / "characterisation.json"
+SETTINGS_HASHES = ROOT / "tests" / "fingerprints" / "settings_hashes.json"  # every preset's variant_hash
 CACHE = ROOT / "build" / "characterisation"
 # The environment by which the guard asks a reference commit's own test file for its fingerprints: a
 # reference with today's harness writes them to OUT; an older one (before the guard) records into its
@@ -354,6 +355,24 @@ def _recorded_by_reference(work: Path, out: Path) -> dict[str, Any]:
     return next(iter(old.values()))
 
 
+# ---------------------------------------------------------------- the settings hashes pinned
+def pinned_presets() -> list[str]:
+    """The overrides whose settings hash is pinned: every experiment preset, and every variant the results
+    ledger holds rows of (the ablations' options included)."""
+    import pandas as pd
+
+    presets = [f"+experiment={p.stem}" for p in sorted((ROOT / "conf" / "experiment").glob("*.yaml"))]
+    agents = pd.read_csv(ROOT / "results" / "agents.csv", usecols=["peer", "variant"])
+    return sorted({*presets, *agents.loc[agents["peer"] == "dqnrepro", "variant"]})
+
+
+def preset_hashes() -> dict[str, str]:
+    """Today's settings hash of every pinned preset (as a job given those overrides tags its runs)."""
+    from dqnrepro.identity import settings_of, variant_hash
+
+    return {overrides: variant_hash(settings_of(overrides.split())) for overrides in pinned_presets()}
+
+
 # ---------------------------------------------------------------- make characterise
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
@@ -364,7 +383,18 @@ def main(argv: list[str] | None = None) -> int:
         help="move the reference to this commit (after a change of numerics that its issue names); every "
         "other box's entry is dropped",
     )
+    parser.add_argument(
+        "--pin-hashes",
+        action="store_true",
+        help=f"write every preset's settings hash to {SETTINGS_HASHES.relative_to(ROOT)} (after a change of "
+        "a preset's settings made on purpose: its ledger rows no longer stand for it)",
+    )
     args = parser.parse_args(argv)
+    if args.pin_hashes:
+        pins = preset_hashes()
+        SETTINGS_HASHES.write_text(json.dumps(pins, indent=1, sort_keys=True) + "\n")
+        print(f"pinned {len(pins)} presets' settings hashes in {SETTINGS_HASHES.relative_to(ROOT)}")
+        return 0
     entries = load()
     profile = machine_profile()
     if args.reference:

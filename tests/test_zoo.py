@@ -141,22 +141,6 @@ def test_the_zoo_page_shows_the_newest_settings_and_names_what_is_missing():
     assert "No rows in the ledger yet." in text.split("## CartPole-v1")[1].split("## ")[0]
 
 
-def test_the_presets_as_they_are_still_hash_to_the_ledgers_rows():
-    """Behaviour is a contract: a new config key at its default (smoke, eval.keep_best) leaves every
-    preset's settings hash as the committed ledger knows it, so nothing counts as missing for it."""
-    script = _zoo_script()
-    ledger = ledger_module.read(ledger_module.LEDGER)
-    known = set(ledger.agents["variant_hash"])
-    for task in zoo.TASKS:
-        study = zoo.study_of(task)
-        for _, overrides in task.variants:
-            trained = ledger.agents[
-                (ledger.agents["study"] == study) & (ledger.agents["variant"] == zoo.variant_text(overrides))
-            ]
-            if not trained.empty:
-                assert script.variant_hash_of(overrides) in known, (task.name, overrides)
-
-
 def test_the_zoo_page_states_the_whole_zoos_cost_estimated_and_measured():
     task = next(t for t in zoo.TASKS if t.name == "acrobot")
     study = zoo.study_of(task)
