@@ -36,7 +36,7 @@ import numpy as np
 import pytest
 import torch
 
-from characterise import OUT, differences, load, machine_profile, reference_for
+from characterise import OUT, Entries, differences, load, machine_profile, recorded, reference_for
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.train import TrainResult
 
@@ -276,3 +276,38 @@ def test_an_unsent_file_of_the_old_code_still_imports(client, store_uri, tmp_pat
     assert run.data.tags["status_reason"] == "non-finite loss"
     assert run.info.status == "FAILED"
     assert [f.path for f in client.list_artifacts(run_id)] == ["episodes.csv"]
+
+
+def test_entries_keep_by_kind_what_its_boxes_agree_on_and_by_box_the_rest():
+    """Two boxes of one kind agree on one config and not on another; a box of no known kind keeps all."""
+    a, b = {"x": "A"}, {"x": "B"}
+    entries = Entries("c0ffee")
+    entries = entries.with_machine("box1", "amd-avx2", {}, {"shared": a, "split": a})
+    entries = entries.with_machine("box2", "amd-avx2", {}, {"shared": a, "split": b})
+    entries = entries.with_machine("box3", None, {}, {"shared": b})
+    assert entries.kinds == {"amd-avx2": {"shared": a}}
+    assert {m: e["fingerprints"] for m, e in entries.machines.items()} == {
+        "box1": {"split": a},
+        "box2": {"split": b},
+        "box3": {"shared": b},
+    }
+    assert entries.full("box2") == {"shared": a, "split": b}  # what was recorded for it, whole
+
+    def where(machine: str, kind: str, name: str) -> str:
+        found, source, this_box = recorded(entries, {"machine_key": machine, "kind_key": kind}, name)
+        return "box" if this_box else "kind" if found is not None else "none"
+
+    assert where("box2", "amd-avx2", "shared") == "box"  # a recorded box: its own entry, whole
+    assert where("new box", "amd-avx2", "shared") == "kind"  # a new box of a known kind: the kind's
+    assert where("new box", "amd-avx2", "split") == "none"  # where its kind's boxes differ: computed
+    assert where("new box", "intel-amx", "shared") == "none"  # an unknown kind: computed
+    # re-recording a box that now agrees with its kind on "split" gives the kind that config back
+    again = entries.with_machine("box2", "amd-avx2", {}, {"shared": a, "split": a})
+    assert again.kinds == {"amd-avx2": {"shared": a, "split": a}}
+    assert again.machines["box1"]["fingerprints"] == {}
+
+
+def test_a_failure_names_where_two_fingerprints_differ():
+    found = {"agents": {"0": {"online": "1", "returns": "r"}, "1": {"online": "2"}}, "failed": {}}
+    expected = {"agents": {"0": {"online": "9", "returns": "r"}}, "failed": {}}
+    assert differences(found, expected) == ["agents.0.online: '1' != '9'", "agents.1: only in today"]
