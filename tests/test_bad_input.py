@@ -158,7 +158,7 @@ BAD = [
     (["experiment_name=" + "x" * 300], r"experiment_name \('x+'\.\.\.\) must be .* 1-200 bytes"),
     (
         ["optimizer._target_=torch.optim.LBFGS"],
-        r"optimizer\._target_ \('torch\.optim\.LBFGS'\) is not a dqnrepro component",
+        r"optimizer\._target_ \('torch\.optim\.LBFGS'\) is not a registered optimizer component",
     ),
 ]
 
@@ -391,7 +391,8 @@ def test_a_target_outside_the_project_never_runs(tmp_path):
     ]
     cfg, _ = _config_in(tmp_path, overrides)
     with pytest.raises(
-        ConfigError, match=r"reward_clip\._target_ \('shutil\.copyfile'\) is not a dqnrepro component"
+        ConfigError,
+        match=r"reward_clip\._target_ \('shutil\.copyfile'\) is not a registered reward_clip component",
     ):
         run_training(cfg, overrides)
     assert not stolen.exists() and not (tmp_path / "mlflow.db").exists()

@@ -107,12 +107,16 @@ def test_what_is_not_a_dqnrepro_policy_is_refused_by_name_and_runs_no_code(train
     spec = json.loads(payload["spec"])
     spec["network"]["_target_"] = "os.system"
     torch.save({**payload, "spec": json.dumps(spec)}, tmp_path / "edited.pt")
+    spec = json.loads(payload["spec"])  # a helper of a component module, nested in the env's settings
+    spec["env"]["kwargs"] = {"x": {"_target_": "dqnrepro.envs._require_package", "module": "this"}}
+    torch.save({**payload, "spec": json.dumps(spec)}, tmp_path / "nested.pt")
     torch.save(payload["online"], tmp_path / "bare.pt")
     wrong = {k: v[..., :1] for k, v in payload["online"].items()}
     torch.save({**payload, "online": wrong}, tmp_path / "shapes.pt")
     refusals = {
         "pickled.pt": "cannot be read as tensors and plain data",
-        "edited.pt": "network._target_ ('os.system') is not a dqnrepro component",
+        "edited.pt": "network._target_ ('os.system') is not a registered network component",
+        "nested.pt": "env.kwargs.x._target_ ('dqnrepro.envs._require_package') is not a registered component",
         "bare.pt": "evaluate the checkpoint.pt beside it",
         "shapes.pt": "do not fit the network its spec builds",
     }

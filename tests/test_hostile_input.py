@@ -365,7 +365,7 @@ class _Planted:
     ],
     ids=["copyfile", "torch-load", "os-system", "np-save", "torch-save", "nested"],
 )
-def test_a_target_is_judged_by_what_it_resolves_to_at_every_depth(tmp_path, target):
+def test_a_target_names_a_registered_component_at_every_depth(tmp_path, target):
     source, stolen, evil, marker = (tmp_path / n for n in ("source.txt", "stolen", "evil.pt", "ran.txt"))
     source.write_text("anything readable")
     torch.save(_Planted(marker), evil)
@@ -376,16 +376,37 @@ def test_a_target_is_judged_by_what_it_resolves_to_at_every_depth(tmp_path, targ
             item = item.replace(name, value)
         overrides.append(item)
     key = target[0].split("=")[0].lstrip("+")
-    with pytest.raises(ConfigError, match=rf"{key} \('[^']+'\) resolves to .*not a component"):
+    with pytest.raises(ConfigError, match=rf"{key} \('[^']+'\) is not a registered .*component"):
         run_training(compose_config(overrides), overrides)
     assert not stolen.exists() and not marker.exists()
     assert not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()
 
 
-def test_a_component_spelled_through_another_module_still_builds(tmp_path):
-    # what a target resolves to decides: torch's Adam through dqnrepro.learners' import of torch is Adam
-    overrides = [*JOB, "optimizer._target_=dqnrepro.learners.torch.optim.Adam", "num_seeds=1"]
-    result = _run(tmp_path, *overrides[len(JOB) :], out=tmp_path / "job")
+def test_a_helper_of_a_component_module_imports_nothing(tmp_path, monkeypatch):
+    """``_require_package`` imports the module it is given: a function of dqnrepro.envs, not a component."""
+    marker = tmp_path / "imported"
+    (tmp_path / "planted_module.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    nested = "+env.kwargs.x"
+    planted = [f"{nested}._target_=dqnrepro.envs._require_package", f"{nested}.module=planted_module"]
+    planted += [f"{nested}.extra=none", f"{nested}.env_id=none"]
+    with pytest.raises(
+        ConfigError,
+        match=r"env\.kwargs\.x\._target_ \('dqnrepro\.envs\._require_package'\) is not a registered",
+    ):
+        _run(tmp_path, *planted, out=tmp_path / "out")
+    assert not marker.exists() and not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def test_a_component_is_named_by_its_registered_name_only(tmp_path):
+    # torch's Adam through dqnrepro.learners' import of torch is Adam, but not a name the registry holds:
+    # a config names components, never import paths
+    spelled = [*JOB, "optimizer._target_=dqnrepro.learners.torch.optim.Adam", "num_seeds=1"]
+    with pytest.raises(ConfigError, match=r"optimizer\._target_ .* is not a registered optimizer component"):
+        _run(tmp_path, *spelled[len(JOB) :], out=tmp_path / "refused")
+    assert not (tmp_path / "refused").exists()
+    named = [*JOB, "optimizer._target_=torch.optim.Adam", "num_seeds=1"]
+    result = _run(tmp_path, *named[len(JOB) :], out=tmp_path / "job")
     assert len(result.agents) == 1
 
 
@@ -424,7 +445,7 @@ def test_a_preset_from_another_config_dir_is_judged_alike(tmp_path):
     )
     assert done.returncode == 2, done.stderr[-2000:]
     assert (
-        "env.kwargs.inner._target_ ('dqnrepro.checkpoint.shutil.copyfile') resolves to shutil.copyfile"
+        "env.kwargs.inner._target_ ('dqnrepro.checkpoint.shutil.copyfile') is not a registered component"
         in done.stderr
     )
     assert not stolen.exists() and not (tmp_path / "out").exists() and not (tmp_path / "mlflow.db").exists()

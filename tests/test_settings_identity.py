@@ -95,12 +95,13 @@ def test_a_new_group_at_its_default_option_leaves_the_hash(monkeypatch):
     assert variant_hash(clipped) != before
 
 
-def test_two_spellings_of_one_component_hash_alike():
+def test_a_name_a_component_once_had_hashes_as_its_name_now():
     plain = settings_of(["+experiment=cartpole"])
+    assert plain["optimizer"]["_target_"] == "dqnrepro.fast.optimizers.AdamW"
     other = copy.deepcopy(plain)
-    other["network"]["_target_"] = "dqnrepro.fast.backward.MLP"  # the same class, imported there
+    other["optimizer"]["_target_"] = "dqnrepro.optimizers.AdamW"  # its registered alias: where it was
     assert variant_hash(other) == variant_hash(plain)
-    other["network"]["_target_"] = "dqnrepro.networks.ConvQNetwork"
+    other["optimizer"]["_target_"] = "dqnrepro.fast.optimizers.Adam"
     assert variant_hash(other) != variant_hash(plain)
 
 
@@ -108,9 +109,6 @@ def test_a_component_that_moves_keeps_its_hash_by_its_registered_name(monkeypatc
     plain = settings_of(["+experiment=cartpole"])
     before = variant_hash(plain)
     monkeypatch.setattr(MLP, "__module__", "dqnrepro.networks.mlp")  # as if moved to a module of its own
-    assert variant_hash(plain) != before  # by its path alone, a move would orphan the preset's rows
-    monkeypatch.setattr(registry, "_NAMES", dict(registry._NAMES))  # registered for this test only
-    registry.register("dqnrepro.networks.MLP")(
-        MLP
-    )  # the name it had: the project registers it where it moves
-    assert variant_hash(plain) == before
+    assert variant_hash(plain) == before  # it is registered as dqnrepro.networks.MLP, where it was
+    monkeypatch.setattr(registry, "_NAMES", {})  # known by the path of its definition alone, a move
+    assert variant_hash(plain) != before  # would orphan the preset's ledger rows

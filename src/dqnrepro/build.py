@@ -14,11 +14,10 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 import torch
-from hydra.utils import get_class, get_method
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro.clocks import Updates
-from dqnrepro.config import ConfigError, TopLevel, build, default_config
+from dqnrepro.config import ConfigError, TopLevel, build, default_config, resolve_target
 from dqnrepro.console import say
 from dqnrepro.envs import EnvSpec
 from dqnrepro.evaluation import Evaluator
@@ -213,7 +212,7 @@ def bind_collection(replay: ReplayMemory, learner: PopulationLearner) -> None:
 def build_lr_schedule(cfg: DictConfig, settings: TopLevel, updates: Updates) -> Callable:
     """The lr_schedule group's factory; a schedule over the budget (``lr_schedule=linear_budget``) is
     told the gradient updates an agent's budget holds."""
-    target = get_method(str(cfg.lr_schedule._target_))
+    target = resolve_target("lr_schedule._target_", cfg.lr_schedule._target_, "lr_schedule")
     if "total_updates" not in inspect.signature(target).parameters:
         return build(cfg, "lr_schedule")
     env_steps = settings.budget.env_steps
@@ -247,7 +246,7 @@ def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
     per action (the network is then built exactly as before distributional learners existed)."""
     settings = OmegaConf.to_container(cfg.learner, resolve=True)
     assert isinstance(settings, dict)
-    learner_class = get_class(str(settings.pop("_target_")))
+    learner_class = resolve_target("learner._target_", settings.pop("_target_"), "learner")
     if not (isinstance(learner_class, type) and issubclass(learner_class, PopulationLearner)):
         raise ConfigError(f"learner._target_ ({learner_class!r}) is not a PopulationLearner")
     try:

@@ -24,11 +24,12 @@ from typing import Any
 import torch
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import InstantiationException
-from hydra.utils import get_method, instantiate
+from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
+from dqnrepro import plugins, registry
 from dqnrepro.config_files import CONF_DIR  # package data; the checkout's conf/ links to it
 from dqnrepro.errors import ConfigError
 from dqnrepro.uris import check_store_scheme
@@ -50,76 +51,35 @@ COMPONENT_GROUPS = (
 # groups of presets, chosen with +group=...
 PRESET_GROUPS = ("experiment", "ablation", "rainbow_ablation", "hparams_search")
 
-# The library classes a component's _target_ may name besides dqnrepro's own: the presets' optimisers
-# and schedules. A YAML file, checkpoint or sweep file from someone else can name nothing else.
-LIBRARY_TARGETS = (
-    "torch.optim.Adam",
-    "torch.optim.AdamW",
-    "torch.optim.RMSprop",
-    "torch.optim.SGD",
-    "torch.optim.lr_scheduler.LinearLR",
-)
-
-
-# The modules whose classes and functions a _target_ may name (a learner's submodules included): the
-# component families. A _target_ is judged by what it resolves to, its object's defining module, not by
-# how it is spelled, so `dqnrepro.checkpoint.shutil.copyfile` (shutil's function) is not a component.
-COMPONENT_MODULES = (
-    "dqnrepro.networks",
-    "dqnrepro.replay",
-    "dqnrepro.rollout",
-    "dqnrepro.exploration",
-    "dqnrepro.target_update",
-    "dqnrepro.reward_clip",
-    "dqnrepro.losses",
-    "dqnrepro.learners",
-    "dqnrepro.envs",
-    "dqnrepro.fast.optimizers",
-)
-
-
-def resolve_target(key: str, target: Any) -> Any:
-    """The class or function ``target`` (the value of ``key``) names, if it is a component: defined in one
-    of COMPONENT_MODULES, or exactly one of LIBRARY_TARGETS, whatever path spells it. Only a spelling
-    inside dqnrepro (or a library target's own) is imported at all."""
-    text = str(target)
-    allowed = f"a class or function of {', '.join(COMPONENT_MODULES)}, or one of {', '.join(LIBRARY_TARGETS)}"
-    if not isinstance(target, str) or not (text.startswith("dqnrepro.") or text in LIBRARY_TARGETS):
-        raise ConfigError(f"{key} ({text!r}) is not a dqnrepro component: a _target_ names {allowed}")
-    try:
-        obj = get_method(text)
-    except Exception:
-        raise ConfigError(f"{key} ({text!r}) cannot be imported; a _target_ names {allowed}") from None
-    if any(obj is _library_target(name) for name in LIBRARY_TARGETS):
-        return obj
-    module = str(getattr(obj, "__module__", "") or "")
-    defined_here = any(module == m or module.startswith(m + ".") for m in COMPONENT_MODULES)
-    if not (inspect.isclass(obj) or inspect.isfunction(obj)) or not defined_here:
-        where = f"{module}.{getattr(obj, '__qualname__', type(obj).__name__)}"
-        raise ConfigError(
-            f"{key} ({text!r}) resolves to {where}, not a component: a _target_ names {allowed}"
-        )
-    return obj
-
-
-@functools.cache
-def _library_target(name: str) -> Any:
-    return get_method(name)
+def resolve_target(key: str, target: Any, family: str | None = None) -> Any:
+    """The registered component ``target`` (the value of ``key``) names, of ``family`` (a group's own
+    ``_target_``) or of any family (one nested in a component's settings): ``registry.lookup``. Nothing
+    a config names is imported by its text; an unregistered name is refused with the registered ones."""
+    return registry.lookup(target, family, key)
 
 
 def check_targets(node: Any, key: str = "") -> None:
     """Every ``_target_`` of a config, at every depth (a component's keyword arguments are instantiated
-    too), resolves to a component (``resolve_target``)."""
+    too), names a registered component: a group's own of that group's family (``resolve_target``)."""
+    with_objects(node, key)
+
+
+def with_objects(node: Any, key: str = "") -> Any:
+    """``node`` with every ``_target_`` replaced by the registered object it names (checked as
+    ``check_targets`` says), so that building never imports anything by a config's text."""
     if isinstance(node, dict):
+        out = {}
         for k, v in node.items():
             path = f"{key}.{k}" if key else str(k)
             if k == "_target_":
-                resolve_target(path, v)
+                group = key if key in registry.FAMILIES else None  # a group's own target: its family's
+                out[k] = resolve_target(path, v, group)
             else:
-                check_targets(v, path)
-    elif isinstance(node, list):
-        for i, v in enumerate(node):
-            check_targets(v, f"{key}[{i}]")
+                out[k] = with_objects(v, path)
+        return out
+    if isinstance(node, list):
+        return [with_objects(v, f"{key}[{i}]") for i, v in enumerate(node)]
+    return node
 
 
 # Where a job runs and how it reports, never what it learns.
@@ -393,6 +353,7 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
         if value is not None:
             check_name(key, str(value), what)
     check_store_scheme(os.environ.get("MLFLOW_TRACKING_URI") or str(config.get("tracking_uri") or ""))
+    plugins.conf_dirs()  # an option name two installed plugins (or a plugin and dqnrepro) claim
     if OmegaConf.select(config, "hydra.job.chdir") is True:
         raise ConfigError(
             "hydra.job.chdir (true): a job would run inside its output folder and put a store of its own "
@@ -697,7 +658,7 @@ def check_component_keys(cfg: DictConfig, group: str) -> None:
     target = node.get("_target_")
     if target is None:
         raise ConfigError(f"{group} has no _target_; choose one of the options in conf/{group}/")
-    fn = resolve_target(f"{group}._target_", target)
+    fn = resolve_target(f"{group}._target_", target, group)
     params = inspect.signature(fn).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         return
@@ -802,8 +763,9 @@ RUNTIME_ARGS = (
 
 def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:
     """Instantiate ``cfg[group]``; a constructor's ValueError becomes a ConfigError naming ``group.key``."""
-    try:
-        return instantiate(cfg[group], _convert_="all", **runtime)
+    node = OmegaConf.to_container(cfg[group], resolve=True)
+    try:  # every _target_ as its registered object: nothing is imported by the config's text
+        return instantiate(with_objects(node, group), _convert_="all", **runtime)
     except InstantiationException as err:
         cause = err.__cause__
         if isinstance(cause, ConfigError):

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from dqnrepro.config import ConfigError
+from dqnrepro.registry import register
 
 
 class EnvError(ConfigError):
@@ -34,6 +35,7 @@ class EnvError(ConfigError):
 
 
 @dataclass
+@register("env")
 class EnvSpec:
     id: str
     # Episode return at or above which an episode counts as a success (CartPole: its maximum, 500).
@@ -104,6 +106,7 @@ def _require_package(module: str, extra: str, env_id: str) -> Any:
         ) from None
 
 
+@register("env")
 class MinAtarSpec(EnvSpec):
     """MinAtar (Young & Tian 2019): Breakout, SpaceInvaders, Asterix, Freeway, Seaquest on a 10x10 grid,
     observations ``[10, 10, C]`` of 0/1 channels (channels last). The ``minatar`` package is GPL-3.0, so
@@ -136,6 +139,7 @@ class Seed32(gym.Wrapper):
         return self.env.reset(seed=None if seed is None else seed % 2**32, options=options)
 
 
+@register("env")
 class AtariSpec(EnvSpec):
     """An Atari 2600 game through ale-py (ROMs ship with it) with Nature DQN's preprocessing (Mnih et
     al. 2015), built from Gymnasium's wrappers: up to ``noop_max`` no-op actions after a reset, action

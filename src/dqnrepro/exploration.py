@@ -11,6 +11,8 @@ from typing import Protocol
 
 import numpy as np
 
+from dqnrepro.registry import register
+
 
 class ExplorationSchedule(Protocol):
     def epsilon(self, env_step: int) -> float: ...
@@ -22,6 +24,7 @@ def _check_probability(name: str, value: float) -> float:
     return float(value)
 
 
+@register("exploration")
 class ExponentialDecay:
     """The seed paper's (and PyTorch's DQN tutorial's) schedule.
 
@@ -39,6 +42,7 @@ class ExponentialDecay:
         return self.end + (self.start - self.end) * math.exp(-env_step / self.decay_steps)
 
 
+@register("exploration")
 class LinearDecay:
     """Nature DQN's schedule: ``start`` for ``warmup_steps``, then linear to ``end`` over ``decay_steps``."""
 
@@ -63,6 +67,7 @@ class LinearDecay:
         return self.start + (self.end - self.start) * t / self.decay_steps
 
 
+@register("exploration")
 class ConstantEpsilon:
     """A fixed epsilon (0 = greedy)."""
 

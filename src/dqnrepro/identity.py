@@ -31,7 +31,6 @@ from typing import Any
 
 from dqnrepro.config import (
     COMPONENT_GROUPS,
-    LIBRARY_TARGETS,
     NON_VARIANT_KEYS,
     TopLevel,
     default_config,
@@ -102,14 +101,8 @@ def _component(group: str, node: dict) -> dict:
 
 
 def component_name(key: str, target: Any) -> str:
-    """A ``_target_``'s registered name; a library target (``config.LIBRARY_TARGETS``) by its own spelling."""
-    obj = resolve_target(key, target)
-    return next((name for name, o in _library_targets().items() if o is obj), None) or registered_name(obj)
-
-
-@functools.cache
-def _library_targets() -> dict[str, Any]:
-    return {name: resolve_target(name, name) for name in LIBRARY_TARGETS}
+    """A ``_target_``'s registered name (an alias, a name the component once had, gives its name now)."""
+    return registered_name(resolve_target(key, target))
 
 
 @functools.cache

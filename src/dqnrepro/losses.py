@@ -11,6 +11,8 @@ from typing import Protocol
 import torch
 from torch import nn
 
+from dqnrepro.registry import register
+
 
 class Loss(Protocol):
     def __call__(self, q_tm1: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -57,6 +59,7 @@ def double_q_learning_target(
     return q_learning_target(r_t, discount_t, q_t_value.gather(-1, best))
 
 
+@register("loss")
 class HuberLoss:
     """Huber loss with threshold ``delta`` (delta = 1 is DQN's TD-error clipping to [-1, 1], smooth L1)."""
 
@@ -75,6 +78,7 @@ class HuberLoss:
         return grad * (error - 0.5 * grad), grad
 
 
+@register("loss")
 class MSELoss:
     """Squared TD error (q - target)^2, as CleanRL and SB3 use it."""
 

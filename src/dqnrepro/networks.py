@@ -30,6 +30,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from dqnrepro.registry import register
+
 ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "relu": torch.relu,
     "tanh": torch.tanh,
@@ -391,6 +393,7 @@ class DuelingHead(nn.Module):
         return self.value(x).unsqueeze(-2) + advantage - advantage.mean(dim=-2, keepdim=True)
 
 
+@register("network")
 class MLP(nn.Module):
     """Fully connected Q-network: obs -> hidden_sizes (activation) -> n_actions.
 
@@ -477,6 +480,7 @@ class MLP(nn.Module):
         return self.head_forward(self.features(obs))
 
 
+@register("network")
 class ConvQNetwork(nn.Module):
     """Convolutional Q-network for image observations: conv layers, one fully connected hidden layer,
     then the Q head (or, with ``dueling=True``, value and advantage streams that replace that hidden

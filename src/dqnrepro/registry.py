@@ -1,36 +1,171 @@
-"""Registered component names: the one name a component is known by in configs, checkpoints, policies and
-settings hashes, wherever its code lives.
+"""The component registry: the only things a config's ``_target_`` can name, each with its family.
 
 Interface:
-- ``register(name)``: a decorator; the class or function it decorates is known as ``name`` from then on.
-- ``registered_name(obj)``: ``obj``'s registered name; for a component never registered, the dotted path
-  of its definition (``module.qualname``), which is what today's configs spell.
+- ``register(family, name=None, aliases=())``: a decorator; the class or function it decorates becomes
+  the component ``name`` (by default the dotted path of its definition) of ``family``. The project
+  registers its own where they are defined; an installed plugin registers its own when the module named
+  by its ``dqnrepro.components`` entry point is imported (``plugins.py``).
+- ``lookup(name, family=None, key="_target_")``: the registered object of that name (or alias) and
+  family, else a ``ConfigError`` naming ``key``; nothing a config names is ever imported by its text.
+- ``registered_name(obj)``: the name ``obj`` is registered under (for a component that moved, the name
+  it had, so that checkpoints, policy files and settings hashes keep working).
+- ``components(family=None)``: the registered names, by family.
 
-A component that moves to another module registers its old path, so that every settings hash that named
-it (``identity.variant_hash``) stays as it was.
+Threat model (docs/robustness.md): installed distributions and the user's environment are trusted, so
+the project's modules and the modules of installed plugins' entry points are imported; config values
+from any source, checkpoints, policy files, stores and ledgers are not, so none of them can name
+anything that was not registered.
 """
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
+
+from dqnrepro.errors import ConfigError
 
 T = TypeVar("T")
 
-_NAMES: dict[int, tuple[Any, str]] = {}  # id(obj) -> (obj, name): the object is held, so its id stays its own
+FAMILIES = (
+    "learner",
+    "network",
+    "replay",
+    "exploration",
+    "target_update",
+    "reward_clip",
+    "loss",
+    "optimizer",
+    "lr_schedule",
+    "env",
+)
+# The project's modules whose import registers its components (their definitions carry @register).
+PROJECT_MODULES = (
+    "dqnrepro.networks",
+    "dqnrepro.replay",
+    "dqnrepro.rollout",
+    "dqnrepro.exploration",
+    "dqnrepro.target_update",
+    "dqnrepro.reward_clip",
+    "dqnrepro.losses",
+    "dqnrepro.learners",
+    "dqnrepro.learners.dqn",
+    "dqnrepro.learners.c51",
+    "dqnrepro.learners.qr",
+    "dqnrepro.learners.iqn",
+    "dqnrepro.learners.pqn",
+    "dqnrepro.envs",
+    "dqnrepro.fast.optimizers",
+)
+# Library classes the project's presets build, registered by their public names.
+LIBRARY_COMPONENTS = {
+    "torch.optim.Adam": "optimizer",
+    "torch.optim.AdamW": "optimizer",
+    "torch.optim.RMSprop": "optimizer",
+    "torch.optim.SGD": "optimizer",
+    "torch.optim.lr_scheduler.LinearLR": "lr_schedule",
+}
+PROJECT = "dqnrepro"
 
 
-def register(name: str):
-    """``@register("dqnrepro.networks.MLP")``: the decorated object's registered name is ``name``."""
+@dataclass(frozen=True)
+class Component:
+    name: str
+    family: str
+    obj: Any
+    origin: str  # "dqnrepro", "library" or the plugin's distribution and version
+
+
+_BY_NAME: dict[str, Component] = {}  # registered names and aliases
+_NAMES: dict[int, tuple[Any, str]] = {}  # id(obj) -> (obj, its registered name): the object is held
+_origin = [PROJECT]  # who is registering now (plugins.py sets a plugin's distribution while it loads)
+_loaded = False
+
+
+def register(family: str, name: str | None = None, aliases: Sequence[str] = ()) -> Callable[[T], T]:
+    """``@register("network")``: the decorated class or function is the component ``name`` (default: the
+    dotted path of its definition) of ``family``, also found by its ``aliases`` (names it once had)."""
+    if family not in FAMILIES:
+        raise ValueError(f"family {family!r} is not one of {', '.join(FAMILIES)}")
 
     def decorate(obj: T) -> T:
-        _NAMES[id(obj)] = (obj, name)
+        own = name or f"{obj.__module__}.{obj.__qualname__}"  # type: ignore[attr-defined]
+        for each in (own, *aliases):
+            _add(Component(own, family, obj, _origin[-1]), each)
+        _NAMES[id(obj)] = (obj, own)
         return obj
 
     return decorate
 
 
+def _add(component: Component, spelled: str) -> None:
+    held = _BY_NAME.get(spelled)
+    if held is not None and held.obj is not component.obj:
+        raise ConfigError(
+            f"the component name {spelled!r} is registered twice: by {held.origin} ({held.family}) and by "
+            f"{component.origin} ({component.family}); a name names one component: rename one of them"
+        )
+    _BY_NAME[spelled] = component
+
+
 def registered_name(obj: Any) -> str:
+    """``obj``'s registered name; an object never registered by the dotted path of its definition."""
     held = _NAMES.get(id(obj))
     if held is not None and held[0] is obj:
         return held[1]
     return f"{obj.__module__}.{obj.__qualname__}"
+
+
+def load() -> None:
+    """Register everything once: the project's components, the library ones, the installed plugins'."""
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    for module in PROJECT_MODULES:
+        importlib.import_module(module)
+    for public, family in LIBRARY_COMPONENTS.items():
+        module, _, attr = public.rpartition(".")
+        obj = getattr(importlib.import_module(module), attr)
+        _origin.append("library")
+        try:
+            register(family, public)(obj)
+        finally:
+            _origin.pop()
+    from dqnrepro.plugins import load_plugins  # the installed plugins register on import
+
+    load_plugins(_origin)
+
+
+def lookup(name: Any, family: str | None = None, key: str = "_target_") -> Any:
+    """The registered component ``name`` of ``family`` (of any family where ``family`` is None)."""
+    load()
+    component = _BY_NAME.get(name) if isinstance(name, str) else None
+    if component is not None and family in (None, component.family):
+        return component.obj
+    text = str(name)
+    shown = f"{text[:120]!r}{'...' if len(text) > 120 else ''}"
+    if component is not None:
+        raise ConfigError(
+            f"{key} ({shown}) is a {component.family} component, not a {family} one; registered {family} "
+            f"components: {', '.join(components(family))}"
+        )
+    what = f"{family} component" if family else "component"
+    choices = components(family)
+    raise ConfigError(
+        f"{key} ({shown}) is not a registered {what}: a _target_ names one of {', '.join(choices)}, or a "
+        "component of an installed plugin (docs/extending.md)"
+    )
+
+
+def components(family: str | None = None) -> list[str]:
+    """The registered names (aliases left out) of ``family``, or of every family."""
+    load()
+    return sorted({c.name for c in _BY_NAME.values() if family in (None, c.family)})
+
+
+def component(name: str) -> Component:
+    """The registration of ``name`` (a registered name or alias), for who registered it."""
+    load()
+    return _BY_NAME[name]

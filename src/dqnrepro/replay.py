@@ -35,6 +35,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 import torch
 
+from dqnrepro.registry import register
+
 
 class Batch(NamedTuple):
     obs: torch.Tensor  # [K, B, *obs_shape]
@@ -253,6 +255,7 @@ class StackedFrames:
         ]
 
 
+@register("replay")
 class UniformReplay:
     """FIFO ring buffer of the last ``capacity`` transitions per agent, sampled uniformly with replacement.
 
@@ -553,6 +556,7 @@ class SumTree:
         return node - self.size
 
 
+@register("replay")
 class PrioritizedReplay(UniformReplay):
     """Proportional prioritized replay (Schaul, Quan, Antonoglou & Silver 2016, "Prioritized Experience
     Replay"): transition i is sampled with probability p_i^alpha / sum_j p_j^alpha, p_i = |TD error| + eps

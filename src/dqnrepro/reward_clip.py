@@ -9,11 +9,14 @@ from typing import Protocol
 
 import numpy as np
 
+from dqnrepro.registry import register
+
 
 class RewardTransform(Protocol):
     def transform(self, reward: np.ndarray) -> np.ndarray: ...
 
 
+@register("reward_clip")
 class NoClip:
     """Rewards as the environment gives them."""
 
@@ -21,6 +24,7 @@ class NoClip:
         return np.asarray(reward, dtype=np.float32)
 
 
+@register("reward_clip")
 class ClipReward:
     """Clip to [low, high] (Dopamine's reading of DQN's reward clipping)."""
 
@@ -33,6 +37,7 @@ class ClipReward:
         return np.clip(np.asarray(reward, dtype=np.float32), self.low, self.high)
 
 
+@register("reward_clip")
 class SignReward:
     """Keep only the sign, {-1, 0, +1} (Mnih et al. 2015; CleanRL's and SB3's Atari wrappers)."""
 

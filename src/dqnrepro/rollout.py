@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from dqnrepro.clocks import Updates
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
 
@@ -44,6 +45,7 @@ class Rollout(NamedTuple):
 TargetsOf = Callable[[Rollout], torch.Tensor]  # a rollout -> its regression targets [K, T, E]
 
 
+@register("replay")
 class RolloutStore:
     """The last ``num_steps`` steps of each env of each agent, learned over in ``update_epochs`` passes
     of ``num_minibatches`` minibatches."""

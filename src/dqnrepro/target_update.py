@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from dqnrepro.clocks import Clock, EpisodeEnds
+from dqnrepro.registry import register
 
 PeriodUnit = Literal["env_steps", "episodes"]
 PERIOD_UNITS = ("env_steps", "episodes")
@@ -84,6 +85,7 @@ def _check_tau(tau: float, every_env_steps: int) -> None:
         raise ValueError(f"every_env_steps ({every_env_steps}) must be >= 1")
 
 
+@register("target_update")
 class HardUpdate:
     """Copy the online weights every ``period`` env steps (Nature DQN) or episodes (the seed paper).
 
@@ -108,6 +110,7 @@ class HardUpdate:
             hard_copy(self.params(online, target), due)
 
 
+@register("target_update")
 class SoftUpdate:
     """Polyak averaging every ``every_env_steps`` env steps (Lillicrap et al. 2016)."""
 
@@ -122,6 +125,7 @@ class SoftUpdate:
             polyak(self.params(online, target), self.tau, due.index)  # index None: every row
 
 
+@register("target_update")
 class SoftAndHardUpdate:
     """The seed paper's rule: a soft update every step and, on top, a hard copy every ``period`` units."""
 

@@ -34,6 +34,8 @@ import torch
 from torch.optim.adam import adam as torch_adam
 from torch.optim.radam import radam as torch_radam
 
+from dqnrepro.registry import register
+
 __all__ = ["Adam", "AdamW", "RAdam", "RMSprop"]
 
 
@@ -157,6 +159,7 @@ class FlatOptimizer(torch.optim.Optimizer):
         return torch.zeros(shape, **like)
 
 
+@register("optimizer", aliases=("dqnrepro.optimizers.Adam",))
 class Adam(FlatOptimizer):
     """torch.optim.Adam's settings and numbers. ``fused=True`` calls the fused kernel directly;
     ``fused=False`` runs torch's own foreach (or for-loop) implementation through its functional API."""
@@ -280,6 +283,7 @@ class Adam(FlatOptimizer):
         kernel(params, grads, buffers["exp_avg"], buffers["exp_avg_sq"], max_exp_avg_sqs, steps, **common)
 
 
+@register("optimizer", aliases=("dqnrepro.optimizers.AdamW",))
 class AdamW(Adam):
     """torch.optim.AdamW: Adam with decoupled weight decay (default 0.01, as torch's)."""
 
@@ -303,6 +307,7 @@ class AdamW(Adam):
         )
 
 
+@register("optimizer")
 class RAdam(FlatOptimizer):
     """torch.optim.RAdam's settings and numbers: torch's own foreach (or for-loop) implementation through
     its functional API (torch has no fused RAdam), over the one tensor or the stepped rows' views.
@@ -411,6 +416,7 @@ class RAdam(FlatOptimizer):
         )
 
 
+@register("optimizer", aliases=("dqnrepro.optimizers.RMSprop",))
 class RMSprop(FlatOptimizer):
     """torch.optim.RMSprop's settings and numbers, in place on preallocated buffers.
 

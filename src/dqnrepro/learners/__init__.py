@@ -44,6 +44,7 @@ from torch import nn
 from dqnrepro.fast.optimizers import FlatOptimizer
 from dqnrepro.losses import Loss, discount
 from dqnrepro.networks import clear_noise, flatten_parameters, noisy_layers, sample_noise, select_agents_
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
 LRSchedule = torch.optim.lr_scheduler.LRScheduler
@@ -95,11 +96,13 @@ def of_action(outputs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     return outputs.gather(-2, index).squeeze(-2)
 
 
+@register("lr_schedule", aliases=("dqnrepro.agent.constant_lr",))
 def constant_lr(optimizer: torch.optim.Optimizer) -> None:
     """The ``lr_schedule=constant`` option: keep the optimiser's lr (no scheduler to step)."""
     return None
 
 
+@register("lr_schedule")
 def linear_over_budget(
     optimizer: torch.optim.Optimizer, end_factor: float = 0.0, *, total_updates: int
 ) -> LRSchedule:

@@ -17,6 +17,7 @@ import torch
 
 from dqnrepro.learners import PopulationLearner, UpdateStats, of_action
 from dqnrepro.losses import categorical_projection
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
 
@@ -53,6 +54,7 @@ def support_advice(env_id: str, v_min: float, v_max: float) -> str | None:
     return f"{what}: set learner.v_min and learner.v_max to the range of {env_id}'s discounted returns"
 
 
+@register("learner")
 class C51Learner(PopulationLearner):
     """Categorical distributional Q-learning for a population (network outputs: logits ``[K, B, A, N]``)."""
 

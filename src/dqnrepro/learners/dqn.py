@@ -16,6 +16,7 @@ from dqnrepro.fast import backward
 from dqnrepro.learners import PopulationLearner, UpdateStats
 from dqnrepro.losses import Loss, double_q_learning_target, q_learning_target
 from dqnrepro.networks import MLP
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
 
@@ -31,6 +32,7 @@ def td_loss(
     return value.mean(dim=-1)
 
 
+@register("learner")
 class DQNLearner(PopulationLearner):
     """Expected-value Q-learning for a population."""
 

@@ -24,6 +24,7 @@ import torch
 from dqnrepro.learners import PopulationLearner, UpdateStats, of_action
 from dqnrepro.losses import quantile_huber_loss, quantile_midpoints
 from dqnrepro.networks import clear_noise, quantile_values, sample_noise
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
 SAMPLE_COUNTS = ("num_tau_samples", "num_tau_prime_samples", "num_quantile_samples", "quantile_embedding_dim")
@@ -37,6 +38,7 @@ def check_samples(**settings: Any) -> None:
         raise ValueError(f"kappa ({settings['kappa']}) must be >= 0 (0: the plain quantile loss)")
 
 
+@register("learner")
 class IQNLearner(PopulationLearner):
     """Implicit quantile Q-learning for a population (network: ``quantile_values``, ``[K, B, A, T]``)."""
 

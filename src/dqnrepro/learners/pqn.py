@@ -19,6 +19,7 @@ from dqnrepro.learners import PopulationLearner, UpdateStats
 from dqnrepro.learners.dqn import td_loss
 from dqnrepro.losses import discount
 from dqnrepro.networks import clear_noise
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 from dqnrepro.rollout import Rollout
 
@@ -51,6 +52,7 @@ def q_lambda_returns(
     return returns
 
 
+@register("learner")
 class PQNLearner(PopulationLearner):
     """Q(lambda) regression over each rollout, for a population (no target network is read)."""
 

@@ -16,6 +16,7 @@ import torch
 
 from dqnrepro.learners import PopulationLearner, UpdateStats, of_action
 from dqnrepro.losses import quantile_huber_loss, quantile_midpoints
+from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
 
@@ -26,6 +27,7 @@ def check_quantiles(num_quantiles: int, kappa: float) -> None:
         raise ValueError(f"kappa ({kappa}) must be >= 0 (0: the plain quantile loss)")
 
 
+@register("learner")
 class QRLearner(PopulationLearner):
     """Quantile regression Q-learning for a population (network outputs: quantiles ``[K, B, A, N]``)."""
 
