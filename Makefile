@@ -29,14 +29,18 @@ export DO_NOT_TRACK := 1
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
 
-$(BIN)/.installed: pyproject.toml
+# the example plugin (its own package, found through its entry point as a user's would be)
+EXAMPLE_PLUGIN := examples/dqnrepro-munchausen
+
+$(BIN)/.installed: pyproject.toml $(EXAMPLE_PLUGIN)/pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
 	$(BIN)/python -m pip install --quiet -e ".[$(EXTRAS)]"
+	$(BIN)/python -m pip install --quiet --no-deps -e $(EXAMPLE_PLUGIN)
 	touch $@
 
-install: $(BIN)/.installed ## create .venv, install the project with the extras in EXTRAS (torch CPU wheel first)
+install: $(BIN)/.installed ## create .venv, install the project with the extras in EXTRAS (torch CPU wheel first) and the example plugin
 
 train: install ## train the cartpole preset until solved, with a GIF of the greedy policy; says solved or not (EXPERIMENT=cartpole, ARGS="key=value ...")
 	$(BIN)/python -m dqnrepro.train +experiment=$(EXPERIMENT) eval.video=true $(ARGS)
@@ -103,8 +107,8 @@ bench-atari: install ## what Atari costs here: nature_dqn vs SB3's DQN on Pong, 
 
 lint: install ## ruff, mypy and the layers of src/dqnrepro (import-linter, pyproject.toml)
 	$(BIN)/lint-imports
-	$(BIN)/ruff check src tests analysis benchmarks
-	$(BIN)/ruff format --check src tests analysis benchmarks
+	$(BIN)/ruff check src tests analysis benchmarks examples
+	$(BIN)/ruff format --check src tests analysis benchmarks examples
 	$(BIN)/mypy
 
 # `mlflow ui` and `mlflow server` serve a database; a store that is itself a server is opened in a browser.

@@ -23,6 +23,7 @@ from mlflow.tracking import MlflowClient  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from dqnrepro.config import COMPONENT_GROUPS  # noqa: E402
+from dqnrepro.plugins import conf_dirs  # noqa: E402
 from dqnrepro.train import TrainResult, run_training  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +33,9 @@ EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 
 
 def options(group: str) -> list[str]:
-    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+    """Every option of ``group``: the project's and the installed plugins' (``dqnrepro.plugins``)."""
+    folders = [CONF, *(plugin.path for plugin in conf_dirs())]
+    return sorted(p.stem for folder in folders for p in (folder / group).glob("*.yaml"))
 
 
 def compose_config(overrides: list[str]) -> DictConfig:

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import CONF, subprocess_env
+from conftest import CONF, options, subprocess_env
 from dqnrepro.usage import train_help
 
 SCRIPTS = Path(sys.executable).parent
@@ -26,9 +26,10 @@ def test_train_help_lists_what_the_config_files_hold_without_heavy_imports(tmp_p
         for preset in (CONF / group).glob("*.yaml"):
             assert f"  {preset.stem} " in text, preset
     for group in ("network", "replay", "exploration", "learner", "env", "optimizer", "target_update"):
-        options = {p.stem for p in (CONF / group).glob("*.yaml")}
         line = next(row for row in text.splitlines() if row.startswith(f"  {group} "))
-        assert set(line.split(None, 1)[1].split(" | ")) == options
+        own, _, plugged = line.split(None, 1)[1].partition("  (plugins: ")
+        listed = own.split(" | ") + (plugged.rstrip(")").split(" | ") if plugged else [])
+        assert sorted(listed) == options(group), group  # the installed plugins' options too
     for key in (
         "seed=0",
         "smoke=false",

@@ -51,6 +51,7 @@ COMPONENT_GROUPS = (
 # groups of presets, chosen with +group=...
 PRESET_GROUPS = ("experiment", "ablation", "rainbow_ablation", "hparams_search")
 
+
 def resolve_target(key: str, target: Any, family: str | None = None) -> Any:
     """The registered component ``target`` (the value of ``key``) names, of ``family`` (a group's own
     ``_target_``) or of any family (one nested in a component's settings): ``registry.lookup``. Nothing
@@ -159,7 +160,7 @@ def apply_command_line_choices(
         return cfg
     cfg = cfg.copy()
     for group, option in chosen.items():
-        node = OmegaConf.load(conf_dir / group / f"{option}.yaml")
+        node = OmegaConf.load(option_file(group, str(option), conf_dir))
         for o in parsed:
             if o.key_or_group.startswith(f"{group}.") and not o.is_delete():
                 OmegaConf.update(
@@ -354,6 +355,7 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
             check_name(key, str(value), what)
     check_store_scheme(os.environ.get("MLFLOW_TRACKING_URI") or str(config.get("tracking_uri") or ""))
     plugins.conf_dirs()  # an option name two installed plugins (or a plugin and dqnrepro) claim
+    registry.load()  # the components, a plugin's too: one that fails to import is refused here
     if OmegaConf.select(config, "hydra.job.chdir") is True:
         raise ConfigError(
             "hydra.job.chdir (true): a job would run inside its output folder and put a store of its own "
@@ -773,6 +775,15 @@ def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:
         if isinstance(cause, (ValueError, TypeError)):
             raise ConfigError(f"{group}.{cause}") from None
         raise
+
+
+def option_file(group: str, option: str, conf_dir: Path = CONF_DIR) -> Path:
+    """The file of ``group=option``: the project's, else an installed plugin's (``plugins.conf_dirs``)."""
+    folders = [conf_dir, *(p.path for p in plugins.conf_dirs())] if conf_dir == CONF_DIR else [conf_dir]
+    for folder in folders:
+        if (folder / group / f"{option}.yaml").is_file():
+            return folder / group / f"{option}.yaml"
+    return conf_dir / group / f"{option}.yaml"  # Hydra has refused it by the time this is asked
 
 
 def default_config(conf_dir: Path = CONF_DIR) -> dict[str, Any]:

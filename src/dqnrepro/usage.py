@@ -11,6 +11,7 @@ import re
 from pathlib import Path
 
 from dqnrepro.config_files import CONF_DIR
+from dqnrepro.plugins import found_conf_dirs
 
 HELP_FLAGS = {"-h", "--help"}
 HEADER_WIDTH = 80  # characters of a preset's first header line shown
@@ -64,8 +65,10 @@ def _keys(train_yaml: str) -> list[str]:
 
 
 def train_help(conf: Path | None = None) -> str:
-    """``dqnrepro-train --help``, from the config files as they are now."""
+    """``dqnrepro-train --help``, from the config files as they are now (the installed plugins' conf
+    folders too, found without importing plugin code)."""
     conf = conf or CONF_DIR
+    extra = [p.path for p in found_conf_dirs()] if conf == CONF_DIR else []
     train_yaml = (conf / "train.yaml").read_text()
     out = [
         "dqnrepro-train: train a population of DQN agents, one MLflow run per agent (Hydra's command line)",
@@ -79,7 +82,7 @@ def train_help(conf: Path | None = None) -> str:
         ("rainbow_ablation", "Rainbow ablation variants (+rainbow_ablation=NAME)"),
         ("hparams_search", "sweeps (-m ... +hparams_search=NAME)"),
     ):
-        files = sorted((conf / group).glob("*.yaml"))
+        files = sorted(f for c in (conf, *extra) for f in (c / group).glob("*.yaml"))
         width = max(len(f.stem) for f in files)
         out += [f"{how}:"] + [f"  {f.stem:<{width}}  {_header_line(f)}" for f in files] + [""]
     defaults = _defaults(train_yaml)
@@ -89,7 +92,9 @@ def train_help(conf: Path | None = None) -> str:
         options = sorted(f.stem for f in folder.glob("*.yaml"))
         first = defaults[folder.name]
         ordered = [first] + [o for o in options if o != first]
-        out.append(f"  {folder.name:<14} {' | '.join(ordered)}")
+        plugged = sorted(f.stem for c in extra for f in (c / folder.name).glob("*.yaml"))
+        shown = " | ".join(ordered) + (f"  (plugins: {' | '.join(plugged)})" if plugged else "")
+        out.append(f"  {folder.name:<14} {shown}")
     out += ["", "keys (key=value; conf/train.yaml):", *_keys(train_yaml), "", "examples:"]
     out += [f"  {line}" for line in EXAMPLES]
     out += [

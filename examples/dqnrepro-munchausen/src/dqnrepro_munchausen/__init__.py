@@ -1,0 +1,1 @@
+"""An example dqnrepro plugin: Munchausen-DQN (``learner=munchausen``) and a chain MDP (``env=chain``)."""
