@@ -62,7 +62,8 @@ BAD = [
     (["+agent.gama=0.9"], r"gama"),
     (
         ["+replay.capcity=10"],
-        r"replay\.capcity is not a setting of .*UniformReplay; allowed: \['capacity', 'n_step'\]",
+        r"replay\.capcity is not a setting of .*UniformReplay; did you mean replay\.capacity\? "
+        r"allowed: capacity, n_step",
     ),
     (["replay.n_step=0"], r"replay\.n_step \(0\) must be >= 1"),
     (["replay=prioritized", "replay.alpha=-1"], r"replay\.alpha \(-1\) must be >= 0"),
@@ -128,6 +129,10 @@ BAD = [
     (["+learner.gamma=0.5"], r"learner\.gamma is set by the loop at build time \(from agent\.\*"),
     (["+learner.atoms=51"], r"learner\.atoms is not a setting of .*DQNLearner; allowed: none"),
     (["+network.tau_embedding_dim=8"], r"network\.tau_embedding_dim is set by the loop at build time"),
+    # a learner's keys pass through **shared to its base class: checked all the same, by the walk up
+    (["learner=qr", "learner.kappa=abc"], r"learner\.kappa \('abc'\) must be float \(the type of .*QR"),
+    (["learner=c51", "+learner.num_atom=3"], r"learner\.num_atom is not a .*did you mean learner\.num_atoms"),
+    (["learner=iqn", "+learner.double_dqn=true"], r"learner\.double_dqn is set by the loop at build time"),
     (["divergence.check_every_env_steps=0"], r"divergence\.check_every_env_steps \(0\) must be >= 1"),
     # names that would be paths, and targets from outside the project
     (["study=.."], r"study \('\.\.'\) must be a study name: a name of 1-200 bytes without '/'"),
@@ -318,13 +323,17 @@ def test_unknown_key_without_plus_is_refused_by_composition():
 CLI_BAD = [
     ("agent.gamma=2", "agent.gamma (2.0) must be in [0, 1]"),
     ("optimizer.lr=abc", "optimizer.lr ('abc') must be float (the type"),  # a component key
+    # an installed plugin's learner (examples/dqnrepro-munchausen), its keys behind **shared
+    ("learner=munchausen learner.alpha=abc", "learner.alpha ('abc') must be float (the type of"),
+    ("learner=munchausen +learner.tua=0.1", "learner.tua is not a setting of dqnrepro_munchausen."),
 ]
 
 
 @pytest.mark.parametrize("override,message", CLI_BAD, ids=[o for o, _ in CLI_BAD])
 def test_cli_prints_a_clear_error_and_starts_no_run(override, message, tmp_path):
+    """Refused before Hydra writes anything: no run folder, no log, no store."""
     out = subprocess.run(
-        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole_corrected", override],
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole_corrected", *override.split()],
         cwd=tmp_path,
         capture_output=True,
         text=True,
@@ -335,6 +344,8 @@ def test_cli_prints_a_clear_error_and_starts_no_run(override, message, tmp_path)
     assert f"dqnrepro: configuration error: {message}" in out.stderr
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "mlflow.db").exists()
+    if override.startswith(("optimizer.", "learner=")):  # component keys: judged before Hydra writes
+        assert not list(tmp_path.iterdir())
 
 
 class _BreaksMidEpisode(gym.Wrapper):

@@ -11,8 +11,8 @@ Every message names the key, the value and what is allowed.
 
 from __future__ import annotations
 
+import difflib
 import functools
-import inspect
 import math
 import os
 import types
@@ -356,6 +356,9 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
     check_store_scheme(os.environ.get("MLFLOW_TRACKING_URI") or str(config.get("tracking_uri") or ""))
     plugins.conf_dirs()  # an option name two installed plugins (or a plugin and dqnrepro) claim
     registry.load()  # the components, a plugin's too: one that fails to import is refused here
+    for group in COMPONENT_GROUPS:  # each group's keys declared settings of its component, of their types
+        if group in config:
+            check_component_keys(config, group)
     if OmegaConf.select(config, "hydra.job.chdir") is True:
         raise ConfigError(
             "hydra.job.chdir (true): a job would run inside its output folder and put a store of its own "
@@ -656,20 +659,23 @@ def _check_refilling(top: TopLevel, optimizer: str) -> None:
 
 
 def check_component_keys(cfg: DictConfig, group: str) -> None:
+    """Every key of ``cfg[group]`` is a declared setting of its component (``registry.declared_settings``:
+    its constructor's keywords, ``**kwargs`` followed up its base classes) and of the declared type; the
+    loop's runtime facts (``RUNTIME_ARGS``) are not set in YAML."""
     node = cfg[group]
     target = node.get("_target_")
     if target is None:
         raise ConfigError(f"{group} has no _target_; choose one of the options in conf/{group}/")
     fn = resolve_target(f"{group}._target_", target, group)
-    params = inspect.signature(fn).parameters
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return
-    settings = {str(k): v for k, v in node.items() if not str(k).startswith("_")}
-    allowed: Any = sorted(k for k in params if k not in RUNTIME_ARGS and k not in ("self", "params"))
-    allowed = allowed or "none (its settings come from agent.* and the other groups)"
+    declared, closed = registry.declared_settings(fn)
+    settings = [str(k) for k in node if not str(k).startswith("_")]
+    own = sorted(k for k in declared if k not in RUNTIME_ARGS and k != "params")
+    allowed = ", ".join(own) or "none (its settings come from agent.* and the other groups)"
     for key in settings:
-        if key not in params:
-            raise ConfigError(f"{group}.{key} is not a setting of {target}; allowed: {allowed}")
+        if closed and key not in declared:
+            close = difflib.get_close_matches(key, own, n=1)
+            hint = f"did you mean {group}.{close[0]}? " if close else ""
+            raise ConfigError(f"{group}.{key} is not a setting of {target}; {hint}allowed: {allowed}")
         if key in RUNTIME_ARGS:
             raise ConfigError(
                 f"{group}.{key} is set by the loop at build time (from agent.* or the other groups), "
@@ -677,22 +683,13 @@ def check_component_keys(cfg: DictConfig, group: str) -> None:
             )
     values = OmegaConf.to_container(node, resolve=True)
     assert isinstance(values, dict)
-    hints = _annotations(fn)
     for key in settings:
-        if key in hints and not _conforms(hints[key], values[key]):
+        hint = declared[key].hint if key in declared else None
+        if hint is not None and not _conforms(hint, values[key]):
             raise ConfigError(
-                f"{group}.{key} ({values[key]!r}) must be {_describe(hints[key])} "
-                f"(the type of {target}'s {key})"
+                f"{group}.{key} ({values[key]!r}) must be {_describe(hint)} "
+                f"(the type of {target}'s {key}, declared by {declared[key].declared_by})"
             )
-
-
-def _annotations(fn: Any) -> dict[str, Any]:
-    """The constructor's (or function's) resolved parameter annotations; none where they cannot be
-    resolved (such a component is then checked by its constructor alone)."""
-    try:
-        return typing.get_type_hints(fn.__init__ if inspect.isclass(fn) else fn)
-    except Exception:
-        return {}
 
 
 @functools.cache

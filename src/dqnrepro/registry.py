@@ -10,6 +10,9 @@ Interface:
 - ``registered_name(obj)``: the name ``obj`` is registered under (for a component that moved, the name
   it had, so that checkpoints, policy files and settings hashes keep working).
 - ``components(family=None)``: the registered names, by family.
+- ``declared_settings(obj)``: a component's settings (name, type, default, who declares it) read from
+  its constructor's signature, following ``**kwargs`` up the base classes (the learner pattern's
+  ``**shared``), and whether that list is closed (every key it takes is on it).
 
 Threat model (docs/robustness.md): installed distributions and the user's environment are trusted, so
 the project's modules and the modules of installed plugins' entry points are imported; config values
@@ -20,6 +23,8 @@ anything that was not registered.
 from __future__ import annotations
 
 import importlib
+import inspect
+import typing
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -169,3 +174,53 @@ def component(name: str) -> Component:
     """The registration of ``name`` (a registered name or alias), for who registered it."""
     load()
     return _BY_NAME[name]
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One keyword a component takes: its resolved annotation (None where it has none or it cannot be
+    resolved: the constructor checks it), its default (``inspect.Parameter.empty`` if required) and the
+    class or function whose signature declares it."""
+
+    name: str
+    hint: Any
+    default: Any
+    declared_by: str
+
+
+def declared_settings(obj: Any) -> tuple[dict[str, Setting], bool]:
+    """``obj``'s settings by name, and whether they are all it takes.
+
+    A class's settings are its ``__init__``'s keywords; where that takes ``**kwargs`` they are passed to
+    the base class (``super().__init__(**shared)``, the learner pattern), so the walk goes on up the
+    method resolution order to the first ``__init__`` without ``**kwargs``: the list is then closed. A
+    function with ``**kwargs`` is open (its keys cannot be known). A subclass's declaration of a name
+    wins over its base's."""
+    if inspect.isclass(obj):
+        inits = [c.__dict__["__init__"] for c in obj.__mro__ if "__init__" in c.__dict__ and c is not object]
+    else:
+        inits = [obj]
+    found: dict[str, Setting] = {}
+    for fn in inits:
+        try:
+            params = inspect.signature(fn).parameters.values()
+        except (TypeError, ValueError):  # a builtin without a signature: its keys cannot be known
+            return found, False
+        hints = _hints(fn)
+        opens = False
+        for p in params:
+            if p.kind is inspect.Parameter.VAR_KEYWORD:
+                opens = True
+            elif p.kind is not inspect.Parameter.VAR_POSITIONAL and p.name != "self" and p.name not in found:
+                found[p.name] = Setting(p.name, hints.get(p.name), p.default, fn.__qualname__)
+        if not opens:
+            return found, True
+    return found, inspect.isclass(obj)  # a class's walk ends at object, which takes no keyword
+
+
+def _hints(fn: Any) -> dict[str, Any]:
+    """``fn``'s resolved parameter annotations; none where they cannot be resolved."""
+    try:
+        return typing.get_type_hints(fn)
+    except Exception:
+        return {}

@@ -1,0 +1,60 @@
+"""The registry's declared settings: a component's keys read from its signature, ``**kwargs`` followed up
+its base classes (the learner pattern), so a learner's keys are type-checked like any component's."""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+from dqnrepro.learners.qr import QRLearner
+from dqnrepro.registry import declared_settings
+
+
+class Base:
+    def __init__(self, *, gamma: float, steps: int = 3) -> None:
+        self.gamma, self.steps = gamma, steps
+
+
+class Middle(Base):
+    def __init__(self, *, steps: int = 7, width: float = 0.5, **shared: Any) -> None:
+        super().__init__(steps=steps, **shared)
+
+
+class Leaf(Middle):
+    def __init__(self, *, name: str = "leaf", **shared: Any) -> None:
+        super().__init__(**shared)
+
+
+class NoBaseInit:
+    def __init__(self, size: int = 1, **rest: Any) -> None:
+        self.size = size
+
+
+def open_function(lr: float = 0.1, **options: Any) -> None: ...
+
+
+def test_kwargs_are_followed_up_the_bases_to_a_closed_list():
+    settings, closed = declared_settings(Leaf)
+    assert closed
+    assert sorted(settings) == ["gamma", "name", "steps", "width"]
+    assert settings["name"].hint is str and settings["width"].hint is float
+    steps, gamma = settings["steps"], settings["gamma"]
+    assert steps.default == 7 and steps.declared_by == "Middle.__init__"  # the nearest declaration wins
+    assert gamma.default is inspect.Parameter.empty and gamma.declared_by == "Base.__init__"
+
+
+def test_a_class_whose_kwargs_reach_object_takes_only_its_own():
+    settings, closed = declared_settings(NoBaseInit)
+    assert closed and list(settings) == ["size"]
+
+
+def test_a_function_with_kwargs_is_open():
+    settings, closed = declared_settings(open_function)
+    assert not closed and list(settings) == ["lr"] and settings["lr"].hint is float
+
+
+def test_a_real_learners_keys_are_its_own_and_its_bases():
+    settings, closed = declared_settings(QRLearner)
+    assert closed
+    assert {"num_quantiles", "kappa", "gamma", "double_dqn", "network"} <= set(settings)
+    assert settings["kappa"].hint is float and settings["num_quantiles"].hint is int
