@@ -1,9 +1,10 @@
 """Same config and seed: identical numbers. Different seeds: different numbers."""
 
 import numpy as np
+import pytest
 import torch
 
-from conftest import SMOKE
+from conftest import SMOKE, options
 from dqnrepro.checkpoint import load_checkpoint
 
 SHORT = [*SMOKE, "budget.env_steps=600", "eval.episodes=3"]
@@ -37,6 +38,17 @@ def test_an_agent_trains_the_same_alone_as_inside_a_population(train):
     weights = [load_checkpoint(r.agents[k].checkpoint)["online"] for r, k in ((population, 1), (alone, 0))]
     for name, tensor in weights[0].items():
         assert torch.equal(tensor, weights[1][name]), name
+
+
+@pytest.mark.parametrize("rule", options("exploration"))
+def test_every_exploration_rule_acts_the_same_alone_as_inside_a_population(train, rule):
+    # each agent's actions from its own stream and its own row's schedule value, whatever the rule
+    population = train(
+        ["+experiment=cartpole_corrected", f"exploration={rule}", "num_seeds=2", "seed=40", *SHORT]
+    )
+    alone = train(["+experiment=cartpole_corrected", f"exploration={rule}", "num_seeds=1", "seed=41", *SHORT])
+    np.testing.assert_array_equal(population.agents[1].episode_returns, alone.agents[0].episode_returns)
+    assert population.agents[1].final_eval_mean == alone.agents[0].final_eval_mean
 
 
 def test_agents_that_finish_early_are_dropped_without_changing_the_others(train):

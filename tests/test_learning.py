@@ -36,6 +36,21 @@ def test_the_cartpole_preset_solves_seeds_trained_together_and_stops_when_solved
 
 
 @pytest.mark.slow
+def test_boltzmann_exploration_learns_cartpole_and_logs_its_temperature(train, client):
+    # the usage line's preset with exploration=boltzmann (softmax of C51's mean Q over a temperature from
+    # 1 to 0.05 in 10k env steps): seeds 700-702 solved 3/3 here, in 8 s; one miss is allowed
+    result = train(["+experiment=cartpole", "exploration=boltzmann", "seed=700", "num_seeds=3"])
+    solved = [a for a in result.agents if a.final_eval_mean >= SOLVED]
+    assert len(solved) >= 2, [(a.seed, a.final_eval_mean) for a in result.agents]
+    for agent in result.agents:
+        temperature = client.get_metric_history(agent.run_id, "train/temperature")
+        for point in temperature[:3]:  # the iteration's value, taken before its eight env steps
+            assert point.value == pytest.approx(1.0 - 0.95 * (point.step - 8) / 10_000)
+        assert temperature[-1].value == pytest.approx(0.05) or agent.summary["env_steps"] < 10_008
+        assert not client.get_metric_history(agent.run_id, "train/epsilon")
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SMALL_DISTRIBUTIONAL)
 def test_each_distributional_learner_learns_cartpole(train, name):
     # the cartpole preset (eight envs, an update per eight env steps) with the learner switched, on 12k

@@ -7,7 +7,14 @@ import pytest
 import torch
 
 from dqnrepro.clocks import Clock, EpisodeEnds
-from dqnrepro.exploration import ConstantEpsilon, ExponentialDecay, LinearDecay, epsilon_greedy
+from dqnrepro.exploration import (
+    Boltzmann,
+    ConstantEpsilon,
+    ExponentialDecay,
+    LinearDecay,
+    epsilon_greedy,
+    softmax_policy,
+)
 from dqnrepro.networks import MLP
 from dqnrepro.reward_clip import ClipReward, NoClip, SignReward
 from dqnrepro.target_update import HardUpdate, SoftAndHardUpdate, SoftUpdate
@@ -33,6 +40,48 @@ def test_constant_and_range_checks():
         LinearDecay(end=1.5)
     with pytest.raises(ValueError, match="decay_steps"):
         ExponentialDecay(decay_steps=0)
+
+
+def test_boltzmann_is_the_softmax_of_q_over_the_temperature():
+    # Q = (1, 2, 3) at T = 1: exp(q) / sum = (0.0900, 0.2447, 0.6652); at T = 2 the gaps halve
+    q = np.array([[[1.0, 2.0, 3.0]]])
+    np.testing.assert_allclose(softmax_policy(q, np.array([1.0]))[0, 0], [0.09003057, 0.24472847, 0.66524096])
+    e = np.exp([0.5, 1.0, 1.5])
+    np.testing.assert_allclose(softmax_policy(q, np.array([2.0]))[0, 0], e / e.sum())
+    # default_rng(0) draws 0.637 then 0.270; the cumulative (0.090, 0.335, 1) puts them on actions 2, 1
+    rule = Boltzmann()
+    two_envs = torch.tensor([[[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]]])
+    assert rule.select(two_envs, [1.0], [np.random.default_rng(0)]).tolist() == [[2, 1]]
+
+
+def test_boltzmann_draws_each_action_at_its_probability_from_each_agents_stream():
+    q = torch.tensor([[[1.0, 2.0, 3.0]] * 20_000, [[0.0, 0.0, 5.0]] * 20_000])  # two agents, 20k envs
+    actions = Boltzmann().select(q, [1.0, 1e-3], [np.random.default_rng(1), np.random.default_rng(2)])
+    shares = np.bincount(actions[0], minlength=3) / actions.shape[1]
+    np.testing.assert_allclose(shares, [0.0900, 0.2447, 0.6652], atol=0.01)
+    assert (actions[1] == 2).all()  # a temperature far below the gaps: greedy
+    again = Boltzmann().select(q, [1.0, 1e-3], [np.random.default_rng(1), np.random.default_rng(2)])
+    np.testing.assert_array_equal(actions, again)  # repeatable from the streams alone
+
+
+def test_boltzmanns_temperature_schedule_and_range_checks():
+    rule = Boltzmann(start=1.0, end=0.1, decay_steps=100, warmup_steps=50)
+    assert [rule.schedule(t) for t in (0, 50, 100, 150, 10_000)] == pytest.approx([1.0, 1.0, 0.55, 0.1, 0.1])
+    assert (rule.logged_as, rule.shown_as) == ("temperature", "temp")
+    with pytest.raises(ValueError, match=r"end \(0\.0\) must be a temperature > 0"):
+        Boltzmann(end=0.0)
+
+
+def test_an_epsilon_rule_selects_epsilon_greedy_on_the_argmax():
+    # the epsilon options act as before the rules saw Q: argmax, then epsilon_greedy's draws
+    q = torch.tensor([[[0.0, 1.0], [2.0, 1.0]], [[5.0, 4.0], [0.0, 3.0]]])
+    rule = LinearDecay(start=0.5, end=0.5)
+    chosen = rule.select(q, [0.5, 0.5], [np.random.default_rng(3), np.random.default_rng(4)])
+    expected = epsilon_greedy(
+        np.array([[1, 0], [0, 1]]), [0.5, 0.5], 2, [np.random.default_rng(s) for s in (3, 4)]
+    )
+    np.testing.assert_array_equal(chosen, expected)
+    assert rule.logged_as == "epsilon" and rule.schedule(7) == rule.epsilon(7)
 
 
 def test_epsilon_greedy_uses_each_agents_own_stream():

@@ -21,7 +21,7 @@ from dqnrepro.config import ConfigError, TopLevel, build, default_config, resolv
 from dqnrepro.console import say
 from dqnrepro.envs import EnvSpec
 from dqnrepro.evaluation import Evaluator
-from dqnrepro.exploration import ExplorationSchedule
+from dqnrepro.exploration import ActionRule
 from dqnrepro.fast.optimizers import plain_optimizer
 from dqnrepro.learners import PopulationLearner
 from dqnrepro.memory import check_memory, video_bytes
@@ -53,7 +53,7 @@ class Components:
     n_actions: int
     learner: PopulationLearner
     replay: ReplayMemory
-    exploration: ExplorationSchedule
+    exploration: ActionRule
     target_update: TargetUpdate
     reward_clip: RewardTransform
     explore_rngs: list[np.random.Generator]

@@ -1,7 +1,15 @@
-"""Exploration schedules: epsilon as a pure function of absolute env steps.
+"""Action selection while training (the ``exploration`` group): each env's action from the agent's
+action values and the rule's own schedule, in the agent's own random stream.
 
-Interface: ``epsilon(env_step) -> float``, where ``env_step`` counts actions already taken by one
-agent. Never a fraction of the run's length, so changing the budget does not change exploration.
+Interface (``ActionRule``):
+- ``schedule(env_step) -> float``: the rule's parameter (epsilon, a temperature) as a pure function of
+  the env steps one agent has taken; never a fraction of the run's length, so a change of budget does
+  not change exploration.
+- ``select(q [K, E, A], values [K], rngs [K]) -> actions [K, E]``: agent k's E actions from its action
+  values (DQN's Q, C51/QR/IQN's means, a noisy net's under fresh noise: ``behaviour_q``), its schedule's
+  value and its generator.
+- ``logged_as`` / ``shown_as``: the schedule's metric (``train/<logged_as>``) and its progress-bar label.
+Evaluation is greedy (or eval-epsilon) whatever the rule: ``evaluation.py``.
 """
 
 from __future__ import annotations
@@ -10,12 +18,44 @@ import math
 from typing import Protocol
 
 import numpy as np
+import torch
 
 from dqnrepro.registry import register
 
 
-class ExplorationSchedule(Protocol):
-    def epsilon(self, env_step: int) -> float: ...
+class ActionRule(Protocol):
+    logged_as: str
+    shown_as: str
+
+    def schedule(self, env_step: int) -> float: ...
+
+    def select(self, q: torch.Tensor, values: list[float], rngs: list[np.random.Generator]) -> np.ndarray: ...
+
+
+class EpsilonGreedy:
+    """The epsilon rules' selection: the greedy action of the values, and with probability epsilon a
+    uniform random one (``epsilon_greedy``). A subclass says ``epsilon(env_step)``."""
+
+    logged_as, shown_as = "epsilon", "eps"
+
+    def epsilon(self, env_step: int) -> float:
+        raise NotImplementedError
+
+    def schedule(self, env_step: int) -> float:
+        return self.epsilon(env_step)
+
+    def select(self, q: torch.Tensor, values: list[float], rngs: list[np.random.Generator]) -> np.ndarray:
+        return epsilon_greedy(q.argmax(dim=-1).cpu().numpy(), values, q.shape[-1], rngs)
+
+
+def linear(t: int, start: float, end: float, decay_steps: int, warmup_steps: int) -> float:
+    """``start`` for ``warmup_steps``, then linear to ``end`` over ``decay_steps``, then ``end``."""
+    t = t - warmup_steps
+    if t <= 0:
+        return start
+    if t >= decay_steps:
+        return end
+    return start + (end - start) * t / decay_steps
 
 
 def _check_probability(name: str, value: float) -> float:
@@ -25,7 +65,7 @@ def _check_probability(name: str, value: float) -> float:
 
 
 @register("exploration")
-class ExponentialDecay:
+class ExponentialDecay(EpsilonGreedy):
     """The seed paper's (and PyTorch's DQN tutorial's) schedule.
 
     eps(t) = end + (start - end) * exp(-t / decay_steps), t = env steps taken so far.
@@ -43,7 +83,7 @@ class ExponentialDecay:
 
 
 @register("exploration")
-class LinearDecay:
+class LinearDecay(EpsilonGreedy):
     """Nature DQN's schedule: ``start`` for ``warmup_steps``, then linear to ``end`` over ``decay_steps``."""
 
     def __init__(
@@ -59,16 +99,11 @@ class LinearDecay:
         self.warmup_steps = int(warmup_steps)
 
     def epsilon(self, env_step: int) -> float:
-        t = env_step - self.warmup_steps
-        if t <= 0:
-            return self.start
-        if t >= self.decay_steps:
-            return self.end
-        return self.start + (self.end - self.start) * t / self.decay_steps
+        return linear(env_step, self.start, self.end, self.decay_steps, self.warmup_steps)
 
 
 @register("exploration")
-class ConstantEpsilon:
+class ConstantEpsilon(EpsilonGreedy):
     """A fixed epsilon (0 = greedy)."""
 
     def __init__(self, value: float = 0.1) -> None:
@@ -76,6 +111,47 @@ class ConstantEpsilon:
 
     def epsilon(self, env_step: int) -> float:
         return self.value
+
+
+@register("exploration")
+class Boltzmann:
+    """Boltzmann (softmax) exploration: action a with probability softmax(Q(s, .) / T)_a, the temperature
+    T ``start`` for ``warmup_steps``, then linear to ``end`` over ``decay_steps`` (Sutton & Barto 2018,
+    sec. 13.1). A small T is nearly greedy, a large one nearly uniform; T is in the units of Q, so its
+    scale is the env's returns'. One uniform draw per env from the agent's generator picks the action
+    by the inverse of the distribution's cumulative sum (in float64)."""
+
+    logged_as, shown_as = "temperature", "temp"
+
+    def __init__(
+        self, start: float = 1.0, end: float = 0.05, decay_steps: int = 10_000, warmup_steps: int = 0
+    ) -> None:
+        for name, value in (("start", start), ("end", end)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} ({value}) must be a temperature > 0")
+        if decay_steps < 0:
+            raise ValueError(f"decay_steps ({decay_steps}) must be >= 0 env steps")
+        if warmup_steps < 0:
+            raise ValueError(f"warmup_steps ({warmup_steps}) must be >= 0 env steps")
+        self.start, self.end = float(start), float(end)
+        self.decay_steps, self.warmup_steps = int(decay_steps), int(warmup_steps)
+
+    def schedule(self, env_step: int) -> float:
+        return linear(env_step, self.start, self.end, self.decay_steps, self.warmup_steps)
+
+    def select(self, q: torch.Tensor, values: list[float], rngs: list[np.random.Generator]) -> np.ndarray:
+        probs = softmax_policy(q.double().cpu().numpy(), np.asarray(values, dtype=np.float64))
+        cumulative = probs.cumsum(axis=-1)
+        draws = np.stack([rng.random(probs.shape[1]) for rng in rngs])  # [K, E]
+        actions = (cumulative < draws[..., None] * cumulative[..., -1:]).sum(axis=-1)
+        return np.minimum(actions, probs.shape[-1] - 1)
+
+
+def softmax_policy(q: np.ndarray, temperature: np.ndarray) -> np.ndarray:
+    """``q`` ``[K, E, A]``, one temperature per agent ``[K]`` -> softmax(q / T) over the actions."""
+    logits = q / temperature[:, None, None]
+    weights = np.exp(logits - logits.max(axis=-1, keepdims=True))
+    return weights / weights.sum(axis=-1, keepdims=True)
 
 
 def epsilon_greedy(

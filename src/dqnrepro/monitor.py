@@ -76,13 +76,13 @@ class Monitor:
             )
         return ends
 
-    def log(self, epsilon: list[float], clock: Clock) -> None:
+    def log(self, schedule: list[float], clock: Clock) -> None:
         """The step's reporting: divergence on its own cadence, the logging window, periodic evaluation
         (on each row's agent's own clock)."""
         if self.divergence_every is not None and clock.loop_due(self.divergence_every):
             self.lifecycle.fail_nonfinite_weights()
         if clock.loop_due(self.log_every):
-            self.log_window(epsilon, clock)
+            self.log_window(schedule, clock)
         if self.eval_every and (due := clock.due(self.eval_every)):
             population = self.state.population
             if due.every:
@@ -90,8 +90,11 @@ class Monitor:
             else:
                 self.evaluate([int(k) for k in population.live[due.index] if population.active[k]], clock)
 
-    def log_window(self, epsilon: list[float], clock: Clock) -> None:
+    def log_window(self, schedule: list[float], clock: Clock) -> None:
+        """Each active agent's window: its exploration rule's value (``train/epsilon``, ...), speed,
+        updates, lr, and the window's mean loss and Q."""
         state, window, learner = self.state, self.state.window, self.state.components.learner
+        rule = state.components.exploration.logged_as
         env_step, now = state.env_step, time.perf_counter()
         sps = (env_step - window.start_step) / max(now - window.started, 1e-9)
         losses, qs = window.means()
@@ -105,7 +108,7 @@ class Monitor:
                 self.lifecycle.fail(k, f"non-finite loss ({loss}) or Q-value ({q}) by env step {env_step}")
                 continue
             metrics = {
-                "train/epsilon": epsilon[row],
+                f"train/{rule}": schedule[row],
                 "train/sps": sps,
                 "train/updates": int(learner.updates[row]),
                 "train/lr": learner.row_lr(row),
@@ -139,7 +142,7 @@ class Monitor:
             if self.stop_when_solved and ret.mean() >= stop_at:
                 self.lifecycle.finish(k)  # its final evaluation, on fresh episodes, says solved
 
-    def progress(self, epsilon: list[float]) -> None:
+    def progress(self, schedule: list[float]) -> None:
         """The progress bar, redrawn at most twice a second (and once at the end)."""
         if not self.show_progress:
             return
@@ -155,7 +158,7 @@ class Monitor:
         self.bar.set_postfix(
             step=str(state.env_step),
             episodes=int(done.mean()),
-            eps=f"{np.mean(epsilon):.3f}",
+            **{state.components.exploration.shown_as: f"{np.mean(schedule):.3f}"},
             ret=f"{np.mean(recent):.1f}" if recent else "-",
             sps=f"{state.env_step / max(state.elapsed_s, 1e-9):.0f}",
             refresh=False,

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from dqnrepro.clocks import Clock
-from dqnrepro.exploration import epsilon_greedy
+from dqnrepro.exploration import ActionRule
 from dqnrepro.learners import PopulationLearner
 
 
@@ -135,14 +135,16 @@ class Population:
         """Agent ``agent``'s envs, as positions in a per-env array."""
         return range(agent * self.envs_per_agent, (agent + 1) * self.envs_per_agent)
 
-    def act(self, learner: PopulationLearner, obs: np.ndarray, epsilon: float | list[float]) -> np.ndarray:
-        """Epsilon-greedy actions ``[K * E]`` on the online network, one forward per live agent over its
-        E observations, each agent with its own stream; action 0 for the others, whose envs do not step
-        (``envs.step_only_active``)."""
+    def act(
+        self, learner: PopulationLearner, rule: ActionRule, obs: np.ndarray, values: list[float]
+    ) -> np.ndarray:
+        """The exploration rule's actions ``[K * E]`` from the online network's action values, one forward
+        per live agent over its E observations, each agent with its own stream and its row's schedule
+        value; action 0 for the others, whose envs do not step (``envs.step_only_active``)."""
         net_obs = self.live_envs_part(obs)
         net_obs = net_obs.reshape(self.live.size, self.envs_per_agent, *net_obs.shape[1:])
-        greedy = learner.behaviour_actions(torch.as_tensor(net_obs, device=self.device)).cpu().numpy()
-        actions = epsilon_greedy(greedy, epsilon, self.n_actions, self._live_rngs).reshape(-1)
+        q = learner.behaviour_q(torch.as_tensor(net_obs, device=self.device))
+        actions = rule.select(q, values, self._live_rngs).reshape(-1)
         if self.all_live:
             return actions
         every = np.zeros(self.size * self.envs_per_agent, dtype=actions.dtype)

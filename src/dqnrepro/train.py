@@ -9,7 +9,7 @@ target, log, finish, checkpoint; every decision is a call to a component built f
 loop never branches on a variant's name. All K agents step in lockstep, each in E envs of its own
 (``env.num_envs``), so an iteration takes E env steps of every agent; tensors carry a leading agent
 axis. With ``population_size`` S < K, S rows train at once and a queued seed takes the
-row of each agent that finishes; every per-agent decision (epsilon, learning, target updates, budget)
+row of each agent that finishes; every per-agent decision (exploration, learning, target updates, budget)
 then reads that agent's own clock (``population.clock``). The loop's state is one object
 (``state.LoopState``).
 """
@@ -189,8 +189,8 @@ def train_loop(
     inject_faults = FaultInjection(job.settings.debug)
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
-        epsilon = population.clock(state.env_step).per_row(c.exploration.epsilon)  # one per row
-        actions = population.act(c.learner, state.obs, epsilon)
+        schedule = population.clock(state.env_step).per_row(c.exploration.schedule)  # one per row
+        actions = population.act(c.learner, c.exploration, state.obs, schedule)
         next_obs, reward, terminated, truncated, info = c.envs.step(actions)
         state.env_step += population.envs_per_agent
         clock = population.clock(state.env_step)  # each row's agent's own env steps
@@ -206,7 +206,7 @@ def train_loop(
             c.learner.target,
         )
         inject_faults(state, clock)
-        monitor.log(epsilon, clock)
+        monitor.log(schedule, clock)
         lifecycle.finish_spent(clock, any_episode_ended=bool(done.any()))
         lifecycle.refill()  # a queued seed takes the row of each agent that finished
         population.drop_retired(holders)
@@ -214,7 +214,7 @@ def train_loop(
         if stop and population.active.any():
             lifecycle.interrupt(stop[0])
         lifecycle.checkpoint_if_due(clock)
-        monitor.progress(epsilon)
+        monitor.progress(schedule)
 
 
 def store(

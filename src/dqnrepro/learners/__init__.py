@@ -8,7 +8,7 @@ the YAML holds only what is the learner's own. The loop calls:
 
 - ``greedy_actions(obs [K, *obs_shape]) -> [K]``: the action each agent's policy takes (evaluation; a
   noisy network with its mean weights);
-- ``behaviour_actions(obs [K, E, *obs_shape]) -> [K, E]``: the actions training takes before epsilon in
+- ``behaviour_q(obs [K, E, *obs_shape]) -> [K, E, A]``: the action values the exploration rule acts on in
   each agent's E envs (fresh noise if noisy);
 - ``update(batch, rows=None) -> UpdateStats``: one gradient step of every agent, or only of ``rows``
   (loss, mean Q, PER's priorities, the learner's own statistics; the other rows' are meaningless);
@@ -398,13 +398,13 @@ class PopulationLearner:
         return self.q_values(self.online(obs.unsqueeze(1))).squeeze(1).argmax(dim=-1)
 
     @torch.inference_mode()
-    def behaviour_actions(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs ``[K, E, *obs_shape]`` (each agent's E envs) -> the actions ``[K, E]`` training takes
-        before epsilon: greedy, and with a noisy network under fresh noise (Fortunato et al. 2018 draw
-        it at every step; one draw for an agent's E envs)."""
+    def behaviour_q(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs ``[K, E, *obs_shape]`` (each agent's E envs) -> the action values ``[K, E, A]`` the
+        exploration rule acts on while training; a noisy network's under fresh noise (Fortunato et al.
+        2018 draw it at every step; one draw for an agent's E envs)."""
         if self.noisy:
             sample_noise(self.online, self.noise_generators)
-        return self.q_values(self.online(obs)).argmax(dim=-1)
+        return self.q_values(self.online(obs))
 
     def sample_update_noise(self) -> None:
         """Fresh noise for the online and the target network before an update (independent draws)."""

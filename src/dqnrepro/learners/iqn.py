@@ -92,11 +92,11 @@ class IQNLearner(PopulationLearner):
         return self.q_values(quantile_values(self.online, obs.unsqueeze(1), taus)).squeeze(1).argmax(dim=-1)
 
     @torch.inference_mode()
-    def behaviour_actions(self, obs: torch.Tensor) -> torch.Tensor:
+    def behaviour_q(self, obs: torch.Tensor) -> torch.Tensor:
         if self.noisy:
             sample_noise(self.online, self.noise_generators)
         taus = self.sample_taus(obs.shape[1], self.num_quantile_samples)  # fresh fractions for each env
-        return self.q_values(quantile_values(self.online, obs, taus)).argmax(dim=-1)
+        return self.q_values(quantile_values(self.online, obs, taus))
 
     def target_quantiles(
         self, batch: Batch, taus_prime: torch.Tensor, taus_select: torch.Tensor
