@@ -674,8 +674,8 @@ def check_component_keys(cfg: DictConfig, group: str) -> None:
     for key in settings:
         if closed and key not in declared:
             close = difflib.get_close_matches(key, own, n=1)
-            hint = f"did you mean {group}.{close[0]}? " if close else ""
-            raise ConfigError(f"{group}.{key} is not a setting of {target}; {hint}allowed: {allowed}")
+            guess = f"did you mean {group}.{close[0]}? " if close else ""
+            raise ConfigError(f"{group}.{key} is not a setting of {target}; {guess}allowed: {allowed}")
         if key in RUNTIME_ARGS:
             raise ConfigError(
                 f"{group}.{key} is set by the loop at build time (from agent.* or the other groups), "
