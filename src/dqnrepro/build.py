@@ -19,7 +19,7 @@ from omegaconf import DictConfig, OmegaConf
 from dqnrepro.clocks import Updates
 from dqnrepro.config import ConfigError, TopLevel, build, default_config, resolve_target
 from dqnrepro.console import say
-from dqnrepro.envs import EnvSpec
+from dqnrepro.envs import EnvSpec, env_state
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ActionRule
 from dqnrepro.fast.optimizers import plain_optimizer
@@ -171,6 +171,7 @@ def probe_memory(
     """The memory estimate from one env's spaces, before K envs exist: a job that would not fit is refused
     here (``memory.check_memory``). Returns the estimate in bytes."""
     probe = spec.make(render_mode)
+    check_env_state(probe)
     frame_bytes = check_rendering(probe, spec.id, settings.eval.video_max_width) if render_mode else 0
     space = probe.observation_space
     assert isinstance(probe.action_space, gym.spaces.Discrete) and isinstance(space, gym.spaces.Box)
@@ -181,6 +182,14 @@ def probe_memory(
         )
     finally:
         probe.close()
+
+
+def check_env_state(env: gym.Env) -> None:
+    """An env whose state a checkpoint could not keep is refused now, by name (``envs.env_state``), not
+    at its first checkpoint: the probe takes one step of an episode and has its state taken."""
+    env.reset(seed=0)
+    env.step(0)
+    env_state(env)
 
 
 def updates_of(replay: ReplayMemory, settings: TopLevel) -> Updates:

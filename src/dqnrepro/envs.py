@@ -9,14 +9,19 @@ recorded; ``video_fps`` -> their frame rate); ``frame_stack`` -> how many frames
 stacks (0: none; the replay then keeps one frame per transition); ``learning_terminated(terminated,
 info)`` -> what the learner treats as terminal (Atari: also a lost life, in training only).
 
-Options: Gymnasium's classic control (``EnvSpec``), MinAtar (``MinAtarSpec``, optional extra
-``minatar``) and Atari through ale-py with Nature DQN's preprocessing (``AtariSpec``, extra ``atari``).
+Options: Gymnasium's classic control and toy text (``EnvSpec``), MinAtar (``MinAtarSpec``, optional
+extra ``minatar``) and Atari through ale-py with Nature DQN's preprocessing (``AtariSpec``, extra
+``atari``). Any observation that flattens to a vector is seen as one (``flat_observations``: Discrete as
+a one-hot, MultiDiscrete, MultiBinary; a Box of any dtype as it is); Dict and Tuple are refused by name.
+An env's state goes into a checkpoint as tensors and plain values (``env_state``); one that holds what
+cannot be (a physics engine's world) is kept by replaying its episode (``StateByReplay``).
 """
 
 from __future__ import annotations
 
 import functools
 import importlib
+import inspect
 import os
 from collections import deque
 from dataclasses import dataclass, field
@@ -69,8 +74,9 @@ class EnvSpec:
         # only when recording: an env registered without a render_mode argument must still work
         rendering: dict[str, Any] = {"render_mode": render_mode} if render_mode else {}
         env = gym.make(self.id, max_episode_steps=self.max_episode_steps, **rendering, **self.kwargs)
+        env = flat_observations(self.id, env)
         check_spaces(self.id, env.observation_space, env.action_space)
-        return env
+        return StateByReplay(env) if unkept_state(env) else env
 
     def video_fps(self, env: gym.Env) -> float:
         """Frames per second of a recorded episode (one frame per agent step): the env's own rate."""
@@ -257,13 +263,33 @@ def step_only_active(envs: gym.vector.VectorEnv, active: np.ndarray) -> None:
         env.active = active
 
 
+FLATTENED = (gym.spaces.Discrete, gym.spaces.MultiDiscrete, gym.spaces.MultiBinary)
+
+
+def flat_observations(env_id: str, env: gym.Env) -> gym.Env:
+    """Any observation that flattens to a vector, as a float32 Box: Discrete as a one-hot, MultiDiscrete as
+    its one-hots side by side, MultiBinary as 0/1 (Gymnasium's ``FlattenObservation``); a Box of any
+    numeric dtype as it is (so every Box env observes exactly as before). Dict and Tuple spaces are
+    refused by name: their parts mean different things, which one flat vector would hide."""
+    space = env.observation_space
+    if isinstance(space, gym.spaces.Box):
+        return env
+    if isinstance(space, FLATTENED):
+        return gym.wrappers.DtypeObservation(gym.wrappers.FlattenObservation(env), np.float32)
+    raise EnvError(
+        f"env.id ({env_id!r}) has observation space {space}; dqnrepro takes a Box, Discrete, MultiDiscrete "
+        "or MultiBinary observation. Register an env of your own package that flattens it as its parts "
+        "mean (gymnasium.wrappers.FlattenObservation, say) and name it in an env option (docs/extending.md)"
+    )
+
+
 def check_spaces(env_id: str, observation_space: gym.Space, action_space: gym.Space) -> None:
     if not isinstance(action_space, gym.spaces.Discrete):
         raise EnvError(
             f"env.id ({env_id!r}) has action space {action_space}; DQN needs a Discrete action space "
             "(choose e.g. CartPole-v1, Acrobot-v1, MountainCar-v0)"
         )
-    if not isinstance(observation_space, gym.spaces.Box):
+    if not isinstance(observation_space, gym.spaces.Box):  # flat_observations has made any other a Box
         raise EnvError(f"env.id ({env_id!r}) has observation space {observation_space}; dqnrepro needs a Box")
 
 
@@ -298,17 +324,28 @@ _NOT_STATE = {
     "_observation_space",
     "_metadata",
     "_cached_spec",
+    "_saved_kwargs",  # a wrapper's constructor arguments (gymnasium.utils.RecordConstructorArgs)
 }
 _OBJECT_MODULES = ("minatar",)  # third-party objects whose attributes are the game's state
 
 
 def _plain(value: Any, depth: int) -> Any:
+    if isinstance(value, np.generic):  # first: numpy's float64 is a float, which weights_only cannot load
+        return value.item()
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
-    if isinstance(value, np.generic):
-        return value.item()
     if isinstance(value, np.ndarray):
-        return _SKIP if value.dtype == object else {"__ndarray__": torch.from_numpy(value.copy())}
+        if value.dtype.hasobject:
+            return _SKIP
+        try:
+            return {"__ndarray__": torch.from_numpy(value.copy())}
+        except TypeError:  # bytes, str, datetimes: their raw bytes as uint8 with their dtype and shape
+            raw = (
+                torch.frombuffer(bytearray(value.tobytes()), dtype=torch.uint8)
+                if value.nbytes
+                else torch.zeros(0, dtype=torch.uint8)
+            )
+            return {"__raw_ndarray__": raw, "dtype": value.dtype.str, "shape": list(value.shape)}
     if isinstance(value, np.random.Generator):
         return {"__generator__": value.bit_generator.state}
     if isinstance(value, np.random.RandomState):
@@ -329,9 +366,105 @@ def _plain(value: Any, depth: int) -> Any:
     if isinstance(value, dict) and all(isinstance(k, str) for k in value):
         entries = {k: _plain(v, depth) for k, v in value.items()}
         return _SKIP if any(v is _SKIP for v in entries.values()) else {"__dict__": entries}
+    if isinstance(value, dict) and all(
+        isinstance(k, (int, np.integer)) for k in value
+    ):  # e.g. a table P[s][a]
+        pairs = [[int(k), _plain(v, depth)] for k, v in value.items()]
+        return _SKIP if any(v is _SKIP for _, v in pairs) else {"__int_keys__": pairs}
     if depth < 4 and type(value).__module__.startswith(_OBJECT_MODULES) and hasattr(value, "__dict__"):
         return {"__object__": _attributes(value, depth + 1)}
     return _SKIP
+
+
+def _is_render_object(value: Any) -> bool:
+    """Drawing state (pygame surfaces and clocks, alone or in lists and dicts): made again by the next
+    render, never part of an episode's state."""
+    if isinstance(value, (list, tuple)) and value:
+        return all(_is_render_object(v) for v in value)
+    if isinstance(value, dict) and value:
+        return all(_is_render_object(v) for v in value.values())
+    return type(value).__module__.split(".")[0] == "pygame"
+
+
+def _is_code(value: Any) -> bool:
+    """A function, method or class held by a wrapper (``FlattenObservation.func``, a dtype): how it
+    works, fixed at its construction, never what happened in an episode."""
+    return callable(value) and (inspect.isroutine(value) or inspect.isclass(value))
+
+
+def _unkept(obj: Any) -> list[str]:
+    """The attributes of one layer a checkpoint cannot keep (render objects aside; an emulator's layer,
+    whose state ALE serialises whole, has none)."""
+    if hasattr(getattr(obj, "ale", None), "cloneState"):
+        return []
+    names = []
+    for name, value in vars(obj).items():
+        if (
+            name in _NOT_STATE
+            or name == "ale"
+            or value is None
+            or _is_render_object(value)
+            or _is_code(value)
+        ):
+            continue
+        if _plain(value, 0) is _SKIP:
+            names.append(f"{type(obj).__name__}.{name} ({type(value).__name__})")
+    return names
+
+
+def unkept_state(env: gym.Env) -> list[str]:
+    """What of ``env``'s state (every layer) a checkpoint cannot keep as tensors and plain values."""
+    return [name for layer in _layers(env) for name in _unkept(layer)]
+
+
+class StateByReplay(gym.Wrapper):
+    """For an env whose state a checkpoint cannot hold as values (LunarLander's Box2D world): every layer's
+    state just before the episode's reset (its generators included), the reset's seed and the actions
+    since. ``set_env_state`` puts that state back, resets the same way and replays the actions, which
+    gives the very same episode for an env that is deterministic given its generators (Gymnasium's
+    contract for ``reset(seed)`` and ``np_random``); ``tests/test_env_state.py`` checks it per env option."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.at_reset: list[dict[str, Any]] = []
+        self.reset_seed: int | None = None
+        self.actions: list[int] = []
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        if options is not None:
+            raise EnvError(
+                f"{self.env.spec.id if self.env.spec else self.env}: a reset with options cannot be replayed"
+            )
+        self.at_reset = [_attributes(layer) for layer in _layers(self.env)]
+        self.reset_seed, self.actions = seed, []
+        return self.env.reset(seed=seed)
+
+    def step(self, action: Any) -> Any:
+        self.actions.append(int(action))
+        return self.env.step(action)
+
+    def replay_state(self) -> dict[str, Any]:
+        return {
+            "at_reset": self.at_reset,
+            "seed": self.reset_seed,
+            "actions": torch.tensor(self.actions, dtype=torch.int64),
+        }
+
+    def replay(self, state: dict[str, Any]) -> None:
+        """The saved episode again: the state before its reset, the reset, its actions."""
+        layers = _layers(self.env)
+        if not state["at_reset"]:  # saved before its first reset (an evaluation env): nothing to replay
+            return
+        if len(layers) != len(state["at_reset"]):
+            raise EnvError(
+                f"the checkpoint's env has {len(state['at_reset'])} wrapper layers, this one {len(layers)}"
+            )
+        for layer, attributes in zip(layers, state["at_reset"], strict=True):
+            _restore_attributes(layer, attributes)
+        seed = state["seed"]
+        self.reset(seed=None if seed is None else int(seed))
+        for action in state["actions"].tolist():
+            self.step(action)
 
 
 def _attributes(obj: Any, depth: int = 0) -> dict[str, Any]:
@@ -350,6 +483,18 @@ def _unplain(value: Any, current: Any) -> Any:
         return value
     if "__ndarray__" in value:
         return value["__ndarray__"].numpy().copy()
+    if "__raw_ndarray__" in value:
+        dtype = np.dtype(str(value["dtype"]))
+        if dtype.hasobject:  # a crafted checkpoint: nothing but plain bytes becomes an array
+            raise EnvError(f"the checkpoint's env state holds an array of dtype {dtype}, which no env keeps")
+        return (
+            np.frombuffer(value["__raw_ndarray__"].numpy().tobytes(), dtype=dtype)
+            .reshape(value["shape"])
+            .copy()
+        )
+    if "__int_keys__" in value:
+        mapping = current if isinstance(current, dict) else {}
+        return {int(k): _unplain(v, mapping.get(k)) for k, v in value["__int_keys__"]}
     if "__generator__" in value:
         if current is None:  # an env never reset here yet (an evaluation env after a resume) has none
             current = np.random.Generator(getattr(np.random, value["__generator__"]["bit_generator"])())
@@ -387,9 +532,23 @@ def _layers(env: gym.Env) -> list[Any]:
 
 
 def env_state(env: gym.Env) -> list[dict[str, Any]]:
-    """The state of ``env`` and its wrappers, outermost first."""
-    states = []
+    """The state of ``env`` and its wrappers, outermost first; an env with state no checkpoint can keep
+    (and no ``StateByReplay`` above it) is refused by name."""
+    states: list[dict[str, Any]] = []
+    replayed = False
     for layer in _layers(env):
+        if isinstance(layer, StateByReplay):
+            states.append({"__replay__": layer.replay_state()})
+            replayed = True
+            continue
+        unkept = [] if replayed else _unkept(layer)
+        if unkept:
+            raise EnvError(
+                f"the env's state holds {', '.join(unkept)}, which a checkpoint cannot keep as values: "
+                "give it plain values (numbers, strings, numpy arrays or generators, lists and dicts of "
+                "them), or create it in the env's constructor, where dqnrepro finds it and keeps each "
+                "episode by replaying it (envs.StateByReplay; docs/extending.md)"
+            )
         state = _attributes(layer)
         ale = getattr(layer, "ale", None)
         if ale is not None and hasattr(ale, "cloneState"):
@@ -406,6 +565,11 @@ def set_env_state(env: gym.Env, states: list[dict[str, Any]]) -> None:
         raise EnvError(f"the checkpoint's env has {len(states)} wrapper layers, this one {len(layers)}")
     for layer, state in zip(layers, states, strict=True):
         state = dict(state)
+        if "__replay__" in state:
+            if not isinstance(layer, StateByReplay):
+                raise EnvError("the checkpoint's env state is a replay, this env's is not: a different env")
+            layer.replay(state["__replay__"])
+            return  # the layers below are the replay's
         raw = state.pop("__ale__", None)
         _restore_attributes(layer, state)
         if raw is not None:
