@@ -64,12 +64,14 @@ AGENT_COLUMNS = [
     "core_s",
     "code_commit",
     "code_dirty",
+    "plugins",  # the installed plugins whose components trained it (JSON: distribution -> version, commit)
     "cpu_model",
     "cpu_cores",
     "run_id",
     "finished_at",
 ]
 CURVE_COLUMNS = [*KEY, "episode", "env_step", "return_mean100"]
+ADDED_COLUMNS = {"plugins": ""}  # columns a ledger written before them lacks, and what they held then
 
 
 @dataclass
@@ -115,7 +117,10 @@ def read(folder: Path = LEDGER) -> Ledger:
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
     if not path.is_file():
         return pd.DataFrame(columns=columns)
-    table = pd.read_csv(path, dtype={"variant_hash": str, "code_commit": str, "run_id": str})
+    table = pd.read_csv(path, dtype={"variant_hash": str, "code_commit": str, "run_id": str, "plugins": str})
+    for column, before in ADDED_COLUMNS.items():
+        if column in columns and column not in table.columns:
+            table[column] = before
     missing = [c for c in columns if c not in table.columns]
     if missing:
         raise ValueError(f"{path} lacks the ledger's columns {missing}: it is not a dqnrepro ledger file")
@@ -223,6 +228,7 @@ def export(client, study: str, experiment: str | None = None) -> Ledger:
                 "core_s": r.core_s,
                 "code_commit": tags.get("git_commit", "unknown"),
                 "code_dirty": tags["git_dirty"].lower() == "true" if "git_dirty" in tags else "",
+                "plugins": tags.get("plugins", ""),
                 "cpu_model": tags.get("cpu_model", "unknown"),
                 "cpu_cores": tags.get("cpu_cores", ""),
                 "run_id": r.run_id,

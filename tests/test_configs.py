@@ -1,5 +1,7 @@
 """Every option of every config group composes and instantiates; every preset runs in a smoke mode."""
 
+import functools
+
 import pytest
 import torch
 from mlflow.entities import RunStatus
@@ -73,7 +75,7 @@ def test_option_composes_and_instantiates(group, option):
             make_optimizer=build(cfg, "optimizer"),
             loss=build(cfg, "loss"),
             gamma=0.99,
-            tau_generators=torch_generators([0, 1], "taus"),
+            agent_streams=functools.partial(torch_generators, [0, 1]),
         )
     if option == "linear_budget":  # the loop counts the budget's updates
         runtime["total_updates"] = 20

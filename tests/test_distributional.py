@@ -4,17 +4,22 @@ each, and short real trainings."""
 
 from __future__ import annotations
 
+import functools
 import json
+import re
 import shutil
 
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
-from conftest import SMALL_DISTRIBUTIONAL, SMOKE, compose_config
+from conftest import SMALL_DISTRIBUTIONAL, SMOKE, compose_config, options
 from dqnrepro.build import learner_network_settings
 from dqnrepro.checkpoint import load_checkpoint
-from dqnrepro.config import apply_command_line_choices, build, validate
+from dqnrepro.config import apply_command_line_choices, build, option_file, resolve_target, validate
+from dqnrepro.learners import UpdateStats
+from dqnrepro.learners.dqn import DQNLearner
 from dqnrepro.losses import categorical_projection, quantile_huber_loss, quantile_midpoints
 from dqnrepro.networks import (
     MLP,
@@ -24,7 +29,9 @@ from dqnrepro.networks import (
     quantile_values,
     sample_noise,
 )
+from dqnrepro.registry import register, registered_name
 from dqnrepro.replay import Batch
+from dqnrepro.rollout import RolloutStore
 from dqnrepro.seeding import torch_generators
 from dqnrepro.train import run_training
 
@@ -103,9 +110,9 @@ def test_iqn_each_agents_taus_come_from_its_own_stream():
     torch.testing.assert_close(taus3[1:2], taus1, rtol=0, atol=0)
     obs = torch.randn(3, 4)
     assert torch.equal(three.greedy_actions(obs), three.greedy_actions(obs))  # evaluation draws nothing
-    state = three.tau_generators[0].get_state()
+    state = three.streams["tau_rng"][0].get_state()
     three.greedy_actions(obs)
-    assert torch.equal(three.tau_generators[0].get_state(), state)
+    assert torch.equal(three.streams["tau_rng"][0].get_state(), state)
 
 
 # --- noisy layers
@@ -156,17 +163,96 @@ def test_resampled_noise_changes_outputs_and_an_agents_noise_does_not_depend_on_
 
 
 # --- every learner: independent agents, real trainings
-LEARNERS = {
-    **SMALL_DISTRIBUTIONAL,
-    "noisy_dqn": ["network.noisy=true", "exploration=none"],
-    "rainbow": ["+experiment=rainbow_cartpole", "network.hidden_sizes=[32,32]", "replay.capacity=2000"],
-}
+def _learner_cases() -> dict[str, list[str]]:
+    """One case per learner class, found from the learner group's options (the project's and the
+    installed plugins': a new learner joins with no edit here), small where ``SMALL_DISTRIBUTIONAL``
+    says how, on the first CartPole preset that picks it (PQN's) or ``cartpole_corrected``; plus a
+    noisy network and Rainbow."""
+    small = {overrides[0].split("=")[1]: overrides for overrides in SMALL_DISTRIBUTIONAL.values()}
+    cases: dict[str, list[str]] = {}
+    classes: set[str] = set()
+    for option in sorted(options("learner"), key=lambda o: (o not in small, o)):
+        target = OmegaConf.load(option_file("learner", option))["_target_"]
+        if target in classes:
+            continue
+        classes.add(target)
+        pickers = [
+            preset
+            for preset in options("experiment")
+            if preset.startswith("cartpole")
+            and re.search(rf"/learner:\s*{option}\b", option_file("experiment", preset).read_text())
+        ]
+        cases[option] = [
+            f"+experiment={(pickers or ['cartpole_corrected'])[0]}",
+            *small.get(option, [f"learner={option}"]),
+        ]
+    cases["noisy_dqn"] = ["+experiment=cartpole_corrected", "network.noisy=true", "exploration=none"]
+    cases["rainbow"] = [
+        "+experiment=rainbow_cartpole",
+        "network.hidden_sizes=[32,32]",
+        "replay.capacity=2000",
+    ]
+    return cases
+
+
+@register("learner")
+class MaskedDQNLearner(DQNLearner):
+    """A learner with a per-agent random stream of its own, written as a researcher would, with no line
+    of the base class, the build or the config's runtime arguments naming it: each update weights
+    every transition by a Bernoulli(1/2) mask (Osband et al. 2016's bootstrap masks, one per agent),
+    drawn from the agent's own stream ``bootstrap_masks``."""
+
+    RANDOM_STREAMS = {"mask_rng": "bootstrap_masks"}
+
+    def compute_grads(self, batch: Batch) -> UpdateStats:
+        shape = batch.reward.shape[1:]
+        masks = torch.stack(
+            [torch.bernoulli(torch.full(shape, 0.5), generator=g) for g in self.streams["mask_rng"]]
+        )
+        target = self.td_target(batch)
+        q_tm1 = self.online(batch.obs).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
+        loss = (self.loss(q_tm1, target) * masks).mean(dim=-1)
+        self.apply_gradient(loss)
+        return UpdateStats(loss.detach(), q_tm1.detach().mean(dim=-1))
+
+
+LEARNERS = _learner_cases()
+LEARNERS["own_stream"] = [
+    "+experiment=cartpole_corrected",
+    f"learner._target_={registered_name(MaskedDQNLearner)}",
+]
+
+
+def test_the_learner_cases_cover_every_learner_class_a_plugins_too():
+    assert {"dqn", "c51_cartpole", "qr", "iqn", "pqn", "munchausen"} <= set(LEARNERS)
+
+
+def test_a_learners_own_stream_is_each_agents_and_travels_with_it():
+    learner = _learner_of(LEARNERS["own_stream"], [0, 1, 2])
+    made = torch_generators([0, 1, 2], "bootstrap_masks")
+    assert [g.get_state().tolist() for g in learner.streams["mask_rng"]] == [
+        g.get_state().tolist() for g in made
+    ]
+    assert len({tuple(g.get_state().tolist()) for g in made}) == 3  # each agent's stream is its own
+    assert made[0].initial_seed() not in {
+        g.initial_seed() for g in torch_generators([0], "taus") + torch_generators([0], "noise")
+    }
+    learner.update(_batch(3))
+    assert all(
+        g.get_state().tolist() != m.get_state().tolist()
+        for g, m in zip(learner.streams["mask_rng"], made, strict=True)
+    )
+    after = [g.get_state() for g in learner.streams["mask_rng"]]
+    learner.keep_agents([2, 0])
+    assert [g.get_state().tolist() for g in learner.streams["mask_rng"]] == [
+        after[2].tolist(),
+        after[0].tolist(),
+    ]
+    assert len(learner.state_dict()["mask_rng"]) == 2
 
 
 def _learner_of(overrides: list[str], seeds: list[int]):
-    cfg = compose_config(
-        ["+experiment=cartpole_corrected", *overrides] if "+experiment" not in overrides[0] else overrides
-    )
+    cfg = compose_config(overrides)
     cfg = apply_command_line_choices(cfg, overrides)
     validate(cfg)
     network = build(
@@ -186,8 +272,7 @@ def _learner_of(overrides: list[str], seeds: list[int]):
         loss=build(cfg, "loss"),
         gamma=0.99,
         double_dqn=True,
-        noise_generators=torch_generators(seeds, "noise"),
-        tau_generators=torch_generators(seeds, "taus"),
+        agent_streams=functools.partial(torch_generators, seeds),
     )
 
 
@@ -201,6 +286,9 @@ def _batch(k: int, b: int = 8) -> Batch:
         torch.randn(k, b, 4, generator=gen),
         torch.zeros(k, b, dtype=torch.bool),
         torch.zeros(k, b, dtype=torch.bool),
+        target=torch.randn(
+            k, b, generator=gen
+        ),  # a rollout's regression targets (PQN's), unread by the others
     )
 
 
@@ -208,8 +296,9 @@ def _batch(k: int, b: int = 8) -> Batch:
 def test_a_gradient_reaches_only_its_own_agent(name):
     learner = _learner_of(LEARNERS[name], [0, 1, 2])
     batch = _batch(3)
-    poisoned = batch._replace(reward=batch.reward.clone())
+    poisoned = batch._replace(reward=batch.reward.clone(), target=batch.target.clone())
     poisoned.reward[1] += 50.0  # only agent 1's data changes
+    poisoned.target[1] += 50.0
     grads = []
     for b in (batch, poisoned):
         for streams in learner.random_streams().values():  # the same noise and taus for both
@@ -242,8 +331,17 @@ SHORT = ["budget.env_steps=600", "checkpoint.every_env_steps=400", "eval.episode
 
 
 def _train(tmp_path, name: str, folder: str, *extra: str):
-    base = LEARNERS[name] if name == "rainbow" else ["+experiment=cartpole_corrected", *LEARNERS[name]]
-    overrides = [*base, *SMOKE, *SHORT, "logging.progress=false", f"output_dir={tmp_path / folder}", *extra]
+    case = LEARNERS[name]
+    replay = resolve_target("replay._target_", compose_config(case).replay._target_, "replay")
+    smoke = [o for o in SMOKE if not o.startswith("agent.")] if issubclass(replay, RolloutStore) else SMOKE
+    overrides = [
+        *case,
+        *smoke,
+        *SHORT,
+        "logging.progress=false",
+        f"output_dir={tmp_path / folder}",
+        *extra,
+    ]
     return run_training(compose_config(overrides), overrides)
 
 

@@ -17,8 +17,10 @@ import pytest
 import torch
 from test_refill import _finish, _same_outputs, _train, _wait_for_glob
 
+from analysis.ledger import export
 from conftest import ROOT, subprocess_env
 from dqnrepro import registry
+from dqnrepro.policy import PolicyError, read_policy, save_policy
 
 PLUGIN = "dqnrepro_munchausen"
 JOB = [
@@ -45,7 +47,7 @@ def test_the_plugin_adds_its_options_with_no_line_inside_dqnrepro_naming_them():
         [sys.executable, "-c", f"import json; {code}"], capture_output=True, text=True, env=subprocess_env()
     )
     text, imported_plugin, imported_torch = json.loads(done.stdout)
-    assert "(plugins: munchausen)" in text and "(plugins: chain)" in text
+    assert "(plugins: munchausen)" in text and "(plugins: chain)" in text and "(plugins: apex)" in text
     assert not imported_plugin and not imported_torch
 
 
@@ -80,13 +82,50 @@ def test_munchausen_target_on_hand_worked_numbers():
     assert y.item() == pytest.approx(0.9 * -math.log(2) + 10 + math.log1p(math.exp(-10)), abs=1e-5)
 
 
+def test_the_apex_ladder_on_hand_worked_numbers_and_its_frequencies():
+    from dqnrepro_munchausen.components import ApeXEpsilons, apex_epsilons
+
+    # E = 3, base 0.4, alpha 7: 0.4 ** 1, 0.4 ** 4.5, 0.4 ** 8
+    np.testing.assert_allclose(apex_epsilons(3, 0.4, 7.0), [0.4, 0.016190861, 0.00065536], rtol=1e-6)
+    assert apex_epsilons(1, 0.4, 7.0).tolist() == [0.4]
+    rule = ApeXEpsilons()
+    assert rule.schedule(0) == rule.schedule(10**6) == 0.4
+    q = torch.tensor([0.0, 1.0]).expand(2, 3, 2)  # two agents, three envs, greedy action 1
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    draws = np.stack([rule.select(q, [0.4, 0.4], rngs) for _ in range(20_000)])  # [N, K, E]
+    non_greedy = (draws == 0).mean(axis=(0, 1))  # epsilon_i / 2: half the random actions are greedy
+    for rate, expected, tolerance in zip(
+        non_greedy, [0.2, 0.0081, 0.00033], [0.006, 0.0015, 0.0003], strict=True
+    ):
+        assert abs(rate - expected) < tolerance, (non_greedy, expected)  # ~3 standard errors of 40,000 draws
+    with pytest.raises(ValueError, match="base"):
+        ApeXEpsilons(base=1.5)
+
+
+def test_the_plugins_action_rule_trains_and_logs_its_parameter(train, client):
+    result = train([*JOB, "exploration=apex", "env.num_envs=4", "num_seeds=2"])
+    assert all(len(agent.episode_returns) > 5 for agent in result.agents)
+    history = client.get_metric_history(result.agents[0].run_id, "train/epsilon_base")
+    assert history and {point.value for point in history} == {0.4}
+
+
 def _policy(result, seed: int) -> dict:
     [agent] = [a for a in result.agents if a.seed == seed]
     return torch.load(agent.checkpoint.parent / "policy.pt", weights_only=True)["online"]
 
 
-def test_a_munchausen_population_trains_each_seed_as_alone(train):
+def test_a_munchausen_population_trains_each_seed_as_alone(train, client):
     both = train([*JOB, "learner=munchausen", "num_seeds=2"], study="both")
+    # the run and the policy file say which plugin trained them, so a result names its code
+    recorded = json.loads(client.get_run(both.agents[0].run_id).data.tags["plugins"])
+    assert (
+        recorded["dqnrepro-munchausen"]["version"] == "0.1.0"
+        and "entry_point" in recorded["dqnrepro-munchausen"]
+    )
+    spec, _ = read_policy(both.agents[0].checkpoint.parent / "policy.pt")
+    assert spec["plugins"] == recorded
+    rows = export(client, "both").agents
+    assert len(rows) == 2 and all(json.loads(text) == recorded for text in rows["plugins"])
     for seed in (0, 1):
         alone = train([*JOB, "learner=munchausen", f"seed={seed}"], study=f"alone{seed}")
         [a] = alone.agents
@@ -122,6 +161,21 @@ def test_plan_prices_a_plugins_learner(tmp_path):
     assert "learner=munchausen num_seeds=4: 1 job(s) x 4 agent(s)" in done.stdout
     assert "one job: about" in done.stdout and "nothing was trained or written" in done.stdout
     assert not list(tmp_path.iterdir())  # plan=true writes nothing
+
+
+def test_a_policy_of_a_plugin_not_installed_names_the_package_to_install(train, tmp_path):
+    [agent] = train([*JOB, "learner=munchausen", "budget.env_steps=300"]).agents
+    spec, online = read_policy(agent.checkpoint.parent / "policy.pt")
+    gone = {**spec, "plugins": {"dqnrepro-gone": {"version": "2.0", "commit": "abc123"}}}
+    gone["learner"] = {**spec["learner"], "_target_": "dqnrepro_gone.components.GoneLearner"}
+    path = save_policy(tmp_path / "gone.pt", gone, online)
+    with pytest.raises(
+        PolicyError, match=r"plugin 'dqnrepro-gone' \(version 2.0, commit abc123\).*pip install"
+    ):
+        read_policy(path)
+    del gone["plugins"]  # a spec that does not record it: the module's package is named all the same
+    with pytest.raises(PolicyError, match=r"install the package that provides the module 'dqnrepro_gone'"):
+        read_policy(save_policy(tmp_path / "unrecorded.pt", gone, online))
 
 
 def _installed(site: Path, name: str, module: str, source: str, conf: dict[str, str] | None = None) -> None:

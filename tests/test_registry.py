@@ -6,8 +6,12 @@ from __future__ import annotations
 import inspect
 from typing import Any
 
+import pytest
+
+from conftest import compose_config
+from dqnrepro.config import ConfigError, build
 from dqnrepro.learners.qr import QRLearner
-from dqnrepro.registry import declared_settings
+from dqnrepro.registry import declared_settings, register, registered_name
 
 
 class Base:
@@ -58,3 +62,26 @@ def test_a_real_learners_keys_are_its_own_and_its_bases():
     assert closed
     assert {"num_quantiles", "kappa", "gamma", "double_dqn", "network"} <= set(settings)
     assert settings["kappa"].hint is float and settings["num_quantiles"].hint is int
+
+
+@register("exploration")
+class ScheduleOnly:
+    """An action rule that forgot ``select`` (and its labels): registered, composed, refused when built."""
+
+    def __init__(self, value: float = 0.1) -> None:
+        self.value = value
+
+    def schedule(self, env_step: int) -> float:
+        return self.value
+
+
+def test_a_component_that_breaks_its_familys_interface_is_refused_when_built():
+    cfg = compose_config([])
+    cfg.exploration = {"_target_": registered_name(ScheduleOnly), "value": 0.2}
+    with pytest.raises(
+        ConfigError,
+        match=r"does not keep the exploration family's interface.*lacks logged_as, select, shown_as",
+    ):
+        build(cfg, "exploration")
+    cfg.exploration = {"_target_": "dqnrepro.exploration.ConstantEpsilon", "value": 0.2}
+    assert build(cfg, "exploration").schedule(10) == 0.2  # the project's own keep it

@@ -7,6 +7,7 @@ components cannot be built leaves nothing behind.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from dqnrepro.envs import EnvSpec, env_state
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ActionRule
 from dqnrepro.fast.optimizers import plain_optimizer
-from dqnrepro.learners import PopulationLearner
+from dqnrepro.learners import AgentStreams, PopulationLearner
 from dqnrepro.memory import check_memory, video_bytes
 from dqnrepro.networks import flatten_parameters
 from dqnrepro.replay import ReplayMemory
@@ -39,8 +40,7 @@ class Newcomer:
     """What a queued seed starts from when it takes a row: exactly what it would be built with alone."""
 
     online: torch.Tensor  # its initial weights, one flat row of the learner
-    noise_generator: torch.Generator | None  # a noisy network's stream
-    tau_generator: torch.Generator | None  # IQN's sampled fractions' stream
+    agent_streams: AgentStreams  # the learner's per-agent random streams over its seed
     replay_generator: np.random.Generator  # its replay's sampling stream
 
 
@@ -126,8 +126,7 @@ def build_components(
             bootstrap_on_truncation=agent.bootstrap_on_truncation,
             grad_clip_value=agent.grad_clip_value,
             grad_clip_norm=agent.grad_clip_norm,
-            noise_generators=torch_generators(first, "noise"),
-            tau_generators=torch_generators(first, "taus"),
+            agent_streams=functools.partial(torch_generators, first),
             precision=settings.precision,
             fast_paths=settings.fast_paths,
         )
@@ -156,8 +155,7 @@ def build_components(
         device,
         lambda seed: Newcomer(
             flatten_parameters(make_network([seed])).detach()[0],
-            torch_generators([seed], "noise")[0],
-            torch_generators([seed], "taus")[0],
+            functools.partial(torch_generators, [seed]),
             numpy_generators([seed], "replay")[0],
         ),
         updates,
@@ -262,12 +260,11 @@ def learner_network_settings(cfg: DictConfig) -> dict[str, int]:
         network_settings = learner_class.network_settings(**{str(k): v for k, v in settings.items()})
     except (TypeError, ValueError) as err:
         raise ConfigError(f"learner.{err}") from None
-    advice = getattr(learner_class, "settings_advice", None)
     given = {str(k): v for k, v in settings.items()}
-    message = advice(str(cfg.env.id), **given) if advice is not None and "env" in cfg else None
+    message = learner_class.settings_advice(str(cfg.env.id), **given) if "env" in cfg else None
     if message:  # a warning, not a refusal: the bounds may be meant
         say(f"dqnrepro: warning: {message}", error=True)
-    own_loss = getattr(learner_class, "OWN_LOSS", None)
+    own_loss = learner_class.OWN_LOSS
     if own_loss and OmegaConf.to_container(cfg.loss, resolve=True) != default_config()["loss"]:
         raise ConfigError(
             f"loss ({OmegaConf.to_container(cfg.loss)}) does not apply to learner {learner_class.__name__}, "

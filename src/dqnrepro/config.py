@@ -356,9 +356,11 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
     check_store_scheme(os.environ.get("MLFLOW_TRACKING_URI") or str(config.get("tracking_uri") or ""))
     plugins.conf_dirs()  # an option name two installed plugins (or a plugin and dqnrepro) claim
     registry.load()  # the components, a plugin's too: one that fails to import is refused here
+    task = OmegaConf.select(config, "hydra.overrides.task")  # each group as the job will build it
+    chosen = apply_command_line_choices(config, [str(o) for o in task]) if task else config
     for group in COMPONENT_GROUPS:  # each group's keys declared settings of its component, of their types
-        if group in config:
-            check_component_keys(config, group)
+        if group in chosen:
+            check_component_keys(chosen, group)
     if OmegaConf.select(config, "hydra.job.chdir") is True:
         raise ConfigError(
             "hydra.job.chdir (true): a job would run inside its output folder and put a store of its own "
@@ -751,8 +753,7 @@ RUNTIME_ARGS = (
     "bootstrap_on_truncation",
     "grad_clip_value",
     "grad_clip_norm",
-    "noise_generators",  # each agent's stream for a noisy network's noise
-    "tau_generators",  # each agent's stream for IQN's sampled quantile fractions
+    "agent_streams",  # the learner's per-agent random streams by name (a noisy network's, its own)
     "precision",  # the top-level key: the learner's products in float32 or bfloat16
     "fast_paths",  # the top-level key: the hand-written backward where the network and loss offer it
     "tau_embedding_dim",  # IQN's embedding of those fractions, the learner's choice
@@ -764,7 +765,7 @@ def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:
     """Instantiate ``cfg[group]``; a constructor's ValueError becomes a ConfigError naming ``group.key``."""
     node = OmegaConf.to_container(cfg[group], resolve=True)
     try:  # every _target_ as its registered object: nothing is imported by the config's text
-        return instantiate(with_objects(node, group), _convert_="all", **runtime)
+        built = instantiate(with_objects(node, group), _convert_="all", **runtime)
     except InstantiationException as err:
         cause = err.__cause__
         if isinstance(cause, ConfigError):
@@ -772,6 +773,8 @@ def build(cfg: DictConfig, group: str, **runtime: Any) -> Any:
         if isinstance(cause, (ValueError, TypeError)):
             raise ConfigError(f"{group}.{cause}") from None
         raise
+    assert isinstance(node, dict)
+    return registry.check_interface(group, built, f"{group}._target_ ({node.get('_target_')})")
 
 
 def option_file(group: str, option: str, conf_dir: Path = CONF_DIR) -> Path:

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from dqnrepro.config import ConfigError
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 
 class EnvError(ConfigError):
@@ -576,3 +576,6 @@ def set_env_state(env: gym.Env, states: list[dict[str, Any]]) -> None:
             import ale_py
 
             layer.ale.restoreState(ale_py.ALEState(bytes(raw.numpy())))
+
+
+declare_interface("env", EnvSpec)

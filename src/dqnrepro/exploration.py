@@ -15,14 +15,15 @@ Evaluation is greedy (or eval-epsilon) whatever the rule: ``evaluation.py``.
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 
+@runtime_checkable
 class ActionRule(Protocol):
     logged_as: str
     shown_as: str
@@ -30,6 +31,9 @@ class ActionRule(Protocol):
     def schedule(self, env_step: int) -> float: ...
 
     def select(self, q: torch.Tensor, values: list[float], rngs: list[np.random.Generator]) -> np.ndarray: ...
+
+
+declare_interface("exploration", ActionRule)
 
 
 class EpsilonGreedy:

@@ -9,6 +9,7 @@ built; a resumed job's checkpoint is checked against this config before its runs
 from __future__ import annotations
 
 import errno
+import json
 import os
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -17,7 +18,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro import NUMERICS_REVISION, __version__
+from dqnrepro import NUMERICS_REVISION, __version__, registry
 from dqnrepro.build import Components, build_components
 from dqnrepro.checkpoint import POPULATION_CHECKPOINT
 from dqnrepro.config import (
@@ -296,6 +297,9 @@ def _run_tags(
         extra["hydra.job.num"] = str(job_num)
     extra["resume_checkpoint"] = str(job.checkpoint_path)
     source = {**git_state(), **machine_state()}
+    used = registry.plugins_used(job.resolved)
+    if used:  # the plugins whose components the job names: distribution, version, commit
+        source["plugins"] = json.dumps(used, separators=(",", ":"))[:5000]
     return {
         s: {
             "study": job.study,

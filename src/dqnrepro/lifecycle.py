@@ -175,7 +175,7 @@ class AgentLifecycle:
         records, state, c = self.records, self.state, self.state.components
         seed = records.seeds[k]
         newcomer = c.newcomer(seed)
-        c.learner.reset_row(row, newcomer.online, newcomer.noise_generator, newcomer.tau_generator)
+        c.learner.reset_row(row, newcomer.online, newcomer.agent_streams)
         c.replay.reset_row(row, newcomer.replay_generator)
         state.window.reset_row(row)
         state.cpu.charge(state.population.active)  # the time so far is the agents' who were active

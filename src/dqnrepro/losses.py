@@ -6,14 +6,15 @@ Termination is carried as ``discount_t = 0``. Shapes are ``[..., B]`` for per-tr
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import torch
 from torch import nn
 
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 
+@runtime_checkable
 class Loss(Protocol):
     def __call__(self, q_tm1: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Element-wise loss, same shape as ``q_tm1``."""
@@ -22,6 +23,9 @@ class Loss(Protocol):
     def value_and_grad(self, q_tm1: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The element-wise loss and its derivative with respect to ``q_tm1`` (for the manual backward)."""
         ...
+
+
+declare_interface("loss", Loss)
 
 
 def discount(

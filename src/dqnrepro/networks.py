@@ -30,7 +30,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 ACTIVATIONS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
     "relu": torch.relu,
@@ -594,3 +594,6 @@ class ConvQNetwork(nn.Module):
                 h = activation(norms[j].channels(h, agent) if norms else h)
             features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order, whatever the memory layout
         return torch.stack(features)  # [K, B, features]
+
+
+declare_interface("network", nn.Module)

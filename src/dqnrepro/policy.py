@@ -22,6 +22,7 @@ and its weights must be exactly the rebuilt network's (names and shapes).
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +33,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from dqnrepro import NUMERICS_REVISION, __version__
+from dqnrepro import NUMERICS_REVISION, __version__, registry
 from dqnrepro.build import learner_network_settings
 from dqnrepro.checkpoint import check_entries
 from dqnrepro.config import ConfigError, build, check_component_keys, check_targets, default_config
@@ -57,11 +58,13 @@ def policy_spec(
     resolved: dict, obs_shape: tuple[int, ...], obs_dtype: np.dtype, n_actions: int, trained: dict
 ) -> dict[str, Any]:
     """The spec of a policy trained with config ``resolved`` (plain JSON)."""
+    used = registry.plugins_used({group: resolved[group] for group in ACTING_GROUPS})
     return {
         "kind": POLICY_KIND,
         "format_version": POLICY_FORMAT,
         "dqnrepro_version": __version__,
         "numerics": NUMERICS_REVISION,
+        **({"plugins": used} if used else {}),  # the plugins it needs to be played, by distribution
         **{group: resolved[group] for group in ACTING_GROUPS},
         "precision": resolved.get("precision", "fp32"),
         "observation": {"shape": [int(n) for n in obs_shape], "dtype": np.dtype(obs_dtype).name},
@@ -155,6 +158,10 @@ def check_spec(spec: Any, where: str) -> None:
         raise refuse(f"its precision ({spec.get('precision')!r}) is not fp32 or bf16")
     cfg = OmegaConf.create({**default_config(), **{g: spec[g] for g in ACTING_GROUPS}})
     try:
+        registry.check_plugins_installed(spec.get("plugins"), "it")
+    except ConfigError as err:
+        raise refuse(str(err)) from None
+    try:
         check_targets({g: spec[g] for g in ACTING_GROUPS})
         for group in ACTING_GROUPS:
             check_component_keys(cfg, group)
@@ -204,8 +211,7 @@ def rebuild(spec: dict[str, Any], online: dict[str, torch.Tensor], device: torch
         make_optimizer=lambda params: torch.optim.SGD(params, lr=0.0),  # it acts; it never steps
         loss=build(cfg, "loss"),
         gamma=0.99,
-        noise_generators=torch_generators([0], "noise"),
-        tau_generators=torch_generators([0], "taus"),
+        agent_streams=functools.partial(torch_generators, [0]),
         precision=str(spec.get("precision", "fp32")),
     )
     expected = {k: tuple(v.shape) for k, v in learner.online.state_dict().items()}

@@ -25,7 +25,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import typing
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -104,6 +104,39 @@ def register(family: str, name: str | None = None, aliases: Sequence[str] = ()) 
     return decorate
 
 
+_INTERFACES: dict[str, tuple[Any, ...]] = {}  # family -> what its built components must be
+
+
+def declare_interface(family: str, *kinds: Any) -> None:
+    """What every built component of ``family`` must be an instance of (a class, or a runtime-checkable
+    Protocol: its methods and attributes present); the family's own module declares it."""
+    _INTERFACES[family] = kinds
+
+
+def check_interface(family: str, built: Any, key: str) -> Any:
+    """``built`` (what ``key``'s component made) if it keeps its family's interface; else refused, naming
+    the component and what the family needs, when it is built: never a crash inside the loop."""
+    load()
+    kinds = _INTERFACES.get(family, ())
+    if kinds and not isinstance(built, kinds):
+        needs = " or ".join(k.__qualname__ for k in kinds)
+        missing = sorted(m for k in kinds for m in _protocol_members(k) if not hasattr(built, m))
+        lacks = f" (it lacks {', '.join(missing)})" if missing else ""
+        raise ConfigError(
+            f"{key} built a {type(built).__qualname__}, which does not keep the {family} family's interface: "
+            f"it must be: {needs}{lacks} (docs/extending.md)"
+        )
+    return built
+
+
+def _protocol_members(kind: Any) -> set[str]:
+    """A Protocol's attributes and methods (nothing for a plain class)."""
+    if not getattr(kind, "_is_protocol", False):
+        return set()
+    methods = {n for n, v in vars(kind).items() if callable(v) and not n.startswith("_")}
+    return methods | set(getattr(kind, "__annotations__", {}))
+
+
 def _add(component: Component, spelled: str) -> None:
     held = _BY_NAME.get(spelled)
     if held is not None and held.obj is not component.obj:
@@ -158,10 +191,67 @@ def lookup(name: Any, family: str | None = None, key: str = "_target_") -> Any:
         )
     what = f"{family} component" if family else "component"
     choices = components(family)
+    top = text.split(".", 1)[0]
+    missing = (
+        f"; if it is a plugin's, install the package that provides the module {top!r} and run again"
+        if "." in text and top.isidentifier() and top not in (PROJECT, "torch")
+        else ""
+    )
     raise ConfigError(
         f"{key} ({shown}) is not a registered {what}: a _target_ names one of {', '.join(choices)}, or a "
-        "component of an installed plugin (docs/extending.md)"
+        f"component of an installed plugin (docs/extending.md){missing}"
     )
+
+
+def plugins_used(config: Any) -> dict[str, dict[str, str]]:
+    """The installed plugins whose components ``config`` (a resolved config, or any part of one) names,
+    by distribution: version, entry point and, for a checkout, commit (``plugins.provenance``); what a
+    run, a policy file and a ledger row record, so that a result says which code made it."""
+    from dqnrepro.plugins import provenance
+
+    load()
+    found = provenance()
+    used = {}
+    for name in _targets(config):
+        held = _BY_NAME.get(name)
+        if held is not None and held.origin not in (PROJECT, "library"):
+            distribution = held.origin.rsplit(" ", 1)[0]
+            used[distribution] = found.get(distribution, {"version": held.origin.rsplit(" ", 1)[-1]})
+    return dict(sorted(used.items()))
+
+
+def _targets(node: Any) -> Iterator[str]:
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if k == "_target_" and isinstance(v, str):
+                yield v
+            yield from _targets(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _targets(v)
+
+
+def check_plugins_installed(recorded: Any, what: str) -> None:
+    """``what`` (a policy file, say) was made with the plugins ``recorded`` (``plugins_used``): each must be
+    installed now, or it is refused naming the distribution to install (and its version and commit)."""
+    if recorded in (None, {}):
+        return
+    if not isinstance(recorded, dict):
+        raise ConfigError(f"{what}: its plugins ({str(recorded)[:120]!r}) are not a mapping of distributions")
+    from importlib.metadata import PackageNotFoundError, version
+
+    for distribution, made_with in recorded.items():
+        try:
+            version(str(distribution))
+        except (PackageNotFoundError, ValueError):
+            wanted = made_with if isinstance(made_with, dict) else {}
+            detail = ", ".join(f"{k} {str(v)[:40]}" for k, v in wanted.items() if k in ("version", "commit"))
+            name = str(distribution)[:100]
+            raise ConfigError(
+                f"{what} was made with the plugin {name!r} ({detail or 'no version recorded'}), which is "
+                f"not installed: install it (pip install {name}, or pip install -e <its checkout>) and "
+                "run again"
+            ) from None
 
 
 def components(family: str | None = None) -> list[str]:

@@ -30,12 +30,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 
 class Batch(NamedTuple):
@@ -56,6 +56,7 @@ class Batch(NamedTuple):
     target: torch.Tensor | None = None
 
 
+@runtime_checkable
 class ReplayMemory(Protocol):
     capacity: int
 
@@ -87,6 +88,9 @@ class ReplayMemory(Protocol):
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
+
+
+declare_interface("replay", ReplayMemory)
 
 
 def _flat_index(indices: np.ndarray, capacity: int, device: torch.device) -> torch.Tensor:

@@ -5,15 +5,19 @@ Interface: ``transform(reward: np.ndarray) -> np.ndarray`` (float32, same shape)
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 
+@runtime_checkable
 class RewardTransform(Protocol):
     def transform(self, reward: np.ndarray) -> np.ndarray: ...
+
+
+declare_interface("reward_clip", RewardTransform)
 
 
 @register("reward_clip")

@@ -7,6 +7,7 @@ same way alone as inside a population of ten.
 
 from __future__ import annotations
 
+import hashlib
 import random
 from typing import Any, cast
 
@@ -17,9 +18,18 @@ import torch
 STREAMS = {"env": 0, "exploration": 1, "replay": 2, "network": 3, "eval": 4, "noise": 5, "taus": 6}
 
 
+def stream_number(stream: str) -> int:
+    """The stream's number: the table's, or, for a name a component declares (a learner's
+    ``RANDOM_STREAMS``), one derived from the name itself, beyond the table's range (>= 2**32), so a
+    plugin's stream needs no entry here and never meets a numbered one."""
+    if stream in STREAMS:
+        return STREAMS[stream]
+    return 2**32 + int.from_bytes(hashlib.sha256(stream.encode()).digest()[:4], "big")
+
+
 def stream_seed(root_seed: int, stream: str) -> int:
     """A 63-bit seed for ``stream`` derived from ``root_seed`` (stable across runs and platforms)."""
-    seq = np.random.SeedSequence([root_seed, STREAMS[stream]])
+    seq = np.random.SeedSequence([root_seed, stream_number(stream)])
     return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 

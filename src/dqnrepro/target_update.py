@@ -10,23 +10,27 @@ episode-based rules update only the agents whose episode just ended.
 
 from __future__ import annotations
 
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 import torch
 from torch import nn
 
 from dqnrepro.clocks import Clock, EpisodeEnds
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 PeriodUnit = Literal["env_steps", "episodes"]
 PERIOD_UNITS = ("env_steps", "episodes")
 
 
+@runtime_checkable
 class TargetUpdate(Protocol):
     def maybe_update(
         self, clock: Clock, episode_ends: EpisodeEnds, online: nn.Module, target: nn.Module
     ) -> None: ...
+
+
+declare_interface("target_update", TargetUpdate)
 
 
 class _ParamLists:

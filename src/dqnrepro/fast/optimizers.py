@@ -34,7 +34,7 @@ import torch
 from torch.optim.adam import adam as torch_adam
 from torch.optim.radam import radam as torch_radam
 
-from dqnrepro.registry import register
+from dqnrepro.registry import declare_interface, register
 
 __all__ = ["Adam", "AdamW", "RAdam", "RMSprop"]
 
@@ -537,3 +537,6 @@ def plain_optimizer(make_optimizer: Callable[..., Any]) -> Callable[..., Any]:
         return make_optimizer
     assert isinstance(make_optimizer, functools.partial)
     return functools.partial(PLAIN[func], *make_optimizer.args, **make_optimizer.keywords)
+
+
+declare_interface("optimizer", Callable)  # an optimizer option is a factory of the parameters (_partial_)

@@ -43,7 +43,7 @@ class IQNLearner(PopulationLearner):
     """Implicit quantile Q-learning for a population (network: ``quantile_values``, ``[K, B, A, T]``)."""
 
     OWN_LOSS = "quantile Huber"
-    samples_taus = True
+    RANDOM_STREAMS = {"tau_rng": "taus"}  # each agent's sampled fractions, from its own stream
 
     def __init__(
         self,
@@ -81,7 +81,7 @@ class IQNLearner(PopulationLearner):
 
     def sample_taus(self, batch_size: int, count: int) -> torch.Tensor:
         """[K, batch_size, count] fractions ~ U(0, 1), agent k's from its own stream."""
-        taus = torch.stack([torch.rand(batch_size * count, generator=g) for g in self.tau_generators])
+        taus = torch.stack([torch.rand(batch_size * count, generator=g) for g in self.streams["tau_rng"]])
         return taus.view(-1, batch_size, count).to(self.flat_online.device)
 
     @torch.inference_mode()

@@ -3,6 +3,10 @@
 - ``MunchausenLearner`` (``learner=munchausen``): Munchausen-DQN, Vieillard, Pietquin & Geist 2020,
   "Munchausen Reinforcement Learning": DQN's regression on a target that adds the scaled log-policy of
   the action taken, with a soft (entropy-regularised) bootstrap.
+- ``ApeXEpsilons`` (``exploration=apex``): Ape-X's fixed ladder of epsilons across an agent's envs,
+  Horgan et al. 2018, "Distributed Prioritized Experience Replay": env i of E explores with
+  epsilon_i = base ** (1 + alpha * i / (E - 1)) (base 0.4, alpha 7), so some envs nearly act greedily
+  and some nearly at random, with no schedule over time.
 - ``Chain-v0`` (``env=chain``): a chain of states where stepping forward pays only at the far end and
   stepping back pays a little at once (Strens 2000's chain, with Gymnasium's API): a small exploration
   test.
@@ -76,6 +80,42 @@ class MunchausenLearner(DQNLearner):
                 self.tau,
                 self.l0,
             )
+
+
+def apex_epsilons(num_envs: int, base: float, alpha: float) -> np.ndarray:
+    """[E] epsilon_i = base ** (1 + alpha * i / (E - 1)); one env explores with ``base``."""
+    if num_envs == 1:
+        return np.array([base])
+    return base ** (1.0 + alpha * np.arange(num_envs) / (num_envs - 1))
+
+
+@register("exploration")
+class ApeXEpsilons:
+    """Epsilon-greedy with each env of an agent on its own rung of Ape-X's ladder of epsilons."""
+
+    logged_as, shown_as = "epsilon_base", "eps0"
+
+    def __init__(self, base: float = 0.4, alpha: float = 7.0) -> None:
+        if not 0.0 <= base <= 1.0:
+            raise ValueError(f"base ({base}) must be a probability in [0, 1]")
+        if alpha < 0.0:
+            raise ValueError(f"alpha ({alpha}) must be >= 0")
+        self.base, self.alpha = float(base), float(alpha)
+
+    def schedule(self, env_step: int) -> float:
+        return self.base  # the ladder stays where it is: no schedule over time
+
+    def select(self, q: torch.Tensor, values: list[float], rngs: list[np.random.Generator]) -> np.ndarray:
+        """Agent k's E actions: env i's greedy action, or with probability epsilon_i a uniform one
+        (two draws per env from the agent's own generator: a uniform, then the random action)."""
+        actions = q.argmax(dim=-1).cpu().numpy()  # [K, E]
+        n_actions = q.shape[-1]
+        for rng, base, row in zip(rngs, values, actions, strict=True):
+            epsilons = apex_epsilons(row.size, base, self.alpha)
+            explore = rng.random(row.size) < epsilons
+            random_actions = rng.integers(n_actions, size=row.size)
+            row[explore] = random_actions[explore]
+        return actions
 
 
 class Chain(gym.Env):
