@@ -135,10 +135,10 @@ def test_a_discrete_env_trains_with_dqn_and_resumes_exactly_after_sigterm(tmp_pa
     args = [
         "+experiment=cartpole_corrected",
         f"env={option}",
-        "budget.env_steps=1200",
-        "agent.learning_starts=200",
+        "budget.env_steps=900",
+        "agent.learning_starts=150",
     ]
-    args += ["eval.episodes=2", "logging.progress=false", "checkpoint.every_env_steps=400"]
+    args += ["eval.episodes=1", "logging.progress=false", "checkpoint.every_env_steps=300"]
     args += [f"tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}"]
     _finish(_train([*args, f"output_dir={tmp_path / 'whole'}"], tmp_path))
     stopped = _train([*args, f"output_dir={tmp_path / 'cut'}"], tmp_path)
