@@ -13,10 +13,11 @@ PORT ?= 5000
 # The MLflow store: STORE=... wins, then MLFLOW_TRACKING_URI (where training sends its runs), then the
 # local SQLite file. Training in `make study` goes to the same store.
 STORE ?= $(or $(MLFLOW_TRACKING_URI),sqlite:///$(CURDIR)/mlflow.db)
-# artifacts beside a SQLite store's database, as training puts them
-ARTIFACTS ?= $(if $(filter sqlite:///%,$(STORE)),$(abspath $(dir $(patsubst sqlite:///%,%,$(STORE))))/mlartifacts,$(CURDIR)/mlartifacts)
 STUDY ?=
 REPORTS ?= reports
+# The values a user gives reach the recipes as environment variables ("$$STORE"), never pasted into a
+# command line or into code: the store, its artifact root and the port are Python's to parse and check.
+export STORE STUDY REPORTS PORT EXPERIMENT OLD
 
 # Nothing the project runs may phone home.
 export MLFLOW_DISABLE_TELEMETRY := true
@@ -58,29 +59,27 @@ characterise: install ## record this machine's behaviour-guard entry from the re
 	$(BIN)/python tests/characterise.py $(ARGS)
 
 report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
-	$(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" \
-		$(if $(STUDY),--study "$(STUDY)") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$(EXPERIMENT)")
+	$(BIN)/python -m analysis.report --store "$$STORE" --out "$$REPORTS" \
+		$(if $(STUDY),--study "$$STUDY") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$$EXPERIMENT")
 
 pages: install ## the docs pages that quote results, from the ledger in results/ alone (no MLflow store, no training)
 	$(BIN)/python -m analysis.pages
 
 ledger: install ## add studies of an MLflow store to the ledger: STUDY=<name> [STORE=...], then make pages
-	$(BIN)/python -m analysis.ledger export --store "$(STORE)" --study "$(STUDY)"
+	$(BIN)/python -m analysis.ledger export --store "$$STORE" --study "$$STUDY"
 
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
 # the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. The jobs
 # queue on one lane per core (src/dqnrepro/study.py), each job's log in reports/<study>/.
 study: STUDY := $(or $(STUDY),paper10)
-study: export MLFLOW_TRACKING_URI := $(STORE)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
-	@# create the store once, before the jobs open it at the same time
-	$(BIN)/python -c "import mlflow; mlflow.MlflowClient('$(STORE)').search_experiments()"
-	$(BIN)/python -m dqnrepro.study --study "$(STUDY)" --logs "$(REPORTS)/$(STUDY)"
-	time $(BIN)/python -m analysis.report --store "$(STORE)" --out "$(REPORTS)" --study "$(STUDY)"
+	@# the store is an argument of the module (checked and created there once), never pasted into code
+	$(BIN)/python -m dqnrepro.study --study "$$STUDY" --logs "$$REPORTS/$$STUDY" --store "$$STORE"
+	time $(BIN)/python -m analysis.report --store "$$STORE" --out "$$REPORTS" --study "$$STUDY"
 
 zoo: install ## train what the ledger lacks of the classic-control zoo (vs SB3 / sb3-contrib, RL Zoo's settings), then docs/zoo.md (ARGS=--plan: what is missing, its cost)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
-	MLFLOW_TRACKING_URI="$(STORE)" $(BIN)/python benchmarks/zoo.py $(ARGS)
+	MLFLOW_TRACKING_URI="$$STORE" $(BIN)/python benchmarks/zoo.py $(ARGS)
 
 bench: install ## dqnrepro vs SB3 DQN, A B A B (~17 min; ARGS=--quick), then time to a solved seed, 20 seeds per row (~60 min; SOLVE_ARGS) -> benchmarks/results/
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
@@ -89,7 +88,7 @@ bench: install ## dqnrepro vs SB3 DQN, A B A B (~17 min; ARGS=--quick), then tim
 
 bench-revisions: install ## this working tree against git revision OLD on dqnrepro's bench cases, A B A B (~16 min)
 	@test -n "$(OLD)" || { echo "give OLD=<git revision>, e.g. make bench-revisions OLD=HEAD~3"; exit 2; }
-	$(BIN)/python benchmarks/revisions.py --old "$(OLD)" $(ARGS)
+	$(BIN)/python benchmarks/revisions.py --old "$$OLD" $(ARGS)
 
 bench-learners: install ## env steps/s per agent of dqn, c51, qr, iqn, noisy dqn and rainbow -> benchmarks/results/learners.md (~15 min)
 	$(BIN)/python benchmarks/learners.py $(ARGS)
@@ -111,25 +110,17 @@ lint: install ## ruff, mypy and the layers of src/dqnrepro (import-linter, pypro
 	$(BIN)/ruff format --check src tests analysis benchmarks examples
 	$(BIN)/mypy
 
-# `mlflow ui` and `mlflow server` serve a database; a store that is itself a server is opened in a browser.
-define refuse_server_store
-	@case "$(STORE)" in http://*|https://*) echo "STORE is the MLflow server $(STORE): open it in a browser," \
-		"or give STORE=sqlite:///<path>/mlflow.db to serve that database"; exit 2;; esac
-endef
+# `mlflow ui` and `mlflow server` over a database, bound to 127.0.0.1 (a store that is itself a server is
+# opened in a browser): python -m dqnrepro.tracking serve parses and checks the store and its artifact root.
+ui: install ## MLflow UI on 127.0.0.1 (PORT=5000) over the store (STORE=..., else MLFLOW_TRACKING_URI, else ./mlflow.db)
+	$(BIN)/python -m dqnrepro.tracking serve --store "$$STORE" --port "$$PORT"
 
-ui: install ## MLflow UI on 127.0.0.1:$(PORT) over the store (STORE=..., else MLFLOW_TRACKING_URI, else ./mlflow.db)
-	$(refuse_server_store)
-	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow ui --backend-store-uri "$(STORE)" \
-		--default-artifact-root "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
-
-server: install ## a shared mlflow server on 127.0.0.1:$(PORT): SQLite backend + artifact root, 2 processes
-	$(refuse_server_store)
-	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(BIN)/mlflow server --backend-store-uri "$(STORE)" \
-		--artifacts-destination "$(ARTIFACTS)" --host 127.0.0.1 --port $(PORT) --workers 1
+server: install ## a shared mlflow server on 127.0.0.1 (PORT=5000): SQLite backend + artifact root, 2 processes
+	$(BIN)/python -m dqnrepro.tracking serve --store "$$STORE" --port "$$PORT" --shared
 
 screenshot: install ## docs/mlflow_sweep_<date>.png: the newest sweep's runs table in the MLflow UI (needs chromium)
 	$(BIN)/python -m pip install --quiet -e ".[screenshot]"
-	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$(STORE)" --out docs/mlflow_sweep_$$(date +%F).png
+	$(BIN)/python analysis/mlflow_ui_screenshot.py --store "$$STORE" --out docs/mlflow_sweep_$$(date +%F).png
 
 # The console scripts from a non-editable install (pip install . into a fresh virtualenv, the config files
 # as package data), run from an empty folder: help, a smoke training, its evaluation, its report.

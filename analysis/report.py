@@ -40,7 +40,6 @@ from analysis.runs import (
     load_study,
     open_store,
     short_labels,
-    without_credentials,
 )
 from analysis.statistics import (
     CONFIDENCE,
@@ -60,6 +59,7 @@ from analysis.statistics import (
     run_summary,
     wilson_interval,
 )
+from dqnrepro.uris import without_credentials
 
 FINAL = "final greedy evaluation score"
 

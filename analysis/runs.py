@@ -7,7 +7,6 @@ per-episode metric are reported and left out, never mixed in.
 
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +17,8 @@ from mlflow.entities import Run, ViewType
 from mlflow.tracking import MlflowClient
 
 # what a report prints of a store, and how it asks one for a study's runs
-from dqnrepro.uris import credentials_removed, tag_filter, without_credentials
+from dqnrepro.errors import ConfigError
+from dqnrepro.uris import credentials_removed, parse_store, sqlite_tables, tag_filter
 
 EPISODE_METRIC = "episode/return"
 EPISODE_STEP_METRIC = "episode/env_step"  # the env step at which each episode ended
@@ -64,56 +64,51 @@ COST_METRICS = ("core_s", "time_to_solve_env_steps", "time_to_solve_wall_s", "ti
 
 
 MLFLOW_TABLES = {"experiments", "runs"}  # what every MLflow SQLite store holds
-SQLITE_HEADER = b"SQLite format 3\x00"
 
 
-def _check_sqlite_store(path: Path) -> None:
+def _check_sqlite_store(path: Path, key: str) -> None:
     """A report only reads: the file must already be an MLflow store (MLflow would write its schema
-    into an empty or foreign file). Looked at read-only."""
-    import sqlite3
-
+    into an empty or foreign file). Looked at read-only (``uris.sqlite_tables``)."""
     if not path.is_file():
         raise ReportError(
             f"no MLflow store at {path}: train first (make train, make study) or point "
             "STORE=... / --store / MLFLOW_TRACKING_URI at an existing store"
         )
-    with open(path, "rb") as f:
-        header = f.read(len(SQLITE_HEADER))
-    if header != SQLITE_HEADER:
-        what = "an empty file" if not header else f"not an SQLite database (it starts with {header[:8]!r})"
-        raise ReportError(f"--store {path} is {what}, not an MLflow store; it is left as it is")
     try:
-        uri = f"file:{path}?mode=ro"
-        with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=5)) as con:
-            tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    except sqlite3.Error as err:
-        raise ReportError(f"--store {path} cannot be read as an SQLite database ({err})") from None
+        tables = sqlite_tables(path, timeout=5.0)
+    except OSError as err:
+        raise ReportError(f"{key} {err}; it is left as it is") from None
+    if tables is None:
+        raise ReportError(f"{key} {path} is an empty file, not an MLflow store; it is left as it is")
     if not tables >= MLFLOW_TABLES:
         shown = ", ".join(sorted(tables)[:5]) or "none"
-        raise ReportError(
-            f"--store {path} is an SQLite database but not an MLflow store (its tables: {shown})"
-        )
+        raise ReportError(f"{key} {path} is an SQLite database but not an MLflow store (its tables: {shown})")
 
 
-def open_store(tracking_uri: str) -> MlflowClient:
+def open_store(tracking_uri: str, key: str = "--store") -> MlflowClient:
     """A client on an existing store, read without writing: a missing, empty or foreign SQLite file, a
     file store's missing folder or an unreachable server is an error here (MLflow itself would create an
-    empty store, or wait minutes on a server that does not answer)."""
-    if tracking_uri.startswith("sqlite:///"):
-        _check_sqlite_store(Path(tracking_uri[len("sqlite:///") :]))
-    elif "://" not in tracking_uri or tracking_uri.startswith("file:"):
-        folder = Path(tracking_uri.removeprefix("file://"))
+    empty store, or wait minutes on a server that does not answer). The store is parsed once
+    (``uris.parse_store``): an SQLite store is checked, and then opened, as its real file."""
+    try:
+        store = parse_store(tracking_uri, key)
+    except ConfigError as err:
+        raise ReportError(str(err)) from None
+    if store.sqlite_file is not None:
+        _check_sqlite_store(store.sqlite_file, key)
+    elif store.scheme == "file":
+        folder = Path(store.identity.removeprefix("file://"))
         if not folder.is_dir():
-            raise ReportError(f"--store {tracking_uri}: no MLflow file store there (no such folder)")
-    elif tracking_uri.startswith("http"):  # a server that does not answer is named within seconds
+            raise ReportError(f"{key} {store.shown}: no MLflow file store there (no such folder)")
+    elif store.scheme.startswith("http"):  # a server that does not answer is named within seconds
         os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "0")
         os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "10")
-    client = MlflowClient(tracking_uri=tracking_uri)
+    client = MlflowClient(tracking_uri=store.uri)
     try:
         client.search_experiments(max_results=1)
     except Exception as err:
         raise ReportError(
-            f"cannot read the MLflow store {without_credentials(tracking_uri)}: {type(err).__name__}: "
+            f"cannot read the MLflow store {store.shown}: {type(err).__name__}: "
             f"{credentials_removed(str(err))[:300]}"
         ) from None
     return client

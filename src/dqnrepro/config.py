@@ -32,7 +32,7 @@ from pydantic import ConfigDict, TypeAdapter, ValidationError
 from dqnrepro import plugins, registry
 from dqnrepro.config_files import CONF_DIR  # package data; the checkout's conf/ links to it
 from dqnrepro.errors import ConfigError
-from dqnrepro.uris import check_store_scheme
+from dqnrepro.uris import check_sqlite_owner, parse_store
 
 COMPONENT_GROUPS = (
     "network",
@@ -333,6 +333,38 @@ def check_name(key: str, value: str, what: str = "a name") -> None:
 JOB_FILES = ("config.yaml", "overrides.yaml", "checkpoint.pt", "checkpoint.json", "unsent.json")
 
 
+OPTUNA_TABLES = {"studies", "trials", "version_info"}  # what every Optuna RDB storage holds
+MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}  # what every MLflow SQLite store holds
+
+
+def check_stores(config: DictConfig) -> None:
+    """Every store the job would write, parsed once (``uris.parse_store``) and, for an SQLite file, its
+    real file checked to be empty, new or the owner's: the MLflow store (``MLFLOW_TRACKING_URI``, else
+    ``tracking_uri``) and an Optuna sweeper's ``storage``."""
+    for key, text in (
+        ("MLFLOW_TRACKING_URI", os.environ.get("MLFLOW_TRACKING_URI")),
+        ("tracking_uri", None if os.environ.get("MLFLOW_TRACKING_URI") else config.get("tracking_uri")),
+    ):
+        if text:
+            store = parse_store(str(text), key)
+            if store.sqlite_file is not None:
+                _owned(store.sqlite_file, MLFLOW_TABLES, key, "MLflow")
+    storage = OmegaConf.select(config, "hydra.sweeper.storage", default=None)
+    if storage:
+        store = parse_store(str(storage), "hydra.sweeper.storage")
+        if store.sqlite_file is not None:
+            _owned(store.sqlite_file, OPTUNA_TABLES, "hydra.sweeper.storage", "Optuna")
+
+
+def _owned(path: Path, tables: set[str], key: str, owner: str) -> None:
+    try:
+        check_sqlite_owner(path, tables, key, owner)
+    except OSError as err:
+        if "locked" in str(err):  # another job writes it now: it is a store in use, the store's wait is ahead
+            return
+        raise ConfigError(f"{key}: {err}; it is left as it is: give a new file or an {owner} store") from None
+
+
 def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
     """What must hold before Hydra writes anything (its run folder, ``.hydra/`` and its log): every value
     resolves (an unknown interpolation is named, not a traceback), the experiment and study are names,
@@ -353,7 +385,7 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
         value = config.get(key)
         if value is not None:
             check_name(key, str(value), what)
-    check_store_scheme(os.environ.get("MLFLOW_TRACKING_URI") or str(config.get("tracking_uri") or ""))
+    check_stores(config)
     plugins.conf_dirs()  # an option name two installed plugins (or a plugin and dqnrepro) claim
     registry.load()  # the components, a plugin's too: one that fails to import is refused here
     task = OmegaConf.select(config, "hydra.overrides.task")  # each group as the job will build it

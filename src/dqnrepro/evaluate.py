@@ -238,7 +238,7 @@ def store_uri(store: str | None) -> str:
 
     if store:
         os.environ.pop("MLFLOW_TRACKING_URI", None)  # --store wins
-    return resolve_tracking_uri(store)
+    return resolve_tracking_uri(store, key="--store")
 
 
 def _client(uri: str) -> Any:

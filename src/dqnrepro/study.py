@@ -30,6 +30,7 @@ from pathlib import Path
 
 from dqnrepro.config import check_name
 from dqnrepro.errors import ConfigError
+from dqnrepro.tracking import prepare_store, resolve_tracking_uri
 
 
 @dataclass(frozen=True)
@@ -143,9 +144,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lanes", type=int, default=len(os.sched_getaffinity(0)), help="default: the cores")
     parser.add_argument("--logs", type=Path, default=None, help="default: reports/<study>")
     parser.add_argument("--out", type=Path, default=None, help="default: outputs/study-<study>-<stamp>")
+    parser.add_argument(
+        "--store", default=None, help="the MLflow store (default: MLFLOW_TRACKING_URI, else ./mlflow.db)"
+    )
     args = parser.parse_args(argv)
     try:
         check_name("study", args.study, "a study name")
+        if args.store:
+            os.environ.pop("MLFLOW_TRACKING_URI", None)  # --store wins
+        store = resolve_tracking_uri(args.store, key="--store")
+        prepare_store(store)  # created once, before the jobs open it at the same time
+        os.environ["MLFLOW_TRACKING_URI"] = store  # every job's store, as parsed
         queue = Queue(args.lanes, (args.logs or Path("reports") / args.study).resolve())
     except ConfigError as err:
         print(f"dqnrepro.study: {err}", file=sys.stderr)

@@ -25,8 +25,10 @@ from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
 from dqnrepro.policy_model import MODEL_NAME, MODEL_NAMES, log_policy_model
 from dqnrepro.uris import (
+    check_sqlite_owner,
     check_store_scheme,
     credentials_removed,
+    parse_store,
     runs_view,
     tag_filter,
     without_credentials,
@@ -77,16 +79,14 @@ def default_store_uri(cwd: Path | None = None) -> str:
     return f"{SQLITE_PREFIX}{(cwd or Path.cwd()).resolve() / 'mlflow.db'}"
 
 
-def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None) -> str:
-    """MLFLOW_TRACKING_URI, else the config's URI, else sqlite:///<cwd>/mlflow.db; paths made absolute."""
-    uri = os.environ.get("MLFLOW_TRACKING_URI") or config_uri
-    if not uri:
+def resolve_tracking_uri(config_uri: str | None, cwd: Path | None = None, key: str = "tracking_uri") -> str:
+    """MLFLOW_TRACKING_URI, else the config's URI (``key``'s value), else sqlite:///<cwd>/mlflow.db: the
+    store's canonical spelling (``uris.parse_store``: an SQLite store's real file)."""
+    if os.environ.get("MLFLOW_TRACKING_URI"):
+        return parse_store(os.environ["MLFLOW_TRACKING_URI"], "MLFLOW_TRACKING_URI", cwd).uri
+    if not config_uri:
         return default_store_uri(cwd)
-    check_store_scheme(uri)
-    path = sqlite_path(uri)
-    if path is not None and not path.is_absolute():
-        return f"{SQLITE_PREFIX}{((cwd or Path.cwd()).resolve() / path).resolve()}"
-    return uri
+    return parse_store(config_uri, key, cwd).uri
 
 
 @contextlib.contextmanager
@@ -302,24 +302,29 @@ def check_mlflow_schema(tracking_uri: str) -> None:
     """An SQLite file with tables and none of MLflow's is another application's database: refused,
     opened read-only to look (MLflow would write its 71 tables into it). A store another job is
     creating right now holds MLflow's tables or none, so it is never mistaken for one."""
-    import sqlite3
-
     db = sqlite_path(tracking_uri)
-    if db is None or not db.is_file() or db.stat().st_size == 0:
+    if db is None:
         return
     try:
-        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0)) as con:
-            tables = {row[0] for row in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    except sqlite3.Error as err:
+        check_sqlite_owner(db, MLFLOW_TABLES, "tracking_uri", "MLflow")
+    except OSError as err:
         if "locked" in str(err):  # another process writes it now: the store's own wait says so in time
             return
-        raise OSError(f"{db} cannot be read as an SQLite database ({err})") from None
-    if tables and not tables & MLFLOW_TABLES:
-        shown = ", ".join(sorted(tables)[:5]) + (" ..." if len(tables) > 5 else "")
-        raise ConfigError(
-            f"tracking_uri ({tracking_uri!r}) is an SQLite database of something else (its tables: {shown}), "
-            "not an MLflow store; it is left as it is: give a new file or an MLflow store's"
-        )
+        raise
+
+
+def prepare_store(tracking_uri: str) -> None:
+    """Make a store ready before several jobs open it at once, with the training's checks (a local
+    SQLite file must be new, empty or MLflow's; its schema built once, under the creation lock)."""
+    from mlflow.tracking import MlflowClient
+
+    check_local_store(tracking_uri)
+    check_mlflow_schema(tracking_uri)
+    try:
+        with store_creation_lock(tracking_uri):
+            with_retry(MlflowClient(tracking_uri=tracking_uri).search_experiments, max_results=1)
+    except Exception as err:
+        raise store_error(without_credentials(tracking_uri), err, "opening the store") from None
 
 
 # --- writes other than metrics, kept in order while a server is away and saved to unsent.json
@@ -857,7 +862,8 @@ def import_unsent(path: Path, tracking_uri: str | None = None) -> int:
 
     path = Path(path).resolve()
     uri, runs, job_ends = read_unsent(path)
-    uri = tracking_uri or uri
+    given = (tracking_uri, "--tracking-uri") if tracking_uri else (uri, f"the store of {path}")
+    uri = parse_store(*given).uri
     check_import_store(uri)
     client = MlflowClient(tracking_uri=uri)
     shown = without_credentials(uri)
@@ -1009,12 +1015,42 @@ def main(argv: list[str] | None = None) -> None:
     imp = sub.add_parser("import", help="send a file of unsent metrics (written during an outage) to MLflow")
     imp.add_argument("file", type=Path)
     imp.add_argument("--tracking-uri", default=None, help="default: the URI the file was meant for")
+    serve = sub.add_parser("serve", help="the MLflow UI (or, --shared, a tracking server) on 127.0.0.1")
+    serve.add_argument("--store", required=True)
+    serve.add_argument("--port", required=True)
+    serve.add_argument("--shared", action="store_true", help="mlflow server (serving artifacts), not ui")
     args = parser.parse_args(argv)
     try:
+        if args.command == "serve":
+            os.execv(*serve_command(args.store, args.port, args.shared))
         print(f"sent {import_unsent(args.file, args.tracking_uri)} metric points")
     except ConfigError as err:
         print(f"dqnrepro: {err}", file=sys.stderr)
         sys.exit(2)
+
+
+def serve_command(store_text: str, port: str, shared: bool) -> tuple[str, list[str]]:
+    """The ``mlflow ui`` / ``mlflow server`` command over a database store (``make ui``, ``make server``):
+    the store parsed and checked as training checks it, its artifacts beside an SQLite file as training
+    puts them, bound to 127.0.0.1, the server's job execution off."""
+    store = parse_store(store_text, "STORE")
+    if store.scheme in ("http", "https"):
+        raise ConfigError(
+            f"STORE is the MLflow server {store.shown}: open it in a browser, or give "
+            "STORE=sqlite:///<path>/mlflow.db to serve that database"
+        )
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ConfigError(f"PORT ({port[:40]!r}) is not a port number in 1-65535")
+    check_local_store(store.uri)
+    check_mlflow_schema(store.uri)
+    artifacts = local_artifact_root(store.uri) or str(Path.cwd().resolve() / "mlartifacts")
+    mlflow = str(Path(sys.executable).parent / "mlflow")
+    where = ["--host", "127.0.0.1", "--port", port, "--workers", "1"]
+    os.environ["MLFLOW_SERVER_ENABLE_JOB_EXECUTION"] = "false"
+    command, artifact_flag = (
+        ("server", "--artifacts-destination") if shared else ("ui", "--default-artifact-root")
+    )
+    return mlflow, [mlflow, command, "--backend-store-uri", store.uri, artifact_flag, artifacts, *where]
 
 
 if __name__ == "__main__":

@@ -1,0 +1,198 @@
+"""One store identity: every store string, from any source, parsed once (``uris.parse_store``); an SQLite
+store is its real file, checked as that file, and a query string or fragment that SQLite's driver would
+read as options is refused. Another application's database is never written into, whichever way it is
+spelt or reached (training, evaluate, the report and ledger, the Optuna sweeper's storage)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, subprocess_env
+from dqnrepro.errors import ConfigError
+from dqnrepro.uris import parse_store
+
+
+def _foreign(path: Path) -> str:
+    """Another application's SQLite database; returns its checksum."""
+    with sqlite3.connect(path) as con:
+        con.execute("CREATE TABLE accounts (id INTEGER, owner TEXT)")
+        con.execute("INSERT INTO accounts VALUES (1, 'alice')")
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_every_spelling_of_one_sqlite_store_is_one_identity(tmp_path):
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    spellings = [
+        f"sqlite:///{tmp_path}/real/mlflow.db",
+        f"sqlite:////{tmp_path}//real//mlflow.db",
+        f"sqlite:///{tmp_path}/link/../real/./mlflow.db",
+        f"sqlite:///{tmp_path}/link/mlflow.db",
+        "sqlite:///real/mlflow.db",  # relative to the folder the command runs in
+    ]
+    stores = {parse_store(s, cwd=tmp_path) for s in spellings}
+    assert {s.identity for s in stores} == {f"sqlite://{tmp_path.resolve()}/real/mlflow.db"}
+    assert {s.uri for s in stores} == {f"sqlite:///{tmp_path.resolve()}/real/mlflow.db"}
+    assert {s.sqlite_file for s in stores} == {tmp_path.resolve() / "real" / "mlflow.db"}
+    servers = [
+        "http://alice:pw@LOCALHOST:80//api/",
+        "http://localhost/api",
+        "http://localhost:80/api/",
+    ]
+    parsed = [parse_store(s) for s in servers]
+    assert {s.identity for s in parsed} == {"http://localhost:80/api"}
+    assert all("pw" not in s.shown and "pw" not in s.identity for s in parsed)
+    assert parsed[0].uri == "http://alice:pw@localhost:80/api"  # MLflow's client alone gets them
+
+
+@pytest.mark.parametrize(
+    "tail, why",
+    [
+        ("foreign.db?timeout=5", "query string or fragment"),
+        ("foreign.db?mode=rwc", "query string or fragment"),
+        ("app#data.db", "query string or fragment"),
+        ("", "is a folder"),
+    ],
+)
+def test_a_store_string_sqlite_would_read_differently_is_refused(tmp_path, tail, why):
+    with pytest.raises(ConfigError, match=why):
+        parse_store(f"sqlite:///{tmp_path}/{tail}")
+    for bad in ("sqlite://", "sqlite:///", "http://:5000", "http://h/?x=1", "http://h:99999"):
+        with pytest.raises(ConfigError):
+            parse_store(bad)
+
+
+def _train(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "smoke=true", *args],
+        cwd=cwd,
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.mark.parametrize(
+    "store",
+    [
+        "sqlite:///{d}/foreign.db?timeout=5",
+        "sqlite:///{d}/foreign.db?mode=rwc",
+        "sqlite:///{d}/app#data.db",  # the check once opened (and created) a stray file "app"
+        "sqlite:///{d}/link.db",  # a link to the foreign database: its real file is checked
+        "sqlite:///{d}//./foreign.db",
+    ],
+)
+def test_training_never_writes_into_another_applications_database(tmp_path, store):
+    work = tmp_path / "work"
+    work.mkdir()
+    before = _foreign(tmp_path / "foreign.db")
+    (tmp_path / "link.db").symlink_to(tmp_path / "foreign.db")
+    for how in ([f"tracking_uri='{store.format(d=tmp_path)}'"], []):  # quoted as Hydra's grammar wants
+        env_store = {} if how else {"MLFLOW_TRACKING_URI": store.format(d=tmp_path)}
+        done = subprocess.run(
+            [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "smoke=true", *how],
+            cwd=work,
+            env=subprocess_env(**env_store),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 2, done.stderr[-2000:]
+        assert "configuration error" in done.stderr and (
+            "query string" in done.stderr or "something else" in done.stderr
+        )
+    assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.db", "link.db", "work"]  # no stray "app"
+    assert list(work.iterdir()) == []  # nothing written
+
+
+def test_the_optuna_storage_is_checked_as_its_real_file(tmp_path):
+    before = _foreign(tmp_path / "foreign.db")
+    with sqlite3.connect(tmp_path / "mlflow.db") as con:  # an MLflow store is not Optuna's storage either
+        con.execute("CREATE TABLE experiments (id INTEGER)")
+        con.execute("CREATE TABLE runs (id INTEGER)")
+    mlflow_before = hashlib.sha256((tmp_path / "mlflow.db").read_bytes()).hexdigest()
+    for storage in (
+        f"sqlite:///{tmp_path}/foreign.db",
+        f"sqlite:///{tmp_path}/mlflow.db",
+        "sqlite:///x.db?timeout=1",
+    ):
+        done = _train(
+            tmp_path,
+            "-m",
+            "+hparams_search=cartpole_optuna",
+            f"hydra.sweeper.storage={storage}",
+            "hydra.sweeper.n_trials=1",
+            f"tracking_uri=sqlite:///{tmp_path}/store/mlflow.db",
+        )
+        assert done.returncode == 2, done.stderr[-2000:]
+        assert "hydra.sweeper.storage" in done.stderr, done.stderr[-2000:]
+    assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
+    assert hashlib.sha256((tmp_path / "mlflow.db").read_bytes()).hexdigest() == mlflow_before
+    assert not (tmp_path / "store").exists() and not (tmp_path / "x.db").exists()
+
+
+def test_evaluate_and_the_report_refuse_the_same_spellings(tmp_path):
+    before = _foreign(tmp_path / "foreign.db")
+    bin_dir = Path(sys.executable).parent
+    for command in (
+        [
+            str(bin_dir / "dqnrepro-evaluate"),
+            "no-such-run-id",
+            "--store",
+            f"sqlite:///{tmp_path}/foreign.db?timeout=5",
+        ],
+        [sys.executable, "-m", "analysis.report", "--store", f"sqlite:///{tmp_path}/foreign.db?timeout=5"],
+        [sys.executable, "-m", "analysis.report", "--store", f"sqlite:///{tmp_path}/foreign.db"],
+        [
+            sys.executable,
+            "-m",
+            "analysis.ledger",
+            "export",
+            "--study",
+            "s",
+            "--store",
+            f"sqlite:///{tmp_path}/app#x.db",
+        ],
+    ):
+        done = subprocess.run(
+            command, cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=120
+        )
+        assert done.returncode != 0 and "Traceback" not in done.stderr, (command, done.stderr[-2000:])
+    assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.db"], os.listdir(tmp_path)
+
+
+def test_make_targets_pass_user_values_as_arguments_never_as_code(tmp_path):
+    before = _foreign(tmp_path / "foreign.db")
+    planted = tmp_path / "PWNED"
+    attacks = [
+        (
+            "study",
+            f"STORE=sqlite:///{tmp_path}/foreign.db?x=');import os;os.system('touch {planted}');('",
+            "STUDY=s",
+        ),
+        ("study", f'STORE=ftp://x"; touch {planted}; echo "', "STUDY=s"),  # refused, and never run by a shell
+        ("ui", f"STORE=sqlite:///{tmp_path}/foreign.db", f"PORT=1; touch {planted}"),
+        ("ui", "STORE=http://127.0.0.1:9", "PORT=5000"),
+        ("server", f"STORE=sqlite:///{tmp_path}/foreign.db", "PORT=5000"),
+    ]
+    for target, *values in attacks:
+        done = subprocess.run(
+            ["make", "-s", "-C", str(ROOT), target, *values, f"REPORTS={tmp_path}/reports"],
+            env=subprocess_env(),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert done.returncode != 0 and "dqnrepro" in done.stderr, (target, done.stderr[-1500:])
+        assert not planted.exists(), (target, values)
+    assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
