@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -279,4 +280,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from dqnrepro.uris import credentials_to_environment  # a store's password off the command line
+
+    sys.argv[1:] = credentials_to_environment(sys.argv[1:], os.environ)
     sys.exit(main())

@@ -13,8 +13,19 @@ import sys
 from dqnrepro.usage import HELP_FLAGS, train_help
 
 
+def _credentials_moved() -> None:
+    """A store's password leaves the command line and the store URI before anything records them
+    (``uris.credentials_to_environment``)."""
+    import os
+
+    from dqnrepro.uris import credentials_to_environment
+
+    sys.argv[1:] = credentials_to_environment(sys.argv[1:], os.environ)
+
+
 def train() -> None:
     """``dqnrepro-train``: ``--help`` from the config files, otherwise ``python -m dqnrepro.train``."""
+    _credentials_moved()
     argv = sys.argv[1:]
     if HELP_FLAGS & set(argv):
         print(train_help())
@@ -41,12 +52,14 @@ def _hydra_only(argv: list[str]) -> bool:
 
 
 def evaluate() -> None:
+    _credentials_moved()
     from dqnrepro.evaluate import main
 
     sys.exit(main())
 
 
 def report() -> None:
+    _credentials_moved()
     from analysis.report import main
 
     sys.exit(main())

@@ -15,6 +15,7 @@ import difflib
 import functools
 import math
 import os
+import re
 import types
 import typing
 from dataclasses import dataclass, field, fields
@@ -32,7 +33,7 @@ from pydantic import ConfigDict, TypeAdapter, ValidationError
 from dqnrepro import plugins, registry
 from dqnrepro.config_files import CONF_DIR  # package data; the checkout's conf/ links to it
 from dqnrepro.errors import ConfigError
-from dqnrepro.uris import check_sqlite_owner, parse_store
+from dqnrepro.uris import check_sqlite_owner, parse_store, without_credentials
 
 COMPONENT_GROUPS = (
     "network",
@@ -337,6 +338,44 @@ OPTUNA_TABLES = {"studies", "trials", "version_info"}  # what every Optuna RDB s
 MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}  # what every MLflow SQLite store holds
 
 
+# Resolvers that read only the config itself (or the clock): every value of a job is logged, so one read
+# from outside it (oc.env: the environment) would log what was never meant to be; a shell variable on the
+# command line ($SECRET, expanded by the shell) is the explicit way to pass one.
+CONFIG_RESOLVERS = {"oc.select", "oc.dict.keys", "oc.dict.values", "oc.create", "oc.deprecated", "now"}
+RESOLVER = re.compile(r"\$\{\s*([A-Za-z_][\w.]*)\s*:")
+
+
+def check_resolvers(config: DictConfig) -> None:
+    """Every value outside ``hydra`` uses only ``CONFIG_RESOLVERS``; another (``oc.env``, ``oc.decode``,
+    a custom one) is refused naming the key, before anything resolves it."""
+
+    def walk(node: Any, where: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{where}.{k}" if where else str(k))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{where}[{i}]")
+        elif isinstance(node, str):
+            for name in RESOLVER.findall(node):
+                if name not in CONFIG_RESOLVERS:
+                    raise ConfigError(
+                        f"{where} ({node[:80]!r}) reads ${{{name}:...}}, from outside the config; every "
+                        "value is logged, so give the value itself (a shell variable on the command "
+                        "line, e.g. study=$MY_STUDY, is the explicit way)"
+                    )
+
+    raw = OmegaConf.to_container(config, resolve=False)
+    assert isinstance(raw, dict)
+    walk({k: v for k, v in raw.items() if k != "hydra"}, "")
+    uri = config.get("tracking_uri")
+    if isinstance(uri, str) and without_credentials(uri) != uri:
+        raise ConfigError(
+            "tracking_uri holds a user and password in a config file, which Hydra would save with the "
+            "job: set MLFLOW_TRACKING_USERNAME and MLFLOW_TRACKING_PASSWORD instead (docs/tracking.md)"
+        )
+
+
 def check_stores(config: DictConfig) -> None:
     """Every store the job would write, parsed once (``uris.parse_store``) and, for an SQLite file, its
     real file checked to be empty, new or the owner's: the MLflow store (``MLFLOW_TRACKING_URI``, else
@@ -370,6 +409,7 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
     resolves (an unknown interpolation is named, not a traceback), the experiment and study are names,
     and, for a single run, ``hydra.run.dir`` is neither planted with links where Hydra writes nor another
     job's folder (unless this job resumes, which may reuse a fixed run folder)."""
+    check_resolvers(config)
     for key in config:
         if key == "hydra":
             continue

@@ -185,4 +185,7 @@ def _tail(path: Path, lines: int = 40) -> str:
 
 
 if __name__ == "__main__":
+    from dqnrepro.uris import credentials_to_environment  # a store's password off the command line
+
+    sys.argv[1:] = credentials_to_environment(sys.argv[1:], os.environ)
     sys.exit(main())

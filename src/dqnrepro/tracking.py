@@ -1054,4 +1054,7 @@ def serve_command(store_text: str, port: str, shared: bool) -> tuple[str, list[s
 
 
 if __name__ == "__main__":
+    from dqnrepro.uris import credentials_to_environment  # a store's password off the command line
+
+    sys.argv[1:] = credentials_to_environment(sys.argv[1:], os.environ)
     main()

@@ -17,10 +17,13 @@ then reads that agent's own clock (``population.clock``). The loop's state is on
 # ruff: noqa: E402  (a command-line job starts MLflow's process before the imports below)
 from __future__ import annotations
 
+import os
 import sys
 
-from dqnrepro import fast, usage
+from dqnrepro import fast, uris, usage
 
+if __name__ == "__main__":  # a store's password leaves the command line before Hydra records it
+    sys.argv[1:] = uris.credentials_to_environment(sys.argv[1:], os.environ)
 if __name__ == "__main__" and usage.HELP_FLAGS & set(sys.argv[1:]):  # read from the config files
     sys.exit(print(usage.train_help()))
 if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]) and not fast.off_in(sys.argv[1:]):
@@ -32,7 +35,6 @@ if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]) and n
 
 import errno
 import gc
-import os
 import signal
 import traceback
 from dataclasses import dataclass, field

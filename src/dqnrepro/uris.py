@@ -147,6 +147,46 @@ def without_credentials(uri: str) -> str:
     return urlunsplit(parts._replace(netloc=parts.netloc.rpartition("@")[2]))
 
 
+CREDENTIAL_VARIABLES = ("MLFLOW_TRACKING_USERNAME", "MLFLOW_TRACKING_PASSWORD")  # MLflow's own route
+
+
+def credentials_to_environment(argv: list[str], environ: dict[str, str] | os._Environ) -> list[str]:
+    """Before anything reads the command line or the environment (Hydra writes both into .hydra/, MLflow
+    prints its URI in every "View run at" line): a store URI's user and password, in a ``tracking_uri=``
+    override or ``MLFLOW_TRACKING_URI``, move into MLflow's ``MLFLOW_TRACKING_USERNAME`` /
+    ``MLFLOW_TRACKING_PASSWORD``, and the URI goes on without them. Returns the rewritten ``argv``; from
+    here on no text of the job holds the password, so nothing can print, log or save it."""
+
+    def moved(uri: str) -> str:
+        parts = urlsplit(uri)
+        if "@" not in parts.netloc:
+            return uri
+        user, _, password = parts.netloc.rpartition("@")[0].partition(":")
+        from urllib.parse import unquote
+
+        for name, value in zip(CREDENTIAL_VARIABLES, (unquote(user), unquote(password)), strict=True):
+            if value:
+                environ[name] = value
+        return without_credentials(uri)
+
+    out: list[str] = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if out and out[-1] in STORE_FLAGS:  # --store <uri>
+            arg = moved(arg)
+        elif sep and (key.lstrip("+~") == "tracking_uri" or key in STORE_FLAGS):
+            quote = value[0] if value[:1] in ("'", '"') and value[-1:] == value[:1] and len(value) > 1 else ""
+            inner = value[1:-1] if quote else value
+            arg = f"{key}={quote}{moved(inner)}{quote}"
+        out.append(arg)
+    if environ.get("MLFLOW_TRACKING_URI"):  # last: the store it names wins over tracking_uri's
+        environ["MLFLOW_TRACKING_URI"] = moved(environ["MLFLOW_TRACKING_URI"])
+    return out
+
+
+STORE_FLAGS = ("--store", "--tracking-uri")  # evaluate's, the report's, the ledger's, the import's
+
+
 def credentials_removed(text: str) -> str:
     """Any URI's user and password taken out of a text (an error message that quotes the URL it asked)."""
     return re.sub(r"(\w[\w+.-]*://)[^/@\s]*@", r"\1", text)
