@@ -21,20 +21,28 @@ machine (``cpu_model``, ``cpu_cores``): rows of two machines can be pooled, neve
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
+import fcntl
 import hashlib
 import os
 import sys
-from collections.abc import Iterable
+import tempfile
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from dqnrepro.errors import ConfigError
+from dqnrepro.files import check_user_file
+
 ROOT = Path(__file__).resolve().parents[1]
 LEDGER = ROOT / "results"
 AGENTS, CURVES = "agents.csv", "curves.csv"
 CURVE_POINTS = 100  # per agent: enough for the curve and profile figures, small enough for git
+LEDGER_MAX_BYTES = 512 * 2**20  # a ledger of every study so far is a few MiB
 MOVING_AVERAGE = 100  # episodes: each curve point is the mean of the last 100 episodes' returns
 # a cell: the study, the settings (their hash), the seed, who trained it, and the revision of the numbers
 # the code computes (dqnrepro.NUMERICS_REVISION; 1 for runs from before it was tagged)
@@ -65,11 +73,11 @@ AGENT_COLUMNS = [
     "core_s",
     "code_commit",
     "code_dirty",
-    "plugins",  # the installed plugins whose components trained it (JSON: distribution -> version, commit)
     "cpu_model",
     "cpu_cores",
     "run_id",
     "finished_at",
+    "plugins",  # the installed plugins whose components trained it (JSON: distribution -> version, commit)
 ]
 CURVE_COLUMNS = [*KEY, "episode", "env_step", "return_mean100"]
 ADDED_COLUMNS = {"plugins": ""}  # columns a ledger written before them lacks, and what they held then
@@ -116,8 +124,12 @@ def read(folder: Path = LEDGER) -> Ledger:
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
-    if not path.is_file():
+    if not path.exists():
         return pd.DataFrame(columns=columns)
+    try:
+        check_user_file(path, "ledger file", LEDGER_MAX_BYTES)  # not a FIFO, a device or a folder
+    except ConfigError as err:
+        raise ValueError(str(err)) from None
     table = pd.read_csv(path, dtype={"variant_hash": str, "code_commit": str, "run_id": str, "plugins": str})
     for column, before in ADDED_COLUMNS.items():
         if column in columns and column not in table.columns:
@@ -125,18 +137,136 @@ def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:
     missing = [c for c in columns if c not in table.columns]
     if missing:
         raise ValueError(f"{path} lacks the ledger's columns {missing}: it is not a dqnrepro ledger file")
-    return table[columns]
+    return table[columns].map(_unescaped)
 
 
 def write(ledger: Ledger, folder: Path = LEDGER) -> None:
-    """Both files, sorted by cell, so that the same results always give the same bytes."""
+    """Both files whole, sorted by cell, so that the same results always give the same bytes (under the
+    ledger's lock, each through a temp file of its own)."""
+    with _locked(folder):
+        for table, name, columns in _files(ledger):
+            _replace_file(folder / name, [_header(columns), *_lines(table, columns)])
+
+
+def add(new: Ledger, folder: Path = LEDGER) -> None:
+    """``new``'s cells into the ledger, each replacing the rows of the same cell: the one writer of a
+    ledger in use. Read, merged and written under the ledger's lock (two exports at once both land), each
+    file through a temp file of its own; every other cell's lines stay byte for byte as they were."""
+    with _locked(folder):
+        for table, name, columns in _files(new):
+            path = folder / name
+            old = _read_csv_lines(path)
+            if old and old[0] != _header(columns):
+                old = _with_added_columns(path, old, columns)
+            fresh = _lines(table, columns)
+            replaced = {_cell(line) for line in fresh}
+            kept = [line for line in old[1:] if _cell(line) not in replaced]
+            _replace_file(path, [_header(columns), *sorted([*kept, *fresh], key=_order)])
+
+
+def _read_csv_lines(path: Path) -> list[str]:
+    if not path.exists():
+        return []
+    try:
+        check_user_file(path, "ledger file", LEDGER_MAX_BYTES)
+    except ConfigError as err:
+        raise ValueError(str(err)) from None
+    return path.read_text().splitlines()
+
+
+def _with_added_columns(path: Path, old: list[str], columns: list[str]) -> list[str]:
+    """The lines of a ledger written before its last columns (``ADDED_COLUMNS``) existed: each line
+    gains the empty fields they held then, and is otherwise left as it was; any other header is
+    refused (``_read_csv`` names what is missing)."""
+    added = [c for c in columns if c in ADDED_COLUMNS]
+    if old[0] == _header([c for c in columns if c not in added]) and columns[-len(added) :] == added:
+        return [_header(columns), *(line + "," * len(added) for line in old[1:])]
+    _read_csv(path, columns)  # a ledger file whose columns are not the ledger's: named
+    raise ValueError(f"{path}: its columns are not in the ledger's order; rewrite it with write()")
+
+
+def _files(ledger: Ledger) -> list[tuple[pd.DataFrame, str, list[str]]]:
+    return [(ledger.agents, AGENTS, AGENT_COLUMNS), (ledger.curves, CURVES, CURVE_COLUMNS)]
+
+
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r", "'")  # what a spreadsheet would run as a formula
+
+
+def _escaped(value: object) -> object:
+    """A text cell that a spreadsheet would read as a formula (``=HYPERLINK(...)``) kept as text: a
+    leading ``'``; numbers are left alone (``-1.5``). ``_unescaped`` undoes it on reading."""
+    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+        try:
+            float(value)
+        except ValueError:
+            return "'" + value
+    return value
+
+
+def _unescaped(value: object) -> object:
+    if isinstance(value, str) and value.startswith("'") and value[1:].startswith(FORMULA_STARTS):
+        return value[1:]
+    return value
+
+
+def _header(columns: list[str]) -> str:
+    return ",".join(columns)
+
+
+def _lines(table: pd.DataFrame, columns: list[str]) -> list[str]:
+    """Each row as the CSV line the ledger writes for it (no header), text cells escaped."""
+    if table.empty:
+        return []
+    safe = table.reindex(columns=columns).map(_escaped)
+    text = safe.to_csv(index=False, header=False, float_format="%.6g", lineterminator="\n")
+    return text.splitlines()
+
+
+def _fields(line: str) -> list[str]:
+    return next(csv.reader([line]))
+
+
+def _cell(line: str) -> tuple[str, ...]:
+    return tuple(_fields(line)[: len(KEY)])
+
+
+def _order(line: str) -> tuple:
+    """The sort of ``write``: by cell (numbers as numbers), then a curve's episode."""
+    fields = _fields(line)
+    ranked = [fields[i] for i in range(len(KEY))] + ([fields[len(KEY)]] if len(fields) > len(KEY) + 3 else [])
+    return tuple((0, float(f), "") if _is_number(f) else (1, 0.0, f) for f in ranked)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return text.strip() != ""
+
+
+def _replace_file(path: Path, lines: list[str]) -> None:
+    """``path`` replaced by ``lines`` through a temp file of this writer's own, renamed over it."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write("\n".join(lines) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def _locked(folder: Path) -> Iterator[None]:
+    """The ledger's lock (``.ledger.lock`` in its folder, flock): one writer at a time."""
     folder.mkdir(parents=True, exist_ok=True)
-    agents = ledger.agents.sort_values(KEY, ignore_index=True)
-    curves = ledger.curves.sort_values([*KEY, "episode"], ignore_index=True)
-    for table, name in ((agents, AGENTS), (curves, CURVES)):
-        tmp = folder / f".{name}.tmp"
-        table.to_csv(tmp, index=False, float_format="%.6g", lineterminator="\n")
-        tmp.replace(folder / name)
+    fd = os.open(folder / ".ledger.lock", os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
 
 
 def merged(ledger: Ledger, new: Ledger) -> Ledger:
@@ -261,21 +391,24 @@ def main(argv: list[str] | None = None) -> int:
     for p in (exp, show):
         p.add_argument("--ledger", type=Path, default=LEDGER, help=f"default: {LEDGER.relative_to(ROOT)}/")
     args = parser.parse_args(argv)
-    ledger = read(args.ledger)
+    try:
+        ledger = read(args.ledger)
+    except ValueError as err:  # not a ledger's file: named
+        print(f"ledger: {err}", file=sys.stderr)
+        return 2
     if args.command == "show":
         counts = ledger.agents.groupby(["study", "preset", "variant_hash", "peer"]).size()
         print(counts.rename("agents").reset_index().to_string(index=False) if len(counts) else "empty")
         return 0
     try:
         client = open_store(args.store or default_store())
-        for study in args.study:
-            new = export(client, study, args.experiment)
-            ledger = merged(ledger, new)
-            print(f"ledger: {study}: {len(new.agents)} agent(s) -> {args.ledger / AGENTS}")
+        exports = [(study, export(client, study, args.experiment)) for study in args.study]
     except ReportError as err:
         print(f"ledger: {err}", file=sys.stderr)
         return 2
-    write(ledger, args.ledger)
+    for study, new in exports:
+        add(new, args.ledger)
+        print(f"ledger: {study}: {len(new.agents)} agent(s) -> {args.ledger / AGENTS}")
     return 0
 
 

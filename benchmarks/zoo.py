@@ -267,8 +267,7 @@ def append_to_ledger(store: str, study: str, variant_hash: str, seeds: list[int]
     keep = (a["variant_hash"] == variant_hash) & (a["peer"] == peer) & a["seed"].isin(seeds)
     cells = set(map(tuple, a.loc[keep, ledger_module.KEY].astype(str).to_numpy()))
     curves = new.curves[[tuple(r) in cells for r in new.curves[ledger_module.KEY].astype(str).to_numpy()]]
-    ledger = ledger_module.merged(ledger_module.read(), ledger_module.Ledger(a[keep], curves))
-    ledger_module.write(ledger)
+    ledger_module.add(ledger_module.Ledger(a[keep], curves))  # the ledger's one writer, under its lock
     return int(keep.sum())
 
 

@@ -151,6 +151,46 @@ def test_resume_auto_looks_in_the_given_output_dir(tmp_path, stopped_job):
         assert (tmp_path / "job" / written).stat().st_mode & 0o777 == 0o666 & ~umask, written
 
 
+def test_a_killed_writers_temp_files_are_removed_by_the_job_that_resumes(tmp_path, stopped_job):
+    job = tmp_path / "job"
+    (job / "seed0").mkdir()
+    left = [job / ".checkpoint.pt.0123456789ab.tmp", job / "seed0" / ".checkpoint.pt.ba9876543210.tmp"]
+    for path in left:
+        path.write_bytes(b"half a checkpoint")  # what a SIGKILL mid-write leaves
+    mine = job / ".my-notes.tmp"  # not one of the writer's names: left alone
+    mine.write_text("keep")
+    _run(tmp_path, "resume=auto", out=job)
+    assert not any(p.exists() for p in left) and mine.read_text() == "keep"
+
+
+def test_the_lock_folder_does_not_move_with_tmpdir_and_a_planted_one_is_refused(tmp_path, monkeypatch):
+    from dqnrepro import files
+
+    one = files.JobLock.for_folder(tmp_path).path
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # gettempdir() reads TMPDIR again
+    assert files.JobLock.for_folder(tmp_path).path == one  # the same lock whatever the temp folder
+    a = files.JobLock.for_run("sqlite:////x//y/../y/mlflow.db", "r1").path
+    assert a == files.JobLock.for_run("sqlite:////x/y/mlflow.db", "r1").path  # the store however spelled
+    monkeypatch.setattr(files, "LOCK_ROOT", tmp_path)
+    planted = tmp_path / f"dqnrepro-locks-{os.getuid()}"
+    planted.write_text("")  # a file where the folder goes
+    with pytest.raises(ConfigError, match="not a folder"):
+        files.JobLock.for_folder(tmp_path / "job")
+    planted.unlink()
+    planted.mkdir(mode=0o777)
+    planted.chmod(0o777)
+    with pytest.raises(ConfigError, match="open to others"):
+        files.JobLock.for_folder(tmp_path / "job")
+    planted.rmdir()
+    (tmp_path / "elsewhere").mkdir(mode=0o700)
+    planted.symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(ConfigError, match="a link"):
+        files.JobLock.for_folder(tmp_path / "job")
+
+
 def test_a_new_job_never_writes_into_a_folder_that_holds_files(tmp_path, finished_job):
     mine = tmp_path / "mine"
     mine.mkdir()

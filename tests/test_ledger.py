@@ -62,3 +62,65 @@ def test_a_file_that_is_not_a_ledger_is_named(tmp_path):
     (tmp_path / "agents.csv").write_text("a,b\n1,2\n")
     with pytest.raises(ValueError, match=r"agents\.csv lacks the ledger's columns .*not a dqnrepro ledger"):
         read(tmp_path)
+
+
+def test_two_exports_at_once_both_land_and_other_rows_stay_byte_for_byte(train, store_uri, tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    for study in ("one-writer-a", "one-writer-b"):
+        train([*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2"], study=study)
+    folder = tmp_path / "results"
+    write(
+        ledger_module.Ledger(
+            pd.DataFrame(columns=ledger_module.AGENT_COLUMNS),
+            pd.DataFrame(columns=ledger_module.CURVE_COLUMNS),
+        ),
+        folder,
+    )
+    exports = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "analysis.ledger",
+                "export",
+                "--study",
+                study,
+                "--store",
+                store_uri,
+                "--ledger",
+                str(folder),
+            ],
+            env=subprocess_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for study in ("one-writer-a", "one-writer-b")
+    ]
+    for proc in exports:
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0 and "2 agent(s)" in out, err[-1500:]
+    both = read(folder)
+    assert sorted(both.agents["study"]) == ["one-writer-a"] * 2 + ["one-writer-b"] * 2  # neither lost
+    assert not list(folder.glob(".*.tmp"))
+    lines = (folder / "agents.csv").read_text().splitlines()
+    # a cell of study a exported again, with a value a spreadsheet would run: b's lines are untouched
+    again = export(client_of(store_uri), "one-writer-a")
+    again.agents["variant"] = '=HYPERLINK("http://x")'
+    ledger_module.add(again, folder)
+    after = (folder / "agents.csv").read_text().splitlines()
+    assert [line for line in after if ",one-writer-b," in f",{line}"] == [
+        line for line in lines if ",one-writer-b," in f",{line}"
+    ]
+    assert all("'=HYPERLINK" in line for line in after if line.startswith("one-writer-a,"))
+    assert set(read(folder).agents.query("study == 'one-writer-a'")["variant"]) == {'=HYPERLINK("http://x")'}
+
+
+def client_of(uri: str):
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(uri)

@@ -22,7 +22,7 @@ from typing import Any
 import torch
 
 from dqnrepro.config import ConfigError
-from dqnrepro.files import atomic_write, atomic_write_text
+from dqnrepro.files import atomic_write, atomic_write_text, check_user_file
 
 FORMAT_VERSION = 1
 POPULATION_CHECKPOINT = "checkpoint.pt"  # in a job's output folder; per-agent ones live in seed<N>/
@@ -61,7 +61,11 @@ def check_entries(path: Path, max_bytes: int | None = None) -> int:
     """What loading ``path`` will hold, read from its zip directory before anything is inflated: refused
     if an entry is compressed (``torch.save`` stores every entry as it is, so a file's entries never
     hold more than its own size; a crafted 2 MB file could inflate to gigabytes) or if they come to more
-    than ``max_bytes``. Returns their size."""
+    than ``max_bytes``. Returns their size. A FIFO or a device is refused before it is opened."""
+    try:
+        check_user_file(path, "checkpoint")
+    except ConfigError as err:
+        raise CheckpointError(f"resume: {err}") from None
     try:
         with zipfile.ZipFile(path) as archive:
             entries = archive.infolist()

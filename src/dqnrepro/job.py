@@ -34,7 +34,7 @@ from dqnrepro.config import (
 )
 from dqnrepro.console import note
 from dqnrepro.fast import tracker_process
-from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text
+from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text, remove_temporaries
 from dqnrepro.identity import variant_hash
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
@@ -203,6 +203,7 @@ def prepare_job(
     tracker = _open_tracker(tracking_uri, name, logging, settings.fast_paths)
     _check_writable(out, make=True)
     lock = lock or _lock_folder(out, "output_dir")
+    remove_temporaries(out)  # a killed writer's, now that this job alone may write here
     variant = variant_of([o for o in overrides if not o.startswith("resume=")])
     job = Job(settings, name, study, variant, resolved, seeds, out, tracker, resumed, [lock], sweep=sweep)
     job.job_num = job_num

@@ -38,7 +38,7 @@ from dqnrepro.build import learner_network_settings
 from dqnrepro.checkpoint import check_entries
 from dqnrepro.config import ConfigError, build, check_component_keys, check_targets, default_config
 from dqnrepro.envs import EnvSpec
-from dqnrepro.files import atomic_write
+from dqnrepro.files import atomic_write, loads_json
 from dqnrepro.learners import PopulationLearner
 from dqnrepro.seeding import torch_generators
 
@@ -113,7 +113,9 @@ def read_policy(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
     if payload.get("format_version") != POLICY_FORMAT:
         raise refuse(f"policy format {payload.get('format_version')!r}; this dqnrepro reads {POLICY_FORMAT}")
     try:
-        spec = json.loads(payload["spec"])
+        spec = loads_json(payload["spec"], "its spec")
+    except ConfigError as err:
+        raise refuse(str(err)) from None
     except (TypeError, ValueError) as err:
         raise refuse(f"its spec is not JSON ({err})") from None
     online = payload.get("online")

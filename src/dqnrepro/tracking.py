@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
-from dqnrepro.files import atomic_write_text
+from dqnrepro.files import atomic_write_text, loads_json, read_user_text
 from dqnrepro.policy_model import MODEL_NAME, MODEL_NAMES, log_policy_model
 from dqnrepro.uris import (
     check_sqlite_owner,
@@ -734,6 +734,9 @@ WRITABLE_STATUSES = ("RUNNING", "KILLED")  # a run its job may still be writing 
 RUN_PARTS = {"metrics", "tags", "artifacts", "models", "status"}
 
 
+UNSENT_MAX_BYTES = 2 * 2**30  # days of a population's metrics held through an outage: far more is not one
+
+
 def read_unsent(path: Path) -> tuple[str, dict[str, dict], list[EndJobRuns]]:
     """An unsent.json checked whole before anything is sent: (its store, runs, job-wide run ends).
     Every part must be of the kind ``Tracker`` writes; the first that is not is named."""
@@ -744,7 +747,9 @@ def read_unsent(path: Path) -> tuple[str, dict[str, dict], list[EndJobRuns]]:
         )
 
     try:
-        record = json.loads(path.read_text())
+        record = loads_json(read_user_text(path, "import", UNSENT_MAX_BYTES), f"import: {str(path)!r}")
+    except ConfigError as err:
+        raise ConfigError(f"{err}; nothing was imported") from None
     except (OSError, ValueError) as err:
         bad("the file", str(err)[:200])
     if not isinstance(record, dict) or not record.keys() <= {"tracking_uri", "runs", "end_job_runs"}:
