@@ -344,8 +344,7 @@ def test_cli_prints_a_clear_error_and_starts_no_run(override, message, tmp_path)
     assert f"dqnrepro: configuration error: {message}" in out.stderr
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "mlflow.db").exists()
-    if override.startswith(("optimizer.", "learner=")):  # component keys: judged before Hydra writes
-        assert not list(tmp_path.iterdir())
+    assert not list(tmp_path.iterdir())  # judged before Hydra writes: no .hydra/, no train.log
 
 
 class _BreaksMidEpisode(gym.Wrapper):

@@ -433,6 +433,9 @@ def check_before_hydra(config: DictConfig, run_dir: bool = True) -> None:
     for group in COMPONENT_GROUPS:  # each group's keys declared settings of its component, of their types
         if group in chosen:
             check_component_keys(chosen, group)
+    if run_dir and all(group in chosen for group in COMPONENT_GROUPS):
+        job = OmegaConf.masked_copy(chosen, [str(k) for k in chosen if k != "hydra"])
+        validate(apply_smoke(job))  # a single run's whole config: refused before Hydra makes its folder
     if OmegaConf.select(config, "hydra.job.chdir") is True:
         raise ConfigError(
             "hydra.job.chdir (true): a job would run inside its output folder and put a store of its own "
