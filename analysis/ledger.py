@@ -31,6 +31,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NoReturn
 
 import numpy as np
 import pandas as pd
@@ -117,10 +118,54 @@ def newest_settings(agents: pd.DataFrame) -> pd.DataFrame:
 
 
 def read(folder: Path = LEDGER) -> Ledger:
-    """The ledger in ``folder`` (empty tables if it has none yet); no MLflow involved."""
+    """The ledger in ``folder`` (empty tables if it has none yet), checked against its schema
+    (``check_schema``); no MLflow involved."""
     agents = _read_csv(folder / AGENTS, AGENT_COLUMNS)
     curves = _read_csv(folder / CURVES, CURVE_COLUMNS)
+    check_schema(agents, folder / AGENTS, unique=True)
+    check_schema(curves, folder / CURVES, unique=False)
     return Ledger(agents, curves)
+
+
+INTEGER_COLUMNS = ("seed", "numerics", "episode", "episodes", "env_steps", "cpu_cores")
+NUMBER_COLUMNS = ("final_eval_mean", "final_eval_std", "solved_score", "success_score", "success_rate",
+                  "last100_mean", "wall_s", "core_s", "return_mean100", "time_to_solve_env_steps",
+                  "time_to_solve_wall_s", "time_to_solve_core_s", "budget_env_steps",
+                  "budget_episodes")  # fmt: skip
+MUST_BE_FINITE = ("final_eval_mean",)  # what every page quotes of a row
+
+
+def check_schema(table: pd.DataFrame, path: Path, unique: bool) -> None:
+    """Each column of ``table`` (read from ``path``) of its type, the quoted numbers finite, and, for the
+    agents, one row per cell: a crafted or damaged ledger refused naming the file, row and column (rows
+    counted as the file's lines, the header being line 1), before any page is made from it."""
+
+    def refuse(index: Any, column: str, why: str) -> NoReturn:
+        line = int(table.index.get_loc(index)) + 2
+        raise ValueError(f"{path}, line {line}, column {column}: {why}; it is not a ledger dqnrepro wrote")
+
+    for column in (c for c in INTEGER_COLUMNS if c in table.columns):
+        values = pd.to_numeric(table[column], errors="coerce")
+        bad = table[column].notna() & (values.isna() | (values % 1 != 0))
+        if column in ("seed", "numerics", "episode"):
+            bad |= table[column].isna()
+        if bad.any():
+            index = bad.idxmax()
+            refuse(index, column, f"{str(table.at[index, column])[:60]!r} is not a whole number")
+    for column in (c for c in NUMBER_COLUMNS if c in table.columns):
+        values = pd.to_numeric(table[column], errors="coerce")
+        bad = table[column].notna() & values.isna()
+        if column in MUST_BE_FINITE:
+            bad |= ~np.isfinite(values.fillna(np.nan).to_numpy(dtype=float))
+        if bad.any():
+            index = bad.idxmax()
+            refuse(index, column, f"{str(table.at[index, column])[:60]!r} is not a number it may hold")
+    if unique and not table.empty:
+        repeated = table.duplicated(subset=KEY, keep="first")
+        if repeated.any():
+            index = repeated.idxmax()
+            cell = ", ".join(f"{k}={table.at[index, k]}" for k in KEY)
+            refuse(index, "cell", f"a second row for the cell ({cell}): each cell has one row")
 
 
 def _read_csv(path: Path, columns: list[str]) -> pd.DataFrame:

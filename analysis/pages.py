@@ -14,10 +14,12 @@ depend on the plotting library's version).
 from __future__ import annotations
 
 import argparse
+import html
 import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -271,10 +273,20 @@ def draw_profile(profile: pd.DataFrame, path: Path) -> None:
     plt.close(fig)
 
 
+def _safe_text(ledger: Ledger) -> Ledger:
+    """Every text cell as it may stand in a page's Markdown: HTML escaped (a crafted ledger's ``<script>``
+    is shown, not run) and a table's ``|`` kept inside its cell. The one place pages take text from."""
+
+    def safe(value: Any) -> Any:
+        return html.escape(value, quote=False).replace("|", "&#124;") if isinstance(value, str) else value
+
+    return Ledger(ledger.agents.map(safe), ledger.curves.map(safe))
+
+
 def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool = True) -> dict[Path, str]:
     """Every page's files from the ledger in ``folder``: path -> text (the PNGs drawn if ``draw``). An
     ablation page whose study has no rows yet is left as it is; the zoo's page lists what it lacks."""
-    ledger = ledger_module.read(folder)
+    ledger = _safe_text(ledger_module.read(folder))
     written: dict[Path, str] = {}
     for page in PAGES:
         if ledger.study(page.study).agents.empty:
@@ -304,7 +316,11 @@ def main(argv: list[str] | None = None) -> int:
         "--check", action="store_true", help="compare with the committed pages, write nothing"
     )
     args = parser.parse_args(argv)
-    pages = generate(args.ledger, draw=not args.check)
+    try:
+        pages = generate(args.ledger, draw=not args.check)
+    except ValueError as err:  # a ledger that is not one dqnrepro wrote: named, nothing written
+        print(f"pages: {err}", file=sys.stderr)
+        return 2
     stale = [path for path, text in pages.items() if not path.is_file() or path.read_text() != text]
     if args.check:
         for path in stale:

@@ -96,3 +96,58 @@ def test_the_committed_pages_are_what_the_committed_ledger_gives():
     assert generated
     for path, text in generated.items():
         assert path.read_text() == text, f"{path.name} differs from what the ledger gives: run make pages"
+
+
+@pytest.mark.parametrize(
+    "column, value, said",
+    [
+        ("numerics", "abc", "column numerics: 'abc' is not a whole number"),
+        ("final_eval_mean", "nan", "column final_eval_mean"),
+        ("seed", "1.5", "column seed: '1.5' is not a whole number"),
+        ("cell", None, "a second row for the cell"),
+        ("variant", "+experiment=ablation_cartpole ablation=no_such_ingredient", "does not name"),
+    ],
+)
+def test_a_crafted_ledger_is_refused_naming_file_line_and_column_and_nothing_is_written(
+    tmp_path, column, value, said
+):
+    import shutil
+    import subprocess
+    import sys
+
+    from analysis import ledger as ledger_module
+    from conftest import ROOT, subprocess_env
+
+    folder = tmp_path / "results"
+    folder.mkdir()
+    for name in (ledger_module.AGENTS, ledger_module.CURVES):
+        shutil.copy(ledger_module.LEDGER / name, folder / name)
+    agents = pd.read_csv(folder / ledger_module.AGENTS, dtype=str, keep_default_na=False)
+    first = agents.index[agents["study"] == "ablation_cartpole"][0]
+    if column == "cell":
+        agents = pd.concat([agents, agents.loc[[first]]], ignore_index=True)
+    else:
+        agents.loc[first, column] = value
+    agents.to_csv(folder / ledger_module.AGENTS, index=False, lineterminator="\n")
+    docs_before = {p.name: p.read_bytes() for p in (ROOT / "docs").glob("*.md")}
+    done = subprocess.run(
+        [sys.executable, "-m", "analysis.pages", "--ledger", str(folder)],
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 2 and said in done.stderr and "Traceback" not in done.stderr, done.stderr[
+        -1500:
+    ]
+    assert {p.name: p.read_bytes() for p in (ROOT / "docs").glob("*.md")} == docs_before
+
+
+def test_text_from_the_ledger_is_escaped_in_the_pages(tmp_path):
+    from analysis import ledger as ledger_module
+    from analysis.pages import _safe_text
+
+    led = ledger_module.read()
+    led.agents.loc[led.agents.index[0], "cpu_model"] = "<script>alert(1)</script> | x"
+    safe = _safe_text(led)
+    assert safe.agents.iloc[0]["cpu_model"] == "&lt;script&gt;alert(1)&lt;/script&gt; &#124; x"
