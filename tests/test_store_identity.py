@@ -10,6 +10,7 @@ import os
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -196,3 +197,79 @@ def test_make_targets_pass_user_values_as_arguments_never_as_code(tmp_path):
         assert done.returncode != 0 and "dqnrepro" in done.stderr, (target, done.stderr[-1500:])
         assert not planted.exists(), (target, values)
     assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
+
+
+def test_one_job_per_run_whatever_the_folder_the_store_spelling_or_tmpdir(tmp_path):
+    import shutil
+    import signal
+
+    from test_refill import _finish, _train, _wait_for_glob
+
+    db = tmp_path / "store" / "mlflow.db"
+    args = [
+        "+experiment=cartpole_corrected",
+        "budget.env_steps=30000",
+        "budget.stop_when_solved=false",
+        "checkpoint.every_env_steps=300",
+        "eval.episodes=1",
+        "logging.progress=false",
+    ]
+    first = _train([*args, f"tracking_uri=sqlite:///{db}", f"output_dir={tmp_path / 'cut'}"], tmp_path)
+    _wait_for_glob(tmp_path / "cut", "checkpoint.pt", first)
+    first.send_signal(signal.SIGTERM)
+    _finish(first, expect=128 + signal.SIGTERM)
+    shutil.copytree(tmp_path / "cut", tmp_path / "copy")
+    running = _train(
+        [*args, f"tracking_uri=sqlite:///{db}", f"resume={tmp_path / 'cut' / 'checkpoint.pt'}"], tmp_path
+    )
+    try:
+        time.sleep(1)
+        deadline = time.time() + 120
+        while not _mentions(tmp_path, "resumed"):  # it holds its folder and its runs
+            assert running.poll() is None and time.time() < deadline, running.communicate()[0][-2000:]
+            time.sleep(0.2)
+        spelled = f"sqlite:////{db.parent}//./{db.name}"  # the same store, spelled otherwise
+        copy = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dqnrepro.train",
+                *args,
+                f"tracking_uri={spelled}",
+                f"resume={tmp_path / 'copy' / 'checkpoint.pt'}",
+            ],
+            cwd=tmp_path,
+            env=subprocess_env(),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert copy.returncode == 2 and "is being trained by another job now" in copy.stderr, copy.stderr[
+            -1500:
+        ]
+        other_tmp = tmp_path / "tmp2"
+        other_tmp.mkdir()
+        again = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dqnrepro.train",
+                *args,
+                f"tracking_uri=sqlite:///{db}",
+                f"resume={tmp_path / 'cut' / 'checkpoint.pt'}",
+            ],
+            cwd=tmp_path,
+            env=subprocess_env(TMPDIR=str(other_tmp)),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert again.returncode == 2 and "in use" in again.stderr, again.stderr[-1500:]
+        assert running.poll() is None  # the job that holds the run trains on
+    finally:
+        running.send_signal(signal.SIGTERM)
+        running.communicate(timeout=300)
+
+
+def _mentions(root: Path, text: str) -> bool:
+    return any(text in log.read_text(errors="replace") for log in root.rglob("train.log"))
