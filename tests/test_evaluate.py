@@ -169,3 +169,19 @@ def test_the_best_periodic_evaluation_policy_is_kept_and_replayed(trained, capsy
     from_run = _returns(capsys.readouterr().out)
     assert main([str(root / "job"), "--best", "--episodes", "2", "--seed", "4"]) == 0
     assert _returns(capsys.readouterr().out) == from_run  # the same policy, from the folder
+
+
+def test_a_policy_whose_spec_never_ends_an_episode_is_cut_at_the_cap(trained, tmp_path, capsys):
+    root, result = trained
+    payload = torch.load(result.agents[0].checkpoint.parent / "policy.pt", weights_only=True)
+    spec = json.loads(payload["spec"])
+    spec["env"]["max_episode_steps"] = 10**12  # an episode that would play for days
+    torch.save({**payload, "spec": json.dumps(spec)}, tmp_path / "endless.pt")
+    assert (
+        main([str(tmp_path / "endless.pt"), "--episodes", "2", "--seed", "3", "--max-episode-steps", "700"])
+        == 0
+    )
+    out = capsys.readouterr()
+    assert re.findall(r"\((\d+) steps\)", out.out) == ["700", "700"]  # a solved CartPole balances past 500
+    assert out.err.count("cut at 700 steps (--max-episode-steps)") == 2
+    assert main([str(tmp_path / "endless.pt"), "--max-episode-steps", "0"]) == 2

@@ -86,6 +86,12 @@ def parser() -> argparse.ArgumentParser:
         "source", help="a job or agent folder, a policy.pt or checkpoint.pt, a run id or models:/<id>"
     )
     p.add_argument("--episodes", type=int, default=10, help="episodes per agent (default 10)")
+    p.add_argument(
+        "--max-episode-steps",
+        type=int,
+        default=EPISODE_STEP_CAP,
+        help=f"an episode is cut after this many steps, whatever its env's limit ({EPISODE_STEP_CAP:,})",
+    )
     p.add_argument("--seed", type=int, default=None, help="env seed of the first episode (default: drawn)")
     p.add_argument("--epsilon", type=float, default=0.0, help="random actions' share (default 0: greedy)")
     p.add_argument("--agent", type=int, default=None, help="of a job's agents, only the one of this seed")
@@ -107,6 +113,9 @@ def check_arguments(args: argparse.Namespace) -> None:
 
     if not 1 <= args.episodes <= MAX_EPISODES:
         raise ConfigError(f"--episodes ({args.episodes}) must be in [1, {MAX_EPISODES}]")
+    if not 1 <= args.max_episode_steps <= 10 * EPISODE_STEP_CAP:
+        most = 10 * EPISODE_STEP_CAP
+        raise ConfigError(f"--max-episode-steps ({args.max_episode_steps}) must be in [1, {most:,}]")
     if args.seed is not None and not 0 <= args.seed < 2**31 - MAX_EPISODES:
         raise ConfigError(f"--seed ({args.seed}) must be in [0, {2**31 - MAX_EPISODES})")
     if not 0.0 <= args.epsilon <= 1.0:
@@ -308,11 +317,15 @@ def _agent_of_downloaded(file: Path, run_id: str | None, model_id: str | None) -
 
 
 # --- playing
+EPISODE_STEP_CAP = 100_000  # steps: Atari's 27,000 (108,000 frames), CartPole's 500, with room to spare
+
+
 def play(agent: Agent, args: argparse.Namespace, seeds: list[int], video_dir: Path | None) -> Evaluation:
     """``len(seeds)`` episodes of the agent's policy, episode i on env seed ``seeds[i]``."""
     import numpy as np
 
     from dqnrepro.config import check_device
+    from dqnrepro.console import say
     from dqnrepro.policy import rebuild
     from dqnrepro.video import as_frame, write_gif
 
@@ -328,7 +341,7 @@ def play(agent: Agent, args: argparse.Namespace, seeds: list[int], video_dir: Pa
             obs, _ = env.reset(seed=seed)
             record = video_dir is not None and i == 0
             total, steps, done = 0.0, 0, False
-            while not done:
+            while not done and steps < args.max_episode_steps:  # a spec's own limit may be 10**12
                 if record and len(frames) < args.video_max_frames:
                     frames.append(as_frame(env.render(), 480))  # type: ignore[arg-type]
                 action = policy.act(obs) if rng.random() >= args.epsilon else int(rng.integers(n_actions))
@@ -336,6 +349,12 @@ def play(agent: Agent, args: argparse.Namespace, seeds: list[int], video_dir: Pa
                 total, steps, done = total + float(reward), steps + 1, bool(terminated or truncated)
             returns.append(total)
             lengths.append(steps)
+            if not done:
+                say(
+                    f"dqnrepro-evaluate: {agent.label}: episode seed {seed} cut at {steps:,} steps "
+                    "(--max-episode-steps); its return is of those steps",
+                    error=True,
+                )
         fps = policy.env.video_fps(env)
     finally:
         env.close()
