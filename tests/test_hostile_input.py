@@ -699,3 +699,21 @@ def test_a_database_store_without_its_driver_is_named_so_without_its_password(tm
     ) as err:
         run_training(compose_config(overrides), overrides)
     assert "s3cret" not in str(err.value) and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("root", ["/", "HOME"])
+def test_resume_auto_never_walks_the_whole_filesystem(tmp_path, root):
+    import subprocess
+    import sys
+
+    from conftest import subprocess_env
+
+    base = str(Path.home()) if root == "HOME" else ""
+    before = sorted(os.listdir(Path(base or "/")))
+    done = subprocess.run(
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "smoke=true", "resume=auto",
+         f"hydra.run.dir={base}/dqnrepro-test-" + "${now:%Y-%m-%d_%H-%M-%S-%f}"],
+        cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 2 and "resume=auto would search all of" in done.stderr, done.stderr[-1500:]
+    assert sorted(os.listdir(Path(base or "/"))) == before and list(tmp_path.iterdir()) == []

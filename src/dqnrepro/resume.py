@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro import __version__
 from dqnrepro.checkpoint import (
@@ -82,16 +83,66 @@ def config_differences(
     return differences
 
 
+AUTO_SEARCH_DEPTH = 6  # folders below a search root: a sweep's job folder is 2-3 below it
+AUTO_SEARCH_FOLDERS = 20_000  # visited at most: a root such as / or $HOME is refused, not walked for hours
+
+
+AUTO_ADVICE = (
+    "give resume=<checkpoint.pt> or output_dir=<the job's folder>, or a hydra.run.dir whose fixed part is a "
+    "folder of runs"
+)
+
+
+def check_search_root(root: Path) -> None:
+    """A root resume=auto may search: never the filesystem's root or the home folder itself."""
+    real = root.resolve()
+    if len(real.parts) <= 1 or real == Path.home().resolve():
+        raise ConfigError(
+            f"resume=auto would search all of {str(real)!r} (the run folder's fixed part); {AUTO_ADVICE}"
+        )
+
+
+def check_auto_roots(config: DictConfig) -> None:
+    """Before Hydra makes a run folder: resume=auto's search roots, from the launch's config (its hydra
+    node's run and sweep folders), each one it may search (``check_search_root``)."""
+    if config.get("resume") != "auto" or config.get("output_dir"):
+        return
+    raw = OmegaConf.to_container(config, resolve=False)
+    assert isinstance(raw, dict)
+    hydra_node = raw.get("hydra") or {}
+    for section in ("run", "sweep"):
+        template = (hydra_node.get(section) or {}).get("dir")
+        fixed = _fixed_prefix(str(template), {**raw, "hydra": hydra_node}) if template else None
+        if fixed is not None:
+            check_search_root(fixed)
+
+
+def _checkpoints_under(root: Path) -> list[Path]:
+    """The population checkpoints (with their .json) at most ``AUTO_SEARCH_DEPTH`` folders below
+    ``root``, links not followed; refused once ``AUTO_SEARCH_FOLDERS`` folders have been looked at."""
+    check_search_root(root)
+    found = []
+    for visited, (folder, subfolders, files) in enumerate(os.walk(root), start=1):
+        if visited > AUTO_SEARCH_FOLDERS:
+            raise ConfigError(
+                f"resume=auto: {str(root)!r} (the run folder's fixed part) holds more than "
+                f"{AUTO_SEARCH_FOLDERS:,} folders to search; {AUTO_ADVICE}"
+            )
+        if len(Path(folder).relative_to(root).parts) >= AUTO_SEARCH_DEPTH:
+            subfolders.clear()
+        checkpoint = Path(folder) / POPULATION_CHECKPOINT
+        if POPULATION_CHECKPOINT in files and checkpoint.with_suffix(".json").is_file():
+            found.append(checkpoint)
+    return found
+
+
 def auto_checkpoint_candidates(
     search_roots: list[Path], current: dict, ignored: tuple[str, ...], defaults: dict | None = None
 ) -> list[Path]:
     """The unfinished population checkpoints under ``search_roots`` whose ``checkpoint.json`` says they
     were written with ``current``'s config, newest first. A .json that cannot be read or holds no config
     is passed over (it is not this job's), never an error that would block every resume=auto."""
-    candidates = []
-    for root in search_roots:
-        if root.is_dir():
-            candidates += [p for p in root.rglob(POPULATION_CHECKPOINT) if p.with_suffix(".json").is_file()]
+    candidates = [p for root in search_roots if root.is_dir() for p in _checkpoints_under(root)]
     matching = []
     for path in sorted(set(candidates), key=lambda p: p.stat().st_mtime, reverse=True):
         try:

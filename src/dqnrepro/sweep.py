@@ -24,6 +24,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from dqnrepro.config import ConfigError, check_before_hydra
+from dqnrepro.resume import check_auto_roots
 from dqnrepro.summary import iqm
 from dqnrepro.tracking import Tracker, redact_overrides, resolve_tracking_uri
 
@@ -136,6 +137,7 @@ def _refuse_before_hydra(config: DictConfig, run_dir: bool) -> None:
     """``config.check_before_hydra``, said in one line as the entry point says a configuration error."""
     try:
         check_before_hydra(config, run_dir)
+        check_auto_roots(config)  # resume=auto's search, judged before a run folder is made
     except ConfigError as err:
         print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
         sys.exit(2)
