@@ -131,11 +131,11 @@ def test_plan_pilots_the_real_loop_and_writes_nothing(tmp_path):
     """A two-job multirun planned in an empty folder: the estimate is printed, exit 0, and the folder,
     the store it names and Hydra's sweep folder stay empty."""
     env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{tmp_path}/store/mlflow.db"}
-    cmd = [sys.executable, "-m", "dqnrepro.train", "-m", "+experiment=cartpole", "seed=0,1"]
-    cmd += ["budget.env_steps=3000", "plan=true"]
-    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    cmd = [sys.executable, "-m", "dqnrepro.train", "-m", "+experiment=cartpole", "seed=range(0,5000)"]
+    cmd += ["budget.env_steps=3000", "plan=true"]  # jobs that differ by their seed are composed once
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "plan: 2 job(s) (basic), 1 distinct to pilot" in done.stdout
+    assert "plan: 5000 job(s) (basic), 1 distinct to pilot" in done.stdout
     assert "the launch: about" in done.stdout
     assert list(tmp_path.iterdir()) == []  # no store, no multirun/ folder, no log
 

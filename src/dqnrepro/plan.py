@@ -297,14 +297,19 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
     keys: list[str] = []
     first: dict[str, list[str]] = {}
     hashes: dict[str, str] = {}
+    composed: dict[tuple[str, ...], str] = {}  # a job's overrides but its seed -> its cost key
     for overrides in job_overrides:
+        distinct = tuple(o for o in overrides if o.partition("=")[0].lstrip("+~") != "seed")
+        if distinct in composed:  # jobs that differ by their seed alone cost the same: composed once
+            keys.append(composed[distinct])
+            continue
         cfg = compose(config_name="train", overrides=[*overrides, "plan=false"])
         cfg = apply_smoke(apply_command_line_choices(cfg, overrides))  # as the job will see it
         check_before_hydra(cfg, run_dir=False)
         resolved = OmegaConf.to_container(cfg, resolve=True)
         assert isinstance(resolved, dict)
         validate(cfg)
-        key = cost_key(resolved)
+        key = composed[distinct] = cost_key(resolved)
         keys.append(key)
         first.setdefault(key, overrides)
         hashes.setdefault(key, variant_hash(resolved))
