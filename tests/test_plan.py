@@ -146,3 +146,27 @@ def test_a_failing_plan_never_trains_in_its_place(tmp_path):
     done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert done.returncode == 2
     assert "plan" in done.stderr and list(tmp_path.iterdir()) == []
+
+
+def test_plan_pilots_a_preset_from_the_users_own_config_dir(tmp_path):
+    presets = tmp_path / "conf" / "experiment"
+    presets.mkdir(parents=True)
+    (presets / "mine.yaml").write_text(
+        "# @package _global_\ndefaults:\n  - /experiment/cartpole\nbudget:\n  env_steps: 3000\n"
+    )
+    work = tmp_path / "work"
+    work.mkdir()
+    cmd = [
+        sys.executable,
+        "-m",
+        "dqnrepro.train",
+        f"--config-dir={tmp_path / 'conf'}",
+        "+experiment=mine",
+        "plan=true",
+    ]
+    done = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "3,000 env steps" in done.stdout and "nothing was trained or written" in done.stdout, done.stdout[
+        -1500:
+    ]
+    assert list(work.iterdir()) == []

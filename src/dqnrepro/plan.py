@@ -252,6 +252,16 @@ def ledger_steps(variant_hash: str, ledger: Path = LEDGER_AGENTS) -> list[float]
 
 
 # ---------------------------------------------------------------- the pilots
+def searched(config: DictConfig) -> list[str]:
+    """The launch's own config folders (``--config-dir``) as an override a pilot's compose reads, so a
+    preset from one is piloted as it will run."""
+    sources = OmegaConf.select(config, "hydra.runtime.config_sources") or []
+    mine = [s for s in sources if s.get("provider") == "command-line" and s.get("schema") == "file"]
+    folders = [str(s.path) for s in mine]
+    return [f"hydra.searchpath=[{','.join(f'file://{f}' for f in folders)}]"] if folders else []
+
+
+
 def run_pilots(jobs: dict[str, list[str]], lanes: int, seconds: float) -> dict[str, dict]:
     """One pilot per cost key (its job's overrides), ``lanes`` at a time; a lane with nothing else to run
     repeats a pilot, so each pilot shares the machine as the launch's jobs will."""
@@ -314,7 +324,7 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
         first.setdefault(key, overrides)
         hashes.setdefault(key, variant_hash(resolved))
     began = time.perf_counter()
-    pilots = run_pilots(first, lanes, seconds)
+    pilots = run_pilots({key: [*o, *searched(config)] for key, o in first.items()}, lanes, seconds)
     estimates = {}
     for key, found in pilots.items():
         shape, timings = Shape(**found["shape"]), Timings(**found["timings"])
