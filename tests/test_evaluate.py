@@ -185,3 +185,18 @@ def test_a_policy_whose_spec_never_ends_an_episode_is_cut_at_the_cap(trained, tm
     assert re.findall(r"\((\d+) steps\)", out.out) == ["700", "700"]  # a solved CartPole balances past 500
     assert out.err.count("cut at 700 steps (--max-episode-steps)") == 2
     assert main([str(tmp_path / "endless.pt"), "--max-episode-steps", "0"]) == 2
+
+
+def test_a_run_on_a_server_is_found_by_its_id(tmp_path, mlflow_server, capsys):
+    overrides = [
+        "+experiment=cartpole",
+        "smoke=true",
+        f"tracking_uri={mlflow_server}",
+        f"output_dir={tmp_path / 'job'}",
+        "logging.progress=false",
+    ]
+    [agent] = run_training(compose_config(overrides), overrides).agents
+    assert main([agent.run_id, "--store", mlflow_server, "--episodes", "1"]) == 0, capsys.readouterr().err[
+        -1500:
+    ]
+    assert "return" in capsys.readouterr().out

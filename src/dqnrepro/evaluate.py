@@ -296,7 +296,9 @@ def _agent_of_run(source: str, store: str | None, best: bool = False) -> Agent:
                 location = client.get_logged_model(
                     model_id
                 ).artifact_location  # this store's, not a registry's
-                got = mlflow.artifacts.download_artifacts(f"{location}/{POLICY_FILE}", dst_path=tmp)
+                got = mlflow.artifacts.download_artifacts(  # from this store (a server's mlflow-artifacts:)
+                    f"{location}/{POLICY_FILE}", dst_path=tmp, tracking_uri=uri
+                )
                 file = Path(got)
             else:
                 file = Path(client.download_artifacts(run_id, POLICY_FILE, tmp))

@@ -261,7 +261,6 @@ def searched(config: DictConfig) -> list[str]:
     return [f"hydra.searchpath=[{','.join(f'file://{f}' for f in folders)}]"] if folders else []
 
 
-
 def run_pilots(jobs: dict[str, list[str]], lanes: int, seconds: float) -> dict[str, dict]:
     """One pilot per cost key (its job's overrides), ``lanes`` at a time; a lane with nothing else to run
     repeats a pilot, so each pilot shares the machine as the launch's jobs will."""
