@@ -200,3 +200,22 @@ def test_a_run_on_a_server_is_found_by_its_id(tmp_path, mlflow_server, capsys):
         -1500:
     ]
     assert "return" in capsys.readouterr().out
+
+
+def test_a_files_claim_to_be_a_run_is_logged_as_a_claim(trained, tmp_path, capsys):
+    root, result = trained
+    store = f"sqlite:///{root / 'mlflow.db'}"
+    payload = torch.load(result.agents[0].checkpoint.parent / "policy.pt", weights_only=True)
+    spec = json.loads(payload["spec"])
+    other = torch.load(result.agents[0].checkpoint.parent / "policy.pt", weights_only=True)["online"]
+    forged = {k: torch.zeros_like(v) for k, v in other.items()}  # weights the run never had
+    torch.save({**payload, "online": forged, "spec": json.dumps(spec)}, tmp_path / "forged.pt")
+    assert main([str(tmp_path / "forged.pt"), "--store", store, "--episodes", "1", "--log"]) == 0
+    logged = re.search(r"logged as run ([0-9a-f]{32})", capsys.readouterr().out).group(1)
+    from mlflow.tracking import MlflowClient
+
+    client = MlflowClient(store)
+    tags = client.get_run(logged).data.tags
+    assert "evaluated_run_id" not in tags and tags["claimed_run_id"] == spec["trained"]["run_id"]
+    trained_run = client.get_run(spec["trained"]["run_id"])
+    assert client.get_run(logged).info.experiment_id != trained_run.info.experiment_id

@@ -47,6 +47,9 @@ class Agent:
     online: dict[str, Any]
     run_id: str | None = None
     model_id: str | None = None
+    # where run_id comes from: the store itself (a run id or model URI given), or what a file says of
+    # itself, which anyone can write: a file's claim is logged as a claim, never as the evaluated run
+    run_id_from_store: bool = False
 
 
 @dataclass
@@ -315,7 +318,7 @@ def _agent_of_downloaded(file: Path, run_id: str | None, model_id: str | None) -
 
     spec, online = read_policy(file)
     label = f"run {run_id}" + (f" (model {model_id})" if model_id else "")
-    return Agent(label, spec, online, run_id, model_id)
+    return Agent(label, spec, online, run_id, model_id, run_id_from_store=True)
 
 
 # --- playing
@@ -402,7 +405,7 @@ def log_evaluation(ev: Evaluation, args: argparse.Namespace, uri: str) -> str:
     client = MlflowClient(tracking_uri=uri)
     agent = ev.agent
     experiment_id, trained_name = None, agent.label
-    if agent.run_id:
+    if agent.run_id and agent.run_id_from_store:
         try:
             trained = client.get_run(agent.run_id)
             experiment_id, trained_name = trained.info.experiment_id, trained.info.run_name
@@ -419,7 +422,8 @@ def log_evaluation(ev: Evaluation, args: argparse.Namespace, uri: str) -> str:
             )
         )
     tags = {"dqnrepro.kind": "evaluation", "source": str(args.source)}
-    tags.update({"evaluated_run_id": agent.run_id} if agent.run_id else {})
+    if agent.run_id:  # a file's own say-so is kept apart from a run the store vouches for
+        tags["evaluated_run_id" if agent.run_id_from_store else "claimed_run_id"] = agent.run_id
     tags.update({"evaluated_model_id": agent.model_id} if agent.model_id else {})
     run = client.create_run(experiment_id, run_name=f"evaluate/{trained_name}", tags=tags)
     now = int(datetime.now().timestamp() * 1000)
