@@ -15,9 +15,16 @@ PORT ?= 5000
 STORE ?= $(or $(MLFLOW_TRACKING_URI),sqlite:///$(CURDIR)/mlflow.db)
 STUDY ?=
 REPORTS ?= reports
-# The values a user gives reach the recipes as environment variables ("$$STORE"), never pasted into a
-# command line or into code: the store, its artifact root and the port are Python's to parse and check.
-export STORE STUDY REPORTS PORT EXPERIMENT OLD
+# The values a user gives reach the recipes that use them as environment variables ("$$STORE"), never
+# pasted into a command line or into code: the store, its artifact root and the port are Python's to
+# parse and check. Exported by those targets alone (a make test must not hand its STORE to the tests).
+USER_VALUE_TARGETS := report ledger study zoo ui server screenshot revisions
+$(USER_VALUE_TARGETS): export STORE := $(STORE)
+$(USER_VALUE_TARGETS): export REPORTS := $(REPORTS)
+$(USER_VALUE_TARGETS): export PORT := $(PORT)
+$(USER_VALUE_TARGETS): export EXPERIMENT := $(EXPERIMENT)
+$(USER_VALUE_TARGETS): export OLD := $(OLD)
+$(filter-out study,$(USER_VALUE_TARGETS)): export STUDY := $(STUDY)
 
 # Nothing the project runs may phone home.
 export MLFLOW_DISABLE_TELEMETRY := true
@@ -71,7 +78,7 @@ ledger: install ## add studies of an MLflow store to the ledger: STUDY=<name> [S
 # The seed paper's study: its algorithm as it ran (cartpole_paper: 10 rounds x 1000 episodes), and
 # the corrected and tuned presets on the same seeds 0-9, under one study name; then the report. The jobs
 # queue on one lane per core (src/dqnrepro/study.py), each job's log in reports/<study>/.
-study: STUDY := $(or $(STUDY),paper10)
+study: export STUDY := $(or $(STUDY),paper10)
 study: install ## the paper's 10-round study beside the corrected and tuned presets (STUDY=paper10), then its report
 	@# the store is an argument of the module (checked and created there once), never pasted into code
 	$(BIN)/python -m dqnrepro.study --study "$$STUDY" --logs "$$REPORTS/$$STUDY" --store "$$STORE"
