@@ -33,20 +33,9 @@ from pydantic import ConfigDict, TypeAdapter, ValidationError
 from dqnrepro import plugins, registry
 from dqnrepro.config_files import CONF_DIR  # package data; the checkout's conf/ links to it
 from dqnrepro.errors import ConfigError
-from dqnrepro.uris import check_sqlite_owner, parse_store, without_credentials
+from dqnrepro.uris import MLFLOW_TABLES, check_sqlite_owner, parse_store, without_credentials
 
-COMPONENT_GROUPS = (
-    "network",
-    "replay",
-    "exploration",
-    "target_update",
-    "reward_clip",
-    "loss",
-    "optimizer",
-    "lr_schedule",
-    "learner",
-    "env",
-)
+COMPONENT_GROUPS = registry.FAMILIES  # one config group per component family
 
 
 # groups of presets, chosen with +group=...
@@ -335,7 +324,6 @@ JOB_FILES = ("config.yaml", "overrides.yaml", "checkpoint.pt", "checkpoint.json"
 
 
 OPTUNA_TABLES = {"studies", "trials", "version_info"}  # what every Optuna RDB storage holds
-MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}  # what every MLflow SQLite store holds
 
 
 # Resolvers that read only the config itself (or the clock): every value of a job is logged, so one read

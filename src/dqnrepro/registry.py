@@ -33,8 +33,9 @@ from dqnrepro.errors import ConfigError
 
 T = TypeVar("T")
 
+# The component families, one per config group (config.COMPONENT_GROUPS is this tuple), in the order
+# the groups are checked and built.
 FAMILIES = (
-    "learner",
     "network",
     "replay",
     "exploration",
@@ -43,6 +44,7 @@ FAMILIES = (
     "loss",
     "optimizer",
     "lr_schedule",
+    "learner",
     "env",
 )
 # The project's modules whose import registers its components (their definitions carry @register).

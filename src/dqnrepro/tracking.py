@@ -25,6 +25,7 @@ from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text, loads_json, read_user_text
 from dqnrepro.policy_model import MODEL_NAME, MODEL_NAMES, log_policy_model
 from dqnrepro.uris import (
+    MLFLOW_TABLES,
     check_sqlite_owner,
     check_store_scheme,
     credentials_removed,
@@ -293,9 +294,6 @@ def check_local_store(tracking_uri: str) -> None:
         probe.unlink()
     except OSError as err:
         raise store_error(tracking_uri, err, "opening the store") from None
-
-
-MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}  # what every MLflow SQLite store holds
 
 
 def check_mlflow_schema(tracking_uri: str) -> None:

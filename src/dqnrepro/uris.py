@@ -26,6 +26,7 @@ from urllib.parse import urlsplit, urlunsplit
 from dqnrepro.errors import ConfigError
 
 SQLITE_PREFIX = "sqlite:///"
+MLFLOW_TABLES = {"experiments", "runs", "alembic_version"}  # what every MLflow SQLite store holds
 DEFAULT_PORTS = {"http": 80, "https": 443}
 
 
