@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeVar
 
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text, loads_json, read_user_text
+from dqnrepro.lease import HEARTBEAT_S, SETTLE_S, LeaseLost, Owner, lease_tag, leases_of, winner
 from dqnrepro.policy_model import MODEL_NAME, MODEL_NAMES, log_policy_model
 from dqnrepro.uris import (
     MLFLOW_TABLES,
@@ -499,8 +500,10 @@ class Tracker:
         flush_every_s: float = 10.0,
         give_up_after_s: float = 60.0,
         locked_wait_s: float = LOCKED_WAIT_S,
+        owner: Owner | None = None,
     ) -> None:
         self.tracking_uri = without_credentials(tracking_uri)  # what messages, results and tags show
+        self.owner = owner or Owner.this_process()  # the job its runs' leases name (dqnrepro.lease)
         if tracking_uri.startswith("http"):
             # MLflow's own retries would block the loop for minutes per call during an outage;
             # the tracker retries at every flush instead.
@@ -528,6 +531,10 @@ class Tracker:
         self._floor: dict[tuple[str, str], int] = {}  # (run, key) -> last step already stored (resume)
         self.outage_since: float | None = None
         self._last_flush = time.monotonic()
+        self._held: list[str] = []  # the runs this job holds the lease of
+        self._claimed = self._heartbeat = time.time()
+        self._lease_checked = 0.0  # (monotonic) when the leases were last read back
+        self._lost: str | None = None  # why this job no longer owns its runs: nothing more is written
 
     def _call(self, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         return with_retry(fn, *args, patience_s=self.locked_wait_s, **kwargs)
@@ -560,10 +567,13 @@ class Tracker:
         from mlflow.entities import Param
 
         param_list = [Param(k, v) for k, v in params.items()]
+        lease = dict([lease_tag(self.owner, self._claimed, self._heartbeat)])  # a new run: no other holder
         try:
             for seed, name, run_tags in zip(seeds, run_names, tags, strict=True):
+                run_tags = {**run_tags, **lease}
                 run = self._call(self.client.create_run, self.experiment_id, run_name=name, tags=run_tags)
                 self.runs[seed] = run.info.run_id
+                self._held.append(run.info.run_id)
                 self._pending[run.info.run_id] = []
                 for chunk in _chunks(param_list, PARAMS_PER_BATCH):
                     self._call(self.client.log_batch, run.info.run_id, params=chunk)
@@ -614,6 +624,7 @@ class Tracker:
                 f"resume: the runs of this checkpoint's job ({ids}) all FINISHED after it was written: "
                 "the job is over, nothing to resume; start afresh"
             )
+        self._take_leases([run for seed, run in runs.items() if seed not in finished])
         self.runs = dict(run_ids)
         self._pending = {run_id: [] for run_id in self.runs.values()}
         for seed, run in runs.items():
@@ -629,6 +640,77 @@ class Tracker:
                 self._call(self.client.delete_tag, run_id, "status_reason")
         return {seed: dict(run.data.metrics) for seed, run in finished.items()}
 
+    def _take_leases(self, runs: list) -> None:
+        """This job becomes the one owner of ``runs`` (``dqnrepro.lease``) before any of them changes: refused
+        while another job's lease is live; otherwise it writes its own, waits a settle, reads the runs back,
+        and keeps them only if its lease wins (the earliest claim, then the smaller job id)."""
+        for run in runs:
+            holder = winner(leases_of(run.data.tags))
+            if holder is not None:
+                raise self._held_elsewhere(run.info.run_id, holder)
+        self._claimed = self._heartbeat = time.time()
+        key, value = lease_tag(self.owner, self._claimed, self._heartbeat)
+        started = time.monotonic()
+        for run in runs:
+            self._call(self.client.set_tag, run.info.run_id, key, value)
+        self._held = [run.info.run_id for run in runs]
+        time.sleep(max(SETTLE_S, 2 * (time.monotonic() - started) / max(len(runs), 1)))
+        for run in runs:
+            tags = self._call(self.client.get_run, run.info.run_id).data.tags
+            holder = winner(leases_of(tags))
+            if holder is None or holder.owner != self.owner:
+                self.release_leases()
+                raise self._held_elsewhere(run.info.run_id, holder)
+            for lease in leases_of(tags):  # an expired lease of a job that is gone: tidied away
+                if lease.owner != self.owner:
+                    self._call(self.client.delete_tag, run.info.run_id, lease_tag(lease.owner, 0, 0)[0])
+        self._lease_checked = time.monotonic()
+
+    def _held_elsewhere(self, run_id: str, holder: Any) -> ConfigError:
+        who = holder.describe() if holder is not None else "another job"
+        return ConfigError(
+            f"resume: run {run_id} is being trained by {who}: one job per run, whatever folder or store "
+            "spelling it is resumed with; wait for that job to end or stop it (it checkpoints on SIGTERM), "
+            "then resume. A lease of a job that is gone expires at once on its own host, and 15 min after "
+            "its last heartbeat elsewhere"
+        )
+
+    def _check_leases(self) -> None:
+        """Before a flush: this job still owns its runs (checked again after an outage, when a job resumed
+        on another host may have taken them over), and its leases say it is alive (a heartbeat)."""
+        if not self._held or (self.outage_since is None and time.monotonic() - self._lease_checked < 1.0):
+            return
+        for run_id in self._held:
+            holder = winner(leases_of(with_retry(self.client.get_run, run_id, patience_s=0).data.tags))
+            if holder is None or holder.owner != self.owner:
+                self._lose(run_id, holder)
+        self._lease_checked = time.monotonic()
+        if time.time() - self._heartbeat >= HEARTBEAT_S:
+            self._heartbeat = time.time()
+            key, value = lease_tag(self.owner, self._claimed, self._heartbeat)
+            for run_id in self._held:
+                with_retry(self.client.set_tag, run_id, key, value, patience_s=0)
+
+    def _lose(self, run_id: str, holder: Any) -> NoReturn:
+        who = holder.describe() if holder is not None else "another job"
+        self._lost = (
+            f"run {run_id} was taken over by {who} while this job could not renew its lease; this job "
+            "writes nothing more to its runs (the other one logs from its checkpoint) and stops"
+        )
+        self._pending = {run_id: [] for run_id in self._pending}
+        self._deferred = []
+        self._held = []
+        raise LeaseLost(self._lost)
+
+    def release_leases(self) -> None:
+        """The job is done with its runs (ended, or stopped with a checkpoint): its leases are removed, so
+        a resume may take them at once anywhere. Best effort: a lease left by an absent store expires."""
+        key = lease_tag(self.owner, 0, 0)[0]
+        for run_id in self._held:
+            with contextlib.suppress(Exception):
+                with_retry(self.client.delete_tag, run_id, key, patience_s=0)
+        self._held = []
+
     def log_metrics(self, seed: int, metrics: Mapping[str, float], step: int) -> None:
         self.log_metrics_at(seed, metrics, step, int(time.time() * 1000))
 
@@ -636,6 +718,8 @@ class Tracker:
         """``log_metrics`` with the time the values were logged (ms since the epoch) given."""
         from mlflow.entities import Metric
 
+        if self._lost:
+            return
         run_id = self.runs[seed]
         pending = self._pending[run_id]
         if self._floor:  # resumed: what the killed process had already stored is not logged twice
@@ -649,7 +733,10 @@ class Tracker:
     def flush(self) -> bool:
         """Send what is pending; True if everything went. During an outage, keep it for the next try."""
         self._last_flush = time.monotonic()
+        if self._lost:
+            return True  # nothing of this job's is to be written any more
         try:  # no waiting on a store another process holds locked: the next flush tries again
+            self._check_leases()
             for run_id, pending in self._pending.items():
                 while pending:
                     chunk = pending[:METRICS_PER_BATCH]
@@ -658,6 +745,8 @@ class Tracker:
             while self._deferred:
                 send(self.client, self._deferred[0], patience_s=0)
                 self._deferred.pop(0)
+        except LeaseLost:
+            raise
         except Exception as err:
             if not is_outage(err):
                 raise
@@ -681,6 +770,8 @@ class Tracker:
 
     def _write(self, write: Write) -> None:
         """Perform a write now, or after the pending metrics and writes if any are waiting."""
+        if self._lost:
+            return
         self._deferred.append(write)
         if self.outage_since is None:
             self.flush()
@@ -701,9 +792,12 @@ class Tracker:
     def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None:
         """Training is over: retry for up to ``give_up_after_s`` seconds (or until ``give_up()`` says so:
         a stop signal leaves no time to wait), then save what is left."""
-        return flush_or_save(
+        unsent = flush_or_save(
             self.flush, lambda: self._save_unsent(unsent_path), self.give_up_after_s, give_up
         )
+        if unsent is None:
+            self.release_leases()
+        return unsent
 
     def _save_unsent(self, path: Path) -> Path:
         runs = {
@@ -949,6 +1043,9 @@ def _import_plan(client: MlflowClient, folder: Path, run_id: str, run: dict) -> 
         refuse(f"it was not started by the job of {folder} (its resume_checkpoint tag: {checkpoint!r})")
     if stored.info.status not in WRITABLE_STATUSES:
         refuse(f"it is {stored.info.status} in the store; an import writes only into RUNNING or KILLED runs")
+    holder = winner(leases_of(stored.data.tags))  # the file's own job has ended: a live lease is another's
+    if holder is not None:
+        refuse(f"it is being trained by {holder.describe()} (resumed meanwhile); import once it has ended")
     for local, *_ in run.get("artifacts", []) + run.get("models", []):
         if not Path(local).resolve().is_relative_to(folder) or not Path(local).is_file():
             refuse(f"artifact {local!r} is not a file in the job's folder {folder}")

@@ -171,6 +171,8 @@ class TrackerProcess:
         give_up_after_s: float = 60.0,
         locked_wait_s: float = 60.0,
     ) -> None:
+        from dqnrepro.lease import Owner
+
         prestart()
         assert _worker is not None
         self._worker = _worker
@@ -180,7 +182,8 @@ class TrackerProcess:
         self.runs: dict[int, str] = {}
         self._metrics: list[tuple[int, dict[str, float], int, int]] = []  # logged, not yet sent
         self._last_flush = time.monotonic()
-        args = (tracking_uri, experiment_name, flush_every_s, give_up_after_s, locked_wait_s)
+        owner = Owner.this_process()  # the job's process, which its runs' leases name, not MLflow's
+        args = (tracking_uri, experiment_name, flush_every_s, give_up_after_s, locked_wait_s, owner)
         self._id, self.experiment_id = self._worker.call(("open", args))
 
     def _call(self, method: str, *args: Any) -> Any:
@@ -234,9 +237,12 @@ class TrackerProcess:
         """``Tracker.close`` with its waiting done here, where ``give_up`` (a stop signal's flag) lives."""
         from dqnrepro.tracking import flush_or_save  # (not at the top: prestart runs before anything)
 
-        return flush_or_save(
+        unsent = flush_or_save(
             self.flush, lambda: self._call("_save_unsent", unsent_path), self.give_up_after_s, give_up
         )
+        if unsent is None:
+            self._call("release_leases")
+        return unsent
 
 
 def _reply(out: IO[bytes], number: int, kind: str, value: Any) -> None:
