@@ -406,3 +406,79 @@ def test_a_target_outside_the_project_never_runs(tmp_path):
     ):
         run_training(cfg, overrides)
     assert not stolen.exists() and not (tmp_path / "mlflow.db").exists()
+
+
+def _tree(root) -> dict[str, bytes | None]:
+    files = sorted(root.rglob("*"))
+    return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else None) for p in files}
+
+
+# Refusals only the job itself can judge, after Hydra would have made its folder: nothing is written for
+# them either (hydra_folder defers the folder, .hydra/ and train.log until the job is accepted).
+JOB_REFUSALS = {
+    "a tracking server that does not answer": ("tracking_uri=http://127.0.0.1:{port}", "tracking_uri"),
+    "an output folder under a file": ("output_dir={d}/a-file/job", "is not writable"),
+    "a checkpoint that is not there": ("resume={d}/gone/checkpoint.pt", "does not exist"),
+    "more memory than the machine has": ("max_memory_fraction=0.000001", "memory"),
+    "an output folder holding others' files": ("output_dir={d}/kept", "already holds"),
+}
+
+
+@pytest.mark.parametrize("case", list(JOB_REFUSALS))
+def test_a_job_refused_after_composition_leaves_every_file_as_it_was(case, tmp_path):
+    from conftest import _free_port
+
+    (tmp_path / "a-file").write_text("mine")
+    (tmp_path / "kept").mkdir()
+    (tmp_path / "kept" / "notes.txt").write_text("mine too")
+    before = _tree(tmp_path)
+    override, message = JOB_REFUSALS[case]
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dqnrepro.train",
+            "+experiment=cartpole_corrected",
+            "logging.server_wait_s=1",
+            override.format(d=tmp_path, port=_free_port()),
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=subprocess_env(),
+    )
+    assert out.returncode == 2 and "dqnrepro: configuration error:" in out.stderr, out.stderr[-2000:]
+    assert message in out.stderr and "Traceback" not in out.stderr, out.stderr[-2000:]
+    after = {k: v for k, v in _tree(tmp_path).items() if not k.startswith("mlflow.db")}  # the store: its own
+    assert after == before, sorted(set(after) ^ set(before))  # no outputs/, no .hydra/, no train.log
+
+
+def test_an_accepted_job_keeps_its_log_and_hydra_record_in_its_own_folder(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dqnrepro.train",
+            "+experiment=cartpole_corrected",
+            "budget.env_steps=1500",
+            "eval.episodes=1",
+            "logging.progress=false",
+            f"output_dir={tmp_path / 'job'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=subprocess_env(),
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert not (tmp_path / "outputs").exists()  # no second folder holding only Hydra's files
+    log = (tmp_path / "job" / "train.log").read_text()
+    assert "job cartpole_corrected: study" in log and "seed 0 finished at env step 1500" in log
+    record = tmp_path / "job" / ".hydra"
+    assert sorted(p.name for p in record.iterdir()) == ["config.yaml", "hydra.yaml", "overrides.yaml"]
+    hydra = (record / "hydra.yaml").read_text()
+    assert "dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}" in hydra  # as written
+    assert f"output_dir: {tmp_path / 'job'}" in hydra
+    assert "budget.env_steps=1500" in (record / "overrides.yaml").read_text()

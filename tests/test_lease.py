@@ -65,6 +65,7 @@ def test_a_live_lease_refuses_a_resume_and_a_killed_jobs_lease_expires_at_once(t
     out = _finish(refused, expect=2)
     assert "is being trained by job remote0001 (pid 4242 on another-host/0123456789ab)" in out, out[-2000:]
     assert (_store_counts(db), client.get_run(run_id).info.status, _leases(client, run_id)) == before
+    assert not (tmp_path / "outputs").exists()  # the refused job made no folder of its own
 
     # the remote job has been silent longer than the TTL, and the killed one is gone: resumed at once
     client.set_tag(run_id, *lease_tag(REMOTE, now - LEASE_TTL_S - 100, now - LEASE_TTL_S - 60))
@@ -80,6 +81,8 @@ def test_a_live_lease_refuses_a_resume_and_a_killed_jobs_lease_expires_at_once(t
     _finish(resumed, expect=128 + signal.SIGTERM)
     assert _leases(client, run_id) == {}  # stopped with a checkpoint: released, resumable anywhere now
     assert client.get_run(run_id).info.status == "KILLED"
+    assert "dqnrepro: resumed" in (tmp_path / "job" / "train.log").read_text()  # its log, in its folder
+    assert not (tmp_path / "outputs").exists()
 
 
 def _one_run(tmp_path: Path) -> tuple[str, str, MlflowClient]:

@@ -58,8 +58,8 @@ def test_a_password_in_the_store_uri_is_printed_saved_and_logged_nowhere(tmp_pat
             "View run" in done.stdout + done.stderr or "MLflow store" in done.stdout
         )  # it did print its store
         assert SECRET not in done.stdout + done.stderr, name
-    hydra_files = list((tmp_path / "outputs").rglob(".hydra/overrides.yaml"))
-    assert len(hydra_files) == 3 and len(list((tmp_path / "outputs").rglob("train.log"))) == 3
+    hydra_files = list(tmp_path.rglob(".hydra/overrides.yaml"))  # in each job's own folder
+    assert len(hydra_files) == 3 and len(list(tmp_path.rglob("train.log"))) == 3
     assert "tracking_uri" in hydra_files[0].read_text() + hydra_files[1].read_text()  # it was recorded, bare
     assert SECRET not in _everything_written(tmp_path)  # the jobs' folders, Hydra's, the server's own files
     assert SECRET not in _store_texts(mlflow_server)

@@ -32,9 +32,10 @@ from dqnrepro.config import (
     is_under,
     validate,
 )
-from dqnrepro.console import note
+from dqnrepro.console import note, open_job_log
 from dqnrepro.fast import tracker_process
 from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text, remove_temporaries
+from dqnrepro.hydra_folder import write_record
 from dqnrepro.identity import variant_hash
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
@@ -103,7 +104,9 @@ class Job:
         queued = any(k not in done and s not in started for k, s in enumerate(self.seeds))
         for seed in reopen:  # one live job per run, whatever folder it is resumed from
             self.hold_run(seed, started[seed])
-        return self.tracker.attach(started, reopen=reopen, study=self.study, queued=queued)
+        finished = self.tracker.attach(started, reopen=reopen, study=self.study, queued=queued)
+        open_job_log(self.out)  # accepted: its log goes on in its own folder
+        return finished
 
     def start_agent_runs(self, seeds: list[int]) -> None:
         """Start the MLflow runs of ``seeds`` (tagged, with every parameter and the config files)."""
@@ -241,6 +244,15 @@ def _check_output_folder(folder: Path, resolved: dict, again: bool) -> None:
     earlier attempt, whose config.yaml is this config, may be there."""
     if not folder.is_dir():
         return
+    planted = sorted(
+        p.name for p in folder.iterdir() if p.is_symlink() and (p.name in HYDRA_OWN or p.suffix == ".log")
+    )
+    if planted:
+        raise ConfigError(
+            f"output_dir ({str(folder)!r}) holds links where the job writes its log and Hydra's record "
+            f"({', '.join(planted)}): nothing is written through a planted link; remove them or choose "
+            "another folder"
+        )
     present = sorted(p.name for p in folder.iterdir() if p.name not in HYDRA_OWN and p.suffix != ".log")
     if not present:
         return
@@ -325,6 +337,8 @@ def _start_runs(job: Job, overrides: list[str]) -> None:
     atomic_write_text(job.out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(job.resolved)))
     atomic_write_text(job.out / "overrides.yaml", OmegaConf.to_yaml(OmegaConf.create(overrides)))
     job.start_agent_runs(job.seeds[: job.settings.rows])
+    write_record(job.out, job.resolved, overrides)  # accepted: Hydra's record and the log in its folder
+    open_job_log(job.out)
     note(
         f"job {job.display_name}: study {job.study}, seeds {job.seeds}, folder {job.out}, store "
         f"{without_credentials(resolve_tracking_uri(job.settings.tracking_uri))}, variant {job.variant}"

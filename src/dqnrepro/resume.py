@@ -28,6 +28,7 @@ from dqnrepro.checkpoint import (
 )
 from dqnrepro.config import BOOKKEEPING_KEYS, ConfigError, default_config, is_under
 from dqnrepro.files import JOB_IN_FOLDER, JobLock
+from dqnrepro.hydra_folder import run_folder_template
 from dqnrepro.memory import available_bytes
 
 # What a resumed run may change.
@@ -227,7 +228,8 @@ def auto_resume_roots(name: str, output_dir: str | None, resolved: dict | None =
     if HydraConfig.initialized():
         hydra_node = OmegaConf.to_container(HydraConfig.get(), resolve=False)
         assert isinstance(hydra_node, dict)
-        for template in (hydra_node["run"]["dir"], hydra_node["sweep"]["dir"]):
+        run_dir = run_folder_template() or hydra_node["run"]["dir"]  # as written (hydra_folder defers it)
+        for template in (run_dir, hydra_node["sweep"]["dir"]):
             fixed = _fixed_prefix(str(template), {**(resolved or {}), "hydra": hydra_node})
             if fixed is not None:
                 roots.append(fixed)

@@ -24,6 +24,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from dqnrepro.config import ConfigError, check_before_hydra
+from dqnrepro.hydra_folder import defer_run_folder
 from dqnrepro.resume import check_auto_roots
 from dqnrepro.summary import iqm
 from dqnrepro.tracking import Tracker, redact_overrides, resolve_tracking_uri
@@ -175,9 +176,11 @@ class SweepCallback(Callback):
         self.tracker: Tracker | None = None
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
-        """A single run: judged before Hydra makes or writes its run folder."""
+        """A single run: judged before Hydra makes or writes its run folder, which the job makes once it is
+        accepted (``hydra_folder``)."""
         _refuse_before_hydra(config, run_dir=True)
         _plan_and_exit(config, multirun=False)
+        defer_run_folder(config)
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
         _refuse_before_hydra(config, run_dir=False)  # before the store and the parent run

@@ -54,6 +54,7 @@ from dqnrepro.config import CONF_DIR, ConfigError
 from dqnrepro.console import say
 from dqnrepro.costs import CpuShare, SolveTimes, solve_cost, solved_count
 from dqnrepro.envs import final_observations, step_only_active
+from dqnrepro.hydra_folder import run_folder
 from dqnrepro.job import Job, prepare_job, variant_of
 from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
@@ -344,7 +345,7 @@ def main(cfg: DictConfig) -> float:
     sweep = SweepContext.from_env() if hc.mode == RunMode.MULTIRUN else None
     if sweep is None:
         try:
-            result = run_training(cfg, overrides, output_dir=hc.runtime.output_dir)
+            result = run_training(cfg, overrides, output_dir=run_folder() or hc.runtime.output_dir)
         except ConfigError as err:
             say(f"dqnrepro: configuration error: {err}", error=True)
             sys.exit(2)

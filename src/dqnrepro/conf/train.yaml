@@ -103,6 +103,7 @@ hydra:
       _target_: dqnrepro.sweep.SweepCallback
   job:
     chdir: false                # keep the user's folder; every path is made absolute at start-up
+  output_subdir: null           # .hydra/ is written by the job once it is accepted (dqnrepro.hydra_folder)
   run:
     dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
