@@ -196,8 +196,8 @@ def test_a_tag_filter_finds_a_value_with_either_quote_and_both(tmp_path):
 
 
 def test_mlflows_locked_store_tracebacks_are_left_to_the_trackers_one_line(tmp_path, capsys):
-    """MLflow logs each "database is locked" with its traceback (28 of them for one lock mid-run); the
-    tracker says it once in its own words and drops those records, and no other."""
+    """MLflow logs each "database is locked" (or disk full) with its traceback (28 of them for one lock
+    mid-run); the tracker says it once in its own words and drops those records, and no other."""
     import logging
 
     Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", "quiet")
@@ -208,6 +208,44 @@ def test_mlflows_locked_store_tracebacks_are_left_to_the_trackers_one_line(tmp_p
     other = log.makeRecord(
         log.name, logging.ERROR, __file__, 1, "SQLAlchemy database error.\n(x) disk I/O error", (), None
     )
-    assert not log.filter(locked) and log.filter(other)
+    full = log.makeRecord(
+        log.name,
+        logging.ERROR,
+        __file__,
+        1,
+        "SQLAlchemy database error.\n(x) database or disk is full",
+        (),
+        None,
+    )
+    assert not log.filter(locked) and not log.filter(full) and log.filter(other)
     Tracker(f"sqlite:///{tmp_path / 'mlflow.db'}", "quiet")  # a second tracker adds no second filter
-    assert sum(type(f).__name__ == "_NotLocked" for f in log.filters) == 1
+    assert sum(type(f).__name__ == "_NotAStoreProblem" for f in log.filters) == 1
+
+
+@needs_mount_namespace
+def test_a_store_whose_disk_fills_mid_run_is_named_as_full_waited_for_a_bounded_time_and_kept(tmp_path):
+    """The store itself runs out of room while the job trains: said as a full store (not a server that
+    does not answer), waited for ``logging.server_wait_s``, what it did not get saved to unsent.json."""
+    full = tmp_path / "full"
+    full.mkdir()
+    store = full / "mlflow.db"
+    code = f'from dqnrepro.tracking import Tracker; Tracker("sqlite:///{store}", "x")'
+    make_store = f"{_quote(sys.executable)} -c {_quote(code)}"
+    fill = f"head -c $(( $(df --output=avail -B1 {full} | tail -1) - 48000 )) /dev/zero > {full / 'fill'}"
+    done = _train_in_namespace(
+        tmp_path,
+        f"mount -t tmpfs -o size=4m tmpfs {full} && {make_store} && ({fill} || true)",
+        f"tracking_uri=sqlite:///{store}",
+        f"output_dir={tmp_path / 'out'}",
+        "budget.env_steps=20000",
+        "logging.server_wait_s=2",
+        "logging.flush_every_s=0.2",
+        "logging.mlflow_process=inline",
+    )
+    said = done.stderr
+    assert done.returncode == 0, said[-2000:]
+    assert "has no space left (free space on its disk" in said and "server unreachable" not in said, said[
+        -2000:
+    ]
+    assert "did not come back within 2 s" in said and "stay as the store last had them (RUNNING)" in said
+    assert (tmp_path / "out" / "unsent.json").is_file() and "Traceback" not in said

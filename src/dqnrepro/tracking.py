@@ -194,17 +194,19 @@ def with_retry(fn: Callable[..., T], *args: Any, patience_s: float = LOCKED_WAIT
             delay = min(delay * 2, 10.0)
 
 
-class _NotLocked(logging.Filter):
+class _NotAStoreProblem(logging.Filter):
     def filter(self, record: logging.LogRecord) -> bool:
-        return "database is locked" not in record.getMessage()
+        text = record.getMessage() + (str(record.exc_info[1]) if record.exc_info else "")
+        return not any(m in text for markers, _ in STORE_PROBLEMS.values() for m in markers)
 
 
 def quiet_locked_store_errors() -> None:
-    """MLflow logs every SQLite "database is locked" with its whole traceback; the tracker waits such a
-    lock out and says so in one line, so those records are dropped (once per process)."""
+    """MLflow logs every SQLite error (a "database is locked", a full disk) with its whole traceback; the
+    tracker waits such a problem out and says it in one line (``store_away``, ``store_error``), so those
+    records are dropped (once per process)."""
     log = logging.getLogger("mlflow.store.db.utils")
-    if not any(isinstance(f, _NotLocked) for f in log.filters):
-        log.addFilter(_NotLocked())
+    if not any(isinstance(f, _NotAStoreProblem) for f in log.filters):
+        log.addFilter(_NotAStoreProblem())
 
 
 def _chunks(items: list, size: int) -> Iterable[list]:
@@ -266,6 +268,18 @@ def store_error(tracking_uri: str, err: BaseException, doing: str) -> ConfigErro
             "server, fix the URI, or leave tracking_uri unset for the local mlflow.db"
         )
     return ConfigError(f"tracking_uri ({tracking_uri!r}): {doing} failed: {_first_line(text)}")
+
+
+def store_away(tracking_uri: str, err: BaseException) -> str:
+    """Why a store stopped taking writes mid-run, in the words of what it is: a local store's own problem
+    (full, read-only, locked) with what to do, or a server that does not answer."""
+    text = f"{type(err).__name__}: {err}"
+    for problem, (markers, advice) in STORE_PROBLEMS.items():
+        if any(marker in text for marker in markers):
+            return f"the store {tracking_uri} {problem} ({advice})"
+    if sqlite_path(tracking_uri):
+        return f"the store {tracking_uri} failed a write ({_first_line(text)[:120]})"
+    return f"tracking server unreachable ({_first_line(text)[:120]})"
 
 
 def _first_line(text: str) -> str:
@@ -530,6 +544,7 @@ class Tracker:
         self._deferred: list[Write] = []  # tags, artifacts, run ends, in order
         self._floor: dict[tuple[str, str], int] = {}  # (run, key) -> last step already stored (resume)
         self.outage_since: float | None = None
+        self._away = "the store did not answer"  # why, once an outage starts (store_away)
         self._last_flush = time.monotonic()
         self._held: list[str] = []  # the runs this job holds the lease of
         self._claimed = self._heartbeat = time.time()
@@ -752,16 +767,17 @@ class Tracker:
                 raise
             if self.outage_since is None:
                 self.outage_since = time.monotonic()
-                away = (
-                    "the store is locked by another process"
-                    if "database is locked" in str(err)
-                    else f"tracking server unreachable ({_first_line(str(err))[:120]})"
+                self._away = store_away(self.tracking_uri, err)
+                print(
+                    f"dqnrepro: {self._away}; training goes on, metrics are kept and retried", file=sys.stderr
                 )
-                print(f"dqnrepro: {away}; training goes on, metrics are kept and retried", file=sys.stderr)
             return False
         if self.outage_since is not None:
+            back = (
+                "the store takes writes again" if sqlite_path(self.tracking_uri) else "tracking server back"
+            )
             print(
-                f"dqnrepro: tracking server back after {time.monotonic() - self.outage_since:.0f} s; "
+                f"dqnrepro: {back} after {time.monotonic() - self.outage_since:.0f} s; "
                 "the buffered metrics were sent",
                 file=sys.stderr,
             )
@@ -809,8 +825,9 @@ class Tracker:
             unsent_entry(record, write)
         atomic_write_text(path, json.dumps(record))
         print(
-            f"dqnrepro: the tracking server at {self.tracking_uri} did not come back; what it did not get "
-            f"is in {path}. Import it once the server is up:\n  python -m dqnrepro.tracking import {path}",
+            f"dqnrepro: the store did not come back within {self.give_up_after_s:.0f} s ({self._away}); "
+            f"what it did not get is in {path}, and its runs stay as the store last had them (RUNNING) "
+            f"until it is imported:\n  python -m dqnrepro.tracking import {path}",
             file=sys.stderr,
         )
         return path
