@@ -219,3 +219,17 @@ def test_a_files_claim_to_be_a_run_is_logged_as_a_claim(trained, tmp_path, capsy
     assert "evaluated_run_id" not in tags and tags["claimed_run_id"] == spec["trained"]["run_id"]
     trained_run = client.get_run(spec["trained"]["run_id"])
     assert client.get_run(logged).info.experiment_id != trained_run.info.experiment_id
+
+
+def test_a_policy_whose_spec_builds_a_giant_network_is_refused_before_anything_is_allocated(
+    trained, tmp_path, capsys
+):
+    root, result = trained
+    payload = torch.load(result.agents[0].checkpoint.parent / "policy.pt", weights_only=True)
+    spec = json.loads(payload["spec"])
+    spec["network"]["hidden_sizes"] = [200_000, 200_000]  # 4e10 weights: 160 GB a copy
+    torch.save({**payload, "spec": json.dumps(spec)}, tmp_path / "giant.pt")
+    assert main([str(tmp_path / "giant.pt"), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "fit the network its spec builds (40,021,600,102 numbers; the file holds 30,310)" in err, err
+    assert "Traceback" not in err

@@ -331,10 +331,13 @@ def play(agent: Agent, args: argparse.Namespace, seeds: list[int], video_dir: Pa
 
     from dqnrepro.config import check_device
     from dqnrepro.console import say
-    from dqnrepro.policy import rebuild
+    from dqnrepro.policy import PolicyError, rebuild
     from dqnrepro.video import as_frame, write_gif
 
-    policy = rebuild(agent.spec, agent.online, check_device(args.device))
+    try:
+        policy = rebuild(agent.spec, agent.online, check_device(args.device))
+    except PolicyError as err:  # which agent's file it was
+        raise PolicyError(f"{agent.label}: {err}") from None
     env = policy.env.make("rgb_array" if video_dir is not None else None)
     rng = np.random.default_rng(seeds[0])
     returns: list[float] = []

@@ -40,6 +40,7 @@ from dqnrepro.config import ConfigError, build, check_component_keys, check_targ
 from dqnrepro.envs import EnvSpec
 from dqnrepro.files import atomic_write, loads_json
 from dqnrepro.learners import PopulationLearner
+from dqnrepro.memory import available_bytes
 from dqnrepro.seeding import torch_generators
 
 POLICY_KIND = "policy"
@@ -197,6 +198,7 @@ def rebuild(spec: dict[str, Any], online: dict[str, torch.Tensor], device: torch
     env: EnvSpec = build(cfg, "env")
     check_spaces_match(env, spec)
     obs_shape, n_actions = tuple(spec["observation"]["shape"]), int(spec["actions"])
+    check_size(cfg, obs_shape, n_actions, online, device)
     network = build(
         cfg,
         "network",
@@ -227,6 +229,41 @@ def rebuild(spec: dict[str, Any], online: dict[str, torch.Tensor], device: torch
     with torch.no_grad():
         learner.online.load_state_dict({k: v.to(device) for k, v in online.items()})
     return Policy(spec, env, learner, device)
+
+
+PLAYING_COPIES = 3  # the online weights, the target network a learner holds, the file's tensors
+MEMORY_SHARE = 0.8  # of what the machine has, as training's max_memory_fraction defaults to
+
+
+def check_size(
+    cfg: Any, obs_shape: tuple, n_actions: int, online: dict[str, torch.Tensor], device: torch.device
+) -> None:
+    """Before anything is allocated: the network the spec builds (counted on the meta device) holds as
+    many numbers as the file's weights, and playing it fits in memory (a crafted spec of 200,000-wide
+    layers would otherwise allocate until the machine gives out)."""
+    with torch.device("meta"):
+        network = build(
+            cfg,
+            "network",
+            obs_shape=obs_shape,
+            n_actions=n_actions,
+            num_agents=1,
+            **learner_network_settings(cfg),
+        )
+    built = sum(t.numel() for t in network.state_dict().values())
+    given = sum(t.numel() for t in online.values())
+    if built != given:
+        raise PolicyError(
+            f"policy weights do not fit the network its spec builds ({built:,} numbers; the file holds "
+            f"{given:,}): the file is damaged or its spec was edited"
+        )
+    needed, have = PLAYING_COPIES * 4 * built, available_bytes(device)
+    if needed > MEMORY_SHARE * have:
+        raise PolicyError(
+            f"playing it needs about {needed / 2**30:.1f} GiB (a network of {built:,} numbers, "
+            f"{PLAYING_COPIES} copies) but {device.type} has {have / 2**30:.1f} GiB available; evaluate it "
+            "on a machine with more memory"
+        )
 
 
 def check_spaces_match(env: EnvSpec, spec: dict[str, Any]) -> None:
