@@ -12,7 +12,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from dqnrepro.config import CONF_DIR
-from dqnrepro.plan import Shape, Timings, estimate, job_seconds, jobs_of, launch_seconds, steps_range
+from dqnrepro.expansion import jobs_of
+from dqnrepro.plan import Shape, Timings, estimate, job_seconds, launch_seconds, steps_range
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -131,3 +131,31 @@ def test_ui_screenshot_of_a_sweep_comparison(tmp_path):
     assert shot.returncode == 0, shot.stderr[-2000:]
     assert "the runs table of sweep" in shot.stdout
     assert png.stat().st_size > 20_000  # a rendered page, not a blank one
+
+
+def test_a_sweep_with_one_bad_job_is_refused_before_any_job_trains(tmp_path):
+    """Every job is checked as its run will be (``expansion.check_every_job``), once per distinct config:
+    job 1's gamma refuses the sweep before job 0 trains, its store exists or any folder is made."""
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dqnrepro.train",
+            "-m",
+            "+experiment=cartpole_corrected",
+            "smoke=true",
+            "seed=range(0,500)",  # 1,000 jobs, two distinct configs: two compositions
+            "agent.gamma=0.99,1.5",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=subprocess_env(),
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert (
+        "sweep job #1 (seed=0 agent.gamma=1.5): agent.gamma (1.5) must be in [0, 1]; no job of the sweep "
+        "has started" in done.stderr
+    ), done.stderr[-2000:]
+    assert not list(tmp_path.iterdir())  # no store, no multirun/ folder, no job's folder

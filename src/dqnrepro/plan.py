@@ -39,7 +39,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro.config import ConfigError, check_before_hydra, settings_text
+from dqnrepro.config import ConfigError, settings_text
+from dqnrepro.expansion import JobRefused, checked_jobs, jobs_of, which_job
 
 PILOT_SECONDS = 6.0  # of each pilot's loop, after its start-up (its second half is what it measures)
 LEDGER_AGENTS = Path(__file__).resolve().parents[2] / "results" / "agents.csv"
@@ -157,61 +158,6 @@ def launch_seconds(jobs: Sequence[float], lanes: int) -> float:
     return max(free)
 
 
-# ---------------------------------------------------------------- the launch's jobs
-def sweep_overrides(config: DictConfig) -> list[str]:
-    """The command line's task overrides, ``plan`` taken out (a pilot is a run of its own)."""
-    return [o for o in config.hydra.overrides.task if o.split("=", 1)[0].lstrip("+~") != "plan"]
-
-
-def jobs_of(config: DictConfig, multirun: bool) -> tuple[list[list[str]], str]:
-    """Every job's overrides, in the order Hydra launches them, and what the sweeper is."""
-    overrides = sweep_overrides(config)
-    if not multirun:
-        return [overrides], "one run"
-    sweeper = str(OmegaConf.select(config, "hydra.sweeper._target_") or "")
-    if "optuna" in sweeper.lower() or "Optuna" in sweeper:
-        return optuna_corners(config, overrides), "optuna"
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    params = OmegaConf.select(config, "hydra.sweeper.params") or {}
-    extra = [f"{k}={v}" for k, v in params.items()]
-    parsed = OverridesParser.create().parse_overrides([*extra, *overrides])
-    batches = BasicSweeper.split_arguments(parsed, None)
-    return [list(job) for batch in batches for job in batch], "basic"
-
-
-def optuna_corners(config: DictConfig, overrides: list[str]) -> list[list[str]]:
-    """An Optuna search's cost runs between the corners of its space: every parameter at its first (or
-    lowest) value, and every one at its last (or highest)."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from hydra.core.override_parser.types import ChoiceSweep, IntervalSweep, RangeSweep
-
-    params = OmegaConf.select(config, "hydra.sweeper.params") or {}
-    parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
-    corners: list[list[str]] = [[], []]
-    for o in parsed:
-        value = o.value()
-        if isinstance(value, ChoiceSweep):
-            ends = [value.list[0], value.list[-1]]
-        elif isinstance(value, IntervalSweep):
-            ends = [value.start, value.end]
-        elif isinstance(value, RangeSweep):
-            ends = [value.start, value.stop]
-        else:
-            ends = [value, value]
-        for corner, end in zip(corners, ends, strict=True):
-            corner.append(f"{o.get_key_element()}={_override_text(end)}")
-    fixed = [o for o in overrides if "," not in o]
-    return [[*fixed, *corner] for corner in corners]
-
-
-def _override_text(value: object) -> str:
-    if isinstance(value, list | tuple):
-        return "[" + ",".join(_override_text(v) for v in value) + "]"
-    return str(value)
-
-
 def lanes_of(config: DictConfig, mode: str, jobs: int) -> tuple[int, str]:
     """How many jobs run at once, and on what, as the launcher is configured."""
     if mode == "one run":
@@ -296,9 +242,6 @@ def _pilot(key: str, overrides: list[str], seconds: float, scratch: str) -> dict
 # ---------------------------------------------------------------- the whole plan
 def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECONDS) -> str:
     """Compose and check every job, pilot each distinct one, and say what the launch will cost."""
-    from hydra import compose
-
-    from dqnrepro.config import apply_command_line_choices, apply_smoke, validate
     from dqnrepro.identity import variant_hash
 
     job_overrides, mode = jobs_of(config, multirun)
@@ -306,22 +249,17 @@ def plan_launch(config: DictConfig, multirun: bool, seconds: float = PILOT_SECON
     keys: list[str] = []
     first: dict[str, list[str]] = {}
     hashes: dict[str, str] = {}
-    composed: dict[tuple[str, ...], str] = {}  # a job's overrides but its seed -> its cost key
-    for overrides in job_overrides:
-        distinct = tuple(o for o in overrides if o.partition("=")[0].lstrip("+~") != "seed")
-        if distinct in composed:  # jobs that differ by their seed alone cost the same: composed once
-            keys.append(composed[distinct])
-            continue
-        cfg = compose(config_name="train", overrides=[*overrides, "plan=false"])
-        cfg = apply_smoke(apply_command_line_choices(cfg, overrides))  # as the job will see it
-        check_before_hydra(cfg, run_dir=False)
-        resolved = OmegaConf.to_container(cfg, resolve=True)
-        assert isinstance(resolved, dict)
-        validate(cfg)
-        key = composed[distinct] = cost_key(resolved)
-        keys.append(key)
-        first.setdefault(key, overrides)
-        hashes.setdefault(key, variant_hash(resolved))
+    cost_of: dict[int, str] = {}  # a distinct config (checked_jobs) -> its cost key
+    try:
+        checked_all = list(checked_jobs(job_overrides))
+    except JobRefused as err:
+        raise ConfigError(f"{which_job(err, job_overrides)}: {err}") from None
+    for checked in checked_all:
+        if checked.distinct not in cost_of:
+            key = cost_of[checked.distinct] = cost_key(checked.resolved)
+            first.setdefault(key, checked.overrides)
+            hashes.setdefault(key, variant_hash(checked.resolved))
+        keys.append(cost_of[checked.distinct])
     began = time.perf_counter()
     pilots = run_pilots({key: [*o, *searched(config)] for key, o in first.items()}, lanes, seconds)
     estimates = {}

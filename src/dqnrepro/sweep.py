@@ -24,6 +24,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
 from dqnrepro.config import ConfigError, check_before_hydra
+from dqnrepro.expansion import check_every_job
 from dqnrepro.hydra_folder import defer_run_folder
 from dqnrepro.resume import check_auto_roots
 from dqnrepro.summary import iqm
@@ -186,6 +187,11 @@ class SweepCallback(Callback):
         _refuse_before_hydra(config, run_dir=False)  # before the store and the parent run
         refuse_exposed_ray(config)
         _plan_and_exit(config, multirun=True)
+        try:  # every job, as its run will check it: a bad value in job 7 stops the sweep before job 0
+            check_every_job(config)
+        except ConfigError as err:
+            print(f"dqnrepro: configuration error: {err}", file=sys.stderr)
+            sys.exit(2)
         name = str(config.experiment_name)
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         study = str(config.study) if config.get("study") else f"{name}-sweep-{stamp}"
