@@ -35,7 +35,7 @@ export DO_NOT_TRACK := 1
 .PHONY: help install train test test-fast characterise lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot check-install clean
 
 help: ## list the targets
-	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  make %-10s %s\n", $$1, $$2}'
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -v port='$(PORT)' 'BEGIN {FS = ":.*## "}; {gsub(/\$$\(PORT\)/, port, $$2); printf "  make %-10s %s\n", $$1, $$2}'
 
 # the example plugin (its own package, found through its entry point as a user's would be)
 EXAMPLE_PLUGIN := examples/dqnrepro-munchausen
@@ -119,10 +119,10 @@ lint: install ## ruff, mypy and the layers of src/dqnrepro (import-linter, pypro
 
 # `mlflow ui` and `mlflow server` over a database, bound to 127.0.0.1 (a store that is itself a server is
 # opened in a browser): python -m dqnrepro.tracking serve parses and checks the store and its artifact root.
-ui: install ## MLflow UI on 127.0.0.1 (PORT=5000) over the store (STORE=..., else MLFLOW_TRACKING_URI, else ./mlflow.db)
+ui: install ## MLflow UI at http://127.0.0.1:$(PORT) over the store (STORE=..., else MLFLOW_TRACKING_URI, else ./mlflow.db)
 	$(BIN)/python -m dqnrepro.tracking serve --store "$$STORE" --port "$$PORT"
 
-server: install ## a shared mlflow server on 127.0.0.1 (PORT=5000): SQLite backend + artifact root, 2 processes
+server: install ## a shared mlflow server at http://127.0.0.1:$(PORT): SQLite backend + artifact root, 2 processes
 	$(BIN)/python -m dqnrepro.tracking serve --store "$$STORE" --port "$$PORT" --shared
 
 screenshot: install ## docs/mlflow_sweep_<date>.png: the newest sweep's runs table in the MLflow UI (needs chromium)
@@ -147,4 +147,4 @@ check-install: ## pip install . into a fresh venv (not editable) and run the con
 	@echo "check-install: the console scripts work from a non-editable install ($(CHECK_DIR))"
 
 clean: ## remove the virtualenv, caches and local run outputs (keeps mlflow.db)
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .import_linter_cache outputs multirun reports src/*.egg-info
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache .import_linter_cache outputs multirun reports evaluations src/*.egg-info

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from conftest import CONF, options, subprocess_env
+from conftest import CONF, ROOT, options, subprocess_env
 from dqnrepro.usage import train_help
 
 SCRIPTS = Path(sys.executable).parent
@@ -82,3 +82,13 @@ def test_the_console_scripts_train_complete_and_evaluate(tmp_path):
         timeout=300,
     )
     assert played.returncode == 0 and "env seeds 3..4" in played.stdout, played.stderr[-2000:]
+
+
+def test_make_help_shows_the_port_it_will_use_and_evaluations_are_ignored_and_cleaned():
+    done = subprocess.run(["make", "help", "PORT=6123"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert "http://127.0.0.1:6123" in done.stdout and "$(" not in done.stdout, done.stdout
+    video = "evaluations/2026-12-25_10-00-00/seed0.gif"
+    ignored = subprocess.run(["git", "check-ignore", "-q", video], cwd=ROOT)
+    assert ignored.returncode == 0  # dqnrepro-evaluate's default output folder is not offered to git
+    cleaned = subprocess.run(["make", "-n", "clean"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert " evaluations " in cleaned.stdout, cleaned.stdout

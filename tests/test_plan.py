@@ -171,3 +171,19 @@ def test_plan_pilots_a_preset_from_the_users_own_config_dir(tmp_path):
         -1500:
     ]
     assert list(work.iterdir()) == []
+
+
+def test_a_plan_says_memory_in_mib_below_a_gib_and_why_a_range_is_wide():
+    from dqnrepro.plan import memory_text, why_wide
+
+    assert memory_text(3 * 2**20) == "3 MiB" and memory_text(2.5 * 2**30) == "2.50 GiB"  # never "0.00 GiB"
+    assert why_wide(shape(), evals_vary=False, ledger_rows=0) == ""  # a fixed budget: no range to explain
+    solved = why_wide(shape(stop_when_solved=True), evals_vary=False, ledger_rows=10)
+    assert solved == (
+        "an agent may stop at its first evaluation at the bar (budget.stop_when_solved); "
+        "the point is the median of 10 ledger row(s) of these settings"
+    )
+    episodes = why_wide(shape(budget_episodes=50), evals_vary=True, ledger_rows=0)
+    assert "the budget is in episodes" in episodes
+    assert "between the pilot's length and the env's limit" in episodes
+    assert episodes.endswith("the point is midway (no ledger row of these settings)")

@@ -90,9 +90,10 @@ class Estimate:
     point: float
     high: float
     parts: dict[str, float]  # the point's seconds by phase
+    why: str = ""  # what makes the range wide, and where its point comes from
 
     def scaled(self, factor: float) -> Estimate:
-        return Estimate(self.low * factor, self.point * factor, self.high * factor, self.parts)
+        return Estimate(self.low * factor, self.point * factor, self.high * factor, self.parts, self.why)
 
 
 # ---------------------------------------------------------------- a job's time, phase by phase
@@ -146,7 +147,33 @@ def estimate(shape: Shape, t: Timings, ledger_steps: Sequence[float] = ()) -> Es
     parts = job_seconds(shape, t, point_steps, (short + long) / 2)
     low = sum(job_seconds(shape, t, low_steps, short).values())
     high = sum(job_seconds(shape, t, high_steps, long).values())
-    return Estimate(low, sum(parts.values()), high, parts)
+    return Estimate(low, sum(parts.values()), high, parts, why_wide(shape, short < long, len(ledger_steps)))
+
+
+def why_wide(shape: Shape, evals_vary: bool, ledger_rows: int) -> str:
+    """What a job's range runs between, said beside it."""
+    reasons = []
+    if shape.stop_when_solved:
+        reasons.append("an agent may stop at its first evaluation at the bar (budget.stop_when_solved)")
+    if shape.budget_episodes:
+        reasons.append("the budget is in episodes, whose length learning decides")
+    if evals_vary:
+        reasons.append("greedy evaluation episodes last between the pilot's length and the env's limit")
+    if not reasons:
+        return ""
+    centre = (
+        f"the point is the median of {ledger_rows} ledger row(s) of these settings"
+        if ledger_rows and (shape.stop_when_solved or shape.budget_episodes)
+        else "the point is midway (no ledger row of these settings)"
+        if shape.stop_when_solved or shape.budget_episodes
+        else "the point is midway"
+    )
+    return "; ".join(reasons) + "; " + centre
+
+
+def memory_text(n_bytes: float) -> str:
+    """``512 MiB`` below a GiB, ``2.40 GiB`` above: never "0.00 GiB"."""
+    return f"{n_bytes / 2**20:.0f} MiB" if n_bytes < 2**30 else f"{n_bytes / 2**30:.2f} GiB"
 
 
 def launch_seconds(jobs: Sequence[float], lanes: int) -> float:
@@ -314,15 +341,17 @@ def describe(
         lines += [
             f"  {' '.join(overrides) or '(defaults)'}: {count} job(s) x {shape.agents} agent(s), "
             f"{_budget(shape)}",
-            f"    one job: {_span(e)} (s: {parts}); memory about {t.memory_bytes / 2**30:.2f} GiB",
+            f"    one job: {_span(e)} (s: {parts}); memory about {memory_text(t.memory_bytes)}",
         ]
+        if e.why and not math.isclose(e.low, e.high, rel_tol=0.02):
+            lines.append(f"    why a range: {e.why}")
     if mode == "optuna":
         trials = int(OmegaConf.select(config, "hydra.sweeper.n_trials") or 1)
         lines.append(f"  {trials} trial(s) between these corners of the search space")
     lines.append(f"  the launch: {_span(total)} of wall time")
     at_once = min(lanes, len(job_overrides)) if mode != "optuna" else lanes
     biggest = max(t.memory_bytes for _, t, _ in estimates.values())
-    lines.append(f"  memory: about {at_once * biggest / 2**30:.2f} GiB with {at_once} job(s) at once at most")
+    lines.append(f"  memory: about {memory_text(at_once * biggest)} with {at_once} job(s) at once at most")
     lines.append("plan: nothing was trained or written; launch without plan=true")
     return "\n".join(lines)
 
