@@ -72,7 +72,7 @@ def test_the_console_scripts_train_complete_and_evaluate(tmp_path):
     (job,) = tmp_path.glob("outputs/cartpole/*")
     log = (job / "train.log").read_text()
     assert "[dqnrepro][INFO] job cartpole: study cartpole-" in log
-    assert "seed 0 finished at env step 304" in log and "final eval over seeds" in log
+    assert "seed 0 finished at env step 304" in log and "final greedy eval over seeds" in log
     assert "CartPole-v1: NOT SOLVED" in log  # the result the job printed, in its log too
     played = subprocess.run(
         [SCRIPTS / "dqnrepro-evaluate", str(job), "--episodes", "2", "--seed", "3"],
@@ -92,3 +92,23 @@ def test_make_help_shows_the_port_it_will_use_and_evaluations_are_ignored_and_cl
     assert ignored.returncode == 0  # dqnrepro-evaluate's default output folder is not offered to git
     cleaned = subprocess.run(["make", "-n", "clean"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert " evaluations " in cleaned.stdout, cleaned.stdout
+
+
+def test_the_bar_keeps_the_return_at_80_columns_and_a_stop_on_solving_is_said(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", f"output_dir={tmp_path / 'job'}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=subprocess_env(COLUMNS="80"),
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    bars = [line for line in done.stderr.replace("\r", "\n").splitlines() if "|" in line and "%" in line]
+    assert bars and all(len(b) <= 80 and b.startswith("cartpole ret ") for b in bars), bars[-3:]
+    assert all(len(b.split("|")[1]) >= 8 for b in bars), bars[-3:]  # the bar itself keeps its width
+    assert " 100%|" in bars[-1]  # it ends at what ran, not frozen part-way
+    stop = [line for line in done.stdout.splitlines() if "(budget.stop_when_solved)" in line]
+    assert len(stop) == 1 and stop[0].startswith("seed 0: stops at env step "), done.stdout[-2000:]
+    assert f"policy: {tmp_path / 'job' / 'seed0' / 'policy.pt'}" in done.stdout
+    assert "training episodes at 500:" in done.stdout and "(the paper's success rate)" in done.stdout

@@ -12,8 +12,9 @@ import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from conftest import SMOKE, subprocess_env
+from dqnrepro.costs import solve_cost
+from dqnrepro.ending import TrainResult, report, verdict
 from dqnrepro.state import AgentResult
-from dqnrepro.train import TrainResult, report, solve_cost, verdict
 from dqnrepro.uris import runs_view
 from hydra_plugins.dqnrepro_optuna_sweeper.optuna_sweeper import distribution
 
@@ -119,12 +120,11 @@ def test_the_last_line_says_solved_or_not_against_the_envs_threshold():
         )
 
     assert verdict(result(_agent(0, True, 9.0))) == (
-        "CartPole-v1: SOLVED, greedy eval 500.0 +- 0.0 over 10 episodes >= 475 (the env's reward_threshold), "
+        "CartPole-v1: SOLVED, greedy eval 500.0 +- 0.0 over 10 episodes >= 475 (env.solved_score), "
         "in 41.2 s of training and evaluation"
     )
     assert verdict(result(_agent(0, False, 9.0))).startswith(
-        "CartPole-v1: NOT SOLVED, greedy eval 100.0 +- 0.0 over 10 episodes < 475 "
-        "(the env's reward_threshold)"
+        "CartPole-v1: NOT SOLVED, greedy eval 100.0 +- 0.0 over 10 episodes < 475 (env.solved_score)"
     )
     assert verdict(result(_agent(0, True, 9.0), _agent(1, True, 9.0))).startswith(
         "CartPole-v1: SOLVED, 2/2 seeds solved"

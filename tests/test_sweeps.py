@@ -103,7 +103,7 @@ def test_a_failing_job_is_failed_in_mlflow_and_listed_while_the_others_finish(tm
     assert len(logs) == 4
     first = logs[0].read_text()
     assert "[dqnrepro][INFO] job cartpole_corrected #0 optimizer.lr=" in first
-    assert "seed 0 finished at env step 300" in first and "final eval over seeds" in first
+    assert "seed 0 finished at env step 300" in first and "final greedy eval over seeds" in first
 
 
 @pytest.mark.skipif(

@@ -15,6 +15,7 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TextIO
 
 LOG = logging.getLogger("dqnrepro")
 LOG.addHandler(logging.NullHandler())  # no handler of Hydra's: nothing, not logging's last-resort stderr
@@ -38,7 +39,7 @@ class JobLog(logging.Handler):
     def __init__(self, level: int = logging.NOTSET) -> None:
         super().__init__(level)
         self.held: list[logging.LogRecord] = []
-        self.stream = None
+        self.stream: TextIO | None = None
 
     def emit(self, record: logging.LogRecord) -> None:
         if self.stream is None:

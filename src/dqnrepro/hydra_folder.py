@@ -29,7 +29,9 @@ _deferred: dict[str, str] = {}  # "folder", "template": this process's single ru
 
 
 def defer_run_folder(config: DictConfig) -> None:
-    template = OmegaConf.to_container(config.hydra.run, resolve=False)["dir"]  # type: ignore[index]
+    run = OmegaConf.to_container(config.hydra.run, resolve=False)
+    assert isinstance(run, dict)
+    template = run["dir"]
     _deferred["folder"] = os.path.abspath(str(config.hydra.run.dir))  # ${now:...} resolved once, here
     _deferred["template"] = str(template)
     with read_write(config.hydra.run):

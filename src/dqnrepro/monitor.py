@@ -13,6 +13,7 @@ each row's agent made in it).
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -20,9 +21,15 @@ from tqdm import tqdm
 
 from dqnrepro.clocks import Clock, EpisodeEnds
 from dqnrepro.config import TopLevel
+from dqnrepro.console import note
 from dqnrepro.lifecycle import AgentLifecycle
 from dqnrepro.state import LoopState
 from dqnrepro.tracking import RunTracker
+
+# What the bar shows, first the numbers a reader watches (in the description, which is never cut): the
+# recent training return, episodes, the exploration value, env steps per second; then the bar and the
+# steps left. At 80 columns the bar keeps about ten characters.
+BAR_FORMAT = "{desc} {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} {remaining}"
 
 
 class Monitor:
@@ -48,14 +55,16 @@ class Monitor:
         self.show_progress = settings.logging.progress
         # env steps: the loop's, over as many rounds of rows as the seeds need
         rounds = -(-len(seeds) // settings.rows)
+        self.name = name
         self.bar = tqdm(
             total=len(seeds) * self.max_episodes
             if self.bar_counts_episodes
             else (budget.env_steps or 0) * rounds,
             unit="ep" if self.bar_counts_episodes else "step",
-            desc=name,
+            desc=f"{name} ret -",  # the return, once an episode has ended
             dynamic_ncols=True,
             disable=not self.show_progress,
+            bar_format=BAR_FORMAT,
         )
         self.last_bar = 0.0
 
@@ -140,6 +149,10 @@ class Monitor:
             if ret.mean() >= threshold and not state.solve.reached(k):  # its time to solve
                 state.solve.record(k, clock.agent(k), state.agent_elapsed_s(k), float(state.cpu.core_s[k]))
             if self.stop_when_solved and ret.mean() >= stop_at:
+                self.say_above_bar(
+                    f"seed {self.seeds[k]}: stops at env step {clock.agent(k):,}: periodic greedy eval "
+                    f"{ret.mean():.1f} >= {stop_at:g} (budget.stop_when_solved); its final evaluation follows"
+                )
                 self.lifecycle.finish(k)  # its final evaluation, on fresh episodes, says solved
 
     def progress(self, schedule: list[float]) -> None:
@@ -155,15 +168,27 @@ class Monitor:
         if self.max_episodes:
             done = np.minimum(done, self.max_episodes)
         self.bar.n = int(done.sum()) if self.bar_counts_episodes else state.env_step
-        self.bar.set_postfix(
-            step=str(state.env_step),
-            episodes=int(done.mean()),
-            **{state.components.exploration.shown_as: f"{np.mean(schedule):.3f}"},
-            ret=f"{np.mean(recent):.1f}" if recent else "-",
-            sps=f"{state.env_step / max(state.elapsed_s, 1e-9):.0f}",
+        ret = f"{np.mean(recent):.1f}" if recent else "-"
+        sps = state.env_step / max(state.elapsed_s, 1e-9)
+        shown_as = state.components.exploration.shown_as
+        self.bar.set_description_str(
+            f"{self.name} ret {ret} ep {int(done.mean())} {shown_as} {np.mean(schedule):.3f} {sps:,.0f} sps",
             refresh=False,
         )
         self.bar.refresh()
 
+    def say_above_bar(self, message: str) -> None:
+        """A line while the bar runs (written above it, the bar redrawn below), and in the job's log."""
+        if self.show_progress:
+            self.bar.write(message, file=sys.stdout)
+        else:
+            print(message, flush=True)
+        note(message)
+
     def close(self) -> None:
+        """Every agent is done: the bar ends at what the job ran (agents that stopped on solving leave
+        steps of their budget unrun, said in their own lines), not frozen part-way with time left."""
+        if self.show_progress and self.bar.total and self.bar.n < self.bar.total:
+            self.bar.total = self.bar.n
+            self.bar.refresh()
         self.bar.close()

@@ -37,7 +37,6 @@ import errno
 import gc
 import signal
 import traceback
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import hydra
@@ -52,7 +51,8 @@ from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock, Rows
 from dqnrepro.config import CONF_DIR, ConfigError
 from dqnrepro.console import say
-from dqnrepro.costs import CpuShare, SolveTimes, solve_cost, solved_count
+from dqnrepro.costs import CpuShare, SolveTimes
+from dqnrepro.ending import TrainResult, report
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.hydra_folder import run_folder
 from dqnrepro.job import Job, prepare_job, variant_of
@@ -61,38 +61,10 @@ from dqnrepro.monitor import Monitor
 from dqnrepro.population import Population
 from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
-from dqnrepro.summary import iqm
 from dqnrepro.sweep import JobRecord, SweepContext
-from dqnrepro.tracking import redact_overrides, where_to_look
+from dqnrepro.tracking import redact_overrides
 
 __all__ = ["AgentResult", "TrainResult", "TrainingInterrupted", "report", "run_training", "variant_of"]
-
-
-@dataclass
-class TrainResult:
-    experiment_name: str
-    study: str
-    variant: str
-    tracking_uri: str
-    experiment_id: str
-    output_dir: Path
-    wall_time_s: float
-    env_steps: int  # per agent (the loop's steps; with population_size < num_seeds the longest agent's)
-    agents: list[AgentResult] = field(default_factory=list)  # the agents that finished their budget
-    failed: dict[int, str] = field(default_factory=dict)  # seed -> reason, for agents that diverged
-    objective_name: str = "iqm"
-    env_id: str = ""
-    solved_score: float = float("nan")  # the env's reward_threshold, against each agent's final greedy eval
-    eval_episodes: int = 0
-
-    @property
-    def objective(self) -> float:
-        """What a sweeper optimises: the IQM (or mean) over seeds of the final evaluation, or, for
-        ``unsolved_then_core_s``, the seeds' cost of a solve (see ``solve_cost``)."""
-        if self.objective_name == "unsolved_then_core_s":
-            return solve_cost(self.agents, len(self.failed))
-        evals = np.array([a.final_eval_mean for a in self.agents])
-        return float(evals.mean()) if self.objective_name == "mean" else iqm(evals)
 
 
 def run_training(
@@ -290,48 +262,7 @@ def result_of(job: Job, state: LoopState) -> TrainResult:
         state.components.spec.id,
         float(state.components.spec.solved_score),
         int(job.settings.eval.episodes),
-    )
-
-
-def report(result: TrainResult) -> str:
-    lines = [
-        f"experiment {result.experiment_name!r}, study {result.study!r}, variant {result.variant!r}",
-        f"  {len(result.agents)} agent(s), {result.env_steps} env steps each, {result.wall_time_s:.1f} s",
-    ]
-    for a in result.agents:
-        s = a.summary
-        lines.append(
-            f"  seed {a.seed}: final eval {a.final_eval_mean:.1f} +- {a.final_eval_std:.1f} "
-            f"({'solved' if s.get('solved') else 'not solved'}), "
-            f"success rate {s.get('success_rate', 0):.1%}, "
-            f"last-100 mean {s.get('last100_mean', 0):.1f}, run {a.run_id}"
-        )
-    for seed, reason in result.failed.items():
-        lines.append(f"  seed {seed}: FAILED, {reason}")
-    evals = np.array([a.final_eval_mean for a in result.agents])
-    lines.append(f"  final eval over seeds: IQM {iqm(evals):.1f}, mean {evals.mean():.1f}")
-    lines += where_to_look(result.tracking_uri, result.experiment_id)
-    lines.append(f"  checkpoints: {result.output_dir}/seed<N>/checkpoint.pt")
-    lines.append(verdict(result))
-    return "\n".join(lines)
-
-
-def verdict(result: TrainResult) -> str:
-    """The last line: solved or not, by the final greedy evaluation against the env's threshold."""
-    threshold = f"{result.solved_score:g} (the env's reward_threshold)"
-    took = f"in {result.wall_time_s:.1f} s of training and evaluation"
-    seeds = len(result.agents) + len(result.failed)
-    solved = solved_count(result.agents)
-    if seeds == 1 and result.agents:
-        [a] = result.agents
-        return (
-            f"{result.env_id}: {'SOLVED' if solved else 'NOT SOLVED'}, greedy eval {a.final_eval_mean:.1f} "
-            f"+- {a.final_eval_std:.1f} over {result.eval_episodes} episodes {'>=' if solved else '<'} "
-            f"{threshold}, {took}"
-        )
-    return (
-        f"{result.env_id}: {'SOLVED' if solved == seeds else 'NOT SOLVED'}, {solved}/{seeds} seeds solved "
-        f"(a greedy eval over {result.eval_episodes} episodes >= {threshold}), {took}"
+        float(state.components.spec.success_score),
     )
 
 
