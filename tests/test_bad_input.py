@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import mlflow
@@ -482,3 +483,37 @@ def test_an_accepted_job_keeps_its_log_and_hydra_record_in_its_own_folder(tmp_pa
     assert "dir: outputs/${experiment_name}/${now:%Y-%m-%d_%H-%M-%S}" in hydra  # as written
     assert f"output_dir: {tmp_path / 'job'}" in hydra
     assert "budget.env_steps=1500" in (record / "overrides.yaml").read_text()
+
+
+MISSPELT = {
+    "a key": (
+        ["+experiment=cartpole", "budget.env_step=1000"],
+        "budget.env_step: no such key in budget (did you mean budget.env_steps?); a setting is changed, "
+        "never added, from the command line",
+    ),
+    "a top-level key": (["num_seed=3"], "num_seed: no such key (did you mean num_seeds or seed?)"),
+    "a preset": (["+experiment=cartpol"], "experiment=cartpol: no such preset (did you mean cartpole or "),
+    "an option": (["optimizer=adamm"], "optimizer=adamm: no such optimizer option (did you mean adam or "),
+    "a plugin's option": (
+        ["learner=munchausn"],
+        "learner=munchausn: no such learner option (did you mean munchausen?)",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(MISSPELT))
+def test_a_misspelt_name_gets_the_nearest_real_ones_not_hydras_advice(case, tmp_path):
+    args, said = MISSPELT[case]
+    for command in (
+        [sys.executable, "-m", "dqnrepro.train"],
+        [str(Path(sys.executable).parent / "dqnrepro-train")],
+    ):
+        out = subprocess.run(
+            [*command, *args], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=subprocess_env()
+        )
+        assert out.returncode == 2 and f"dqnrepro: configuration error: {said}" in out.stderr, out.stderr[
+            -1500:
+        ]
+        assert "To append to your config use" not in out.stderr and "Traceback" not in out.stderr
+        assert "dqnrepro-train --help lists the presets, groups and keys" in out.stderr
+        assert not list(tmp_path.iterdir())

@@ -38,10 +38,11 @@ def train() -> None:
         tracker_process.prestart()  # runs in its own process while this one imports torch
     import gc
 
+    from dqnrepro.hydra_errors import run_main
     from dqnrepro.train import main
 
     try:
-        main()
+        run_main(main)
     finally:
         gc.freeze()
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import sys
 
-from dqnrepro import fast, uris, usage
+from dqnrepro import fast, hydra_errors, uris, usage
 
 if __name__ == "__main__":  # a store's password leaves the command line before Hydra records it
     sys.argv[1:] = uris.credentials_to_environment(sys.argv[1:], os.environ)
@@ -322,7 +322,7 @@ def main(cfg: DictConfig) -> float:
 
 if __name__ == "__main__":
     try:
-        main()
+        hydra_errors.run_main(main)  # a misspelt key, preset or option said in one line, with the real names
     finally:
         # Everything is written by now; the interpreter's exit would walk torch's objects once more in
         # its last garbage collection: frozen objects are left out of it.
