@@ -233,3 +233,33 @@ def test_a_policy_whose_spec_builds_a_giant_network_is_refused_before_anything_i
     err = capsys.readouterr().err
     assert "fit the network its spec builds (40,021,600,102 numbers; the file holds 30,310)" in err, err
     assert "Traceback" not in err
+
+
+def test_last_is_the_newest_trained_job_in_outputs_or_multirun(trained, tmp_path, capsys, monkeypatch):
+    import os
+    import shutil
+
+    from dqnrepro.evaluate import newest_job
+
+    root, result = trained
+    agent = result.agents[0].checkpoint.parent
+    older = tmp_path / "outputs" / "cartpole" / "2026-12-25_09-00-00"
+    sweep_job = tmp_path / "multirun" / "cartpole" / "2026-12-25_10-00-00" / "1"
+    for n, job in enumerate((older, sweep_job)):
+        shutil.copytree(agent, job / "seed0")
+        os.utime(job / "seed0" / "policy.pt", (1_000_000 + n, 1_000_000 + n))
+    running = tmp_path / "outputs" / "cartpole" / "2026-12-25_11-00-00"  # newest, but nothing finished yet
+    (running / "seed0").mkdir(parents=True)
+    (running / "seed0" / "episodes.csv").write_text("episode,return\n")
+    assert newest_job(tmp_path) == sweep_job
+    os.utime(older / "seed0" / "policy.pt")  # now the most recent
+    assert newest_job(tmp_path) == older
+    monkeypatch.chdir(tmp_path)
+    assert main(["last", "--episodes", "1", "--seed", "5"]) == 0
+    assert "seed0: CartPole-v1" in capsys.readouterr().out
+    shutil.copy(agent / "policy.pt", tmp_path / "copied.pt")  # moved out of its job: named by its run
+    assert main([str(tmp_path / "copied.pt"), "--episodes", "1"]) == 0
+    assert "cartpole/seed0: CartPole-v1" in capsys.readouterr().out
+    monkeypatch.chdir(tmp_path / "outputs")
+    assert main(["last"]) == 2
+    assert "last: no trained job under" in capsys.readouterr().err

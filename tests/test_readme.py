@@ -87,11 +87,19 @@ def test_every_readme_command_runs_as_written_or_says_why_not(tmp_path: Path):
     shutil.copytree(ROOT, project, copy_function=shutil.copy2, ignore=not_in_a_clone)
     (project / ".venv").symlink_to(ROOT / ".venv")  # mtimes kept: make sees the install as current
     env = subprocess_env(MLFLOW_TRACKING_URI=f"sqlite:///{tmp_path / 'mlflow.db'}", PYTHONPATH="")
+    said: dict[str, str] = {}
     for command in runnable:
         done = subprocess.run(
             ["bash", "-c", command], cwd=project, env=env, capture_output=True, text=True, timeout=600
         )
         assert done.returncode == 0, f"{command}\n{done.stdout[-2000:]}\n{done.stderr[-3000:]}"
+        said[command] = done.stdout
+    evaluated = said[
+        ".venv/bin/dqnrepro-evaluate last --episodes 10 --video"
+    ]  # the newest job: the two agents
+    assert evaluated.count("SOLVED (threshold 475)") == 2, evaluated
+    videos = re.findall(r"; video (\S+\.gif)", evaluated)
+    assert len(videos) == 2 and all((project / v).is_file() for v in videos), videos
     assert list((project / "reports").glob("*/report.html")), "make report wrote no report"
 
 

@@ -2,6 +2,7 @@
 
 What it plays (SOURCE), in the order they are tried:
 
+- ``last``: the newest trained job under ``outputs/`` or ``multirun/`` (``newest_job``);
 - a job's folder (its ``seed<N>/`` agents, each evaluated), a multirun's folder (its jobs' agents), or
   one agent's ``seed<N>/`` folder;
 - a policy file (``policy.pt``: weights and their spec, ``policy.py``) or an agent's ``checkpoint.pt``
@@ -80,13 +81,16 @@ def parser() -> argparse.ArgumentParser:
         description="Play a trained agent's greedy policy for N episodes: its mean, std and solved, "
         "optionally a video and an MLflow run of the evaluation.",
         epilog="examples:\n"
+        "  dqnrepro-evaluate last --episodes 10 --video\n"
         "  dqnrepro-evaluate outputs/cartpole/2026-12-22_06-39-45 --episodes 10 --video\n"
         "  dqnrepro-evaluate outputs/cartpole/2026-12-22_06-39-45/seed0/policy.pt --seed 7\n"
         "  dqnrepro-evaluate 5a78817ce47d4a80b2f3ce8614341221 --store sqlite:///mlflow.db --log",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "source", help="a job or agent folder, a policy.pt or checkpoint.pt, a run id or models:/<id>"
+        "source",
+        help="last (the newest trained job under outputs/ or multirun/), a job or agent folder, a policy.pt "
+        "or checkpoint.pt, a run id or models:/<id>",
     )
     p.add_argument("--episodes", type=int, default=10, help="episodes per agent (default 10)")
     p.add_argument(
@@ -135,7 +139,7 @@ def agents_of(source: str, store: str | None, only_seed: int | None, best: bool 
     ``best``, each one's policy of its best periodic evaluation."""
     from dqnrepro.config import ConfigError
 
-    path = Path(source)
+    path = newest_job() if source == LAST else Path(source)
     if path.exists():
         agents = _agents_in_folder(path, best) if path.is_dir() else [_agent_of_file(path, path.parent.name)]
     elif RUN_ID.match(source) or MODEL_URI.match(source):
@@ -150,6 +154,29 @@ def agents_of(source: str, store: str | None, only_seed: int | None, best: bool 
         if not agents:
             raise ConfigError(f"--agent {only_seed}: no agent of seed {only_seed} in {source!r}")
     return agents
+
+
+LAST = "last"
+JOB_GLOBS = (
+    "outputs/*/*/seed*/policy.pt",
+    "multirun/*/*/*/seed*/policy.pt",
+)  # Hydra's folders for runs, sweeps
+
+
+def newest_job(root: Path | None = None) -> Path:
+    """``last``: the job folder under ``outputs/`` or ``multirun/`` (of the folder the command runs in)
+    whose agent finished most recently (its ``seed<N>/policy.pt``, written when an agent finishes): a
+    refused or still-running job, which has none, is never picked."""
+    from dqnrepro.config import ConfigError
+
+    root = root or Path.cwd()
+    policies = [p for pattern in JOB_GLOBS for p in root.glob(pattern) if p.is_file() and not p.is_symlink()]
+    if not policies:
+        raise ConfigError(
+            f"last: no trained job under {root / 'outputs'} or {root / 'multirun'} (a job's "
+            "seed<N>/policy.pt is written when its agent finishes); give the job's folder or a run id"
+        )
+    return max(policies, key=lambda p: p.stat().st_mtime).parent.parent
 
 
 def _agents_in_folder(folder: Path, best: bool = False) -> list[Agent]:
@@ -202,7 +229,7 @@ def _agent_of_file(path: Path, label: str) -> Agent:
         ) from None
     if isinstance(payload, dict) and payload.get("kind") == POLICY_KIND:
         spec, online = read_policy(path)
-        return Agent(label, spec, online, spec.get("trained", {}).get("run_id"))
+        return Agent(_label(label, spec), spec, online, spec.get("trained", {}).get("run_id"))
     if isinstance(payload, dict) and payload.get("kind") == "population":
         raise ConfigError(
             f"{str(path)!r} is a population checkpoint (a job's whole state, to resume from): evaluate the "
@@ -214,7 +241,18 @@ def _agent_of_file(path: Path, label: str) -> Agent:
         raise ConfigError(f"{str(path)!r} is neither a dqnrepro policy nor an agent's checkpoint")
     online = {k: v.clone() for k, v in payload["online"].items()}  # off the mapped file
     spec = _spec_of_config(payload["config"], str(path), payload)
-    return Agent(label, spec, online, payload.get("run_id"))
+    return Agent(_label(label, spec), spec, online, payload.get("run_id"))
+
+
+def _label(label: str, spec: dict[str, Any]) -> str:
+    """An agent as its folder names it (``seed0``, ``3/seed1``), or, for a file moved out of its job, as
+    its run is named (``cartpole/seed0``) from what the file says of itself."""
+    if re.fullmatch(r"(.+/)?seed\d+", label):
+        return label
+    trained = spec.get("trained", {})
+    if trained.get("seed") is not None:
+        return f"{trained.get('experiment') or 'agent'}/seed{trained['seed']}"
+    return label or "agent"
 
 
 def _spec_of_config(config: dict, where: str, payload: dict) -> dict[str, Any]:
