@@ -21,7 +21,7 @@ EXAMPLES = (
     "dqnrepro-train +experiment=lunarlander plan=true num_seeds=10   # its cost first, nothing written",
     "dqnrepro-train -m +experiment=cartpole seed=0,10 num_seeds=10   # a sweep (Hydra multirun)",
     "dqnrepro-train +experiment=cartpole learner=qr optimizer=rmsprop agent.gamma=0.98",
-    "dqnrepro-evaluate outputs/cartpole/<date_time> --episodes 10 --video",
+    "dqnrepro-evaluate last --episodes 10 --video               # the newest trained job",
 )
 
 
