@@ -112,3 +112,32 @@ def test_the_bar_keeps_the_return_at_80_columns_and_a_stop_on_solving_is_said(tm
     assert len(stop) == 1 and stop[0].startswith("seed 0: stops at env step "), done.stdout[-2000:]
     assert f"policy: {tmp_path / 'job' / 'seed0' / 'policy.pt'}" in done.stdout
     assert "training episodes at 500:" in done.stdout and "(the paper's success rate)" in done.stdout
+
+
+def test_help_lists_every_groups_keys_and_one_groups_options_whole():
+    from dqnrepro.usage import group_help, help_text
+
+    page = help_text(["--help"])
+    for line in (
+        "    env.num_envs=1              int    E, the envs each agent acts in at once (budgets and periods "
+        "sum them)",
+        "    replay.n_step=1          int    >1: n-step returns (Sutton 1988; Rainbow, Hessel et al. 2018), "
+        "cut at episode ends",
+        "    optimizer.lr=1.0e-3      float",
+    ):
+        assert line in page.splitlines(), line
+    assert (
+        "  exploration=linear: Linear decay (Mnih et al. 2015: 1.0 -> 0.1 over the first 1M frames), after "
+        "an optional warm-up at `start`." in page
+    )  # the header's whole first sentence, not cut at "et al."
+    one = help_text(["--help", "optimizer"]).splitlines()
+    assert one[0] == "optimizer (default adam): optimizer=OPTION, then optimizer.KEY=VALUE for its keys"
+    assert [line.split(":")[0].strip() for line in one if line.startswith("  optimizer=")] == [
+        "optimizer=adam",
+        "optimizer=adamw",
+        "optimizer=radam",
+        "optimizer=rmsprop",
+    ]
+    assert "    optimizer.centered=true  bool" in one
+    assert "(plugins" not in group_help("learner") and "learner=munchausen:" in group_help("learner")
+    assert "not a component group" in group_help("optimiser")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 
-from dqnrepro.usage import HELP_FLAGS, train_help
+from dqnrepro.usage import HELP_FLAGS, help_text
 
 
 def _credentials_moved() -> None:
@@ -28,7 +28,7 @@ def train() -> None:
     _credentials_moved()
     argv = sys.argv[1:]
     if HELP_FLAGS & set(argv):
-        print(train_help())
+        print(help_text(argv))
         return
     from dqnrepro import fast
 

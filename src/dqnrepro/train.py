@@ -25,7 +25,7 @@ from dqnrepro import fast, hydra_errors, uris, usage
 if __name__ == "__main__":  # a store's password leaves the command line before Hydra records it
     sys.argv[1:] = uris.credentials_to_environment(sys.argv[1:], os.environ)
 if __name__ == "__main__" and usage.HELP_FLAGS & set(sys.argv[1:]):  # read from the config files
-    sys.exit(print(usage.train_help()))
+    sys.exit(print(usage.help_text(sys.argv[1:])))
 if __name__ == "__main__" and not {"-m", "--multirun"} & set(sys.argv[1:]) and not fast.off_in(sys.argv[1:]):
     # A fast path (dqnrepro.fast): MLflow's import (longer than torch's) runs in its own process while this
     # one imports torch, composes the config and builds the components (a sweep's launcher uses MLflow)

@@ -25,16 +25,36 @@ EXAMPLES = (
 )
 
 
+# a full stop that ends a sentence: not "et al.", "e.g.", "i.e.", "vs.", nor one inside parentheses
+SENTENCE_END = re.compile(r"(?<!\bal)(?<!\be\.g)(?<!\bi\.e)(?<!\bvs)\.(?![^(]*\))(\s|$)")
+
+
 def _header_line(path: Path) -> str:
-    """The first comment line of a config file that is not Hydra's package directive."""
+    """The first sentence of a config file's header (its comment lines before the first key, Hydra's
+    package directive left out), whole: cut at a word only past ``HEADER_WIDTH`` x 2 characters."""
+    words: list[str] = []
     for line in path.read_text().splitlines():
         text = line.strip()
         if not text.startswith("#"):
             break
         text = text.lstrip("#").strip()
-        if text and not text.startswith("@package"):
-            return text if len(text) <= HEADER_WIDTH else text[: HEADER_WIDTH - 3].rsplit(" ", 1)[0] + " ..."
-    return ""
+        if text.startswith("@package"):
+            continue
+        if not text:
+            if words:
+                break
+            continue
+        words += text.split()
+        sentence = " ".join(words)
+        end = SENTENCE_END.search(sentence)
+        if end:
+            return _cut(sentence[: end.start() + 1])
+    return _cut(" ".join(words))
+
+
+def _cut(text: str) -> str:
+    limit = 2 * HEADER_WIDTH
+    return text if len(text) <= limit else text[: limit - 4].rsplit(" ", 1)[0] + " ..."
 
 
 def _defaults(train_yaml: str) -> dict[str, str]:
@@ -62,6 +82,79 @@ def _keys(train_yaml: str) -> list[str]:
             lines.append((f"{section}.{key}", value, comment or ""))
     width = max(len(f"{k}={v}") for k, v, _ in lines)
     return [f"  {f'{k}={v}':<{width}}  {c}".rstrip() for k, v, c in lines]
+
+
+def _type_of(value: str) -> str:
+    import yaml
+
+    try:
+        loaded = yaml.safe_load(value)
+    except yaml.YAMLError:
+        return "str"
+    return {bool: "bool", int: "int", float: "float", type(None): "null", list: "list"}.get(
+        type(loaded), "str"
+    )
+
+
+def option_keys(path: Path) -> list[tuple[str, str, str, str]]:
+    """An option's own keys as (key, value, type, comment): its top-level scalars and lists (``_target_``
+    and nested sections left out), each comment whole, its continuation lines joined."""
+    keys: list[tuple[str, str, str, str]] = []
+    for line in path.read_text().splitlines():
+        match = re.match(r"^([a-z][a-z0-9_]*):\s*([^#]*?)\s*(?:#\s*(.*))?$", line)
+        if match:
+            key, value, comment = match.groups()
+            if value and key not in ("defaults",):
+                keys.append((key, value, _type_of(value), comment or ""))
+            continue
+        more = re.match(r"^\s+#\s*(.*)$", line)
+        if more and keys and line.index("#") > 0 and keys[-1][3]:
+            key, value, kind, comment = keys[-1]
+            keys[-1] = (key, value, kind, f"{comment} {more.group(1)}")
+    return keys
+
+
+def _group_lines(folder: Path, options: list[str], extra: list[Path]) -> list[str]:
+    """Each option of a group with its keys (``group.key=value  type  comment``)."""
+    out = []
+    for option in options:
+        path = next(
+            (
+                c / folder.name / f"{option}.yaml"
+                for c in (folder.parent, *extra)
+                if (c / folder.name / f"{option}.yaml").is_file()
+            ),
+            None,
+        )
+        if path is None:
+            continue
+        out.append(f"  {folder.name}={option}: {_header_line(path)}".rstrip())
+        rows = [(f"{folder.name}.{k}={v}", kind, c) for k, v, kind, c in option_keys(path)]
+        width = max((len(r[0]) for r in rows), default=0)
+        out += [f"    {k:<{width}}  {kind:<5}  {c}".rstrip() for k, kind, c in rows]
+    return out
+
+
+def help_topic(argv: list[str]) -> str | None:
+    """``--help GROUP``: the word after the flag, when there is one."""
+    for i, arg in enumerate(argv[:-1]):
+        if arg in HELP_FLAGS and not argv[i + 1].startswith("-"):
+            return argv[i + 1]
+    return None
+
+
+def group_help(group: str, conf: Path | None = None) -> str:
+    """``dqnrepro-train --help GROUP``: every option of one group and each option's keys."""
+    conf = conf or CONF_DIR
+    extra = [p.path for p in found_conf_dirs()] if conf == CONF_DIR else []
+    defaults = _defaults((conf / "train.yaml").read_text())
+    if group not in defaults:
+        groups = ", ".join(sorted(defaults))
+        return f"dqnrepro-train --help {group}: not a component group (the groups: {groups})"
+    options = sorted({f.stem for c in (conf, *extra) for f in (c / group).glob("*.yaml")})
+    ordered = [defaults[group]] + [o for o in options if o != defaults[group]]
+    head = f"{group} (default {defaults[group]}): {group}=OPTION, then {group}.KEY=VALUE for its keys"
+    return "\n".join([head, *_group_lines(conf / group, ordered, extra)])
 
 
 def train_help(conf: Path | None = None) -> str:
@@ -95,6 +188,9 @@ def train_help(conf: Path | None = None) -> str:
         plugged = sorted(f.stem for c in extra for f in (c / folder.name).glob("*.yaml"))
         shown = " | ".join(ordered) + (f"  (plugins: {' | '.join(plugged)})" if plugged else "")
         out.append(f"  {folder.name:<14} {shown}")
+    out += ["", "each group's default and its keys (dqnrepro-train --help GROUP: every option's):"]
+    for folder in groups:
+        out += _group_lines(folder, [defaults[folder.name]], extra)
     out += ["", "keys (key=value; conf/train.yaml):", *_keys(train_yaml), "", "examples:"]
     out += [f"  {line}" for line in EXAMPLES]
     out += [
@@ -103,3 +199,9 @@ def train_help(conf: Path | None = None) -> str:
         'tab completion: eval "$(dqnrepro-train -sc install=bash)"',
     ]
     return "\n".join(out)
+
+
+def help_text(argv: list[str]) -> str:
+    """What ``--help`` prints: one group's page (``--help GROUP``) or the whole page."""
+    topic = help_topic(argv)
+    return group_help(topic) if topic else train_help()
