@@ -19,7 +19,9 @@ def test_short_run_leaves_params_metrics_tags_and_artifacts(train, client, tmp_p
     assert [a.seed for a in result.agents] == [5, 6]
     for agent in result.agents:
         run = client.get_run(agent.run_id)
-        assert run.info.run_name == f"cartpole_corrected/seed{agent.seed}"
+        # named by the preset, what the overrides change (shortened) and the seed
+        label = "batch_size=32 gradient_steps=1 learning_starts=64 +4 more"
+        assert run.info.run_name == f"cartpole_corrected/{label}/seed{agent.seed}"
         assert run.info.status == "FINISHED"
         tags = run.data.tags
         assert tags["study"] == result.study and tags["seed"] == str(agent.seed)
@@ -98,9 +100,9 @@ def test_cli_logs_to_mlflow_db_in_the_current_folder(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     assert (tmp_path / "mlflow.db").exists() and not (tmp_path / "mlruns").exists()
     assert f"sqlite:///{tmp_path.resolve()}/mlflow.db" in out.stdout
-    assert "checkpoints:" in out.stdout and "final eval" in out.stdout
+    assert "  checkpoint: " in out.stdout and "final greedy eval" in out.stdout
     bar = out.stderr.replace("\r", "\n").splitlines()
-    assert any("300/300" in line and "eps=" in line and "sps=" in line and "ret=" in line for line in bar)
+    assert any("300/300" in line and " eps " in line and " sps " in line and " ret " in line for line in bar)
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
     runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
     assert len(runs) == 1 and runs[0].info.status == "FINISHED"
@@ -299,3 +301,40 @@ def test_episodes_csv_is_what_pandas_wrote():
     for chosen in (records, records[:1], []):
         expected = pd.DataFrame(chosen, columns=EPISODE_COLUMNS).to_csv(index=False)
         assert episodes_csv(chosen) == expected
+
+
+def test_runs_are_named_by_what_sets_them_apart_and_a_sweeps_parent_by_its_sweep(tmp_path):
+    from dqnrepro.job import run_name
+
+    assert run_name("cartpole", "+experiment=cartpole", 0) == "cartpole/seed0"  # the preset as it is
+    assert run_name("cartpole", "+experiment=cartpole learner=qr optimizer.lr=3e-4", 1) == (
+        "cartpole/learner=qr optimizer.lr=3e-4/seed1"
+    )
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dqnrepro.train",
+            "-m",
+            "+experiment=cartpole_corrected",
+            "smoke=true",
+            "optimizer.lr=1e-3,5e-4",
+            f"tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=subprocess_env(),
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    runs = client.search_runs([client.get_experiment_by_name("cartpole_corrected").experiment_id])
+    names = sorted(r.info.run_name for r in runs)
+    assert names == [
+        "cartpole_corrected/optimizer.lr=0.0005/seed0",
+        "cartpole_corrected/optimizer.lr=0.001/seed0",
+        "cartpole_corrected/sweep optimizer.lr=1e-3,5e-4",
+    ], names
+    children = [r for r in runs if r.data.tags.get("sweep") != "parent"]
+    assert all(r.data.tags.get("smoke") == "true" for r in children)  # a check that it runs, tagged

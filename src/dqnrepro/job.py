@@ -110,8 +110,7 @@ class Job:
 
     def start_agent_runs(self, seeds: list[int]) -> None:
         """Start the MLflow runs of ``seeds`` (tagged, with every parameter and the config files)."""
-        label = self.sweep.job_label(self.variant) if self.sweep is not None else ""
-        names = [f"{self.name}/{label}/seed{s}" if label else f"{self.name}/seed{s}" for s in seeds]
+        names = [run_name(self.name, self.variant, s, self.sweep) for s in seeds]
         try:
             runs = self.tracker.start_runs(
                 seeds, names, [self.run_tags[s] for s in seeds], flatten(self.resolved)
@@ -145,6 +144,32 @@ class Job:
     @property
     def checkpoint_path(self) -> Path:
         return self.out / POPULATION_CHECKPOINT
+
+
+RUN_LABEL_CHARS = 64  # of what sets a run apart in its name; the rest said as "+N more"
+SHORT_SECTIONS = ("agent.", "budget.", "eval.", "logging.", "checkpoint.")  # shown by their keys alone
+
+
+def run_name(experiment: str, variant: str, seed: int, sweep: SweepContext | None = None) -> str:
+    """``cartpole/env_steps=3000 learner=qr/seed0``: the preset, the overrides that set the job apart from
+    it (in a sweep, from the launch's shared ones; the preset itself and bookkeeping left out), shortened,
+    and the seed. A resumed job keeps its runs and their names."""
+    overrides = sweep.job_label(variant).split() if sweep is not None else variant.split()
+    shown = []
+    for o in overrides:
+        key, _, value = o.lstrip("+~").partition("=")
+        if key == "experiment" or o == "default":
+            continue
+        short = next((key[len(p) :] for p in SHORT_SECTIONS if key.startswith(p)), key)
+        shown.append(f"{short}={value}")
+    label = ""
+    for i, part in enumerate(shown):
+        more = f" +{len(shown) - i} more"
+        if len(label) + len(part) + 1 > RUN_LABEL_CHARS - (len(more) if i < len(shown) - 1 else 0):
+            label += more
+            break
+        label = f"{label} {part}".strip()
+    return f"{experiment}/{label}/seed{seed}" if label else f"{experiment}/seed{seed}"
 
 
 def variant_of(overrides: list[str]) -> str:
@@ -309,6 +334,8 @@ def _run_tags(
     if job_num is not None:
         extra["hydra.job.num"] = str(job_num)
     extra["resume_checkpoint"] = str(job.checkpoint_path)
+    if job.resolved.get("smoke") is True:  # a check that a preset runs, never a result: reports leave it out
+        extra["smoke"] = "true"
     source = {**git_state(), **machine_state()}
     used = registry.plugins_used(job.resolved)
     if used:  # the plugins whose components the job names: distribution, version, commit

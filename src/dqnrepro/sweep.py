@@ -200,7 +200,7 @@ class SweepCallback(Callback):
         self.tracker = Tracker(uri, name)
         parent = self.tracker.client.create_run(
             self.tracker.experiment_id,
-            run_name=f"{name}/sweep",
+            run_name=sweep_run_name(name, config),
             tags={
                 "study": study,
                 "sweep": "parent",
@@ -235,6 +235,14 @@ class SweepCallback(Callback):
         os.environ.pop(ENV_VAR, None)
         if failed:
             sys.exit(1)
+
+
+def sweep_run_name(name: str, config: DictConfig) -> str:
+    """``cartpole/sweep seed=0,1 learner=dqn,qr``: the parent run named by what its sweep sweeps."""
+    _, swept = split_overrides(list(config.hydra.overrides.task))
+    swept.update(searched_params(config))
+    what = " ".join(f"{k.lstrip('+~')}={v}" for k, v in swept.items())
+    return f"{name}/sweep {what}"[:120].rstrip() if what else f"{name}/sweep"
 
 
 def split_overrides(overrides: list[str]) -> tuple[list[str], dict[str, str]]:
