@@ -85,6 +85,8 @@ def _per_variant_bars(
         ax.set_xlabel("round (seed)")
         ax.set_ylim(*(limits or (low, top)))
         ax.ticklabel_format(axis="y", style="plain", useOffset=False)
+        if len(d) and (d[column] == 0).all():  # no bar to see: said, not an empty box
+            ax.text(0.5, 0.5, f"every round: 0\n({ylabel})", transform=ax.transAxes, ha="center", va="center")
     axes[0][0].set_ylabel(ylabel)
     fig.suptitle(title)
     return fig
@@ -93,7 +95,12 @@ def _per_variant_bars(
 def success_rate_bars(per_run: pd.DataFrame, colours: dict) -> Figure:
     d = per_run.assign(success_pct=100 * per_run["success_rate"])
     return _per_variant_bars(
-        d, "success_pct", "episodes at the max score (%)", "Success rate per round", colours, (0.0, 100.0)
+        d,
+        "success_pct",
+        "training episodes at the max score (%)",
+        "Success rate per round",
+        colours,
+        (0.0, 100.0),
     )
 
 

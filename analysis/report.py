@@ -135,9 +135,14 @@ def to_html(page: str, own: set[str] | None = None) -> str:
     return md.convert(page)
 
 
-def _ci(estimate: float, low: float, high: float, fmt: str = "{:.1f}") -> str:
+MIN_CI_ROUNDS = 3  # a bootstrap over fewer rounds is their min and max, not an interval
+
+
+def _ci(estimate: float, low: float, high: float, fmt: str = "{:.1f}", n: int | None = None) -> str:
     if np.isnan(estimate):
         return "n/a"
+    if n is not None and n < MIN_CI_ROUNDS:
+        return f"{fmt.format(estimate)} [n too small]"
     if np.isnan(low):
         return fmt.format(estimate)
     return f"{fmt.format(estimate)} [{fmt.format(low)}, {fmt.format(high)}]"
@@ -215,9 +220,11 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                 if d["env_steps"].notna().any()
                 else "n/a",
                 "success rate % [95% CI]": _ci(
-                    100 * rate.mean(), 100 * float(rate_ci[0]), 100 * float(rate_ci[1])
+                    100 * rate.mean(), 100 * float(rate_ci[0]), 100 * float(rate_ci[1]), n=rate.size
                 ),
-                "mean score [95% CI]": _ci(mean_score.mean(), float(score_ci[0]), float(score_ci[1])),
+                "mean score [95% CI]": _ci(
+                    mean_score.mean(), float(score_ci[0]), float(score_ci[1]), n=mean_score.size
+                ),
                 "median first max-score episode": (
                     f"{median_first:.0f} ({reached}/{len(d)} reached)"
                     if np.isfinite(median_first)
@@ -225,7 +232,9 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                 ),
                 "last-100 mean": f"{d['last100_mean'].mean():.1f}",
                 "learning-curve area per env step [95% CI]": (
-                    _ci(float(area.mean()), float(area_ci[0]), float(area_ci[1])) if area.size else "n/a"
+                    _ci(float(area.mean()), float(area_ci[0]), float(area_ci[1]), n=area.size)
+                    if area.size
+                    else "n/a"
                 ),
                 "env steps to a 100-episode mean >= threshold (median)": (
                     f"{median_to_solved:.0f} ({solved_runs}/{len(d)} reached)"
@@ -233,7 +242,9 @@ def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
                     else f"not reached by half ({solved_runs}/{len(d)} reached)"
                 ),
                 "final eval IQM [95% CI]": (
-                    _ci(float(iqm(final)), float(final_ci[0]), float(final_ci[1])) if final.size else "n/a"
+                    _ci(float(iqm(final)), float(final_ci[0]), float(final_ci[1]), n=final.size)
+                    if final.size
+                    else "n/a"
                 ),
                 "final eval mean": f"{final.mean():.1f}" if final.size else "n/a",
                 "solved (eval >= threshold) [95% Wilson CI]": _solved(d),
@@ -401,6 +412,35 @@ def _md_table(df: pd.DataFrame) -> str:
     return shown.rename(columns=md_text).to_markdown(index=False, floatfmt=".3g")
 
 
+VERDICT_COLUMNS = (
+    "variant",
+    "seeds",
+    "solved (eval >= threshold) [95% Wilson CI]",
+    "final eval IQM [95% CI]",
+    "time to solve, env steps: median [IQR]",
+)
+MAIN_COLUMNS = (
+    "variant",
+    "seeds",
+    "episodes (median)",
+    "env steps (median)",
+    "success rate % [95% CI]",
+    "mean score [95% CI]",
+    "last-100 mean",
+    "final eval mean",
+)
+
+
+def page_tables(table: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """The summary as the page shows it: the verdict first, then the paper's measures, then the rest (a
+    table of 20+ columns runs past the page)."""
+    verdict = table[[c for c in VERDICT_COLUMNS if c in table]]
+    main = table[[c for c in MAIN_COLUMNS if c in table]]
+    shown = set(VERDICT_COLUMNS) | set(MAIN_COLUMNS)
+    more = table[["variant", *[c for c in table if c not in shown]]]
+    return verdict, main, more
+
+
 def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float) -> str:
     d = study.data
     now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -424,7 +464,28 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
         shared = md_code(d.shared_overrides)
         lines += [f"Overrides shared by every variant (left out of their names): {shared}", ""]
     lines += [f"Note: {md_text(n)}." for n in d.notes] + ([""] if d.notes else [])
-    lines += ["## Summary per variant", "", _md_table(study.table), ""]
+    verdict, main, more = page_tables(study.table)
+    lines += [
+        "## Verdict",
+        "",
+        "Each round's final greedy evaluation on fresh episodes against the env's solved score: the seeds "
+        f"that solved it (95% Wilson interval), the IQM of their scores (95% bootstrap interval, from "
+        f"{MIN_CI_ROUNDS} rounds on), and how long solving took.",
+        "",
+        _md_table(verdict),
+        "",
+        "## Summary per variant",
+        "",
+        "Success rate is the seed paper's: the share of a round's *training* episodes (exploring) that "
+        "reached the max score; the verdict above is the greedy evaluation's.",
+        "",
+        _md_table(main),
+        "",
+        "More per variant (all of it in summary.csv):",
+        "",
+        _md_table(more),
+        "",
+    ]
     if study.replication is not None:
         rep = study.replication
         lines += [
@@ -444,10 +505,11 @@ def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float
     lines += [
         "## The paper's figures",
         "",
-        f"![Success rate per round]({drawn['success']})",
+        f"![Success rate per round: training episodes at the max score]({drawn['success']})",
         "",
-        "Share of each round's training episodes that reached the maximum score (CartPole: 500); the "
-        "dashed line is the mean over rounds.",
+        "Success rate (the paper's): the share of each round's *training* episodes that reached the maximum "
+        "score (CartPole: 500); the dashed line is the mean over rounds. Training explores, so this is not "
+        "the greedy evaluation of the verdict.",
         "",
         f"![Average score per round]({drawn['mean_score']})",
         "",
@@ -584,10 +646,12 @@ def fetch_videos(client, study: Study, folder: Path) -> dict[str, str]:
     return videos
 
 
-def build_report(client, tracking_uri: str, study: str, experiment: str | None, out: Path) -> Path:
+def build_report(
+    client, tracking_uri: str, study: str, experiment: str | None, out: Path, smoke: bool = False
+) -> Path:
     """Write reports/<study>/ and return the folder."""
     start = time.perf_counter()
-    data = load_study(client, study, experiment, without_credentials(tracking_uri))
+    data = load_study(client, study, experiment, without_credentials(tracking_uri), include_smoke=smoke)
     s = analyse(data)
     folder = out / _slug(study)
     folder.mkdir(parents=True, exist_ok=True)
@@ -607,16 +671,32 @@ def build_report(client, tracking_uri: str, study: str, experiment: str | None, 
     (folder / "report.md").write_text(page)
     title = html.escape(f"dqnrepro study {study}")
     (folder / "report.html").write_text(HTML.format(title=title, body=to_html(page, set(drawn.values()))))
-    print(f"study {study!r}: {len(data.runs)} run(s), {len(s.labels)} variant(s) -> {folder / 'report.md'}")
+    print(f"study {study!r}: {len(data.runs)} run(s), {len(s.labels)} variant(s) -> {folder / 'report.html'}")
     if not data.left_out.empty:
         for r in data.left_out.itertuples():
             print(f"  left out {r.run_name} ({r.status}): {r.reason}")
     for note in data.notes:
         print(f"  note: {note}")
-    print(s.table.to_string(index=False))
+    print(console_table(page_tables(s.table)[0]))
+    print(f"  (every column: {folder / 'summary.csv'})")
     if s.replication is not None:
-        print(s.replication[["claim", s.paper_label, "verdict"]].to_string(index=False))
+        print(console_table(s.replication[["claim", s.paper_label, "verdict"]]))
     return folder
+
+
+CONSOLE_COLUMNS = 100
+
+
+def console_table(table: pd.DataFrame) -> str:
+    """A table for the terminal, at most ``CONSOLE_COLUMNS`` wide: one block per row (named by its first
+    column) when a row would run past it."""
+    text = table.to_string(index=False)
+    if max(len(line) for line in text.splitlines()) <= CONSOLE_COLUMNS:
+        return text
+    first, blocks = table.columns[0], []
+    for row in table.to_dict("records"):
+        blocks += [f"  {row[first]}"] + [f"    {k}: {v}" for k, v in row.items() if k != first]
+    return "\n".join(line[:CONSOLE_COLUMNS] for line in blocks)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -630,6 +710,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--experiment", default=None, help="only runs of this MLflow experiment")
     parser.add_argument("--newest", action="store_true", help="only the newest study")
     parser.add_argument("--out", type=Path, default=Path("reports"))
+    parser.add_argument(
+        "--smoke", action="store_true", help="report smoke=true runs too (left out by default)"
+    )
     args = parser.parse_args(argv)
     uri = args.store or default_store()
     try:
@@ -643,6 +726,12 @@ def main(argv: list[str] | None = None) -> int:
             if known.empty:
                 where = f"experiment {args.experiment!r}" if args.experiment else uri
                 raise ReportError(f"no dqnrepro runs in {where}: train first (make train, make study)")
+            if not args.smoke:  # a study of smoke=true checks alone is no result
+                known = known[~known["smoke"].astype(bool)]
+            if known.empty:
+                raise ReportError(
+                    "only smoke=true runs in the store (checks, not results): --smoke reports them"
+                )
             studies = list(known["study"].head(1) if args.newest else known["study"])
     except ReportError as err:
         print(f"report: {err}", file=sys.stderr)
@@ -650,7 +739,7 @@ def main(argv: list[str] | None = None) -> int:
     failed = 0
     for study in studies:  # one study's failure, whatever it is, does not stop the others
         try:
-            build_report(client, uri, study, args.experiment, args.out)
+            build_report(client, uri, study, args.experiment, args.out, smoke=args.smoke)
         except ReportError as err:
             print(f"report: {err}", file=sys.stderr)
             failed += 1

@@ -153,12 +153,13 @@ def list_studies(client: MlflowClient, experiment: str | None = None) -> pd.Data
             "experiment": experiments[r.info.experiment_id],
             "status": r.info.status,
             "start_time": r.info.start_time,
+            "smoke": r.data.tags.get("smoke") == "true",
         }
         for r in _search(client, list(experiments), "")
         if "study" in r.data.tags and r.data.tags.get("sweep") != "parent"
     ]
     if not rows:
-        return pd.DataFrame(columns=["study", "experiments", "runs", "finished", "newest"])
+        return pd.DataFrame(columns=["study", "experiments", "runs", "finished", "newest", "smoke"])
     df = pd.DataFrame(rows)
     return (
         df.groupby("study")
@@ -167,6 +168,7 @@ def list_studies(client: MlflowClient, experiment: str | None = None) -> pd.Data
             runs=("status", "size"),
             finished=("status", lambda s: int((s == "FINISHED").sum())),
             newest=("start_time", "max"),
+            smoke=("smoke", "all"),  # every run a smoke=true check: not a study to report unless asked
         )
         .reset_index()
         .sort_values("newest", ascending=False, ignore_index=True)
@@ -222,7 +224,11 @@ def _number(value: str | None) -> float:
 
 
 def load_study(
-    client: MlflowClient, study: str, experiment: str | None = None, tracking_uri: str = ""
+    client: MlflowClient,
+    study: str,
+    experiment: str | None = None,
+    tracking_uri: str = "",
+    include_smoke: bool = False,
 ) -> StudyRuns:
     experiments = _experiments(client, experiment)
     found = [
@@ -254,6 +260,10 @@ def load_study(
         if r.info.status != "FINISHED":
             reason = tags.get("status_reason", "")
             left_out.append({**base, "status": r.info.status, "reason": reason or "did not finish"})
+            continue
+        if tags.get("smoke") == "true" and not include_smoke:
+            reason = "a smoke=true check, never a result (--smoke reports it)"
+            left_out.append({**base, "status": r.info.status, "reason": reason})
             continue
         scores = _metric_history(client, r.info.run_id, EPISODE_METRIC)
         ended_at = _metric_history(client, r.info.run_id, EPISODE_STEP_METRIC).reindex(scores.index)

@@ -470,3 +470,27 @@ def test_a_store_that_is_not_one_is_refused_untouched(tmp_path, capsys, monkeypa
     assert time.monotonic() - started < 30 and "cannot read the MLflow store http://127.0.0.1" in err
     assert "s3cret" not in err
     assert not (tmp_path / "r").exists()
+
+
+def test_the_page_leads_with_the_verdict_and_no_interval_is_drawn_from_two_rounds(store, tmp_path, capsys):
+    uri, client, exp = store
+    for seed in (0, 1):  # two rounds of a study, and a smoke check that is no result
+        log_run(client, exp, "two", "+experiment=cartpole_paper", seed, SCORES[seed], FINALS[seed])
+    smoke = log_run(client, exp, "two", "+experiment=cartpole_paper smoke=true", 2, SCORES[3], 500.0)
+    client.set_tag(smoke, "smoke", "true")
+    client.set_tag(log_run(client, exp, "only-smoke", "smoke=true", 0, [5.0], 9.0), "smoke", "true")
+    assert main(["--store", uri, "--out", str(tmp_path / "reports")]) == 0  # the smoke-only study skipped
+    said = capsys.readouterr().out
+    assert "only-smoke" not in said and not (tmp_path / "reports" / "only-smoke").exists()
+    assert f"-> {tmp_path / 'reports' / 'two' / 'report.html'}" in said
+    tables = [
+        line for line in said.splitlines() if str(tmp_path) not in line
+    ]  # paths are as long as they are
+    assert all(len(line) <= 100 for line in tables), max(tables, key=len)
+    page = (tmp_path / "reports" / "two" / "report.md").read_text()
+    headings = re.findall(r"^## (.+)$", page, flags=re.M)
+    assert headings[:2] == ["Verdict", "Summary per variant"], headings
+    verdict = page.split("## Verdict")[1].split("## ")[0]
+    assert r"0/2 \[0, 66\]%" in verdict and r"150.0 \[n too small\]" in verdict  # IQM of 100 and 200, n = 2
+    assert "a smoke=true check, never a result" in page  # left out, and said so
+    assert "*training* episodes" in page
