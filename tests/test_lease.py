@@ -109,6 +109,8 @@ def test_two_jobs_taking_one_run_at_once_one_wins_the_other_is_refused_naming_it
             outcome[i] = "won"
         except ConfigError as err:
             outcome[i] = str(err)
+        except Exception as err:  # anything else is a failure of the test, said as such
+            outcome[i] = f"unexpected {type(err).__name__}: {err}"
 
     threads = [threading.Thread(target=take, args=(i,)) for i in range(2)]
     for t in threads:

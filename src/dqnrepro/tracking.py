@@ -618,7 +618,7 @@ class Tracker:
         for seed in reopen:  # every run looked at before any is changed
             run_id = run_ids[seed]
             try:
-                runs[seed] = self.client.get_run(run_id)
+                runs[seed] = self._call(self.client.get_run, run_id)  # a store another job holds: waited for
             except MlflowException as err:
                 raise ConfigError(
                     f"resume: run {run_id} of the checkpoint is not in {self.tracking_uri} "
@@ -677,8 +677,9 @@ class Tracker:
                 self.release_leases()
                 raise self._held_elsewhere(run.info.run_id, holder)
             for lease in leases_of(tags):  # an expired lease of a job that is gone: tidied away
-                if lease.owner != self.owner:
-                    self._call(self.client.delete_tag, run.info.run_id, lease_tag(lease.owner, 0, 0)[0])
+                if lease.owner != self.owner and lease.alive() is not None:
+                    with contextlib.suppress(Exception):  # gone already (another resume tidied it)
+                        self._call(self.client.delete_tag, run.info.run_id, lease_tag(lease.owner, 0, 0)[0])
         self._lease_checked = time.monotonic()
 
     def _held_elsewhere(self, run_id: str, holder: Any) -> ConfigError:
