@@ -65,9 +65,9 @@ test-fast: install ## the inner-loop subset (-m fast: tests/conftest.py's FAST_F
 characterise: install ## record this machine's behaviour-guard entry from the reference commit (a git worktree), for committing; ARGS="--reference <commit>" after a change of numerics its issue names
 	$(BIN)/python tests/characterise.py $(ARGS)
 
-report: install ## reports/<study>/report.md and .html from MLflow (STORE=..., else MLFLOW_TRACKING_URI; STUDY=..., EXPERIMENT=...)
+report: install ## reports/<experiment>/report.html from MLflow, one per experiment (STORE=...; STUDY=..., EXPERIMENT=..., ARGS="--by launch" or "--smoke")
 	$(BIN)/python -m analysis.report --store "$$STORE" --out "$$REPORTS" \
-		$(if $(STUDY),--study "$$STUDY") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$$EXPERIMENT")
+		$(if $(STUDY),--study "$$STUDY") $(if $(filter command line,$(origin EXPERIMENT)),--experiment "$$EXPERIMENT") $(ARGS)
 
 pages: install ## the docs pages that quote results, from the ledger in results/ alone (no MLflow store, no training)
 	$(BIN)/python -m analysis.pages

@@ -647,11 +647,13 @@ def fetch_videos(client, study: Study, folder: Path) -> dict[str, str]:
 
 
 def build_report(
-    client, tracking_uri: str, study: str, experiment: str | None, out: Path, smoke: bool = False
+    client, tracking_uri: str, study: str | None, experiment: str | None, out: Path, smoke: bool = False
 ) -> Path:
-    """Write reports/<study>/ and return the folder."""
+    """Write reports/<study>/ (``study`` None: every launch of ``experiment`` as one study, in
+    reports/<experiment>/) and return the folder."""
     start = time.perf_counter()
     data = load_study(client, study, experiment, without_credentials(tracking_uri), include_smoke=smoke)
+    study = data.study
     s = analyse(data)
     folder = out / _slug(study)
     folder.mkdir(parents=True, exist_ok=True)
@@ -711,6 +713,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--newest", action="store_true", help="only the newest study")
     parser.add_argument("--out", type=Path, default=Path("reports"))
     parser.add_argument(
+        "--by",
+        choices=("experiment", "launch"),
+        default="experiment",
+        help="without --study: one report per experiment (every launch of a preset, its settings as "
+        "variants; the default) or one per launch (its study tag)",
+    )
+    parser.add_argument(
         "--smoke", action="store_true", help="report smoke=true runs too (left out by default)"
     )
     args = parser.parse_args(argv)
@@ -733,13 +742,19 @@ def main(argv: list[str] | None = None) -> int:
                     "only smoke=true runs in the store (checks, not results): --smoke reports them"
                 )
             studies = list(known["study"].head(1) if args.newest else known["study"])
+            if args.by == "experiment" and not args.newest:  # one report per experiment, its launches in it
+                studies = list(dict.fromkeys(e for names in known["experiments"] for e in names.split(", ")))
     except ReportError as err:
         print(f"report: {err}", file=sys.stderr)
         return 2
     failed = 0
+    whole = not args.study and args.by == "experiment" and not args.newest
     for study in studies:  # one study's failure, whatever it is, does not stop the others
         try:
-            build_report(client, uri, study, args.experiment, args.out, smoke=args.smoke)
+            if whole:  # ``study`` names an experiment here
+                build_report(client, uri, None, study, args.out, smoke=args.smoke)
+            else:
+                build_report(client, uri, study, args.experiment, args.out, smoke=args.smoke)
         except ReportError as err:
             print(f"report: {err}", file=sys.stderr)
             failed += 1

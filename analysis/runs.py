@@ -225,17 +225,26 @@ def _number(value: str | None) -> float:
 
 def load_study(
     client: MlflowClient,
-    study: str,
+    study: str | None,
     experiment: str | None = None,
     tracking_uri: str = "",
     include_smoke: bool = False,
 ) -> StudyRuns:
     experiments = _experiments(client, experiment)
-    found = [
-        r
-        for r in _search(client, list(experiments), tag_filter("study", study))
-        if r.data.tags.get("study") == study and r.data.tags.get("sweep") != "parent"
-    ]
+    if study is None:  # every launch of the experiment: one study, its settings as the variants
+        assert experiment is not None, "a whole experiment's runs are read by its name"
+        study = experiment
+        found = [
+            r
+            for r in _search(client, list(experiments), "")
+            if "study" in r.data.tags and r.data.tags.get("sweep") != "parent"
+        ]
+    else:
+        found = [
+            r
+            for r in _search(client, list(experiments), tag_filter("study", study))
+            if r.data.tags.get("study") == study and r.data.tags.get("sweep") != "parent"
+        ]
     if not found:
         known = list_studies(client, experiment)
         listing = ", ".join(known["study"].head(15)) or "none"

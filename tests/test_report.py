@@ -430,7 +430,7 @@ def test_one_studys_failure_does_not_stop_the_others(store, tmp_path, capsys):
     fill_known(client, exp, "second")
     (tmp_path / "r").mkdir()
     (tmp_path / "r" / "first").write_text("a file where the study's folder would go")
-    assert main(["--store", uri, "--out", str(tmp_path / "r")]) == 1
+    assert main(["--store", uri, "--out", str(tmp_path / "r"), "--by", "launch"]) == 1
     assert "report: study 'first' failed (FileExistsError" in capsys.readouterr().err
     assert (tmp_path / "r" / "second" / "report.html").is_file()
     assert (tmp_path / "r" / "first").read_text() == "a file where the study's folder would go"
@@ -479,7 +479,9 @@ def test_the_page_leads_with_the_verdict_and_no_interval_is_drawn_from_two_round
     smoke = log_run(client, exp, "two", "+experiment=cartpole_paper smoke=true", 2, SCORES[3], 500.0)
     client.set_tag(smoke, "smoke", "true")
     client.set_tag(log_run(client, exp, "only-smoke", "smoke=true", 0, [5.0], 9.0), "smoke", "true")
-    assert main(["--store", uri, "--out", str(tmp_path / "reports")]) == 0  # the smoke-only study skipped
+    assert (
+        main(["--store", uri, "--out", str(tmp_path / "reports"), "--by", "launch"]) == 0
+    )  # smoke-only: none
     said = capsys.readouterr().out
     assert "only-smoke" not in said and not (tmp_path / "reports" / "only-smoke").exists()
     assert f"-> {tmp_path / 'reports' / 'two' / 'report.html'}" in said
@@ -494,3 +496,21 @@ def test_the_page_leads_with_the_verdict_and_no_interval_is_drawn_from_two_round
     assert r"0/2 \[0, 66\]%" in verdict and r"150.0 \[n too small\]" in verdict  # IQM of 100 and 200, n = 2
     assert "a smoke=true check, never a result" in page  # left out, and said so
     assert "*training* episodes" in page
+
+
+def test_make_report_by_default_is_one_report_per_experiment_its_launches_as_variants(
+    store, tmp_path, capsys
+):
+    uri, client, exp = store
+    for study, variant in (
+        ("launch-1", "+experiment=cartpole_paper"),
+        ("launch-2", "+experiment=cartpole_paper agent.gamma=0.9"),
+    ):
+        for seed in (0, 1, 2):
+            log_run(client, exp, study, variant, seed, SCORES[seed], FINALS[seed])
+    assert main(["--store", uri, "--out", str(tmp_path / "reports")]) == 0
+    assert sorted(p.name for p in (tmp_path / "reports").iterdir()) == ["cartpole_paper"]  # one, not two
+    summary = pd.read_csv(tmp_path / "reports" / "cartpole_paper" / "summary.csv")
+    assert len(summary) == 2 and set(summary["seeds"]) == {3}  # each launch's settings a variant
+    assert main(["--store", uri, "--out", str(tmp_path / "per-launch"), "--by", "launch"]) == 0
+    assert sorted(p.name for p in (tmp_path / "per-launch").iterdir()) == ["launch-1", "launch-2"]
