@@ -237,7 +237,7 @@ def test_a_store_whose_disk_fills_mid_run_is_named_as_full_waited_for_a_bounded_
         f"mount -t tmpfs -o size=4m tmpfs {full} && {make_store} && ({fill} || true)",
         f"tracking_uri=sqlite:///{store}",
         f"output_dir={tmp_path / 'out'}",
-        "budget.env_steps=20000",
+        "budget.env_steps=6000",  # ~300 episodes: their metrics outgrow the 48 kB left
         "logging.server_wait_s=2",
         "logging.flush_every_s=0.2",
         "logging.mlflow_process=inline",
