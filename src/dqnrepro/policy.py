@@ -199,15 +199,7 @@ def rebuild(spec: dict[str, Any], online: dict[str, torch.Tensor], device: torch
     check_spaces_match(env, spec)
     obs_shape, n_actions = tuple(spec["observation"]["shape"]), int(spec["actions"])
     check_size(cfg, obs_shape, n_actions, online, device)
-    network = build(
-        cfg,
-        "network",
-        obs_shape=obs_shape,
-        n_actions=n_actions,
-        num_agents=1,
-        init_generators=torch_generators([0], "network"),
-        **learner_network_settings(cfg),
-    ).to(device)
+    network = _network(cfg, obs_shape, n_actions, init_generators=torch_generators([0], "network")).to(device)
     learner: PopulationLearner = build(
         cfg,
         "learner",
@@ -231,6 +223,19 @@ def rebuild(spec: dict[str, Any], online: dict[str, torch.Tensor], device: torch
     return Policy(spec, env, learner, device)
 
 
+def _network(cfg: Any, obs_shape: tuple, n_actions: int, **extra: Any) -> torch.nn.Module:
+    """One agent's network as training built it (its learner's head settings included)."""
+    return build(
+        cfg,
+        "network",
+        obs_shape=obs_shape,
+        n_actions=n_actions,
+        num_agents=1,
+        **learner_network_settings(cfg),
+        **extra,
+    )
+
+
 PLAYING_COPIES = 3  # the online weights, the target network a learner holds, the file's tensors
 MEMORY_SHARE = 0.8  # of what the machine has, as training's max_memory_fraction defaults to
 
@@ -242,14 +247,7 @@ def check_size(
     many numbers as the file's weights, and playing it fits in memory (a crafted spec of 200,000-wide
     layers would otherwise allocate until the machine gives out)."""
     with torch.device("meta"):
-        network = build(
-            cfg,
-            "network",
-            obs_shape=obs_shape,
-            n_actions=n_actions,
-            num_agents=1,
-            **learner_network_settings(cfg),
-        )
+        network = _network(cfg, obs_shape, n_actions)
     built = sum(t.numel() for t in network.state_dict().values())
     given = sum(t.numel() for t in online.values())
     if built != given:
