@@ -152,6 +152,18 @@ def subprocess_env(**extra: str) -> dict[str, str]:
     return {**os.environ, "MLFLOW_DISABLE_TELEMETRY": "true", "PYTHONPATH": str(ROOT / "src"), **extra}
 
 
+def train_cli(args: list[str], cwd: Path, timeout: int = 300, **env: str) -> subprocess.CompletedProcess:
+    """``python -m dqnrepro.train ARGS`` in ``cwd``, as a user runs it: its exit status and its output."""
+    return subprocess.run(
+        [sys.executable, "-m", "dqnrepro.train", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=subprocess_env(**env),
+    )
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -12,7 +12,7 @@ import torch
 from hydra.errors import ConfigCompositionException, HydraException
 from mlflow.tracking import MlflowClient
 
-from conftest import compose_config, subprocess_env
+from conftest import compose_config, subprocess_env, train_cli
 from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.config import ConfigError
 from dqnrepro.train import run_training
@@ -434,20 +434,14 @@ def test_a_job_refused_after_composition_leaves_every_file_as_it_was(case, tmp_p
     (tmp_path / "kept" / "notes.txt").write_text("mine too")
     before = _tree(tmp_path)
     override, message = JOB_REFUSALS[case]
-    out = subprocess.run(
+    out = train_cli(
         [
-            sys.executable,
-            "-m",
-            "dqnrepro.train",
             "+experiment=cartpole_corrected",
             "logging.server_wait_s=1",
             override.format(d=tmp_path, port=_free_port()),
         ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
+        tmp_path,
         timeout=180,
-        env=subprocess_env(),
     )
     assert out.returncode == 2 and "dqnrepro: configuration error:" in out.stderr, out.stderr[-2000:]
     assert message in out.stderr and "Traceback" not in out.stderr, out.stderr[-2000:]
@@ -456,22 +450,16 @@ def test_a_job_refused_after_composition_leaves_every_file_as_it_was(case, tmp_p
 
 
 def test_an_accepted_job_keeps_its_log_and_hydra_record_in_its_own_folder(tmp_path):
-    out = subprocess.run(
+    out = train_cli(
         [
-            sys.executable,
-            "-m",
-            "dqnrepro.train",
             "+experiment=cartpole_corrected",
             "budget.env_steps=1500",
             "eval.episodes=1",
             "logging.progress=false",
             f"output_dir={tmp_path / 'job'}",
         ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
+        tmp_path,
         timeout=180,
-        env=subprocess_env(),
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert not (tmp_path / "outputs").exists()  # no second folder holding only Hydra's files

@@ -8,7 +8,7 @@ import sys
 import pytest
 from mlflow.tracking import MlflowClient
 
-from conftest import ROOT, SMOKE, subprocess_env
+from conftest import ROOT, SMOKE, subprocess_env, train_cli
 
 LOG_EVERY = 50  # SMOKE's logging.train_every_env_steps
 ENV_STEPS = 300
@@ -136,22 +136,16 @@ def test_ui_screenshot_of_a_sweep_comparison(tmp_path):
 def test_a_sweep_with_one_bad_job_is_refused_before_any_job_trains(tmp_path):
     """Every job is checked as its run will be (``expansion.check_every_job``), once per distinct config:
     job 1's gamma refuses the sweep before job 0 trains, its store exists or any folder is made."""
-    done = subprocess.run(
+    done = train_cli(
         [
-            sys.executable,
-            "-m",
-            "dqnrepro.train",
             "-m",
             "+experiment=cartpole_corrected",
             "smoke=true",
             "seed=range(0,500)",  # 1,000 jobs, two distinct configs: two compositions
             "agent.gamma=0.99,1.5",
         ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
+        tmp_path,
         timeout=120,
-        env=subprocess_env(),
     )
     assert done.returncode == 2, done.stderr[-2000:]
     assert (

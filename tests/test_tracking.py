@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
-from conftest import SMOKE, compose_config, subprocess_env
+from conftest import SMOKE, compose_config, subprocess_env, train_cli
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.tracking import PARAM_VALUE_LIMIT, TRUNCATION_MARKER, flatten, resolve_tracking_uri
 from dqnrepro.train import run_training
@@ -310,22 +310,16 @@ def test_runs_are_named_by_what_sets_them_apart_and_a_sweeps_parent_by_its_sweep
     assert run_name("cartpole", "+experiment=cartpole learner=qr optimizer.lr=3e-4", 1) == (
         "cartpole/learner=qr optimizer.lr=3e-4/seed1"
     )
-    done = subprocess.run(
+    done = train_cli(
         [
-            sys.executable,
-            "-m",
-            "dqnrepro.train",
             "-m",
             "+experiment=cartpole_corrected",
             "smoke=true",
             "optimizer.lr=1e-3,5e-4",
             f"tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}",
         ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
+        tmp_path,
         timeout=600,
-        env=subprocess_env(),
     )
     assert done.returncode == 0, done.stderr[-2000:]
     client = MlflowClient(f"sqlite:///{tmp_path / 'mlflow.db'}")

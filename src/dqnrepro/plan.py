@@ -161,13 +161,12 @@ def why_wide(shape: Shape, evals_vary: bool, ledger_rows: int) -> str:
         reasons.append("greedy evaluation episodes last between the pilot's length and the env's limit")
     if not reasons:
         return ""
-    centre = (
-        f"the point is the median of {ledger_rows} ledger row(s) of these settings"
-        if ledger_rows and (shape.stop_when_solved or shape.budget_episodes)
-        else "the point is midway (no ledger row of these settings)"
-        if shape.stop_when_solved or shape.budget_episodes
-        else "the point is midway"
-    )
+    if not (shape.stop_when_solved or shape.budget_episodes):  # the steps are fixed: no ledger is read
+        centre = "the point is midway"
+    elif ledger_rows:
+        centre = f"the point is the median of {ledger_rows} ledger row(s) of these settings"
+    else:
+        centre = "the point is midway (no ledger row of these settings)"
     return "; ".join(reasons) + "; " + centre
 
 
