@@ -239,7 +239,7 @@ def test_last_is_the_newest_trained_job_in_outputs_or_multirun(trained, tmp_path
     import os
     import shutil
 
-    from dqnrepro.evaluate import newest_job
+    from dqnrepro.agent_lookup import newest_job
 
     root, result = trained
     agent = result.agents[0].checkpoint.parent
