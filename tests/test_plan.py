@@ -13,7 +13,17 @@ from hydra import compose, initialize_config_dir
 
 from dqnrepro.config import CONF_DIR
 from dqnrepro.expansion import jobs_of
-from dqnrepro.plan import Shape, Timings, estimate, job_seconds, launch_seconds, steps_range
+from dqnrepro.launch_time import (
+    Estimate,
+    Shape,
+    Timings,
+    estimate,
+    job_seconds,
+    launch_estimate,
+    launch_seconds,
+    search_estimate,
+    steps_range,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -98,6 +108,14 @@ def test_jobs_start_as_lanes_come_free_in_hydras_order():
     assert launch_seconds([5, 5, 5], 1) == 15
 
 
+def test_a_launch_lays_each_end_of_its_jobs_ranges_on_the_lanes_and_a_search_rounds_its_trials():
+    jobs = [Estimate(5, 10, 20, {}), Estimate(5, 10, 20, {}), Estimate(1, 30, 40, {})]
+    launch = launch_estimate(jobs, 2)
+    assert (launch.low, launch.point, launch.high) == (6, 40, 60)
+    search = search_estimate([Estimate(5, 10, 20, {}), Estimate(1, 30, 40, {})], trials=5, lanes=2)
+    assert (search.low, search.point, search.high) == (3, 60, 120)  # 3 rounds of 2 trials at once
+
+
 def _config(overrides: list[str]):
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         return compose("train", overrides=overrides, return_hydra_config=True)
@@ -174,7 +192,8 @@ def test_plan_pilots_a_preset_from_the_users_own_config_dir(tmp_path):
 
 
 def test_a_plan_says_memory_in_mib_below_a_gib_and_why_a_range_is_wide():
-    from dqnrepro.plan import memory_text, why_wide
+    from dqnrepro.launch_time import why_wide
+    from dqnrepro.plan import memory_text
 
     assert memory_text(3 * 2**20) == "3 MiB" and memory_text(2.5 * 2**30) == "2.50 GiB"  # never "0.00 GiB"
     assert why_wide(shape(), evals_vary=False, ledger_rows=0) == ""  # a fixed budget: no range to explain
