@@ -5,63 +5,39 @@
     python -m analysis.report --newest --store http://127.0.0.1:5000
 
 Reads MLflow through its API only. Runs that are RUNNING, FAILED or KILLED, or that lack the
-per-episode metric, are listed in the report and left out of every number.
+per-episode metric, are listed in the report and left out of every number. The study's numbers are
+``analysis/study.py``'s, its page ``analysis/report_page.py``'s; this module draws the figures, copies
+the videos, writes the folder and is the command line:
+
+    build_report(client, uri, study, experiment, out)  one study's folder
+    figures_of(study), draw(study, folder)             every figure of a study, and saved
+    fetch_videos(client, study, folder)                each variant's median-seed video
+    check_study_name(study), default_store()           the command line's checks and default
+    console_table(table)                               a table for the terminal
+    main(argv)                                         ``python -m analysis.report``
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
-import html
 import os
 import re
 import shutil
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
-from xml.etree import ElementTree
 
-import markdown
 import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
-from markdown.treeprocessors import Treeprocessor
 from matplotlib.figure import Figure
 
 from analysis import figures
-from analysis.replication import PAPER_EXPERIMENT, replication_table
-from analysis.runs import (
-    ReportError,
-    StudyRuns,
-    list_studies,
-    load_study,
-    open_store,
-    short_labels,
-)
-from analysis.statistics import (
-    CONFIDENCE,
-    RANDOM_STATE,
-    REPS_CURVE,
-    REPS_POINT,
-    aggregate_estimates,
-    bootstrap_ci,
-    env_step_curve_band,
-    improvement_table,
-    iqm,
-    learning_curve_band,
-    mean,
-    median_first_success,
-    moving_average,
-    performance_profile,
-    run_summary,
-    wilson_interval,
-)
+from analysis.report_page import html_page, page_tables, write_page
+from analysis.runs import ReportError, list_studies, load_study, open_store
+from analysis.study import FINAL, Study, analyse, score_range
 from dqnrepro.uris import without_credentials
-
-FINAL = "final greedy evaluation score"
 
 
 def default_store() -> str:
@@ -81,23 +57,6 @@ def _slug(text: str) -> str:
 HASHED = re.compile(r".*-[0-9a-f]{8}")  # what a hashed name looks like: a text that does is hashed too
 
 
-def md_text(text: object) -> str:
-    """Text from the store (study, run and variant names, reasons, tags) as inert Markdown: no link, image,
-    HTML or autolink can form from it, and a table's cell stays one cell."""
-    out = str(text).replace("\\", "\\\\")
-    for char, escaped in (("[", "\\["), ("]", "\\]"), ("|", "\\|"), ("`", "\\`"), ("*", "\\*")):
-        out = out.replace(char, escaped)
-    return out.replace("<", "&lt;").replace(">", "&gt;").replace("\n", " ")
-
-
-def md_code(text: object) -> str:
-    """Text from the store as a code span (``x``), which nothing in the text can close."""
-    text = str(text).replace("\n", " ")
-    fence = "`" * (max((len(run) for run in re.findall(r"`+", text)), default=0) + 1)
-    pad = " " if text.startswith("`") or text.endswith("`") else ""
-    return f"{fence}{pad}{text}{pad}{fence}"
-
-
 def check_study_name(study: str) -> None:
     """A study becomes a folder under --out: refuse what would be a path (training refuses it too)."""
     if not study or study in (".", "..") or any(c in study for c in "/\\") or any(ord(c) < 32 for c in study):
@@ -105,237 +64,6 @@ def check_study_name(study: str) -> None:
             f"--study ({study!r}) must be a study name, not a path: no '/', '\\' or control characters, "
             "and not '.' or '..'"
         )
-
-
-class OwnFilesOnly(Treeprocessor):
-    """No live link or image but the report's own files: any other ``<a>`` or ``<img>`` (whatever text
-    from the store made it) becomes plain text."""
-
-    def __init__(self, md: markdown.Markdown, own: set[str]) -> None:
-        super().__init__(md)
-        self.own = own
-
-    def run(self, root: ElementTree.Element) -> None:
-        for element in root.iter():
-            if element.tag == "a" or (element.tag == "img" and element.get("src") not in self.own):
-                text = element.get("alt") if element.tag == "img" else None
-                element.tag = "span"
-                element.attrib.clear()
-                if text is not None:
-                    element.text = text
-
-
-def to_html(page: str, own: set[str] | None = None) -> str:
-    """The page's Markdown as HTML with any raw HTML in it (from run names, tags, study names: text
-    that came from the store) shown as text, never interpreted, and images only of ``own`` files."""
-    md = markdown.Markdown(extensions=["tables"])
-    md.preprocessors.deregister("html_block")
-    md.inlinePatterns.deregister("html")
-    md.treeprocessors.register(OwnFilesOnly(md, own or set()), "own_files_only", 0)
-    return md.convert(page)
-
-
-MIN_CI_ROUNDS = 3  # a bootstrap over fewer rounds is their min and max, not an interval
-
-
-def _ci(estimate: float, low: float, high: float, fmt: str = "{:.1f}", n: int | None = None) -> str:
-    if np.isnan(estimate):
-        return "n/a"
-    if n is not None and n < MIN_CI_ROUNDS:
-        return f"{fmt.format(estimate)} [n too small]"
-    if np.isnan(low):
-        return fmt.format(estimate)
-    return f"{fmt.format(estimate)} [{fmt.format(low)}, {fmt.format(high)}]"
-
-
-def _seconds(value: float) -> str:
-    return "n/a" if np.isnan(value) else f"{value:.0f}" if value >= 10 else f"{value:.2g}"
-
-
-@dataclass
-class Study:
-    """Everything the page shows, computed once."""
-
-    data: StudyRuns
-    per_run: pd.DataFrame
-    labels: list[str]
-    table: pd.DataFrame
-    estimates: pd.DataFrame
-    profiles: dict[str, pd.DataFrame]
-    improvement: pd.DataFrame
-    bands: dict[str, pd.DataFrame]
-    step_bands: dict[str, pd.DataFrame]  # the same curves by env step (empty where not logged)
-    names: dict[str, str]  # label -> its short name in figure legends
-    replication: pd.DataFrame | None
-    paper_label: str | None
-
-
-def per_run_table(data: StudyRuns) -> pd.DataFrame:
-    """One row per run: the paper's per-round figures computed from its episode scores."""
-    grouped = dict(tuple(data.episodes.groupby("run_id")))
-    rows = []
-    for run in data.runs.itertuples(index=False):
-        episodes = grouped[run.run_id].sort_values("episode")
-        summary = run_summary(
-            episodes["score"].to_numpy(),
-            run.success_score,
-            episodes["env_step"].to_numpy(),
-            run.solved_score,
-            run.env_steps,
-        )
-        rows.append({**run._asdict(), **summary})
-    return pd.DataFrame(rows)
-
-
-def _solved(runs: pd.DataFrame) -> str:
-    """``k/n [low, high]%``: the runs whose final eval reached the env's threshold, with a Wilson interval."""
-    k, n = int((runs["final_eval"] >= runs["solved_score"]).sum()), len(runs)
-    low, high = wilson_interval(k, n)
-    return f"{k}/{n} [{100 * low:.0f}, {100 * high:.0f}]%"
-
-
-def variant_table(per_run: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
-    rows = []
-    for label in labels:
-        d = per_run[per_run["label"] == label]
-        rate = d["success_rate"].to_numpy()
-        mean_score = d["mean_score"].to_numpy()
-        final = d["final_eval"].dropna().to_numpy()
-        first = d["first_success_episode"].to_numpy()
-        median_first = median_first_success(first)
-        reached = int(np.isfinite(first).sum())
-        to_solved = d["steps_to_solved_average"].to_numpy()
-        median_to_solved, solved_runs = median_first_success(to_solved), int(np.isfinite(to_solved).sum())
-        area = d["curve_area"].dropna().to_numpy()
-        area_ci = bootstrap_ci((area,), mean) if area.size else (np.nan, np.nan)
-        rate_ci = bootstrap_ci((rate,), mean)
-        score_ci = bootstrap_ci((mean_score,), mean)
-        final_ci = bootstrap_ci((final,), iqm) if final.size else (np.nan, np.nan)
-        rows.append(
-            {
-                "variant": label,
-                "seeds": len(d),
-                "episodes (median)": f"{d['episodes'].median():.0f}",
-                "env steps (median)": f"{d['env_steps'].median():.0f}"
-                if d["env_steps"].notna().any()
-                else "n/a",
-                "success rate % [95% CI]": _ci(
-                    100 * rate.mean(), 100 * float(rate_ci[0]), 100 * float(rate_ci[1]), n=rate.size
-                ),
-                "mean score [95% CI]": _ci(
-                    mean_score.mean(), float(score_ci[0]), float(score_ci[1]), n=mean_score.size
-                ),
-                "median first max-score episode": (
-                    f"{median_first:.0f} ({reached}/{len(d)} reached)"
-                    if np.isfinite(median_first)
-                    else f"not reached by half ({reached}/{len(d)} reached)"
-                ),
-                "last-100 mean": f"{d['last100_mean'].mean():.1f}",
-                "learning-curve area per env step [95% CI]": (
-                    _ci(float(area.mean()), float(area_ci[0]), float(area_ci[1]), n=area.size)
-                    if area.size
-                    else "n/a"
-                ),
-                "env steps to a 100-episode mean >= threshold (median)": (
-                    f"{median_to_solved:.0f} ({solved_runs}/{len(d)} reached)"
-                    if np.isfinite(median_to_solved)
-                    else f"not reached by half ({solved_runs}/{len(d)} reached)"
-                ),
-                "final eval IQM [95% CI]": (
-                    _ci(float(iqm(final)), float(final_ci[0]), float(final_ci[1]), n=final.size)
-                    if final.size
-                    else "n/a"
-                ),
-                "final eval mean": f"{final.mean():.1f}" if final.size else "n/a",
-                "solved (eval >= threshold) [95% Wilson CI]": _solved(d),
-                **time_to_solve_columns(d),
-                "wall time per run (s, median)": _seconds(d["wall_time_s"].median()),
-                "env steps/s (median)": f"{d['env_steps_per_s'].median():.0f}",
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _median_iqr(values: np.ndarray, fmt: str = "{:.0f}") -> str:
-    q1, median, q3 = np.percentile(values, [25, 50, 75])
-    return f"{fmt.format(median)} [{fmt.format(q1)}, {fmt.format(q3)}]"
-
-
-def time_to_solve_columns(d: pd.DataFrame) -> dict[str, str]:
-    """Time to solve over the variant's solved seeds (median [IQR]; the others counted apart: they never
-    solved), and what a solved seed cost: every seed's core seconds over the solved seeds' count."""
-    solved = d[(d["final_eval"] >= d["solved_score"]) & d["time_to_solve_env_steps"].notna()]
-    never = f"{len(d) - len(solved)}/{len(d)} never solved"
-    if solved.empty:
-        return {
-            "time to solve, env steps: median [IQR]": f"n/a ({never})",
-            "time to solve, core s: median [IQR]": "n/a",
-            "core s per solved seed": "n/a",
-        }
-    core = d["core_s"]
-    return {
-        "time to solve, env steps: median [IQR]": (
-            f"{_median_iqr(solved['time_to_solve_env_steps'].to_numpy())} ({never})"
-        ),
-        "time to solve, core s: median [IQR]": _median_iqr(
-            solved["time_to_solve_core_s"].to_numpy(), "{:.1f}"
-        ),
-        "core s per solved seed": f"{core.sum() / len(solved):.1f}" if core.notna().all() else "n/a",
-    }
-
-
-def score_range(per_run: pd.DataFrame) -> tuple[float, float]:
-    """The final scores' axis: from 0 (or the lowest final eval, for envs with negative returns such
-    as Acrobot's -500) to the success score (or the highest final eval, if above it)."""
-    finals = per_run["final_eval"].dropna()
-    low = min(0.0, float(finals.min())) if len(finals) else 0.0
-    high = max(float(per_run["success_score"].max()), float(finals.max()) if len(finals) else -np.inf)
-    return low, high if high > low else low + 1.0
-
-
-def analyse(data: StudyRuns) -> Study:
-    per_run = per_run_table(data)
-    experiments = per_run.groupby("label")["experiment"].first()
-    paper = [lbl for lbl, e in experiments.items() if e == PAPER_EXPERIMENT]
-    # the paper's preset first, then the others by name: the same order in every figure and table
-    labels = paper + sorted(lbl for lbl in experiments.index if lbl not in paper)
-    paper_label = paper[0] if paper else None
-    estimates, profiles, finals, bands, step_bands = [], {}, {}, {}, {}
-    low, top = score_range(per_run)
-    taus = np.linspace(low, top, 101)
-    for label in labels:
-        d = per_run[per_run["label"] == label]
-        final = d["final_eval"].dropna().to_numpy()
-        if final.size:
-            finals[label] = final
-            estimates.append(aggregate_estimates(final).assign(label=label))
-            profiles[label] = performance_profile(final, taus)
-        # learning curves over the episodes every run of the variant has
-        runs = data.episodes[data.episodes["label"] == label]
-        curves = [g.sort_values("episode")["score"].to_numpy() for _, g in runs.groupby("run_id")]
-        common = min(len(c) for c in curves)
-        bands[label] = learning_curve_band(np.stack([moving_average(c)[:common] for c in curves]))
-        total = d.set_index("run_id")["env_steps"]
-        step_bands[label] = env_step_curve_band(
-            [
-                (g["score"].to_numpy(), g["env_step"].to_numpy(), float(total[run_id]))
-                for run_id, g in runs.sort_values("episode").groupby("run_id")
-            ]
-        )
-    return Study(
-        data,
-        per_run,
-        labels,
-        variant_table(per_run, labels),
-        pd.concat(estimates, ignore_index=True) if estimates else pd.DataFrame(),
-        profiles,
-        improvement_table(finals) if len(finals) > 1 else pd.DataFrame(),
-        bands,
-        step_bands,
-        short_labels(labels),
-        replication_table(per_run, data.episodes, paper_label) if paper_label else None,
-        paper_label,
-    )
 
 
 def _save(fig: Figure, folder: Path, name: str) -> str:
@@ -405,219 +133,6 @@ def draw(study: Study, folder: Path) -> dict[str, str]:
     return {key: _save(fig, folder, name) for key, (fig, name) in figures_of(study).items()}
 
 
-def _md_table(df: pd.DataFrame) -> str:
-    """A table whose text cells (from the store) are inert Markdown."""
-    text = df.select_dtypes(include=["object", "string"]).columns
-    shown = df.assign(**{c: df[c].map(lambda v: v if pd.isna(v) else md_text(v)) for c in text})
-    return shown.rename(columns=md_text).to_markdown(index=False, floatfmt=".3g")
-
-
-VERDICT_COLUMNS = (
-    "variant",
-    "seeds",
-    "solved (eval >= threshold) [95% Wilson CI]",
-    "final eval IQM [95% CI]",
-    "time to solve, env steps: median [IQR]",
-)
-MAIN_COLUMNS = (
-    "variant",
-    "seeds",
-    "episodes (median)",
-    "env steps (median)",
-    "success rate % [95% CI]",
-    "mean score [95% CI]",
-    "last-100 mean",
-    "final eval mean",
-)
-
-
-def page_tables(table: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """The summary as the page shows it: the verdict first, then the paper's measures, then the rest (a
-    table of 20+ columns runs past the page)."""
-    verdict = table[[c for c in VERDICT_COLUMNS if c in table]]
-    main = table[[c for c in MAIN_COLUMNS if c in table]]
-    shown = set(VERDICT_COLUMNS) | set(MAIN_COLUMNS)
-    more = table[["variant", *[c for c in table if c not in shown]]]
-    return verdict, main, more
-
-
-def write_page(study: Study, drawn: dict[str, str], folder: Path, build_s: float) -> str:
-    d = study.data
-    now = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    lines = [
-        f"# Study {md_code(d.study)}",
-        "",
-        f"{len(d.runs)} finished run(s) in {len(study.labels)} variant(s), read from "
-        f"{md_code(d.tracking_uri)} on {now}. A *round* is one independent run (one seed), as in the seed "
-        "paper.",
-        "",
-    ]
-    if not d.left_out.empty:
-        lines += [
-            f"**Left out ({len(d.left_out)} run(s))**: not finished or not usable; none of their data is "
-            "in any number below.",
-            "",
-            _md_table(d.left_out),
-            "",
-        ]
-    if d.shared_overrides:
-        shared = md_code(d.shared_overrides)
-        lines += [f"Overrides shared by every variant (left out of their names): {shared}", ""]
-    lines += [f"Note: {md_text(n)}." for n in d.notes] + ([""] if d.notes else [])
-    verdict, main, more = page_tables(study.table)
-    lines += [
-        "## Verdict",
-        "",
-        "Each round's final greedy evaluation on fresh episodes against the env's solved score: the seeds "
-        f"that solved it (95% Wilson interval), the IQM of their scores (95% bootstrap interval, from "
-        f"{MIN_CI_ROUNDS} rounds on), and how long solving took.",
-        "",
-        _md_table(verdict),
-        "",
-        "## Summary per variant",
-        "",
-        "Success rate is the seed paper's: the share of a round's *training* episodes (exploring) that "
-        "reached the max score; the verdict above is the greedy evaluation's.",
-        "",
-        _md_table(main),
-        "",
-        "More per variant (all of it in summary.csv):",
-        "",
-        _md_table(more),
-        "",
-    ]
-    if study.replication is not None:
-        rep = study.replication
-        lines += [
-            "## Replication of the seed paper",
-            "",
-            '"Reviving DeepMind\'s DQN: A Replication Study" (DQN on CartPole-v1, 10 rounds x 1000 '
-            f"episodes). Column {md_code(study.paper_label)} is the paper's algorithm as its code ran; "
-            "the verdict applies the test in the next column to it. The other columns measure the same "
-            "thing for the study's other variants (the corrected and tuned presets when `make study` ran "
-            "them). Budgets differ (the paper's preset trains 1000 episodes, the others a fixed number of "
-            "env steps; see the summary table), so compare training-episode rates with that in mind; the "
-            "final greedy evaluation below is the like-for-like comparison.",
-            "",
-            _md_table(rep),
-            "",
-        ]
-    lines += [
-        "## The paper's figures",
-        "",
-        f"![Success rate per round: training episodes at the max score]({drawn['success']})",
-        "",
-        "Success rate (the paper's): the share of each round's *training* episodes that reached the maximum "
-        "score (CartPole: 500); the dashed line is the mean over rounds. Training explores, so this is not "
-        "the greedy evaluation of the verdict.",
-        "",
-        f"![Average score per round]({drawn['mean_score']})",
-        "",
-        f"![Score box plot per round]({drawn['boxplot']})",
-        "",
-        f"![Score distribution]({drawn['distribution']})",
-        "",
-    ]
-    for label in study.labels:
-        lines += [f"![Learning curves of {md_text(label)}]({drawn[f'curves:{label}']})", ""]
-    with_video = [label for label in study.labels if f"video:{label}" in drawn]
-    if with_video:
-        lines += [
-            "## The learned policies",
-            "",
-            "The first greedy evaluation episode of each variant's median seed (by final eval), recorded "
-            "with `eval.video=true`.",
-            "",
-        ]
-        for label in with_video:
-            lines += [
-                f"![{md_text(label)}]({drawn[f'video:{label}']})",
-                "",
-                f"{md_code(label)}: {drawn[f'video_seed:{label}']}",
-                "",
-            ]
-    lines += [
-        "## Statistics that hold up",
-        "",
-        f"![Mean learning curve]({drawn['mean_curve']})",
-        "",
-        "Mean over rounds of each round's 100-episode moving average, over the episodes every round of "
-        f"the variant has, with a {CONFIDENCE:.0%} percentile-bootstrap band across rounds.",
-        "",
-    ]
-    if "step_curve" in drawn:
-        lines += [
-            f"![Mean learning curve by env step]({drawn['step_curve']})",
-            "",
-            "The same average against env steps (sample efficiency, as RL papers compare it): at env step "
-            "t, each round's average of the episodes that ended by t; drawn up to the shortest round's "
-            "env steps.",
-            "",
-        ]
-    if any(name != label for label, name in study.names.items()):
-        legend = pd.DataFrame({"in the figures": list(study.names.values()), "variant": list(study.names)})
-        lines += ["Figure legends use short names:", "", _md_table(legend), ""]
-    if "aggregates" in drawn:
-        est = study.estimates.assign(
-            value=[_ci(e, lo, hi) for e, lo, hi in study.estimates[["estimate", "low", "high"]].to_numpy()]
-        ).pivot(index="label", columns="metric", values="value")
-        est = est.reindex(
-            index=[x for x in study.labels if x in est.index], columns=["IQM", "mean", "median"]
-        )
-        lines += [
-            f"![Aggregates of the final score]({drawn['aggregates']})",
-            "",
-            f"Final score = the {FINAL} of each run (its greedy policy after training).",
-            "",
-            _md_table(est.reset_index().rename(columns={"label": "variant"})),
-            "",
-            f"![Performance profile]({drawn['profile']})",
-            "",
-        ]
-    if "improvement" in drawn:
-        imp = study.improvement.assign(
-            **{
-                "P(X > Y) [95% CI]": [
-                    _ci(p, lo, hi, "{:.2f}")
-                    for p, lo, hi in study.improvement[["P(X > Y)", "low", "high"]].to_numpy()
-                ]
-            }
-        )[["X", "Y", "P(X > Y) [95% CI]"]]
-        lines += [f"![Probability of improvement]({drawn['improvement']})", "", _md_table(imp), ""]
-    lines += [
-        "## Definitions",
-        "",
-        "- Success rate: share of a round's training episodes whose score reached the environment's "
-        "maximum (`env.success_score`); mean over rounds, with its bootstrap CI.",
-        "- First max-score episode: 0-based index of a round's first such episode; the median counts a "
-        "round that never got there as later than any.",
-        "- IQM: mean of the middle 50% of runs; probability of improvement: Mann-Whitney U / (n_x n_y), "
-        "ties 1/2; performance profile: share of runs scoring >= tau (Agarwal et al. 2021, rliable's "
-        "definitions).",
-        f"- Intervals: {CONFIDENCE:.0%} percentile bootstrap over runs (scipy.stats.bootstrap; "
-        f"{REPS_POINT:,} resamples for point metrics and P(X > Y), {REPS_CURVE:,} for profiles and "
-        f"curves), random state {RANDOM_STATE}: the same runs give the same report.",
-        "",
-        f"Built in {build_s:.1f} s by `python -m analysis.report`. Tables as CSV beside this page.",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-HTML = """<!doctype html>
-<html><head><meta charset="utf-8"><title>{title}</title>
-<style>
-body {{ font-family: system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em; }}
-table {{ border-collapse: collapse; font-size: 0.85em; margin: 1em 0; }}
-th, td {{ border: 1px solid #ccc; padding: 4px 8px; text-align: left; vertical-align: top; }}
-th {{ background: #f3f3f3; }}
-img {{ max-width: 100%; }}
-code {{ background: #f3f3f3; padding: 0 3px; }}
-</style></head><body>
-{body}
-</body></html>
-"""
-
-
 VIDEO = "eval_video.gif"  # what eval.video logs to each run
 
 
@@ -669,10 +184,9 @@ def build_report(
         s.replication.to_csv(folder / "replication.csv", index=False)
     if not data.left_out.empty:
         data.left_out.to_csv(folder / "left_out.csv", index=False)
-    page = write_page(s, drawn, folder, time.perf_counter() - start)
+    page = write_page(s, drawn, time.perf_counter() - start)
     (folder / "report.md").write_text(page)
-    title = html.escape(f"dqnrepro study {study}")
-    (folder / "report.html").write_text(HTML.format(title=title, body=to_html(page, set(drawn.values()))))
+    (folder / "report.html").write_text(html_page(f"dqnrepro study {study}", page, set(drawn.values())))
     print(f"study {study!r}: {len(data.runs)} run(s), {len(s.labels)} variant(s) -> {folder / 'report.html'}")
     if not data.left_out.empty:
         for r in data.left_out.itertuples():

@@ -230,7 +230,64 @@ def load_study(
     tracking_uri: str = "",
     include_smoke: bool = False,
 ) -> StudyRuns:
+    """A study's usable runs and their episodes (``study`` None: every launch of ``experiment`` as one
+    study), with every run left out listed and why, and what some runs lacked said once in ``notes``."""
     experiments = _experiments(client, experiment)
+    study, found = _study_runs(client, experiments, study, experiment)
+    rows, episodes, left_out = [], [], []
+    missing: dict[str, list[str]] = {}
+    shared = _shared_overrides(found)
+    for r in found:
+        tags = r.data.tags
+        variant = tags.get("variant", "default")
+        seed_tag = tags.get("seed", "")
+        seed = int(seed_tag) if seed_tag.lstrip("-").isdigit() else -1
+        base = {"run_id": r.info.run_id, "run_name": r.info.run_name, "variant": variant, "seed": seed}
+        scores = pd.Series(dtype=float)
+        reason = _unusable(r, include_smoke)
+        if reason is None:
+            scores = _metric_history(client, r.info.run_id, EPISODE_METRIC)
+            reason = f"no {EPISODE_METRIC} metric (not a dqnrepro run?)" if scores.empty else None
+        if reason is not None:
+            left_out.append({**base, "status": r.info.status, "reason": reason})
+            continue
+        exp_name = experiments[r.info.experiment_id]
+        label = variant_label(exp_name, variant, shared)
+        rows.append(_run_row(r, base, exp_name, label, float(scores.max()), missing))
+        ended_at = _metric_history(client, r.info.run_id, EPISODE_STEP_METRIC).reindex(scores.index)
+        episodes.append(
+            pd.DataFrame(
+                {
+                    "run_id": r.info.run_id,
+                    "label": label,
+                    "seed": seed,
+                    "episode": scores.index.astype(int),
+                    "score": scores.to_numpy(),
+                    "env_step": ended_at.to_numpy(),  # NaN where a run did not log it
+                }
+            )
+        )
+    notes = [f"{len(ids)} run(s) lack {what}" for what, ids in missing.items()]
+    runs = _newest_of_each_seed(pd.DataFrame(rows, columns=RUN_COLUMNS), left_out)
+    if runs.empty:
+        reasons = "; ".join(f"{x['run_name']}: {x['status']}, {x['reason']}" for x in left_out[:10])
+        raise ReportError(f"study {study!r} has no finished dqnrepro runs to report: {reasons}")
+    return StudyRuns(
+        study,
+        tracking_uri,
+        runs.sort_values(["label", "seed"], ignore_index=True),
+        pd.concat([e for e in episodes if e["run_id"].iloc[0] in set(runs["run_id"])], ignore_index=True),
+        pd.DataFrame(left_out, columns=["run_id", "run_name", "variant", "seed", "status", "reason"]),
+        notes,
+        " ".join(sorted(shared)),
+    )
+
+
+def _study_runs(
+    client: MlflowClient, experiments: dict[str, str], study: str | None, experiment: str | None
+) -> tuple[str, list[Run]]:
+    """The study's name and its agents' runs (a sweep's parent run is no agent); none found lists the
+    studies there are."""
     if study is None:  # every launch of the experiment: one study, its settings as the variants
         assert experiment is not None, "a whole experiment's runs are read by its name"
         study = experiment
@@ -250,95 +307,69 @@ def load_study(
         listing = ", ".join(known["study"].head(15)) or "none"
         where = f"experiment {experiment!r}" if experiment else "the store"
         raise ReportError(f"no runs of study {study!r} in {where}; studies there (newest first): {listing}")
+    return study, found
 
-    rows, episodes, left_out = [], [], []
-    missing: dict[str, list[str]] = {}
+
+def _shared_overrides(found: list[Run]) -> frozenset[str]:
+    """The overrides every variant of the study has (none where there is one variant)."""
     variants = {r.data.tags.get("variant", "default") for r in found}
-    shared = (
-        frozenset.intersection(*(frozenset(_overrides(v)) for v in variants))
-        if len(variants) > 1
-        else frozenset()
-    )
-    for r in found:
-        tags, metrics, params = r.data.tags, r.data.metrics, r.data.params
-        exp_name = experiments[r.info.experiment_id]
-        variant = tags.get("variant", "default")
-        seed_tag = tags.get("seed", "")
-        seed = int(seed_tag) if seed_tag.lstrip("-").isdigit() else -1
-        base = {"run_id": r.info.run_id, "run_name": r.info.run_name, "variant": variant, "seed": seed}
-        if r.info.status != "FINISHED":
-            reason = tags.get("status_reason", "")
-            left_out.append({**base, "status": r.info.status, "reason": reason or "did not finish"})
-            continue
-        if tags.get("smoke") == "true" and not include_smoke:
-            reason = "a smoke=true check, never a result (--smoke reports it)"
-            left_out.append({**base, "status": r.info.status, "reason": reason})
-            continue
-        scores = _metric_history(client, r.info.run_id, EPISODE_METRIC)
-        ended_at = _metric_history(client, r.info.run_id, EPISODE_STEP_METRIC).reindex(scores.index)
-        if scores.empty:
-            left_out.append(
-                {
-                    **base,
-                    "status": r.info.status,
-                    "reason": f"no {EPISODE_METRIC} metric (not a dqnrepro run?)",
-                }
-            )
-            continue
-        final_eval = metrics.get("summary/final_eval_mean", metrics.get("eval/return_mean"))
-        if final_eval is None:
-            missing.setdefault("a final greedy evaluation (summary/final_eval_mean)", []).append(
-                r.info.run_id
-            )
-        wall = metrics.get("summary/wall_time_s")
-        if wall is None and r.info.end_time:
-            wall = (r.info.end_time - r.info.start_time) / 1000
-            missing.setdefault("summary/wall_time_s (the run's start and end times used)", []).append(
-                r.info.run_id
-            )
-        env_steps = metrics.get("summary/env_steps")
-        if env_steps is None:
-            env_steps = metrics.get("episode/env_step")  # the env step at which its last episode ended
-        sps = metrics.get("summary/env_steps_per_s")
-        if sps is None and env_steps and wall:
-            sps = env_steps / wall
-        success_score = _number(params.get("env.success_score"))
-        if np.isnan(success_score):
-            missing.setdefault("the param env.success_score (the scores' maximum used)", []).append(
-                r.info.run_id
-            )
-            success_score = float(scores.max())
-        label = variant_label(exp_name, variant, shared)
-        rows.append(
-            {
-                **base,
-                "experiment": exp_name,
-                "label": label,
-                "success_score": success_score,
-                "solved_score": _number(params.get("env.solved_score")),
-                "final_eval": float("nan") if final_eval is None else final_eval,
-                "wall_time_s": float("nan") if wall is None else wall,
-                "env_steps": float("nan") if env_steps is None else env_steps,
-                "env_steps_per_s": float("nan") if sps is None else sps,
-                **{name: float(metrics.get(f"summary/{name}", float("nan"))) for name in COST_METRICS},
-                "start_time": r.info.start_time,
-            }
+    if len(variants) < 2:
+        return frozenset()
+    return frozenset.intersection(*(frozenset(_overrides(v)) for v in variants))
+
+
+def _unusable(run: Run, include_smoke: bool) -> str | None:
+    """Why a run is no result, from its status and tags alone (None: it may be one)."""
+    if run.info.status != "FINISHED":
+        return run.data.tags.get("status_reason", "") or "did not finish"
+    if run.data.tags.get("smoke") == "true" and not include_smoke:
+        return "a smoke=true check, never a result (--smoke reports it)"
+    return None
+
+
+def _run_row(
+    r: Run, base: dict, experiment: str, label: str, best_score: float, missing: dict[str, list[str]]
+) -> dict:
+    """A usable run's row of ``RUN_COLUMNS``. A run from an older dqnrepro may lack a summary metric:
+    the nearest thing it logged stands in, and ``missing`` records which runs lacked what."""
+    metrics, params = r.data.metrics, r.data.params
+    final_eval = metrics.get("summary/final_eval_mean", metrics.get("eval/return_mean"))
+    if final_eval is None:
+        missing.setdefault("a final greedy evaluation (summary/final_eval_mean)", []).append(r.info.run_id)
+    wall = metrics.get("summary/wall_time_s")
+    if wall is None and r.info.end_time:
+        wall = (r.info.end_time - r.info.start_time) / 1000
+        missing.setdefault("summary/wall_time_s (the run's start and end times used)", []).append(
+            r.info.run_id
         )
-        episodes.append(
-            pd.DataFrame(
-                {
-                    "run_id": r.info.run_id,
-                    "label": label,
-                    "seed": seed,
-                    "episode": scores.index.astype(int),
-                    "score": scores.to_numpy(),
-                    "env_step": ended_at.to_numpy(),  # NaN where a run did not log it
-                }
-            )
-        )
-    notes = [f"{len(ids)} run(s) lack {what}" for what, ids in missing.items()]
-    runs = pd.DataFrame(rows, columns=RUN_COLUMNS)
-    # A study launched twice has two runs of the same variant and seed: the newest counts.
+    env_steps = metrics.get("summary/env_steps")
+    if env_steps is None:
+        env_steps = metrics.get("episode/env_step")  # the env step at which its last episode ended
+    sps = metrics.get("summary/env_steps_per_s")
+    if sps is None and env_steps and wall:
+        sps = env_steps / wall
+    success_score = _number(params.get("env.success_score"))
+    if np.isnan(success_score):
+        missing.setdefault("the param env.success_score (the scores' maximum used)", []).append(r.info.run_id)
+        success_score = best_score
+    return {
+        **base,
+        "experiment": experiment,
+        "label": label,
+        "success_score": success_score,
+        "solved_score": _number(params.get("env.solved_score")),
+        "final_eval": float("nan") if final_eval is None else final_eval,
+        "wall_time_s": float("nan") if wall is None else wall,
+        "env_steps": float("nan") if env_steps is None else env_steps,
+        "env_steps_per_s": float("nan") if sps is None else sps,
+        **{name: float(metrics.get(f"summary/{name}", float("nan"))) for name in COST_METRICS},
+        "start_time": r.info.start_time,
+    }
+
+
+def _newest_of_each_seed(runs: pd.DataFrame, left_out: list[dict]) -> pd.DataFrame:
+    """A study launched twice has two runs of the same variant and seed: the newest counts, the older
+    is listed in ``left_out``."""
     older = runs.duplicated(["label", "seed"], keep="last")
     for r in runs[older].itertuples():
         left_out.append(
@@ -351,16 +382,4 @@ def load_study(
                 "reason": "superseded by a newer run of the same variant and seed",
             }
         )
-    runs = runs[~older]
-    if runs.empty:
-        reasons = "; ".join(f"{x['run_name']}: {x['status']}, {x['reason']}" for x in left_out[:10])
-        raise ReportError(f"study {study!r} has no finished dqnrepro runs to report: {reasons}")
-    return StudyRuns(
-        study,
-        tracking_uri,
-        runs.sort_values(["label", "seed"], ignore_index=True),
-        pd.concat([e for e in episodes if e["run_id"].iloc[0] in set(runs["run_id"])], ignore_index=True),
-        pd.DataFrame(left_out, columns=["run_id", "run_name", "variant", "seed", "status", "reason"]),
-        notes,
-        " ".join(sorted(shared)),
-    )
+    return runs[~older]

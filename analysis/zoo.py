@@ -13,9 +13,11 @@ import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pandas as pd
+from omegaconf import OmegaConf
 
 from analysis.ledger import Ledger, machines, newest_settings
 from analysis.statistics import bootstrap_ci, iqm, performance_profile, wilson_interval
@@ -23,127 +25,17 @@ from analysis.statistics import bootstrap_ci, iqm, performance_profile, wilson_i
 SEEDS = list(range(1000, 1010))  # disjoint from every search's and check's seeds (presets' headers)
 EVAL_EPISODES = 10
 
-# RL Baselines3 Zoo's tuned settings (rl-baselines3-zoo hyperparams/dqn.yml and qrdqn.yml, the
-# versions behind its benchmark.md), by Gymnasium id; LunarLander's are for v2.
-RL_ZOO = {
-    "dqn": {
-        "CartPole-v1": dict(
-            n_timesteps=50_000,
-            learning_rate=2.3e-3,
-            batch_size=64,
-            buffer_size=100_000,
-            learning_starts=1000,
-            gamma=0.99,
-            target_update_interval=10,
-            train_freq=256,
-            gradient_steps=128,
-            exploration_fraction=0.16,
-            exploration_final_eps=0.04,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-        "Acrobot-v1": dict(
-            n_timesteps=100_000,
-            learning_rate=6.3e-4,
-            batch_size=128,
-            buffer_size=50_000,
-            learning_starts=0,
-            gamma=0.99,
-            target_update_interval=250,
-            train_freq=4,
-            gradient_steps=-1,
-            exploration_fraction=0.12,
-            exploration_final_eps=0.1,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-        "MountainCar-v0": dict(
-            n_timesteps=120_000,
-            learning_rate=4e-3,
-            batch_size=128,
-            buffer_size=10_000,
-            learning_starts=1000,
-            gamma=0.98,
-            target_update_interval=600,
-            train_freq=16,
-            gradient_steps=8,
-            exploration_fraction=0.2,
-            exploration_final_eps=0.07,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-        "LunarLander-v3": dict(
-            n_timesteps=100_000,
-            learning_rate=6.3e-4,
-            batch_size=128,
-            buffer_size=50_000,
-            learning_starts=0,
-            gamma=0.99,
-            target_update_interval=250,
-            train_freq=4,
-            gradient_steps=-1,
-            exploration_fraction=0.12,
-            exploration_final_eps=0.1,
-            policy_kwargs=dict(net_arch=[256, 256]),
-        ),
-    },
-    "qrdqn": {
-        "CartPole-v1": dict(
-            n_timesteps=50_000,
-            learning_rate=2.3e-3,
-            batch_size=64,
-            buffer_size=100_000,
-            learning_starts=1000,
-            gamma=0.99,
-            target_update_interval=10,
-            train_freq=256,
-            gradient_steps=128,
-            exploration_fraction=0.16,
-            exploration_final_eps=0.04,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=10),
-        ),
-        "Acrobot-v1": dict(
-            n_timesteps=100_000,
-            learning_rate=6.3e-4,
-            batch_size=128,
-            buffer_size=50_000,
-            learning_starts=0,
-            gamma=0.99,
-            target_update_interval=250,
-            train_freq=4,
-            gradient_steps=-1,
-            exploration_fraction=0.12,
-            exploration_final_eps=0.1,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
-        ),
-        "MountainCar-v0": dict(
-            n_timesteps=120_000,
-            learning_rate=4e-3,
-            batch_size=128,
-            buffer_size=10_000,
-            learning_starts=1000,
-            gamma=0.98,
-            target_update_interval=600,
-            train_freq=16,
-            gradient_steps=8,
-            exploration_fraction=0.2,
-            exploration_final_eps=0.07,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=25),
-        ),
-        # RL Zoo's QR-DQN LunarLander uses a linear lr schedule ("lin_1.5e-3"): decays to 0
-        "LunarLander-v3": dict(
-            n_timesteps=100_000,
-            learning_rate="lin_1.5e-3",
-            batch_size=128,
-            buffer_size=100_000,
-            learning_starts=10_000,
-            gamma=0.995,
-            target_update_interval=1,
-            train_freq=256,
-            gradient_steps=-1,
-            exploration_fraction=0.24,
-            exploration_final_eps=0.18,
-            policy_kwargs=dict(net_arch=[256, 256], n_quantiles=170),
-        ),
-    },
-}
+# RL Baselines3 Zoo's tuned settings, by algorithm (dqn, qrdqn) and Gymnasium id: data, in
+# zoo_hyperparams.yaml beside this file (shipped with the package).
+HYPERPARAMS = Path(__file__).with_name("zoo_hyperparams.yaml")
+
+
+def read_rl_zoo(path: Path = HYPERPARAMS) -> dict[str, dict[str, dict[str, Any]]]:
+    """RL Zoo's settings as plain dicts (what the peers' constructors are given)."""
+    return cast(dict, OmegaConf.to_container(OmegaConf.load(path)))
+
+
+RL_ZOO = read_rl_zoo()
 
 
 @dataclass

@@ -13,8 +13,9 @@ from matplotlib.text import Text
 from mlflow.tracking import MlflowClient
 from test_report import log_run
 
-from analysis.report import analyse, figures_of
+from analysis.report import figures_of
 from analysis.runs import load_study
+from analysis.study import analyse
 
 LONG = "+experiment=cartpole optimizer.lr=0.000912 agent.gamma=0.98 replay.capacity=50000"
 OTHERS = [

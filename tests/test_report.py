@@ -18,7 +18,7 @@ from mlflow.entities import Metric, Param, RunTag
 from mlflow.tracking import MlflowClient
 
 from analysis import figures
-from analysis.report import analyse, build_report, main, time_to_solve_columns
+from analysis.report import build_report, main
 from analysis.runs import ReportError, load_study, open_store, short_labels
 from analysis.statistics import (
     aggregate_estimates,
@@ -31,6 +31,7 @@ from analysis.statistics import (
     steps_to_average,
     wilson_interval,
 )
+from analysis.study import analyse, time_to_solve_columns
 
 # Per-seed episode scores and final evaluations, chosen so every value is easy to work out by hand.
 SCORES = {
@@ -358,7 +359,7 @@ def test_make_report_reads_the_store_training_used(store, tmp_path):
 
 
 def test_the_score_axis_covers_negative_returns():
-    from analysis.report import score_range
+    from analysis.study import score_range
 
     acrobot = pd.DataFrame({"final_eval": [-500.0, -80.0, np.nan], "success_score": [-100.0] * 3})
     assert score_range(acrobot) == (-500.0, -80.0)  # the best final eval is above the threshold

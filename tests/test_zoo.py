@@ -200,3 +200,38 @@ def test_the_peers_without_their_libraries_are_refused_before_anything_runs(monk
     assert refused.value.code == 2
     said = capsys.readouterr().err
     assert "stable_baselines3, sb3_contrib not installed" in said and "--peers none" in said
+
+
+# Each peer cell's hash, as the ledger (results/agents.csv) holds the seven trained here (LunarLander's
+# QR-DQN is not run here): RL Zoo's settings read from analysis/zoo_hyperparams.yaml must hash to the
+# cells already trained, or `make zoo` would take their rows as missing and train them again.
+PEER_CELLS = {
+    ("dqn", "CartPole-v1"): "976c3e222ade11c0",
+    ("dqn", "Acrobot-v1"): "36cd5b8cf32ed0c0",
+    ("dqn", "MountainCar-v0"): "e48438d683e92065",
+    ("dqn", "LunarLander-v3"): "1c72a15cb88ed4c2",
+    ("qrdqn", "CartPole-v1"): "adbcb41cf89ab53f",
+    ("qrdqn", "Acrobot-v1"): "983fcbb27f27439c",
+    ("qrdqn", "MountainCar-v0"): "1209ab2b44d2fb5b",
+    ("qrdqn", "LunarLander-v3"): "a0abb2c3d8d0694e",
+}
+
+
+def test_rl_zoos_settings_read_from_their_yaml_are_its_published_numbers():
+    assert {(algo, env) for algo, envs in zoo.RL_ZOO.items() for env in envs} == set(PEER_CELLS)
+    for (algo, env), cell in PEER_CELLS.items():
+        assert zoo.peer_variant_hash(algo, env) == cell, (algo, env)
+    cartpole = zoo.RL_ZOO["dqn"]["CartPole-v1"]
+    assert cartpole["learning_rate"] == 2.3e-3 and cartpole["batch_size"] == 64
+    assert cartpole["policy_kwargs"] == {"net_arch": [256, 256]}
+    mountaincar = zoo.RL_ZOO["qrdqn"]["MountainCar-v0"]
+    assert mountaincar["learning_rate"] == 4e-3 and isinstance(mountaincar["learning_rate"], float)
+    assert mountaincar["n_timesteps"] == 120_000 and isinstance(mountaincar["n_timesteps"], int)
+    assert mountaincar["policy_kwargs"] == {"net_arch": [256, 256], "n_quantiles": 25}
+    lunar = zoo.RL_ZOO["qrdqn"]["LunarLander-v3"]
+    assert lunar["learning_rate"] == "lin_1.5e-3" and lunar["gamma"] == 0.995
+    assert lunar["gradient_steps"] == -1 and lunar["policy_kwargs"]["n_quantiles"] == 170
+    assert zoo.RL_ZOO["dqn"]["Acrobot-v1"]["exploration_final_eps"] == 0.1
+    # the peers' constructors extend the policy_kwargs they are given: each call gets its own copy
+    zoo.peer_settings("dqn", "CartPole-v1")["policy_kwargs"]["net_arch"].append(1)
+    assert zoo.RL_ZOO["dqn"]["CartPole-v1"]["policy_kwargs"]["net_arch"] == [256, 256]
