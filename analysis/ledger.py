@@ -421,8 +421,7 @@ def export(client, study: str, experiment: str | None = None) -> Ledger:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from analysis.report import default_store
-    from analysis.runs import ReportError, open_store
+    from analysis.runs import ReportError, default_store, open_store
 
     parser = argparse.ArgumentParser(prog="python -m analysis.ledger", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)

@@ -12,7 +12,7 @@ the videos, writes the folder and is the command line:
     build_report(client, uri, study, experiment, out)  one study's folder
     figures_of(study), draw(study, folder)             every figure of a study, and saved
     fetch_videos(client, study, folder)                each variant's median-seed video
-    check_study_name(study), default_store()           the command line's checks and default
+    check_study_name(study)                            the command line's check of --study
     console_table(table)                               a table for the terminal
     main(argv)                                         ``python -m analysis.report``
 """
@@ -35,13 +35,9 @@ from matplotlib.figure import Figure
 
 from analysis import figures
 from analysis.report_page import html_page, page_tables, write_page
-from analysis.runs import ReportError, list_studies, load_study, open_store
+from analysis.runs import ReportError, default_store, list_studies, load_study, open_store
 from analysis.study import FINAL, Study, analyse, score_range
 from dqnrepro.uris import without_credentials
-
-
-def default_store() -> str:
-    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
 
 
 def _slug(text: str) -> str:

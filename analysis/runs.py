@@ -3,6 +3,13 @@
 Only MLflow's API is used. A run is one agent; the tags written at training time say which study,
 variant and seed it belongs to. Runs that did not finish (RUNNING, FAILED, KILLED) or lack the
 per-episode metric are reported and left out, never mixed in.
+
+    default_store(), open_store(uri)     the store a report reads, opened without writing to it
+    list_studies(client, experiment)     every study in the store, newest first
+    load_study(client, study, ...)       a study's usable runs and episodes (``StudyRuns``), the rest
+                                         listed with why
+    variant_label, short_labels          a variant's readable name, and the figures' short ones
+    ReportError                          what the user must fix, said in its message
 """
 
 from __future__ import annotations
@@ -83,6 +90,11 @@ def _check_sqlite_store(path: Path, key: str) -> None:
     if not tables >= MLFLOW_TABLES:
         shown = ", ".join(sorted(tables)[:5]) or "none"
         raise ReportError(f"{key} {path} is an SQLite database but not an MLflow store (its tables: {shown})")
+
+
+def default_store() -> str:
+    """The store a report reads without --store: MLFLOW_TRACKING_URI, else ./mlflow.db."""
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd() / 'mlflow.db'}"
 
 
 def open_store(tracking_uri: str, key: str = "--store") -> MlflowClient:

@@ -30,7 +30,7 @@ from pathlib import Path
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench import run_case  # noqa: E402  (the same fresh-process runner as make bench)
+from measure import run_case  # noqa: E402  (the same fresh-process runner as make bench)
 
 BUFFER = 20_000  # transitions on both sides (the replay's size does not change the step cost)
 
@@ -40,6 +40,7 @@ def dqnrepro_side(
 ) -> dict:
     from hydra import compose, initialize_config_dir
 
+    from dqnrepro.config_files import CONF_DIR
     from dqnrepro.train import run_training
 
     overrides = [
@@ -55,7 +56,7 @@ def dqnrepro_side(
         "logging.mlflow=false",
         f"output_dir={tempfile.mkdtemp(prefix='bench-atari-')}",
     ]
-    with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "conf")):
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
         cfg = compose("train", overrides=overrides)
     result = run_training(cfg, overrides)
     import torch

@@ -37,32 +37,33 @@ import json
 import os
 import platform
 import re
-import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from zoo import RL_ZOO  # benchmarks/ is this script's folder, so its first import path
+from measure import ROOT, cpu_name, peak_rss_mib, run_case  # benchmarks/: this script's folder
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
-ROOT = Path(__file__).resolve().parents[1]
 SOLVED = 475.0
 
 # The seed paper's cadence, for both sides.
 PAPER = dict(lr=1e-4, weight_decay=0.01, gamma=0.95, buffer=1000, batch=128, starts=128, tau=0.005)
-# RL Baselines3 Zoo's CartPole-v1 settings (hyperparams/dqn.yml), as `make zoo` runs them.
-ZOO = RL_ZOO["dqn"]["CartPole-v1"]
 
 
-def peak_rss_mib() -> float:
-    """The largest resident set of this process or any child it waited for (the tuned cases fork)."""
-    usage = (resource.getrusage(who).ru_maxrss for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
-    return max(usage) / 1024
+def zoo_settings() -> dict:
+    """RL Baselines3 Zoo's CartPole-v1 settings (hyperparams/dqn.yml), as `make zoo` runs them; read
+    when a case needs them (importing the analysis here would bind dqnrepro before a measured side
+    puts its own src/ first)."""
+    sys.path.insert(0, str(ROOT))
+    from analysis.zoo import RL_ZOO
+
+    return RL_ZOO["dqn"]["CartPole-v1"]
 
 
 def bf16_matrix_units() -> bool:
@@ -72,13 +73,6 @@ def bf16_matrix_units() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
-
-
 # ---------------------------------------------------------------- the measured sides (in a subprocess)
 def dqnrepro_paper(
     steps: int, num_seeds: int, mlflow: bool, store: str, device: str = "cpu", precision: str = "fp32"
@@ -86,6 +80,7 @@ def dqnrepro_paper(
     sys.path.insert(0, str(ROOT / "src"))
     from hydra import compose, initialize_config_dir
 
+    from dqnrepro.config_files import CONF_DIR
     from dqnrepro.train import run_training
 
     overrides = [
@@ -101,7 +96,7 @@ def dqnrepro_paper(
         f"tracking_uri={store}",
         f"output_dir={tempfile.mkdtemp(prefix='bench-out-')}",
     ]
-    with initialize_config_dir(version_base="1.3", config_dir=str(ROOT / "conf")):
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
         cfg = compose("train", overrides=overrides)
     result = run_training(cfg, overrides)
     return {"wall_s": result.wall_time_s, "agent_steps": steps * num_seeds}
@@ -151,14 +146,14 @@ def sb3_paper(steps: int, num_seeds: int, device: str = "cpu") -> dict:
     return {"wall_s": wall, "agent_steps": steps * num_seeds}
 
 
-def _sb3_zoo_seed(seed: int, steps: int = ZOO["n_timesteps"]) -> float:
+def _sb3_zoo_seed(seed: int, steps: int) -> float:
     import gymnasium as gym
     import numpy as np
     import torch
     from stable_baselines3 import DQN
 
     torch.set_num_threads(1)
-    params = {k: v for k, v in ZOO.items() if k != "n_timesteps"}
+    params = {k: v for k, v in zoo_settings().items() if k != "n_timesteps"}
     model = DQN("MlpPolicy", "CartPole-v1", seed=seed, device="cpu", verbose=0, **params)
     model.learn(total_timesteps=steps)
     env = gym.make("CartPole-v1")
@@ -253,28 +248,174 @@ CASES = {
     "sb3_zoo": lambda a: sb3_zoo(a.seeds, a.steps),
 }
 
-# the table's rows, in order (``--cases`` picks a subset: a subset's table is bench_<cases>.md)
-TABLE_CASES = ("k1", "k10", "bf16", "tracking", "startup", "tuned", "atari")
-
-
-def run_case(case: str, script: str = __file__, **kwargs) -> dict:
-    """One measurement in a fresh Python process (``script --case <case> --<key> <value> ...``);
-    returns the JSON result it prints last, with its peak RSS."""
-    args = [sys.executable, script, "--case", case]
-    for k, v in kwargs.items():
-        args += [f"--{k}", str(v)]
-    done = subprocess.run(
-        args, capture_output=True, text=True, env={**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    )
-    if done.returncode != 0:
-        raise RuntimeError(f"{case} {kwargs} failed:\n{done.stderr[-3000:]}")
-    result = json.loads(done.stdout.strip().splitlines()[-1])
-    print(f"  {case} {kwargs}: {result['wall_s']:.1f} s", flush=True)
-    return result
-
 
 # ---------------------------------------------------------------- the comparison
-def main() -> None:
+@dataclass
+class Plan:
+    """What every row of one table is measured with."""
+
+    quick: bool
+    reps: int  # A B A B pairs
+    k1_steps: int
+    k10_steps: int
+    sb3_k10_steps: int
+    store: str  # the SQLite store every MLflow-on case logs into
+
+    @classmethod
+    def of(cls, quick: bool) -> Plan:
+        k1_steps, k10_steps, sb3_k10_steps = (2_000, 1_000, 500) if quick else (20_000, 20_000, 5_000)
+        store_dir = Path(tempfile.mkdtemp(prefix="bench-store-"))
+        store = f"sqlite:///{store_dir / 'mlflow.db'}"
+        return cls(quick, 1 if quick else 2, k1_steps, k10_steps, sb3_k10_steps, store)
+
+
+def pair(plan: Plan, name: str, a: tuple[str, dict], b: tuple[str, dict], target: float) -> dict:
+    """Two cases' speeds, A B A B, as a row: the medians and their ratio against ``target``."""
+    ra, rb = [], []
+    for _ in range(plan.reps):  # A B A B
+        ra.append(run_case(a[0], **a[1]))
+        rb.append(run_case(b[0], **b[1]))
+    speed_a = statistics.median(r["agent_steps"] / r["wall_s"] for r in ra)
+    speed_b = statistics.median(r["agent_steps"] / r["wall_s"] for r in rb)
+    return {
+        "case": name,
+        "dqnrepro": f"{speed_a:.0f}",
+        "peer": f"{speed_b:.0f}",
+        "ratio": speed_a / speed_b,
+        "target": f">= {target:g}",
+        "met": speed_a / speed_b >= target,
+        "dqnrepro_peak_rss_mib": max(r["peak_rss_mib"] for r in ra),
+        "peer_peak_rss_mib": max(r["peak_rss_mib"] for r in rb),
+    }
+
+
+def k1_row(plan: Plan) -> dict:
+    print("paper cadence, one agent")
+    return pair(
+        plan,
+        "paper cadence K=1: env steps/s (peer: SB3 DQN)",
+        ("dqnrepro_paper", dict(steps=plan.k1_steps, seeds=1, store=plan.store)),
+        ("sb3_paper", dict(steps=plan.k1_steps, seeds=1)),
+        2.0,
+    )
+
+
+def k10_row(plan: Plan) -> dict:
+    print("paper cadence, ten agents")
+    return pair(
+        plan,
+        "paper cadence K=10 in one process: agent-steps/s (peer: SB3, 10 seeds one after another)",
+        ("dqnrepro_paper", dict(steps=plan.k10_steps, seeds=10, store=plan.store)),
+        ("sb3_paper", dict(steps=plan.sb3_k10_steps, seeds=10)),
+        6.0,
+    )
+
+
+def bf16_row(plan: Plan) -> dict:
+    if not bf16_matrix_units():
+        return {
+            "case": "paper cadence K=10 in one process, precision=bf16: not measured, this CPU has no "
+            "bfloat16 matrix instructions (AVX512-BF16 or AMX), so bf16 is emulated and slower than fp32",
+            "target": ">= 8",
+            "met": False,
+        }
+    print("paper cadence, ten agents, precision=bf16")
+    return pair(
+        plan,
+        "paper cadence K=10 in one process, precision=bf16: agent-steps/s (peer: SB3 fp32, as above)",
+        ("dqnrepro_paper", dict(steps=plan.k10_steps, seeds=10, store=plan.store, precision="bf16")),
+        ("sb3_paper", dict(steps=plan.sb3_k10_steps, seeds=10)),
+        8.0,
+    )
+
+
+def tracking_row(plan: Plan) -> dict:
+    print("tracking overhead")
+    tracking = pair(
+        plan,
+        "MLflow logging on: env steps/s (peer: the same run with logging.mlflow=false)",
+        ("dqnrepro_paper", dict(steps=plan.k1_steps, seeds=1, store=plan.store, mlflow=True)),
+        ("dqnrepro_paper", dict(steps=plan.k1_steps, seeds=1, store=plan.store, mlflow=False)),
+        0.95,
+    )
+    tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
+    return tracking
+
+
+def startup_row(plan: Plan) -> dict:
+    print("start-up: the whole process of a 200-env-step job")
+    fresh = Path(tempfile.mkdtemp(prefix="bench-startup-store-"))
+    first = startup_wall(f"sqlite:///{fresh / 'mlflow.db'}")["wall_s"]  # creates the store's tables
+    on, off = [], []
+    for _ in range(plan.reps + 1):  # A B A B
+        on.append(startup_wall(plan.store)["wall_s"])
+        off.append(startup_wall(plan.store, mlflow=False)["wall_s"])
+    return {
+        "case": f"start-up: whole process of a {STARTUP_STEPS}-env-step CartPole job, MLflow on, s "
+        f"(peer: logging.mlflow=false); the first job into a new store {first:.1f} s",
+        "dqnrepro": f"{statistics.median(on):.2f}",
+        "peer": f"{statistics.median(off):.2f}",
+        "ratio": statistics.median(off) / statistics.median(on),
+        "target": "<= 4 s",
+        "met": statistics.median(on) <= 4.0,
+        "dqnrepro_peak_rss_mib": "",
+        "peer_peak_rss_mib": "",
+    }
+
+
+def tuned_row(plan: Plan) -> dict:
+    print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
+    # Each side at its own budget: the preset's (steps=0) and the Zoo's 50k env steps per seed.
+    seeds = 2 if plan.quick else 10
+    tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=3_000 if plan.quick else 0, store=plan.store)
+    zoo = run_case("sb3_zoo", seeds=seeds, steps=3_000 if plan.quick else zoo_settings()["n_timesteps"])
+    ratio = zoo["wall_s"] / tuned["wall_s"]
+    return {
+        "case": f"cartpole_tuned, {seeds} seeds: wall s (solved) (peer: SB3 with the Zoo's settings)",
+        "dqnrepro": f"{tuned['wall_s']:.1f} ({tuned['solved']}/{seeds})",
+        "peer": f"{zoo['wall_s']:.1f} ({zoo['solved']}/{seeds})",
+        "ratio": ratio,
+        "target": f">= 8, {seeds}/{seeds} solved",
+        "met": ratio >= 8 and tuned["solved"] == seeds,
+        "dqnrepro_peak_rss_mib": tuned["peak_rss_mib"],
+        "peer_peak_rss_mib": zoo["peak_rss_mib"],
+    }
+
+
+def atari_row(plan: Plan) -> dict:
+    print("Atari: Pong, Nature DQN, the learning phase's agent steps/s")
+    from atari import learning_rates  # its sides run benchmarks/atari.py in fresh processes
+
+    starts, steps = (200, 400) if plan.quick else (1_000, 4_000)
+    atari, _ = learning_rates(("dqnrepro", "sb3"), steps, starts, plan.reps)
+    ours, peer = statistics.median(atari["dqnrepro"]), statistics.median(atari["sb3"])
+    return {
+        "case": f"Atari Pong, Nature DQN, update every 4: agent steps/s of {steps - starts} learning "
+        f"steps after {starts} random (peer: SB3 DQN, same settings)",
+        "dqnrepro": f"{ours:.1f}",
+        "peer": f"{peer:.1f}",
+        "ratio": ours / peer,
+        "target": ">= 1.5",
+        "met": ours / peer >= 1.5,
+        "dqnrepro_peak_rss_mib": "",
+        "peer_peak_rss_mib": "",
+    }
+
+
+# the table's rows, in order (``--cases`` picks a subset: a subset's table is bench_<cases>.md)
+ROWS = {
+    "k1": k1_row,
+    "k10": k10_row,
+    "bf16": bf16_row,
+    "tracking": tracking_row,
+    "startup": startup_row,
+    "tuned": tuned_row,
+    "atari": atari_row,
+}
+TABLE_CASES = tuple(ROWS)
+
+
+def arguments() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -292,6 +433,11 @@ def main() -> None:
         help=f"comma-separated subset of the table's cases, in its order ({','.join(TABLE_CASES)})",
     )
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    return parser
+
+
+def main() -> None:
+    parser = arguments()
     args = parser.parse_args()
     if args.case:  # inside the subprocess
         result = CASES[args.case](args)
@@ -302,134 +448,8 @@ def main() -> None:
     if unknown := sorted(set(wanted) - set(TABLE_CASES)):
         parser.error(f"--cases: unknown {', '.join(unknown)}; choose from {','.join(TABLE_CASES)}")
     partial = wanted if wanted != list(TABLE_CASES) else []  # a subset is written beside the table
-    reps = 1 if args.quick else 2
-    k1_steps, k10_steps, sb3_k10_steps = (2_000, 1_000, 500) if args.quick else (20_000, 20_000, 5_000)
-    store_dir = Path(tempfile.mkdtemp(prefix="bench-store-"))
-    store = f"sqlite:///{store_dir / 'mlflow.db'}"
-    rows = []
-
-    def pair(name: str, a: tuple[str, dict], b: tuple[str, dict], target: float) -> dict:
-        ra, rb = [], []
-        for _ in range(reps):  # A B A B
-            ra.append(run_case(a[0], **a[1]))
-            rb.append(run_case(b[0], **b[1]))
-        speed_a = statistics.median(r["agent_steps"] / r["wall_s"] for r in ra)
-        speed_b = statistics.median(r["agent_steps"] / r["wall_s"] for r in rb)
-        row = {
-            "case": name,
-            "dqnrepro": f"{speed_a:.0f}",
-            "peer": f"{speed_b:.0f}",
-            "ratio": speed_a / speed_b,
-            "target": f">= {target:g}",
-            "met": speed_a / speed_b >= target,
-            "dqnrepro_peak_rss_mib": max(r["peak_rss_mib"] for r in ra),
-            "peer_peak_rss_mib": max(r["peak_rss_mib"] for r in rb),
-        }
-        rows.append(row)
-        return row
-
-    if "k1" in wanted:
-        print("paper cadence, one agent")
-        pair(
-            "paper cadence K=1: env steps/s (peer: SB3 DQN)",
-            ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store)),
-            ("sb3_paper", dict(steps=k1_steps, seeds=1)),
-            2.0,
-        )
-    if "k10" in wanted:
-        print("paper cadence, ten agents")
-        pair(
-            "paper cadence K=10 in one process: agent-steps/s (peer: SB3, 10 seeds one after another)",
-            ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store)),
-            ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
-            6.0,
-        )
-    if "bf16" in wanted and not bf16_matrix_units():
-        rows.append(
-            {
-                "case": "paper cadence K=10 in one process, precision=bf16: not measured, this CPU has no "
-                "bfloat16 matrix instructions (AVX512-BF16 or AMX), so bf16 is emulated and slower than fp32",
-                "target": ">= 8",
-                "met": False,
-            }
-        )
-    elif "bf16" in wanted:
-        print("paper cadence, ten agents, precision=bf16")
-        pair(
-            "paper cadence K=10 in one process, precision=bf16: agent-steps/s (peer: SB3 fp32, as above)",
-            ("dqnrepro_paper", dict(steps=k10_steps, seeds=10, store=store, precision="bf16")),
-            ("sb3_paper", dict(steps=sb3_k10_steps, seeds=10)),
-            8.0,
-        )
-    if "tracking" in wanted:
-        print("tracking overhead")
-        tracking = pair(
-            "MLflow logging on: env steps/s (peer: the same run with logging.mlflow=false)",
-            ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=True)),
-            ("dqnrepro_paper", dict(steps=k1_steps, seeds=1, store=store, mlflow=False)),
-            0.95,
-        )
-        tracking["case"] += f"; overhead {100 * (1 / tracking['ratio'] - 1):.1f}% of wall time"
-    if "startup" in wanted:
-        print("start-up: the whole process of a 200-env-step job")
-        fresh = Path(tempfile.mkdtemp(prefix="bench-startup-store-"))
-        first = startup_wall(f"sqlite:///{fresh / 'mlflow.db'}")["wall_s"]  # creates the store's tables
-        on, off = [], []
-        for _ in range(reps + 1):  # A B A B
-            on.append(startup_wall(store)["wall_s"])
-            off.append(startup_wall(store, mlflow=False)["wall_s"])
-        rows.append(
-            {
-                "case": f"start-up: whole process of a {STARTUP_STEPS}-env-step CartPole job, MLflow on, s "
-                f"(peer: logging.mlflow=false); the first job into a new store {first:.1f} s",
-                "dqnrepro": f"{statistics.median(on):.2f}",
-                "peer": f"{statistics.median(off):.2f}",
-                "ratio": statistics.median(off) / statistics.median(on),
-                "target": "<= 4 s",
-                "met": statistics.median(on) <= 4.0,
-                "dqnrepro_peak_rss_mib": "",
-                "peer_peak_rss_mib": "",
-            }
-        )
-    if "tuned" in wanted:
-        print("cartpole_tuned vs RL Zoo settings (once each: minutes)")
-        # Each side at its own budget: the preset's (steps=0) and the Zoo's 50k env steps per seed.
-        seeds = 2 if args.quick else 10
-        tuned = run_case("dqnrepro_tuned", seeds=seeds, steps=3_000 if args.quick else 0, store=store)
-        zoo = run_case("sb3_zoo", seeds=seeds, steps=3_000 if args.quick else ZOO["n_timesteps"])
-        ratio = zoo["wall_s"] / tuned["wall_s"]
-        rows.append(
-            {
-                "case": f"cartpole_tuned, {seeds} seeds: wall s (solved) (peer: SB3 with the Zoo's settings)",
-                "dqnrepro": f"{tuned['wall_s']:.1f} ({tuned['solved']}/{seeds})",
-                "peer": f"{zoo['wall_s']:.1f} ({zoo['solved']}/{seeds})",
-                "ratio": ratio,
-                "target": f">= 8, {seeds}/{seeds} solved",
-                "met": ratio >= 8 and tuned["solved"] == seeds,
-                "dqnrepro_peak_rss_mib": tuned["peak_rss_mib"],
-                "peer_peak_rss_mib": zoo["peak_rss_mib"],
-            }
-        )
-    if "atari" in wanted:
-        print("Atari: Pong, Nature DQN, the learning phase's agent steps/s")
-        from atari import learning_rates  # its sides run benchmarks/atari.py in fresh processes
-
-        starts, steps = (200, 400) if args.quick else (1_000, 4_000)
-        atari, _ = learning_rates(("dqnrepro", "sb3"), steps, starts, reps)
-        ours, peer = statistics.median(atari["dqnrepro"]), statistics.median(atari["sb3"])
-        rows.append(
-            {
-                "case": f"Atari Pong, Nature DQN, update every 4: agent steps/s of {steps - starts} learning "
-                f"steps after {starts} random (peer: SB3 DQN, same settings)",
-                "dqnrepro": f"{ours:.1f}",
-                "peer": f"{peer:.1f}",
-                "ratio": ours / peer,
-                "target": ">= 1.5",
-                "met": ours / peer >= 1.5,
-                "dqnrepro_peak_rss_mib": "",
-                "peer_peak_rss_mib": "",
-            }
-        )
+    plan = Plan.of(args.quick)
+    rows = [row(plan) for case, row in ROWS.items() if case in wanted]
     write(rows, args.out, "bench_quick" if args.quick else "bench" + "".join(f"_{c}" for c in partial))
 
 

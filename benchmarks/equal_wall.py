@@ -30,8 +30,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from measure import cpu_name  # benchmarks/ is this script's folder, so on sys.path
 from time_to_solve import commit
-from zoo import cpu_name  # benchmarks/ is this script's folder, so on sys.path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"

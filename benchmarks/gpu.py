@@ -28,7 +28,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench import ROOT, run_case  # noqa: E402
+from measure import ROOT, run_case  # noqa: E402
 
 
 def device_name(device: str) -> str:

@@ -54,9 +54,10 @@ SETTINGS = {
 TRAIN = """
 import json, sys
 from hydra import compose, initialize_config_dir
+from dqnrepro.config_files import CONF_DIR
 from dqnrepro.train import run_training
 overrides = json.loads(sys.argv[1])
-with initialize_config_dir(version_base="1.3", config_dir=sys.argv[2]):
+with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
     cfg = compose("train", overrides=overrides)
 result = run_training(cfg, overrides)
 print(json.dumps({"wall_s": result.wall_time_s, "env_steps": result.env_steps}))
@@ -87,7 +88,7 @@ def measure(setting: str, learner: str, steps: int, starts: int) -> float:
     with tempfile.TemporaryDirectory() as folder:
         overrides = overrides_for(setting, learner, steps, starts, folder)
         done = subprocess.run(
-            [sys.executable, "-c", TRAIN, json.dumps(overrides), str(ROOT / "conf")],
+            [sys.executable, "-c", TRAIN, json.dumps(overrides)],
             capture_output=True, text=True, cwd=folder,
             env={**os.environ, "PYTHONPATH": str(ROOT / "src"), "MLFLOW_DISABLE_TELEMETRY": "true"},
         )  # fmt: skip

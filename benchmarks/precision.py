@@ -60,9 +60,10 @@ def train(
     code = (
         "import json, sys\n"
         "from hydra import compose, initialize_config_dir\n"
+        "from dqnrepro.config_files import CONF_DIR\n"
         "from dqnrepro.train import run_training\n"
         f"overrides = {overrides!r}\n"
-        f"with initialize_config_dir(version_base='1.3', config_dir={str(ROOT / 'conf')!r}):\n"
+        "with initialize_config_dir(version_base='1.3', config_dir=str(CONF_DIR)):\n"
         "    cfg = compose('train', overrides=overrides)\n"
         "r = run_training(cfg, overrides)\n"
         "evals = {a.seed: a.final_eval_mean for a in r.agents}\n"

@@ -21,7 +21,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PRESETS = ROOT / "conf" / "experiment"
+sys.path.insert(0, str(ROOT / "src"))  # this checkout's presets and code, as its plan=true runs them
+from dqnrepro.config_files import CONF_DIR  # noqa: E402
+
+PRESETS = CONF_DIR / "experiment"
 MARK = "# Estimate (plan=true"
 
 
@@ -47,7 +50,6 @@ def planned(name: str) -> tuple[str, str]:
 
 
 def machine() -> str:
-    sys.path.insert(0, str(ROOT / "src"))
     from dqnrepro.tracking import machine_state
 
     m = machine_state()

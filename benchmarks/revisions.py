@@ -21,7 +21,8 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench import ROOT, cpu_name, run_case, startup_wall  # noqa: E402
+from bench import startup_wall  # noqa: E402
+from measure import ROOT, cpu_name, run_case  # noqa: E402
 
 
 def checkout(revision: str | None, parent: Path) -> Path:

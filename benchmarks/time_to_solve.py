@@ -35,7 +35,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from zoo import cpu_name  # benchmarks/ is this script's folder, so on sys.path
+from measure import cpu_name  # benchmarks/ is this script's folder, so on sys.path
 
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 ROOT = Path(__file__).resolve().parents[1]

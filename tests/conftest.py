@@ -23,11 +23,12 @@ from mlflow.tracking import MlflowClient  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 from dqnrepro.config import COMPONENT_GROUPS  # noqa: E402
+from dqnrepro.config_files import CONF_DIR  # noqa: E402
 from dqnrepro.plugins import conf_dirs  # noqa: E402
 from dqnrepro.train import TrainResult, run_training  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = CONF_DIR  # the package's config folder (the checkout's conf/ links to it)
 GROUPS = COMPONENT_GROUPS  # every component family under conf/
 EXPERIMENTS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 

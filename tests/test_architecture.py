@@ -4,6 +4,7 @@ and docs/architecture.md names exactly the modules that exist."""
 
 from __future__ import annotations
 
+import ast
 import re
 import shutil
 import subprocess
@@ -33,7 +34,7 @@ def lint_imports(src: Path) -> subprocess.CompletedProcess:
 def test_imports_run_downward_through_the_layers_and_never_in_a_circle():
     done = lint_imports(SRC)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
-    assert "5 kept, 0 broken" in done.stdout
+    assert "8 kept, 0 broken" in done.stdout
 
 
 def test_every_module_has_its_place_in_the_layers():
@@ -51,6 +52,51 @@ def test_every_module_has_its_place_in_the_layers():
             assert "from dqnrepro" not in (package / "__init__.py").read_text(), package
             modules |= inner
     assert modules == placed, {"not placed": sorted(modules - placed), "gone": sorted(placed - modules)}
+
+
+def test_every_analysis_module_has_its_place_in_its_layers():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        contracts = tomllib.load(f)["tool"]["importlinter"]["contracts"]
+    layers = next(c for c in contracts if c["type"] == "layers" and c["name"].startswith("analysis:"))
+    placed = {m.strip() for layer in layers["layers"] for m in re.split(r"[|:]", layer)}
+    modules = {f"analysis.{p.stem}" for p in (ROOT / "analysis").glob("*.py") if p.name != "__init__.py"}
+    assert modules == placed, {"not placed": sorted(modules - placed), "gone": sorted(placed - modules)}
+
+
+def _script_imports(folder: Path, scripts: set[str]) -> dict[str, set[str]]:
+    """Which of ``scripts`` (module names importable by name, a script's own folder first on its path)
+    each file of ``folder`` imports, at its top, inside a function or under TYPE_CHECKING alike."""
+    found = {}
+    for path in sorted(folder.glob("*.py")):
+        names = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+        found[path.stem] = names & scripts
+    return found
+
+
+def test_the_benchmark_scripts_import_each_other_in_no_circle_and_analysis_imports_none():
+    scripts = {p.stem for p in (ROOT / "benchmarks").glob("*.py")}
+    assert {"bench", "atari", "measure"} <= scripts
+    imports = _script_imports(ROOT / "benchmarks", scripts)
+    assert "atari" in imports["bench"]  # an import inside a function counts (bench.atari_row's)
+
+    def circle_from(start: str, path: tuple[str, ...]) -> tuple[str, ...] | None:
+        for imported in sorted(imports[path[-1]]):
+            if imported == start:
+                return (*path, start)
+            if imported not in path and (found := circle_from(start, (*path, imported))):
+                return found
+        return None
+
+    circles = [c for name in sorted(imports) if (c := circle_from(name, (name,)))]
+    assert not circles, circles
+    analysis = _script_imports(ROOT / "analysis", scripts | {"benchmarks"})
+    assert not any(analysis.values()), {m: sorted(n) for m, n in analysis.items() if n}
 
 
 # An upward import of each kind the contract must see: the file format importing the setup's Job.

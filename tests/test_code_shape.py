@@ -1,11 +1,14 @@
-"""The code stays easy to read: no function in src/ longer than 100 lines, train.py within 400."""
+"""The code stays easy to read: no function in src/, analysis/ or benchmarks/ longer than 100 lines,
+train.py within 400."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+CAPPED = ("src", "analysis", "benchmarks")  # the project's code; tests/ and examples/ are not
 LONGEST = 100  # lines per function, decorators and docstring included
 TRAIN_PY_LINES = 400
 
@@ -19,11 +22,13 @@ def _functions(path: Path):
             yield node.name, node.end_lineno - first + 1
 
 
-def test_no_function_in_src_is_longer_than_100_lines():
-    files = sorted(SRC.rglob("*.py"))
+def test_no_function_in_the_project_is_longer_than_100_lines():
+    files = sorted(path for folder in CAPPED for path in (ROOT / folder).rglob("*.py"))
+    for folder in CAPPED:
+        assert any(path.is_relative_to(ROOT / folder) for path in files), folder
     assert len(files) > 10
     too_long = [
-        f"{path.relative_to(SRC)}:{name} ({lines} lines)"
+        f"{path.relative_to(ROOT)}:{name} ({lines} lines)"
         for path in files
         for name, lines in _functions(path)
         if lines > LONGEST
