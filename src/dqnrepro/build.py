@@ -18,9 +18,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro.clocks import Updates
-from dqnrepro.config import ConfigError, TopLevel, build, default_config, resolve_target
+from dqnrepro.config.choices import default_config
+from dqnrepro.config.components import build, resolve_target
+from dqnrepro.config.schema import TopLevel
 from dqnrepro.console import say
 from dqnrepro.envs import EnvSpec, env_state
+from dqnrepro.errors import ConfigError
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ActionRule
 from dqnrepro.fast.optimizers import plain_optimizer

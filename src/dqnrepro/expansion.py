@@ -19,7 +19,11 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro.config import ConfigError, apply_command_line_choices, apply_smoke, check_before_hydra, validate
+from dqnrepro.config.before_hydra import check_before_hydra
+from dqnrepro.config.choices import apply_command_line_choices
+from dqnrepro.config.smoke import apply_smoke
+from dqnrepro.config.validation import validate
+from dqnrepro.errors import ConfigError
 
 
 def sweep_overrides(config: DictConfig) -> list[str]:

@@ -9,7 +9,7 @@ Interface:
 
 Normalisation before hashing, so that a change which changes no agent's numbers leaves every hash, and
 so every ledger row, where it was:
-1. Keys that decide no agent's numbers are left out (``config.NON_VARIANT_KEYS``: seeds, bookkeeping).
+1. Keys that decide no agent's numbers are left out (``config.variant.NON_VARIANT_KEYS``: seeds, bookkeeping).
 2. Every component's ``_target_`` is its registered name (``registry.registered_name``), however it is
    spelled: a component that moves keeps its name, two spellings of one component are one setting.
 3. A key dqnrepro did not have when the hash was frozen (the keys listed in ``identity_keys_v1.txt``)
@@ -29,14 +29,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from dqnrepro.config import (
-    COMPONENT_GROUPS,
-    NON_VARIANT_KEYS,
-    TopLevel,
-    default_config,
-    is_under,
-    resolve_target,
-)
+from dqnrepro.config.choices import default_config
+from dqnrepro.config.components import COMPONENT_GROUPS, resolve_target
+from dqnrepro.config.schema import TopLevel
+from dqnrepro.config.variant import NON_VARIANT_KEYS, is_under
 from dqnrepro.config_files import CONF_DIR
 from dqnrepro.registry import registered_name
 
@@ -160,7 +156,8 @@ def settings_of(overrides: list[str], conf_dir: Path = CONF_DIR) -> dict:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from dqnrepro.config import apply_command_line_choices, apply_smoke
+    from dqnrepro.config.choices import apply_command_line_choices
+    from dqnrepro.config.smoke import apply_smoke
 
     with initialize_config_dir(str(conf_dir), version_base="1.3"):
         cfg = compose("train", overrides=overrides)

@@ -21,18 +21,11 @@ from omegaconf import DictConfig, OmegaConf
 from dqnrepro import NUMERICS_REVISION, __version__, registry
 from dqnrepro.build import Components, build_components
 from dqnrepro.checkpoint import POPULATION_CHECKPOINT
-from dqnrepro.config import (
-    NON_VARIANT_KEYS,
-    ConfigError,
-    LoggingSettings,
-    TopLevel,
-    apply_command_line_choices,
-    apply_smoke,
-    check_deletions,
-    is_under,
-    validate,
-)
+from dqnrepro.config.schema import LoggingSettings, TopLevel
+from dqnrepro.config.trained import trained_config
+from dqnrepro.config.variant import NON_VARIANT_KEYS, is_under
 from dqnrepro.console import note, open_job_log
+from dqnrepro.errors import ConfigError
 from dqnrepro.fast import tracker_process
 from dqnrepro.files import JOB_IN_FOLDER, JobLock, atomic_write_text, remove_temporaries
 from dqnrepro.hydra_folder import write_record
@@ -56,11 +49,11 @@ from dqnrepro.tracking import (
 class Job:
     """Where a job's things go and who its agents are; fixed once the job is prepared."""
 
-    settings: TopLevel
+    settings: TopLevel  # the config's plain sections, typed (frozen: config.trained derived them once)
     name: str  # the MLflow experiment
     study: str
     variant: str
-    resolved: dict  # the config as trained, without hydra's section
+    resolved: dict  # the config as trained, without hydra's section (config.trained's record, as logged)
     seeds: list[int]  # agent k trains seed seeds[k]
     out: Path  # absolute
     tracker: RunTracker
@@ -191,24 +184,18 @@ def prepare_job(
 ) -> tuple[Job, Components]:
     """Validate, build, decide the output folder and the runs; MLflow runs start only once all of that
     worked. Inside a sweep, the runs join the sweep's study and nest under its parent run."""
-    check_deletions(overrides)
-    cfg = apply_smoke(apply_command_line_choices(cfg, overrides))
+    trained = trained_config(cfg, overrides)  # the config's forms, each derived once and never rewritten
     overrides = redact_overrides(overrides)  # what is logged and saved of them: no store's password
-    settings = validate(cfg)
+    settings, resolved = trained.settings, trained.resolved
     torch.set_num_threads(settings.torch_threads)
     torch.set_flush_denormal(settings.flush_denormal)
     device = torch.device(settings.device)
     seeds = [settings.seed + k for k in range(settings.num_seeds)]
-    components = build_components(cfg, settings, seeds, device)
+    components = build_components(trained.composed, settings, seeds, device)
 
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     name = settings.experiment_name
     study = sweep.study if sweep else settings.study or f"{name}-{stamp}"
-    resolved = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(resolved, dict)
-    resolved.pop("hydra", None)
-    if resolved.get("tracking_uri"):
-        resolved["tracking_uri"] = without_credentials(str(resolved["tracking_uri"]))
     tracking_uri = resolve_tracking_uri(settings.tracking_uri)
     logging = settings.logging
     resumed = load_resume(

@@ -31,7 +31,7 @@ from dqnrepro import __version__
 from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock
-from dqnrepro.config import Budget, DebugSettings, EvalSettings
+from dqnrepro.config.schema import Budget, DebugSettings, EvalSettings
 from dqnrepro.console import note, say
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text

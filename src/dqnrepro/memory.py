@@ -20,7 +20,9 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from dqnrepro.config import ConfigError, TopLevel, build
+from dqnrepro.config.components import build
+from dqnrepro.config.schema import TopLevel
+from dqnrepro.errors import ConfigError
 
 LEARNER_COPIES = 6  # online, target, gradient and three optimiser states (Adam with amsgrad)
 # the recorded frames, and what writing one GIF holds beside them (Pillow's RGB copy, 4 bytes a pixel, and

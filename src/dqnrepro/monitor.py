@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dqnrepro.clocks import Clock, EpisodeEnds
-from dqnrepro.config import TopLevel
+from dqnrepro.config.schema import TopLevel
 from dqnrepro.console import note
 from dqnrepro.lifecycle import AgentLifecycle
 from dqnrepro.state import LoopState

@@ -39,7 +39,8 @@ from hydra import compose, initialize_config_dir
 
 from dqnrepro.build import Components
 from dqnrepro.checkpointer import PopulationCheckpointer
-from dqnrepro.config import CONF_DIR, validate
+from dqnrepro.config.validation import validate
+from dqnrepro.config_files import CONF_DIR
 from dqnrepro.job import prepare_job
 from dqnrepro.lifecycle import TrainingInterrupted
 from dqnrepro.plan import Shape, Timings, as_json

@@ -39,7 +39,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro.config import ConfigError, settings_text
+from dqnrepro.config.variant import settings_text
+from dqnrepro.errors import ConfigError
 from dqnrepro.expansion import JobRefused, checked_jobs, jobs_of, which_job
 
 PILOT_SECONDS = 6.0  # of each pilot's loop, after its start-up (its second half is what it measures)

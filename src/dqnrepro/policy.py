@@ -36,8 +36,10 @@ from omegaconf import OmegaConf
 from dqnrepro import NUMERICS_REVISION, __version__, registry
 from dqnrepro.build import learner_network_settings
 from dqnrepro.checkpoint import check_entries
-from dqnrepro.config import ConfigError, build, check_component_keys, check_targets, default_config
+from dqnrepro.config.choices import default_config
+from dqnrepro.config.components import build, check_component_keys, check_targets
 from dqnrepro.envs import EnvSpec
+from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write, loads_json
 from dqnrepro.learners import PopulationLearner
 from dqnrepro.memory import available_bytes

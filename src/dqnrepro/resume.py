@@ -26,7 +26,9 @@ from dqnrepro.checkpoint import (
     read_population_checkpoint,
     read_population_metadata,
 )
-from dqnrepro.config import BOOKKEEPING_KEYS, ConfigError, default_config, is_under
+from dqnrepro.config.choices import default_config
+from dqnrepro.config.variant import BOOKKEEPING_KEYS, is_under
+from dqnrepro.errors import ConfigError
 from dqnrepro.files import JOB_IN_FOLDER, JobLock
 from dqnrepro.hydra_folder import run_folder_template
 from dqnrepro.memory import available_bytes

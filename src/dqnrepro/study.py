@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-from dqnrepro.config import check_name
+from dqnrepro.config.validation import check_name
 from dqnrepro.errors import ConfigError
 from dqnrepro.tracking import prepare_store, resolve_tracking_uri
 

@@ -23,7 +23,8 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from dqnrepro.config import ConfigError, check_before_hydra
+from dqnrepro.config.before_hydra import check_before_hydra
+from dqnrepro.errors import ConfigError
 from dqnrepro.expansion import check_every_job
 from dqnrepro.hydra_folder import defer_run_folder
 from dqnrepro.resume import check_auto_roots

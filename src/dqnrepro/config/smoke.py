@@ -1,0 +1,48 @@
+"""``smoke=true``: any preset cut to a run of seconds, to check that it runs (never a result).
+
+Interface:
+- ``SMOKE_SETTINGS``: what every smoke job sets; ``SMOKE_REPLAY``, ``SMOKE_ROLLOUT``: a replay's and a
+  rollout store's settings besides.
+- ``apply_smoke(cfg)``: the config with them applied (after the preset and the command line), or as it
+  is when ``smoke`` is false.
+"""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig, OmegaConf
+
+from dqnrepro.config.validation import ROLLOUT_STORE
+
+# smoke=true: any preset in seconds, to check that it runs (never a result): 300 env steps per agent,
+# 150-step episodes, one eval episode, a 2,000-transition replay (an Atari preset otherwise allocates
+# Nature's 1M frames) and 20 single updates of 32 from env step 280; a rollout store one step per env.
+SMOKE_SETTINGS = {
+    "budget.env_steps": 300,
+    "budget.episodes": None,
+    "budget.stop_when_solved": False,
+    "env.max_episode_steps": 150,
+    "eval.episodes": 1,
+    "eval.every_env_steps": None,
+    "logging.train_every_env_steps": 50,
+    "checkpoint.every_env_steps": None,
+}
+SMOKE_REPLAY = {
+    "replay.capacity": 2_000,
+    "agent.learning_starts": 280,
+    "agent.batch_size": 32,
+    "agent.train_every": 1,
+    "agent.gradient_steps": 1,
+}
+SMOKE_ROLLOUT = {"replay.num_steps": 1}
+
+
+def apply_smoke(cfg: DictConfig) -> DictConfig:
+    """``smoke=true``: the job's settings cut to a run of seconds (``SMOKE_SETTINGS``), whatever the
+    preset; the rest (networks, learner, env and its preprocessing) stays the preset's."""
+    if not cfg.get("smoke"):
+        return cfg
+    cfg = cfg.copy()
+    rollout = OmegaConf.select(cfg, "replay._target_") == ROLLOUT_STORE
+    for key, value in {**SMOKE_SETTINGS, **(SMOKE_ROLLOUT if rollout else SMOKE_REPLAY)}.items():
+        OmegaConf.update(cfg, key, value, merge=True, force_add=True)
+    return cfg
