@@ -1,5 +1,6 @@
 """Every option of every config group composes and instantiates; every preset runs in a smoke mode."""
 
+import dataclasses
 import functools
 
 import pytest
@@ -9,7 +10,7 @@ from omegaconf import OmegaConf
 
 from conftest import EXPERIMENTS, GROUPS, compose_config, options
 from dqnrepro.build import learner_network_settings
-from dqnrepro.config import CONF_DIR, apply_command_line_choices, build, validate
+from dqnrepro.config import CONF_DIR, apply_command_line_choices, build, trained_config, validate
 from dqnrepro.policy import read_policy, rebuild
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 
@@ -113,7 +114,7 @@ def test_option_composes_and_instantiates(group, option):
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
-    # smoke=true (config.SMOKE_SETTINGS): a small replay (Nature's 1M frames would take 7 GB per agent),
+    # smoke=true (config.smoke.SMOKE_SETTINGS): a small replay (Nature's 1M frames would take 7 GB per agent),
     # episodes cut at 150 steps (an evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari
     # update is ~0.4 s here); a rollout of one step per env, learned over at every iteration
     result = train([f"+experiment={experiment}", "num_seeds=2", "smoke=true"])
@@ -159,6 +160,28 @@ def test_command_line_choice_beats_the_preset_and_starts_from_its_own_defaults()
     assert cfg.agent.bootstrap_on_truncation is False  # the rest of the preset still applies
     assert cfg.replay.capacity == 1000  # groups not chosen on the command line keep the preset's settings
     validate(cfg)
+
+
+def test_a_jobs_config_is_derived_once_and_never_rewritten():
+    overrides = [
+        "+experiment=cartpole",
+        "optimizer=rmsprop",
+        "smoke=true",
+        "tracking_uri=http://u:pw@localhost:5000",
+    ]
+    cfg = compose_config(overrides)
+    before = OmegaConf.to_container(cfg)
+    trained = trained_config(cfg, overrides)
+    assert OmegaConf.to_container(cfg) == before  # Hydra's composition is left as it came
+    assert trained.composed.optimizer._target_ == "dqnrepro.fast.optimizers.RMSprop"  # the choice applied
+    assert trained.settings.budget.env_steps == 300 and trained.settings.smoke  # and smoke
+    with pytest.raises(dataclasses.FrozenInstanceError):  # the typed settings cannot be rewritten
+        trained.settings.budget.env_steps = 1  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        trained.settings.budget = trained.settings.budget  # type: ignore[misc]
+    # the record: the composed config resolved, Hydra's section and the store's password left out
+    assert "hydra" not in trained.resolved and trained.resolved["tracking_uri"] == "http://localhost:5000"
+    assert trained.resolved["budget"] == OmegaConf.to_container(trained.composed.budget, resolve=True)
 
 
 @pytest.mark.parametrize("experiment", ["ablation_cartpole", "ablation_minatar"])

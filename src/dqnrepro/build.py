@@ -1,5 +1,5 @@
-"""Building a job's components: every config group instantiated (``config.build``), runtime facts
-(spaces, K, device, each agent's RNG streams) passed as keyword arguments, never read from globals.
+"""Building a job's components: every config group instantiated (``config.components.build``), runtime
+facts (spaces, K, device, each agent's RNG streams) passed as keyword arguments, never read from globals.
 
 ``Components`` is everything the loop calls; nothing here writes a file or starts a run, so a job whose
 components cannot be built leaves nothing behind.

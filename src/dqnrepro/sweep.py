@@ -137,7 +137,7 @@ def refuse_exposed_ray(config: DictConfig) -> None:
 
 
 def _refuse_before_hydra(config: DictConfig, run_dir: bool) -> None:
-    """``config.check_before_hydra``, said in one line as the entry point says a configuration error."""
+    """``before_hydra.check_before_hydra``, said in one line as the entry point says a configuration error."""
     try:
         check_before_hydra(config, run_dir)
         check_auto_roots(config)  # resume=auto's search, judged before a run folder is made

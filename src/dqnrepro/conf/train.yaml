@@ -42,7 +42,7 @@ ray_accept_exposure: false # hydra/launcher=ray_local: Ray listens on every addr
 plan: false                # true: compose and check every job, time a few-second pilot of each distinct one,
                            # print the launch's estimated wall time and memory, then exit having written nothing
 smoke: false               # true: any preset cut to seconds (300 env steps, a 2k replay, 150-step episodes, one
-                           # eval episode) to check that it runs; never a result (config.SMOKE_SETTINGS)
+                           # eval episode) to check that it runs; never a result (config.smoke)
 max_memory_fraction: 0.8   # refuse a job whose estimated memory (replay, networks, optimiser) exceeds
                            # this share of the memory available (MemAvailable or the cgroup's limit)
 resume: null               # continue a stopped job: a checkpoint.pt path, an MLflow run id of it, or auto
