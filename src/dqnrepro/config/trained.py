@@ -29,7 +29,7 @@ from dqnrepro.uris import without_credentials
 class TrainedConfig:
     """The config as a job trains it; each form derived once, from the one before it."""
 
-    composed: DictConfig  # Hydra's composition, its command-line choices and smoke applied: built from
+    composed: DictConfig  # Hydra's, the command line's choices and smoke applied: what the job builds
     settings: TopLevel  # its plain sections, typed and validated
     resolved: dict  # its record: what is logged and saved
 
