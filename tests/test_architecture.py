@@ -34,7 +34,9 @@ def lint_imports(src: Path) -> subprocess.CompletedProcess:
 def test_imports_run_downward_through_the_layers_and_never_in_a_circle():
     done = lint_imports(SRC)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
-    assert "8 kept, 0 broken" in done.stdout
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    contracts = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+    assert f"{len(contracts)} kept, 0 broken" in done.stdout  # every contract checked, none skipped
 
 
 def test_every_module_has_its_place_in_the_layers():

@@ -1,5 +1,5 @@
-"""Building a job's components: every config group instantiated (``config.build``), runtime facts
-(spaces, K, device, each agent's RNG streams) passed as keyword arguments, never read from globals.
+"""Building a job's components: every config group instantiated (``config.components.build``), runtime
+facts (spaces, K, device, each agent's RNG streams) passed as keyword arguments, never read from globals.
 
 ``Components`` is everything the loop calls; nothing here writes a file or starts a run, so a job whose
 components cannot be built leaves nothing behind.
@@ -18,9 +18,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro.clocks import Updates
-from dqnrepro.config import ConfigError, TopLevel, build, default_config, resolve_target
+from dqnrepro.config.choices import default_config
+from dqnrepro.config.components import build, resolve_target
+from dqnrepro.config.schema import TopLevel
 from dqnrepro.console import say
 from dqnrepro.envs import EnvSpec, env_state
+from dqnrepro.errors import ConfigError
 from dqnrepro.evaluation import Evaluator
 from dqnrepro.exploration import ActionRule
 from dqnrepro.fast.optimizers import plain_optimizer

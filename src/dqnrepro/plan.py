@@ -37,7 +37,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from dqnrepro.config import ConfigError, settings_text
+from dqnrepro.config.variant import settings_text
+from dqnrepro.errors import ConfigError
 from dqnrepro.expansion import JobRefused, checked_jobs, jobs_of, which_job
 from dqnrepro.launch_time import (
     Estimate,

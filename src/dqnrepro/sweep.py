@@ -23,7 +23,8 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from dqnrepro.config import ConfigError, check_before_hydra
+from dqnrepro.config.before_hydra import check_before_hydra
+from dqnrepro.errors import ConfigError
 from dqnrepro.expansion import check_every_job
 from dqnrepro.hydra_folder import defer_run_folder
 from dqnrepro.resume import check_auto_roots
@@ -136,7 +137,7 @@ def refuse_exposed_ray(config: DictConfig) -> None:
 
 
 def _refuse_before_hydra(config: DictConfig, run_dir: bool) -> None:
-    """``config.check_before_hydra``, said in one line as the entry point says a configuration error."""
+    """``before_hydra.check_before_hydra``, said in one line as the entry point says a configuration error."""
     try:
         check_before_hydra(config, run_dir)
         check_auto_roots(config)  # resume=auto's search, judged before a run folder is made
