@@ -154,7 +154,7 @@ def test_the_hand_written_gradient_of_the_td_loss_equals_autograd_of_it():
         for loss in (HuberLoss(), MSELoss()):
             for weights in (None, torch.rand(K, B) + 0.1):
                 gens = [torch.Generator().manual_seed(s) for s in range(K)]
-                net = MLP((OBS,), A, K, gens, [16, 16], activation)
+                net = MLP((OBS,), A, K, gens, [16, 16], activation=activation)
                 assert backward.supports(net, loss)
                 b = _batch(3)
                 target = torch.randn(K, B) * 2  # errors both inside and outside Huber's [-1, 1]
