@@ -71,7 +71,8 @@ class QNetwork(nn.Module):
         self.activation_name, self.activation = activation, activation_of(activation)
         self.dueling, self.noisy, self.layer_norm = bool(dueling), bool(noisy), bool(layer_norm)
         self.n_actions, self.atoms = n_actions, check_atoms(atoms)
-        self.kind = LayerKind(num_agents, activation, self.noisy, float(sigma0), self.layer_norm)
+        # sigma0 as given: a noisy layer checks it and says the value as the config spelt it
+        self.kind = LayerKind(num_agents, activation, self.noisy, sigma0, self.layer_norm)
         self.tau_embedding_dim = int(tau_embedding_dim)
 
     def add_head(
