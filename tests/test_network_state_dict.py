@@ -5,7 +5,8 @@ the network's state_dict keys and shapes, in order, and its initial weights draw
 those recorded below from the networks as they were before their torsos and heads were written apart.
 
 Keys, shapes and draws (torch's CPU generator, the same on every machine) are portable, so the digests
-are literal; what the networks compute from them is guarded by the characterisation test."""
+are literal; what the networks compute from them is guarded by the characterisation test. And the seam
+itself: a new torso is one class over ``QNetwork`` and gets every head."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from omegaconf import OmegaConf
 
 from conftest import CONF
 from dqnrepro import registry
+from dqnrepro.networks import QNetwork, quantile_values, sample_noise
 from dqnrepro.seeding import torch_generators
 
 N_ACTIONS = 3
@@ -239,3 +241,49 @@ def test_state_dict_keys_shapes_and_initial_weights_are_those_recorded(name):
 @pytest.mark.parametrize("name", sorted(RECORDED_DEFAULT_GENERATOR))
 def test_without_generators_the_draws_from_the_default_one_are_those_recorded(name):
     assert default_generator_fingerprint(name) == RECORDED_DEFAULT_GENERATOR[name]
+
+
+class _OneLayerTorso(QNetwork):
+    """A torso written as a new one would be: its setting, its layers, its features, then the head."""
+
+    def __init__(self, obs_shape, n_actions, num_agents=1, init_generators=None, width: int = 6, **head):
+        super().__init__(n_actions, num_agents, **head)
+        self.layer = self.kind.linear(obs_shape[0], width)
+        self.add_head(width, width, init_generators)
+
+    def features(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.activation(self.layer(obs))
+
+
+@pytest.mark.parametrize("dueling", [False, True])
+@pytest.mark.parametrize("ask", [{}, {"atoms": 5}, {"tau_embedding_dim": 4}], ids=["q", "atoms", "iqn"])
+def test_a_new_torso_is_one_class_and_takes_every_head(dueling, ask):
+    gens = torch_generators(SEEDS, "network")
+    net = _OneLayerTorso(
+        (4,), N_ACTIONS, len(SEEDS), gens, dueling=dueling, noisy=True, layer_norm=True, **ask
+    )
+    obs, taus = torch.randn(len(SEEDS), 8, 4), torch.rand(len(SEEDS), 8, 3)
+    atoms = ask.get("atoms", 1)
+    assert net(obs).shape == (len(SEEDS), 8, N_ACTIONS, *([atoms] if atoms > 1 else []))
+    head = ["head.value_hidden", "head.value_out", "head.advantage_hidden", "head.advantage_out"]
+    head = head if dueling else ["hidden", "head"]
+    norms = ["head.value_norm", "head.advantage_norm"] if dueling else ["hidden_norm"]
+    iqn = ["tau_embedding"] if ask.get("tau_embedding_dim") else []
+    # the torso's layers, then the head's under the names the options' heads have, IQN's embedding last
+    layers = list(dict.fromkeys(name.rsplit(".", 1)[0] for name in net.state_dict()))
+    assert layers == ["layer", *head, *norms, *iqn]
+    if iqn:
+        assert quantile_values(net, obs, taus).shape == (len(SEEDS), 8, N_ACTIONS, 3)
+    sample_noise(net, torch_generators(SEEDS, "noise"))  # the new torso's layer is noisy too
+    assert net.layer.noise_in is not None
+
+
+def test_a_torso_and_a_head_cannot_share_a_layer_name():
+    class Clash(QNetwork):
+        def __init__(self):
+            super().__init__(N_ACTIONS, 1)
+            self.hidden = self.kind.linear(4, 6)  # the name of the Q head's hidden layer
+            self.add_head(6, 6, None)
+
+    with pytest.raises(ValueError, match="'hidden' has the name of one of the torso's"):
+        Clash()

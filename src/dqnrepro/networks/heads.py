@@ -58,7 +58,7 @@ class QHead:
             out = torch.baddbmm(self.out.bias, x, self.out.weight)
         else:
             out = self.out(x)
-        return per_atom(out, self.n_actions, self.atoms)
+        return out if self.atoms == 1 else per_atom(out, self.n_actions, self.atoms)
 
 
 class DuelingHead(nn.Module):
