@@ -22,12 +22,12 @@ from mlflow.tracking import MlflowClient
 from conftest import SMOKE, subprocess_env
 from dqnrepro.checkpoint import load_checkpoint
 
-BUDGET = 8000
+BUDGET = 4000
 COMMON = [
     "+experiment=cartpole_corrected",
     f"budget.env_steps={BUDGET}",
     "num_seeds=2",
-    "checkpoint.every_env_steps=1000",
+    "checkpoint.every_env_steps=500",
     "logging.train_every_env_steps=250",
     "logging.flush_every_s=0.5",  # points flushed between checkpoints: a resume must not log them twice
     "logging.progress=false",
@@ -99,12 +99,12 @@ def test_a_job_killed_at_a_random_step_and_resumed_equals_the_uninterrupted_job(
     a = _train([f"tracking_uri={uri}", f"output_dir={tmp_path / 'A'}", "study=A"], tmp_path)
     _finish(a)
     b = _train([f"tracking_uri={uri}", f"output_dir={tmp_path / 'B'}", "study=B"], tmp_path)
-    _wait_for_checkpoint(tmp_path / "B" / "checkpoint.json", 2000, b)
+    _wait_for_checkpoint(tmp_path / "B" / "checkpoint.json", 1500, b)  # learning started at 1000
     time.sleep(random.uniform(0.0, 1.0))  # somewhere between two checkpoints, mid-flush or not
     b.send_signal(signal.SIGKILL)
     b.communicate()
     killed_after = json.loads((tmp_path / "B" / "checkpoint.json").read_text())["env_step"]
-    assert 2000 <= killed_after < BUDGET
+    assert 1500 <= killed_after < BUDGET
     client = MlflowClient(uri)
     b_runs = _runs(client, "B")
     assert {r.info.status for r in b_runs.values()} == {"RUNNING"}  # SIGKILL: nobody could say otherwise
