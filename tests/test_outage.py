@@ -14,10 +14,10 @@ from mlflow.tracking import MlflowClient
 
 from conftest import MlflowServer, subprocess_env
 
-BUDGET = 16_000
+# env steps: a run that outlives the outage it meets (learning, and train/loss, start at env step 1000)
+COMES_BACK, NEVER_BACK = 12_000, 6_000
 COMMON = [
     "+experiment=cartpole_corrected",
-    f"budget.env_steps={BUDGET}",
     "logging.train_every_env_steps=200",
     "logging.flush_every_s=0.5",
     "logging.progress=false",
@@ -26,10 +26,10 @@ COMMON = [
 ]
 
 
-def _start_training(server: MlflowServer, tmp_path, *args: str) -> subprocess.Popen:
+def _start_training(server: MlflowServer, tmp_path, *args: str, budget: int = 16_000) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "dqnrepro.train", *COMMON, f"tracking_uri={server.url}",
-         f"output_dir={tmp_path / 'out'}", *args],
+        [sys.executable, "-m", "dqnrepro.train", *COMMON, f"budget.env_steps={budget}",
+         f"tracking_uri={server.url}", f"output_dir={tmp_path / 'out'}", *args],
         cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
 
@@ -46,12 +46,12 @@ def _wait_for_metrics(client: MlflowClient, proc: subprocess.Popen) -> str:
     raise AssertionError("the run never logged")
 
 
-def _assert_complete(client: MlflowClient, run_id: str) -> int:
+def _assert_complete(client: MlflowClient, run_id: str, budget: int) -> int:
     run = client.get_run(run_id)
     assert run.info.status == "FINISHED"
-    assert run.data.metrics["summary/env_steps"] == BUDGET
+    assert run.data.metrics["summary/env_steps"] == budget
     loss_steps = [m.step for m in client.get_metric_history(run_id, "train/loss")]
-    assert sorted(loss_steps) == list(range(1000, BUDGET + 1, 200))  # every window once (updates from 1000)
+    assert sorted(loss_steps) == list(range(1000, budget + 1, 200))  # every window once (updates from 1000)
     episodes = sorted(m.step for m in client.get_metric_history(run_id, "episode/return"))
     assert episodes == list(range(int(run.data.metrics["summary/episodes"])))
     return len(loss_steps) + len(episodes)
@@ -69,17 +69,17 @@ def _import(unsent) -> None:
 def test_metrics_survive_a_server_that_stops_and_comes_back(tmp_path):
     server = MlflowServer(tmp_path).start()
     try:
-        proc = _start_training(server, tmp_path)
+        proc = _start_training(server, tmp_path, budget=COMES_BACK)
         client = MlflowClient(server.url)
         run_id = _wait_for_metrics(client, proc)
         server.stop()
-        time.sleep(6)  # training goes on without it
+        time.sleep(3)  # training goes on without it: six flushes fail meanwhile
         assert proc.poll() is None
         server.start()
         out, _ = proc.communicate(timeout=600)
         assert proc.returncode == 0, out[-3000:]
         assert "tracking server unreachable" in out and "tracking server back after" in out
-        points = _assert_complete(client, run_id)
+        points = _assert_complete(client, run_id, COMES_BACK)
         print(f"{points} train/loss and episode/return points, none lost")
     finally:
         server.stop()
@@ -88,7 +88,7 @@ def test_metrics_survive_a_server_that_stops_and_comes_back(tmp_path):
 def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
     server = MlflowServer(tmp_path).start()
     try:
-        proc = _start_training(server, tmp_path, "logging.server_wait_s=2")
+        proc = _start_training(server, tmp_path, "logging.server_wait_s=2", budget=NEVER_BACK)
         client = MlflowClient(server.url)
         run_id = _wait_for_metrics(client, proc)
         server.stop()
@@ -98,7 +98,7 @@ def test_metrics_of_a_server_that_never_comes_back_wait_in_a_file(tmp_path):
         assert "did not come back" in out and f"python -m dqnrepro.tracking import {unsent}" in out
         server.start()
         _import(unsent)
-        _assert_complete(client, run_id)
+        _assert_complete(client, run_id, NEVER_BACK)
         assert client.list_artifacts(run_id, "")  # the artifacts that waited went too
         assert client.get_run(run_id).data.tags["checkpoint"].endswith("seed0/checkpoint.pt")  # and tags
     finally:
