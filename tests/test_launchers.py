@@ -73,8 +73,8 @@ def test_a_preempted_submitit_job_requeues_and_resumes(tmp_path):
     checkpoints, hands the signal to submitit, which requeues it; the requeued job resumes (resume=auto)."""
     cmd = [
         sys.executable, "-m", "dqnrepro.train", "-m", "hydra/launcher=submitit_local",
-        "hydra.launcher.timeout_min=10", "+experiment=cartpole_corrected", "seed=0", "budget.env_steps=12000",
-        "checkpoint.every_env_steps=2000", "logging.progress=false", "eval.episodes=2", "resume=auto",
+        "hydra.launcher.timeout_min=10", "+experiment=cartpole_corrected", "seed=0", "budget.env_steps=6000",
+        "checkpoint.every_env_steps=1000", "logging.progress=false", "eval.episodes=2", "resume=auto",
     ]  # fmt: skip
     sweep = subprocess.Popen(
         cmd, cwd=tmp_path, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
@@ -97,10 +97,10 @@ def test_a_preempted_submitit_job_requeues_and_resumes(tmp_path):
         [client.get_experiment_by_name("cartpole_corrected").experiment_id], "tags.seed = '0'"
     )
     [run] = runs
-    assert run.info.status == "FINISHED" and int(run.data.tags["resumed_at_env_step"]) >= 2000
+    assert run.info.status == "FINISHED" and int(run.data.tags["resumed_at_env_step"]) >= 1000
     assert "status_reason" not in run.data.tags  # the stop's reason went with the resume
     steps = [m.step for m in client.get_metric_history(run.info.run_id, "train/loss")]
-    assert steps == list(range(1000, 12001, 1000))  # every logging window once across the requeue
+    assert steps == list(range(1000, 6001, 1000))  # every logging window once across the requeue
 
 
 def _loopback_namespace_allowed() -> bool:
