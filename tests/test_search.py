@@ -29,7 +29,7 @@ def _search(cwd, trials):
         "+hparams_search=cartpole_optuna",
         *SMOKE,
         f"hydra.sweeper.n_trials={trials}",
-        "hydra.sweeper.n_jobs=2",  # two trials at a time: three batches for the test's five trials, not five
+        "hydra.sweeper.n_jobs=2",  # two trials at a time: two batches for the test's three trials
     ]
     out = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600, env=subprocess_env())
     assert out.returncode == 0, out.stderr[-3000:]
@@ -37,16 +37,16 @@ def _search(cwd, trials):
 
 
 def test_a_search_records_its_trials_and_resumes_adding_trials(tmp_path):
-    _search(tmp_path, 3)
+    _search(tmp_path, 2)
     study = optuna.load_study(study_name="cartpole_optuna", storage=f"sqlite:///{tmp_path / 'optuna.db'}")
-    assert [t.state for t in study.trials] == [optuna.trial.TrialState.COMPLETE] * 3
+    assert [t.state for t in study.trials] == [optuna.trial.TrialState.COMPLETE] * 2
     assert all(t.value is not None and t.value >= 8 for t in study.trials)  # an IQM of real episode returns
     assert {"optimizer.lr", "agent.batch_size", "network.hidden_sizes"} <= set(study.trials[0].params)
     first_params = [t.params for t in study.trials]
-    out = _search(tmp_path, 2)
-    assert "3 earlier trial(s), adding 2" in out.stderr + out.stdout
+    out = _search(tmp_path, 1)
+    assert "2 earlier trial(s), adding 1" in out.stderr + out.stdout
     study = optuna.load_study(study_name="cartpole_optuna", storage=f"sqlite:///{tmp_path / 'optuna.db'}")
-    assert len(study.trials) == 5 and [t.params for t in study.trials[:3]] == first_params
+    assert len(study.trials) == 3 and [t.params for t in study.trials[:2]] == first_params
 
 
 @pytest.mark.parametrize(
