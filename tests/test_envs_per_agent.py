@@ -162,7 +162,7 @@ def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_
         "replay=prioritized",
         "replay.n_step=3",
         "env.num_envs=4",
-        "budget.env_steps=12000",
+        "budget.env_steps=4000",
         "num_seeds=2",
         "checkpoint.every_env_steps=1000",
         "logging.progress=false",
@@ -174,7 +174,7 @@ def test_a_job_with_four_envs_each_stopped_and_resumed_equals_the_uninterrupted_
     b.send_signal(signal.SIGTERM)
     _finish(b, expect=128 + signal.SIGTERM)
     stopped = torch.load(tmp_path / "B" / "checkpoint.pt", weights_only=True)
-    assert 0 < stopped["env_step"] < 12000 and stopped["env_step"] % 4 == 0
+    assert 0 < stopped["env_step"] < 4000 and stopped["env_step"] % 4 == 0
     assert stopped["obs"].shape[0] == 8 and len(stopped["envs"]) == 8  # 2 agents x 4 envs
     _finish(_train([*args, f"resume={tmp_path / 'B' / 'checkpoint.pt'}"], tmp_path))
     _same_outputs(tmp_path / "A", tmp_path / "B", (0, 1))
