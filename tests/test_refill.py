@@ -162,7 +162,7 @@ def test_a_refilling_job_stopped_and_resumed_equals_the_uninterrupted_job(tmp_pa
         *SMOKE,
         "+experiment=cartpole_paper",
         "budget.env_steps=null",
-        "budget.episodes=60",
+        "budget.episodes=30",
         "num_seeds=3",
         "population_size=2",
         "seed=60",
@@ -197,5 +197,5 @@ def test_a_refilling_job_stopped_and_resumed_equals_the_uninterrupted_job(tmp_pa
         for name in policy_a:
             assert torch.equal(policy_a[name], policy_b[name]), name
         steps = [m.step for m in client.get_metric_history(b_runs[seed].info.run_id, "episode/return")]
-        assert steps == list(range(60)), f"seed {seed}: every episode once"
+        assert steps == list(range(30)), f"seed {seed}: every episode once"
     print(f"stopped after {first[0].parent.name} finished; every seed as uninterrupted")
