@@ -242,11 +242,16 @@ def _group_alive(group: int) -> bool:
 
 @pytest.fixture
 def mlflow_server_process(tmp_path):
+    """A server of the test's own, its files in the test's folder: for a test that reads the whole store
+    or the server's files."""
     server = MlflowServer(tmp_path).start()
     yield server
     server.stop()
 
 
-@pytest.fixture
-def mlflow_server(mlflow_server_process):
-    return mlflow_server_process.url
+@pytest.fixture(scope="session")
+def mlflow_server(tmp_path_factory: pytest.TempPathFactory):
+    """One server for the session (starting one costs seconds): for tests that find their runs by id."""
+    server = MlflowServer(tmp_path_factory.mktemp("server")).start()
+    yield server.url
+    server.stop()

@@ -29,7 +29,8 @@ def _store_texts(url: str) -> str:
     return repr([(r.data.params, r.data.tags) for r in runs])
 
 
-def test_a_password_in_the_store_uri_is_printed_saved_and_logged_nowhere(tmp_path, mlflow_server):
+def test_a_password_in_the_store_uri_is_printed_saved_and_logged_nowhere(tmp_path, mlflow_server_process):
+    mlflow_server = mlflow_server_process.url  # its own, its files in tmp_path: they are read too
     authed = mlflow_server.replace("http://", f"http://alice:{SECRET}@")
     for name, how, env in (
         ("argv", [f"tracking_uri={authed}"], {}),

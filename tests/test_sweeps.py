@@ -50,7 +50,7 @@ def _check_every_point(client, runs):
 @pytest.mark.parametrize("backend", ["sqlite", "server"])
 def test_eight_parallel_jobs_lose_nothing(backend, tmp_path, request):
     if backend == "server":
-        uri = request.getfixturevalue("mlflow_server")
+        uri = request.getfixturevalue("mlflow_server_process").url  # its own: the test reads every run
         env = subprocess_env(MLFLOW_TRACKING_URI=uri)
     else:
         uri, env = f"sqlite:///{tmp_path / 'mlflow.db'}", None  # the CLI's default: a fresh mlflow.db in cwd
