@@ -117,15 +117,15 @@ def _random_policy_mean(spec, episodes=100):
 @pytest.mark.slow
 def test_minatar_breakout_learns_above_random(train):
     """MinAtar's DQN with a faster schedule (Adam 1e-3, epsilon over 8k frames) on four envs per agent
-    and an update per four frames, for 16k frames: both seeds' greedy returns are several times a
-    uniform random policy's (~0.4). On an AMD EPYC: 3.2 and 4.0 in 24 s (an update every frame for 15k
-    frames took 74-102 s in the suite)."""
+    and an update per four frames, for 12k frames: both seeds' greedy returns are several times a
+    uniform random policy's (~0.4). On an AMD EPYC: 3.0 and 4.5 (16k frames gave 3.2 and 4.0 in 24 s;
+    an update every frame for 15k frames took 74-102 s in the suite)."""
     random_mean = _random_policy_mean(_spec("minatar_breakout"))
     result = train(
         [
             "+experiment=minatar_dqn",
             "num_seeds=2",
-            "budget.env_steps=16000",
+            "budget.env_steps=12000",
             "env.num_envs=4",
             "agent.gradient_steps=1",
             "replay.capacity=16000",
