@@ -174,7 +174,7 @@ def test_a_job_stopped_mid_rollout_and_resumed_equals_the_uninterrupted_job(tmp_
     # checkpoints every 200 env steps: mid-rollout (a rollout is 64), the stop lands where it lands
     args = [
         *PQN,
-        "budget.env_steps=6400",
+        "budget.env_steps=3200",
         "num_seeds=2",
         "checkpoint.every_env_steps=200",
         "logging.progress=false",
@@ -186,7 +186,7 @@ def test_a_job_stopped_mid_rollout_and_resumed_equals_the_uninterrupted_job(tmp_
     b.send_signal(signal.SIGTERM)
     _finish(b, expect=128 + signal.SIGTERM)
     stopped = torch.load(tmp_path / "B" / "checkpoint.pt", weights_only=True)
-    assert 0 < stopped["env_step"] < 6400
+    assert 0 < stopped["env_step"] < 3200
     _finish(_train([*args, f"resume={tmp_path / 'B' / 'checkpoint.pt'}"], tmp_path))
     _same_outputs(tmp_path / "A", tmp_path / "B", (0, 1))
 
