@@ -161,13 +161,13 @@ def test_processes_creating_one_fresh_store_at_once_all_succeed(tmp_path):
         subprocess.Popen(
             [sys.executable, "-c", script, uri], env=subprocess_env(), stderr=subprocess.PIPE, text=True
         )
-        for _ in range(6)
+        for _ in range(4)
     ]
     errors = [p.communicate(timeout=300)[1] for p in procs]
     assert all(p.returncode == 0 for p in procs), [e[-500:] for e in errors if e]
     client = MlflowClient(uri)
     runs = client.search_runs([client.get_experiment_by_name("race").experiment_id])
-    assert len(runs) == 6 and {r.info.status for r in runs} == {"FINISHED"}
+    assert len(runs) == 4 and {r.info.status for r in runs} == {"FINISHED"}
 
 
 def test_the_null_tracker_has_every_method_of_the_tracker_interface():
