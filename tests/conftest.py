@@ -240,18 +240,15 @@ def _group_alive(group: int) -> bool:
     return True
 
 
-@pytest.fixture
-def mlflow_server_process(tmp_path):
-    """A server of the test's own, its files in the test's folder: for a test that reads the whole store
-    or the server's files."""
-    server = MlflowServer(tmp_path).start()
+@pytest.fixture(scope="session")
+def shared_mlflow_server(tmp_path_factory: pytest.TempPathFactory):
+    """One server for the session (starting one costs seconds), its files in ``.folder``: for tests that
+    tell their runs apart by id or study and never stop it."""
+    server = MlflowServer(tmp_path_factory.mktemp("server")).start()
     yield server
     server.stop()
 
 
-@pytest.fixture(scope="session")
-def mlflow_server(tmp_path_factory: pytest.TempPathFactory):
-    """One server for the session (starting one costs seconds): for tests that find their runs by id."""
-    server = MlflowServer(tmp_path_factory.mktemp("server")).start()
-    yield server.url
-    server.stop()
+@pytest.fixture
+def mlflow_server(shared_mlflow_server: MlflowServer) -> str:
+    return shared_mlflow_server.url

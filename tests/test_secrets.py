@@ -29,8 +29,8 @@ def _store_texts(url: str) -> str:
     return repr([(r.data.params, r.data.tags) for r in runs])
 
 
-def test_a_password_in_the_store_uri_is_printed_saved_and_logged_nowhere(tmp_path, mlflow_server_process):
-    mlflow_server = mlflow_server_process.url  # its own, its files in tmp_path: they are read too
+def test_a_password_in_the_store_uri_is_printed_saved_and_logged_nowhere(tmp_path, shared_mlflow_server):
+    mlflow_server = shared_mlflow_server.url
     authed = mlflow_server.replace("http://", f"http://alice:{SECRET}@")
     for name, how, env in (
         ("argv", [f"tracking_uri={authed}"], {}),
@@ -62,7 +62,8 @@ def test_a_password_in_the_store_uri_is_printed_saved_and_logged_nowhere(tmp_pat
     hydra_files = list(tmp_path.rglob(".hydra/overrides.yaml"))  # in each job's own folder
     assert len(hydra_files) == 3 and len(list(tmp_path.rglob("train.log"))) == 3
     assert "tracking_uri" in hydra_files[0].read_text() + hydra_files[1].read_text()  # it was recorded, bare
-    assert SECRET not in _everything_written(tmp_path)  # the jobs' folders, Hydra's, the server's own files
+    assert SECRET not in _everything_written(tmp_path)  # the jobs' folders, Hydra's
+    assert SECRET not in _everything_written(shared_mlflow_server.folder)  # the server's own files
     assert SECRET not in _store_texts(mlflow_server)
     assert len(MlflowClient(mlflow_server).search_experiments()) >= 1  # the runs did reach the server
 

@@ -26,11 +26,15 @@ def _multirun(cwd, *overrides, env=None):
 
 
 def _sweep_runs(client):
+    """The sweep's parent and its runs: the runs of its study (a shared server holds other tests' too)."""
     experiment = client.get_experiment_by_name("cartpole_corrected")
     runs = client.search_runs([experiment.experiment_id], max_results=1000)
     parents = [r for r in runs if r.data.tags.get("sweep") == "parent"]
     assert len(parents) == 1
-    return parents[0], [r for r in runs if r.data.tags.get("sweep") != "parent"]
+    study = parents[0].data.tags["study"]
+    return parents[0], [
+        r for r in runs if r.data.tags.get("sweep") != "parent" and r.data.tags.get("study") == study
+    ]
 
 
 def _check_every_point(client, runs):
@@ -50,7 +54,7 @@ def _check_every_point(client, runs):
 @pytest.mark.parametrize("backend", ["sqlite", "server"])
 def test_eight_parallel_jobs_lose_nothing(backend, tmp_path, request):
     if backend == "server":
-        uri = request.getfixturevalue("mlflow_server_process").url  # its own: the test reads every run
+        uri = request.getfixturevalue("mlflow_server")  # the session's: its runs told apart by study
         env = subprocess_env(MLFLOW_TRACKING_URI=uri)
     else:
         uri, env = f"sqlite:///{tmp_path / 'mlflow.db'}", None  # the CLI's default: a fresh mlflow.db in cwd
