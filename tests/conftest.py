@@ -241,13 +241,15 @@ def _group_alive(group: int) -> bool:
     return True
 
 
-@pytest.fixture
-def mlflow_server_process(tmp_path):
-    server = MlflowServer(tmp_path).start()
+@pytest.fixture(scope="session")
+def shared_mlflow_server(tmp_path_factory: pytest.TempPathFactory):
+    """One server for the session (starting one costs seconds), its files in ``.folder``: for tests that
+    tell their runs apart by id or study and never stop it."""
+    server = MlflowServer(tmp_path_factory.mktemp("server")).start()
     yield server
     server.stop()
 
 
 @pytest.fixture
-def mlflow_server(mlflow_server_process):
-    return mlflow_server_process.url
+def mlflow_server(shared_mlflow_server: MlflowServer) -> str:
+    return shared_mlflow_server.url
