@@ -48,7 +48,7 @@ def planned(name: str) -> tuple[str, str]:
 
 def machine() -> str:
     sys.path.insert(0, str(ROOT / "src"))
-    from dqnrepro.tracking import machine_state
+    from dqnrepro.tracking.provenance import machine_state
 
     m = machine_state()
     return f"{m['cpu_model']}, {m['cpu_cores']} cores"

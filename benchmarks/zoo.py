@@ -86,7 +86,7 @@ def train_peer(algo: str, task: Task, seed: int, store: str, steps: int | None) 
     from mlflow.entities import Metric, Param, RunTag
     from stable_baselines3.common.monitor import Monitor
 
-    from dqnrepro.tracking import git_state, machine_state
+    from dqnrepro.tracking.provenance import git_state, machine_state
 
     torch.set_num_threads(1)
     if algo == "dqn":
@@ -352,7 +352,7 @@ def record(estimates: list[dict], path: Path = ESTIMATE) -> None:
     """The estimate of the whole zoo from an empty ledger, with its machine and date, for docs/zoo.md."""
     import pandas as pd
 
-    from dqnrepro.tracking import machine_state
+    from dqnrepro.tracking.provenance import machine_state
 
     machine = machine_state()
     table = pd.DataFrame(estimates).assign(

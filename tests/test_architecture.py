@@ -33,7 +33,7 @@ def lint_imports(src: Path) -> subprocess.CompletedProcess:
 def test_imports_run_downward_through_the_layers_and_never_in_a_circle():
     done = lint_imports(SRC)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
-    assert "5 kept, 0 broken" in done.stdout
+    assert "6 kept, 0 broken" in done.stdout
 
 
 def test_every_module_has_its_place_in_the_layers():

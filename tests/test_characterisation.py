@@ -265,7 +265,7 @@ def test_an_unsent_file_of_the_old_code_still_imports(client, store_uri, tmp_pat
     moved = tmp_path / "unsent.json"
     moved.write_text(json.dumps(record))
 
-    from dqnrepro.tracking import import_unsent
+    from dqnrepro.tracking.unsent import import_unsent
 
     assert import_unsent(moved, store_uri) == 7
     run = client.get_run(run_id)

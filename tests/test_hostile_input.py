@@ -17,7 +17,7 @@ from mlflow.tracking import MlflowClient
 from conftest import SMOKE, compose_config
 from dqnrepro.checkpoint import load_checkpoint
 from dqnrepro.config import ConfigError
-from dqnrepro.tracking import import_unsent
+from dqnrepro.tracking.unsent import import_unsent
 from dqnrepro.train import run_training
 
 JOB = [

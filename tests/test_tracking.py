@@ -10,7 +10,8 @@ from mlflow.tracking import MlflowClient
 
 from conftest import SMOKE, compose_config, subprocess_env, train_cli
 from dqnrepro.checkpoint import load_checkpoint
-from dqnrepro.tracking import PARAM_VALUE_LIMIT, TRUNCATION_MARKER, flatten, resolve_tracking_uri
+from dqnrepro.tracking import resolve_tracking_uri
+from dqnrepro.tracking.writes import PARAM_VALUE_LIMIT, TRUNCATION_MARKER, flatten
 from dqnrepro.train import run_training
 
 
@@ -190,7 +191,7 @@ def test_the_null_tracker_has_every_method_of_the_tracker_interface():
 
 
 def test_every_kind_of_deferred_write_has_a_place_in_unsent_json():
-    from dqnrepro.tracking import ArtifactWrite, EndJobRuns, RunEnd, TagsWrite, send, unsent_entry
+    from dqnrepro.tracking.writes import ArtifactWrite, EndJobRuns, RunEnd, TagsWrite, send, unsent_entry
 
     record: dict = {}
     unsent_entry(record, TagsWrite("r1", {"checkpoint": "c.pt"}))

@@ -296,7 +296,7 @@ def _client(uri: str) -> Any:
     """A client of an existing store (a run id is looked up, never a store created)."""
     from mlflow.tracking import MlflowClient
 
-    from dqnrepro.tracking import check_existing_store
+    from dqnrepro.tracking.opening import check_existing_store
 
     check_existing_store(
         uri,
@@ -313,7 +313,7 @@ def _agent_of_run(source: str, store: str | None, best: bool = False) -> Agent:
     from dqnrepro.config import ConfigError
     from dqnrepro.policy import BEST_MODEL
     from dqnrepro.policy_model import MODEL_NAME, POLICY_FILE, policy_models
-    from dqnrepro.tracking import without_credentials
+    from dqnrepro.uris import without_credentials
 
     uri = store_uri(store)
     client = _client(uri)
@@ -433,13 +433,9 @@ def log_evaluation(ev: Evaluation, args: argparse.Namespace, uri: str) -> str:
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    from dqnrepro.tracking import (
-        EXPERIMENT_KIND,
-        TRAINING_KIND,
-        check_local_store,
-        check_mlflow_schema,
-        local_artifact_root,
-    )
+    from dqnrepro.tracking.opening import check_local_store, check_mlflow_schema
+    from dqnrepro.tracking.store import local_artifact_root
+    from dqnrepro.tracking.tracker import EXPERIMENT_KIND, TRAINING_KIND
 
     check_local_store(uri)
     check_mlflow_schema(uri)

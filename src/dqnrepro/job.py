@@ -39,17 +39,10 @@ from dqnrepro.hydra_folder import write_record
 from dqnrepro.identity import variant_hash
 from dqnrepro.resume import RESUME_MAY_DIFFER, config_differences, load_resume
 from dqnrepro.sweep import SweepContext
-from dqnrepro.tracking import (
-    NullTracker,
-    RunTracker,
-    Tracker,
-    flatten,
-    git_state,
-    machine_state,
-    redact_overrides,
-    resolve_tracking_uri,
-    without_credentials,
-)
+from dqnrepro.tracking import NullTracker, RunTracker, Tracker, redact_overrides, resolve_tracking_uri
+from dqnrepro.tracking.provenance import git_state, machine_state
+from dqnrepro.tracking.writes import flatten
+from dqnrepro.uris import without_credentials
 
 
 @dataclass

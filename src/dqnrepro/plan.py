@@ -326,7 +326,7 @@ def describe(
     total: Estimate,
     pilot_s: float,
 ) -> str:
-    from dqnrepro.tracking import machine_state
+    from dqnrepro.tracking.provenance import machine_state
 
     machine = machine_state()
     lines = [

@@ -235,7 +235,7 @@ class TrackerProcess:
 
     def close(self, unsent_path: Path, give_up: Callable[[], bool] | None = None) -> Path | None:
         """``Tracker.close`` with its waiting done here, where ``give_up`` (a stop signal's flag) lives."""
-        from dqnrepro.tracking import flush_or_save  # (not at the top: prestart runs before anything)
+        from dqnrepro.tracking.writes import flush_or_save  # (not at the top: prestart runs before anything)
 
         unsent = flush_or_save(
             self.flush, lambda: self._call("_save_unsent", unsent_path), self.give_up_after_s, give_up
