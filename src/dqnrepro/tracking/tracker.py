@@ -10,8 +10,9 @@ written in batches, a store's outage waited out while training goes on.
     EXPERIMENT_KIND, TRAINING_KIND  the experiment tag that makes MLflow's UI open the runs table
 
 The lease methods (``_take_leases``, ``_check_leases``, ``release_leases``) stay in ``Tracker``: they
-read and change the state its flush keeps (the runs held, what is pending, the outage) and run inside
-its flush, before anything is written; ``dqnrepro.lease`` holds the lease itself.
+read and change the same state as its writes (the runs it holds, what is pending, the outage), and a
+lost lease empties what is pending; ``dqnrepro.lease`` holds the lease itself (its tag, its expiry,
+the tie-break).
 """
 
 from __future__ import annotations
