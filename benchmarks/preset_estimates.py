@@ -50,7 +50,7 @@ def planned(name: str) -> tuple[str, str]:
 
 
 def machine() -> str:
-    from dqnrepro.tracking import machine_state
+    from dqnrepro.tracking.provenance import machine_state
 
     m = machine_state()
     return f"{m['cpu_model']}, {m['cpu_cores']} cores"

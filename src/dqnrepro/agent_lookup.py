@@ -210,7 +210,7 @@ def _client(uri: str) -> Any:
     """A client of an existing store (a run id is looked up, never a store created)."""
     from mlflow.tracking import MlflowClient
 
-    from dqnrepro.tracking import check_existing_store
+    from dqnrepro.tracking.opening import check_existing_store
 
     check_existing_store(
         uri,
@@ -227,7 +227,7 @@ def _agent_of_run(source: str, store: str | None, best: bool = False) -> Agent:
     from dqnrepro.config import ConfigError
     from dqnrepro.policy import BEST_MODEL
     from dqnrepro.policy_model import MODEL_NAME, POLICY_FILE, policy_models
-    from dqnrepro.tracking import without_credentials
+    from dqnrepro.uris import without_credentials
 
     uri = store_uri(store)
     client = _client(uri)

@@ -188,13 +188,9 @@ def log_evaluation(ev: Evaluation, args: argparse.Namespace, uri: str) -> str:
     from mlflow.exceptions import MlflowException
     from mlflow.tracking import MlflowClient
 
-    from dqnrepro.tracking import (
-        EXPERIMENT_KIND,
-        TRAINING_KIND,
-        check_local_store,
-        check_mlflow_schema,
-        local_artifact_root,
-    )
+    from dqnrepro.tracking.opening import check_local_store, check_mlflow_schema
+    from dqnrepro.tracking.store import local_artifact_root
+    from dqnrepro.tracking.tracker import EXPERIMENT_KIND, TRAINING_KIND
 
     check_local_store(uri)
     check_mlflow_schema(uri)
