@@ -39,6 +39,7 @@ class Evaluator:
         self.device = device
         # frames of the recorded episodes of the last run(): agent -> one list of frames per episode
         self.recorded: dict[int, list[list[np.ndarray]]] = {}
+        self.env_steps = 0  # every run's env steps so far, all agents' (what a pilot's timing divides by)
 
     def state_dict(self) -> dict:
         return {
@@ -102,6 +103,7 @@ class Evaluator:
             for k in playing:
                 action = epsilon_greedy(greedy[row[k] : row[k] + 1], epsilon, n_actions, [self.rngs[k]])[0]
                 o, r, terminated, truncated, _ = self.envs[k].step(int(action))
+                self.env_steps += 1
                 episode_return[k] += float(r)
                 render(k, first=False)
                 if terminated or truncated:

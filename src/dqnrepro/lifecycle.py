@@ -10,7 +10,8 @@
   KILLED with the command that resumes them, ``TrainingInterrupted`` raised.
 - ``abort``: anything else raised in the loop: the runs KILLED (Ctrl-C) or FAILED, what is unsent saved.
 
-``stop_signals`` turns the stop signals into a request the loop reads once per env step.
+``stop_signals`` turns the stop signals into a request the loop reads once per env step. Evaluations and
+checkpoints are told to the loop's observers (``observers.Phases``).
 """
 
 from __future__ import annotations
@@ -25,17 +26,17 @@ from pathlib import Path
 from typing import NoReturn, Protocol
 
 import numpy as np
-import torch
 
 from dqnrepro import __version__
 from dqnrepro.checkpoint import save_checkpoint
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock
-from dqnrepro.config import Budget, DebugSettings, EvalSettings
+from dqnrepro.config import Budget, EvalSettings
 from dqnrepro.console import note, say
 from dqnrepro.errors import ConfigError
 from dqnrepro.files import atomic_write_text
 from dqnrepro.learners import agent_slice
+from dqnrepro.observers import Phases
 from dqnrepro.policy import BEST_MODEL, BEST_POLICY, best_so_far, policy_spec, save_policy
 from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, LoopState, episodes_csv
@@ -111,8 +112,10 @@ class AgentLifecycle:
         eval_settings: EvalSettings,
         state: LoopState,
         checkpointer: PopulationCheckpointer,
+        phases: Phases,
     ) -> None:
         self.records, self.state, self.checkpointer = records, state, checkpointer
+        self.phases = phases  # the loop's observers (observers.py): evaluations and checkpoints
         self.eval_settings = eval_settings
         self.max_env_steps = budget.env_steps  # None: no limit
         self.max_episodes = budget.episodes
@@ -207,7 +210,8 @@ class AgentLifecycle:
         wall = state.agent_elapsed_s(k)
         settings = self.eval_settings
         record = settings.video_episodes if settings.video else 0
-        ret = c.evaluator.run(
+        self.phases.evaluation_start([k])
+        returns_of = c.evaluator.run(
             c.learner,
             [k],
             [row],
@@ -216,7 +220,9 @@ class AgentLifecycle:
             record,
             settings.video_max_frames,
             settings.video_max_width,
-        )[k]
+        )
+        self.phases.evaluation_end(returns_of)
+        ret = returns_of[k]
         eval_mean = float(ret.mean()) if ret.size else float("nan")
         eval_std = float(ret.std()) if ret.size else float("nan")
         state.cpu.charge(state.population.active)  # its final evaluation included
@@ -346,11 +352,18 @@ class AgentLifecycle:
         if it were good."""
         if self.checkpointer.due(clock) and self.state.population.active.any():
             self.fail_nonfinite_weights()
-            self.checkpointer.save(self.state)
+            self.checkpoint_now()
+
+    def checkpoint_now(self) -> Path:
+        """The population checkpoint, written now (its observers told before and after)."""
+        self.phases.checkpoint_start()
+        path = self.checkpointer.save(self.state)
+        self.phases.checkpoint_end(path)
+        return path
 
     def interrupt(self, signal_name: str) -> NoReturn:
         """A signal asked to stop: checkpoint, mark the runs KILLED, leave."""
-        path = self.checkpointer.save(self.state)
+        path = self.checkpoint_now()
         reason = f"stopped by {signal_name} at env step {self.state.env_step}; resume with resume={path}"
         for k in self.state.population.active_agents():
             self.records.tracker.end_run(self.records.seeds[k], "KILLED", reason)
@@ -374,19 +387,3 @@ class AgentLifecycle:
         if self.checkpointer.path.is_file():
             self.checkpointer.write_metadata(True, self.state.env_step)
         self.records.tracker.close(self.records.out / "unsent.json", give_up=lambda: bool(stop))
-
-
-class FaultInjection:
-    """Test-only: at env step ``debug.nan_weights_at_env_step``, agent ``debug.nan_agent``'s weights
-    become NaN (what a diverging agent looks like). A no-op unless configured."""
-
-    def __init__(self, debug: DebugSettings) -> None:
-        self.at_env_step = debug.nan_weights_at_env_step
-        self.agent = debug.nan_agent
-
-    def __call__(self, state: LoopState, clock: Clock) -> None:
-        at = self.at_env_step  # the iteration that takes the loop to or past it
-        reached = at is not None and clock.loop_step - clock.advanced < at <= clock.loop_step
-        if reached and state.population.active[self.agent]:
-            with torch.no_grad():
-                state.components.learner.flat_online[state.population.row(self.agent)] = float("nan")

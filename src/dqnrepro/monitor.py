@@ -133,9 +133,11 @@ class Monitor:
         if not agents:
             return
         rows = state.population.rows(agents)
+        self.lifecycle.phases.evaluation_start(agents)
         returns = state.components.evaluator.run(
             state.components.learner, agents, rows, settings.episodes, settings.epsilon
         )
+        self.lifecycle.phases.evaluation_end(returns)
         state.cpu.charge(state.population.active)  # the evaluation is the agents' cost
         threshold = state.components.spec.solved_score
         stop_at = threshold if self.stop_score is None else self.stop_score

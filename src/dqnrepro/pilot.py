@@ -5,12 +5,13 @@
 The job is composed from ``conf/`` with its overrides and prepared as training prepares it (the
 components built, the memory estimate made, its runs started), but in a scratch folder and a scratch
 SQLite store that the plan removes, learning from the first full batch (so a few seconds see updates
-too) and without checkpoints or videos. The loop is ``train.train_job`` itself; only the calls it makes are
-timed, by wrapping them: the env steps (the iterations), the learner's updates with the replay's
-sampling and priorities, and the checkpoint of the stop that ends the pilot (SIGUSR2 after
-``--seconds``, which checkpoints as a pre-emption does: a checkpoint holds the whole replay, so its
-size does not grow with the fill). Then one periodic and one final evaluation
-episode are timed apart. Writes ``plan.Shape`` (the real job's schedule) and ``plan.Timings``.
+too) and without checkpoints or videos. The loop is ``train.train_job`` itself, observed (``PhaseTimer``,
+an ``observers.LoopObserver``: nothing is wrapped or replaced): the iterations and their env steps, each
+gradient update with its sampling and priorities, and the checkpoint of the stop that ends the pilot
+(SIGUSR2 after ``--seconds``, which checkpoints as a pre-emption does: a checkpoint holds the whole
+replay, so its size does not grow with the fill). Then one periodic and one final evaluation episode are
+timed apart (the evaluator counts its env steps). Writes ``plan.Shape`` (the real job's schedule) and
+``plan.Timings``.
 """
 
 # ruff: noqa: E402  (MLflow's process starts before the imports below, as in a training job)
@@ -38,37 +39,58 @@ import numpy as np
 from hydra import compose, initialize_config_dir
 
 from dqnrepro.build import Components
-from dqnrepro.checkpointer import PopulationCheckpointer
-from dqnrepro.config import CONF_DIR, validate
-from dqnrepro.job import prepare_job
+from dqnrepro.config import CONF_DIR, TopLevel, validate
+from dqnrepro.job import Job, prepare_job
+from dqnrepro.learners import UpdateStats
 from dqnrepro.lifecycle import TrainingInterrupted
+from dqnrepro.observers import LoopObserver
 from dqnrepro.plan import Shape, Timings, as_json
-from dqnrepro.rollout import RolloutStore
+from dqnrepro.state import LoopState
 from dqnrepro.train import train_job
 
 
-class Stopwatch:
-    """Seconds and calls of the wrapped functions, by phase."""
+class PhaseTimer(LoopObserver):
+    """The pilot's observer of the loop (``observers.py``): seconds and calls of the updates and the
+    checkpoints, the iterations, the env steps and ended episodes, and where the loop stood at each
+    iteration (the steady state is read from the pilot's second half). The first env step starts the
+    countdown to the stop (``stop_after``)."""
 
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-        self.calls: dict[str, int] = {}
-        self.first_step: float | None = None
+    def __init__(self, stop_after: Callable[[], None]) -> None:
+        self.stop_after = stop_after
+        self.first_step: float | None = None  # wall clock (time.time) of the first env step
+        self.iterations = self.env_steps = self.ended_episodes = 0
+        self.update_s, self.updates = 0.0, 0
+        self.checkpoint_s, self.checkpoints = 0.0, 0
+        self.marks: list[tuple[float, float, int]] = []  # (time, update seconds so far, updates so far)
+        self._began = 0.0
 
-    def wrap(self, phase: str, fn: Callable, count: bool = True) -> Callable:
-        def timed(*args, **kwargs):
-            began = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                self.seconds[phase] = self.seconds.get(phase, 0.0) + time.perf_counter() - began
-                if count:
-                    self.calls[phase] = self.calls.get(phase, 0) + 1
+    def on_env_step_start(self, state: LoopState) -> None:
+        if self.first_step is None:
+            self.first_step = time.time()
+            self.stop_after()
+        self.marks.append((time.perf_counter(), self.update_s, self.updates))
 
-        return timed
+    def on_env_step_end(self, state: LoopState, done: np.ndarray) -> None:
+        self.iterations += 1
+        self.ended_episodes += int(np.count_nonzero(done))
+        self.env_steps += int(np.size(done))
+
+    def on_update_start(self, state: LoopState) -> None:
+        self._began = time.perf_counter()
+
+    def on_update_end(self, state: LoopState, stats: UpdateStats) -> None:
+        self.update_s += time.perf_counter() - self._began
+        self.updates += 1
+
+    def on_checkpoint_start(self, state: LoopState) -> None:
+        self._began = time.perf_counter()
+
+    def on_checkpoint_end(self, state: LoopState, path: Path) -> None:
+        self.checkpoint_s += time.perf_counter() - self._began
+        self.checkpoints += 1
 
 
-def pilot_overrides(overrides: list[str], scratch: Path, batch_size: int, rollout: bool) -> list[str]:
+def pilot_overrides(overrides: list[str], scratch: Path, learn_early: list[str]) -> list[str]:
     return [
         *overrides,
         f"tracking_uri=sqlite:///{scratch}/mlflow.db",
@@ -82,7 +104,7 @@ def pilot_overrides(overrides: list[str], scratch: Path, batch_size: int, rollou
         "budget.stop_when_solved=false",
         "budget.episodes=null",
         "budget.env_steps=1000000000",
-        *([] if rollout else [f"agent.learning_starts={batch_size}"]),
+        *learn_early,
     ]
 
 
@@ -110,102 +132,86 @@ def shape_of(settings, components: Components, real_starts: int) -> Shape:
 def timed_evaluation(components: Components, rows: int, epsilon: float) -> tuple[float, float, float]:
     """One greedy episode with every row at once (a periodic evaluation), then one with the first agent
     alone (a final one): seconds per agent env step of each, and the mean episode length."""
-    steps = [0]
-
-    def counting(step: Callable) -> Callable:
-        def stepped(action):
-            steps[0] += 1
-            return step(action)
-
-        return stepped
-
-    for env in components.evaluator.envs:
-        env.step = counting(env.step)  # type: ignore[method-assign]
-    agents = list(range(rows))
+    evaluator = components.evaluator
+    agents, before = list(range(rows)), evaluator.env_steps
     began = time.perf_counter()
-    components.evaluator.run(components.learner, agents, agents, 1, epsilon)
-    periodic_s, periodic_steps = time.perf_counter() - began, steps[0]
+    evaluator.run(components.learner, agents, agents, 1, epsilon)
+    periodic_s, periodic_steps = time.perf_counter() - began, evaluator.env_steps - before
     began = time.perf_counter()
-    components.evaluator.run(components.learner, [0], [0], 1, epsilon)
-    final_s, final_steps = time.perf_counter() - began, steps[0] - periodic_steps
+    evaluator.run(components.learner, [0], [0], 1, epsilon)
+    final_s, final_steps = time.perf_counter() - began, evaluator.env_steps - before - periodic_steps
     return periodic_s / max(1, periodic_steps), final_s / max(1, final_steps), periodic_steps / rows
 
 
 def run_pilot(overrides: list[str], scratch: Path, seconds: float, launched: float) -> str:
-    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
-        real = compose("train", overrides=[*overrides, "plan=false"])
-        settings = validate(real)
-        rollout = "rollout" in str(real.replay.get("_target_", "")).lower()
-        piloted = pilot_overrides(overrides, scratch, settings.agent.batch_size, rollout)
-        cfg = compose("train", overrides=piloted)
-    job, components = prepare_job(cfg, piloted)
-    shape = shape_of(settings, components, settings.agent.learning_starts)
-    if isinstance(components.replay, RolloutStore):
-        shape.update_starts = components.updates.starts
-    watch = Stopwatch()
-    envs, learner, replay = components.envs, components.learner, components.replay
-    step = envs.step
+    return time_pilot(*prepare_pilot(overrides, scratch), seconds, launched)
+
+
+def time_pilot(
+    job: Job, components: Components, settings: TopLevel, shape: Shape, seconds: float, launched: float
+) -> str:
+    """The prepared job's loop for ``seconds`` after its first env step, observed; then its evaluations
+    timed. Returns the pilot's JSON (``plan.as_json``)."""
     stop_at: list[float] = []
-    ended_episodes, env_steps = [0], [0]
-    marks: list[tuple[float, float, int]] = []  # (time, update seconds so far, updates so far)
 
-    def first_step(actions):
-        if watch.first_step is None:
-            watch.first_step = time.time()
-            timer = threading.Timer(seconds, lambda: (stop_at.append(time.perf_counter()), _stop()))
-            timer.daemon = True
-            timer.start()
-        # where the loop stands at each iteration: the steady state is read from the pilot's second half
-        marks.append((time.perf_counter(), watch.seconds.get("update", 0.0), watch.calls.get("update", 0)))
-        result = step(actions)
-        ended_episodes[0] += int(np.count_nonzero(result[2] | result[3]))
-        env_steps[0] += int(np.size(result[2]))
-        return result
+    def stop() -> None:
+        stop_at.append(time.perf_counter())
+        _stop()
 
-    envs.step = watch.wrap("iteration", first_step)  # type: ignore[method-assign]
-    learner.update = watch.wrap("update", learner.update)  # type: ignore[method-assign]
-    replay.sample = watch.wrap("update", replay.sample, count=False)  # type: ignore[method-assign]
-    replay.update_priorities = watch.wrap("update", replay.update_priorities, count=False)  # type: ignore[method-assign]
-    PopulationCheckpointer.save = watch.wrap("checkpoint", PopulationCheckpointer.save)  # type: ignore[method-assign]
+    def stop_after() -> None:  # SIGUSR2 after ``seconds``: the loop checkpoints and leaves, as pre-empted
+        timer = threading.Timer(seconds, stop)
+        timer.daemon = True
+        timer.start()
+
+    timer = PhaseTimer(stop_after)
     loop_began = time.perf_counter()
     try:
-        train_job(job, components)
+        train_job(job, components, [timer])
     except TrainingInterrupted:
         pass
     finally:
         for lock in job.locks:
             lock.release()
     ended = time.perf_counter()
-    saves = watch.calls.get("checkpoint", 0)
-    checkpoint_s = watch.seconds.get("checkpoint", 0.0) / max(1, saves)
-    iterations, updates = watch.calls.get("iteration", 0), watch.calls.get("update", 0)
-    iteration_s, update_s = steady_state(marks, (stop_at[0] if stop_at else ended) - loop_began, watch)
+    iteration_s, update_s = steady_state(timer, (stop_at[0] if stop_at else ended) - loop_began)
     periodic, final, eval_len = timed_evaluation(components, settings.rows, settings.eval.epsilon)
     timings = Timings(
-        startup_s=(watch.first_step or time.time()) - launched,
+        startup_s=(timer.first_step or time.time()) - launched,
         iteration_s=iteration_s,
         update_s=update_s,
         periodic_eval_step_s=periodic,
         final_eval_step_s=final,
-        checkpoint_s=checkpoint_s,
-        train_episode_steps=env_steps[0] / ended_episodes[0] if ended_episodes[0] else math.nan,
+        checkpoint_s=timer.checkpoint_s / max(1, timer.checkpoints),
+        train_episode_steps=timer.env_steps / timer.ended_episodes if timer.ended_episodes else math.nan,
         eval_episode_steps=eval_len,
         memory_bytes=components.memory_bytes,
-        iterations=iterations,
-        updates=updates,
+        iterations=timer.iterations,
+        updates=timer.updates,
     )
     components.envs.close()
     return as_json(shape, timings)
 
 
-def steady_state(
-    marks: list[tuple[float, float, int]], loop_s: float, watch: Stopwatch
-) -> tuple[float, float]:
+def prepare_pilot(overrides: list[str], scratch: Path) -> tuple[Job, Components, TopLevel, Shape]:
+    """The job as training prepares it, in the scratch folder and store, under the collector's overrides
+    that make a few seconds see learning; with the real job's schedule (``plan.Shape``)."""
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        real = compose("train", overrides=[*overrides, "plan=false"])
+        settings = validate(real)
+        rollout = "rollout" in str(real.replay.get("_target_", "")).lower()
+        learn_early = [] if rollout else [f"agent.learning_starts={settings.agent.batch_size}"]
+        piloted = pilot_overrides(overrides, scratch, learn_early)
+        cfg = compose("train", overrides=piloted)
+    job, components = prepare_job(cfg, piloted)
+    real_starts = components.updates.starts if rollout else settings.agent.learning_starts
+    return job, components, settings, shape_of(settings, components, real_starts)
+
+
+def steady_state(timer: PhaseTimer, loop_s: float) -> tuple[float, float]:
     """Seconds per iteration (updates left out) and per update over the pilot's second half, past the
     first calls' warm-up (allocations, caches); the whole pilot's averages if the half saw no update."""
-    iterations, updates = watch.calls.get("iteration", 0), watch.calls.get("update", 0)
-    update_total = watch.seconds.get("update", 0.0)
-    whole = ((loop_s - update_total) / max(1, iterations), update_total / max(1, updates))
+    marks = timer.marks
+    whole = ((loop_s - timer.update_s) / max(1, timer.iterations), timer.update_s / max(1, timer.updates))
     if len(marks) < 20:
         return whole
     (t0, u0, c0), (t1, u1, c1) = marks[len(marks) // 2], marks[-1]

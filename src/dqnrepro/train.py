@@ -37,6 +37,7 @@ import errno
 import gc
 import signal
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
 
 import hydra
@@ -49,15 +50,16 @@ from dqnrepro.build import Components
 from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
 from dqnrepro.clocks import Clock, Rows
-from dqnrepro.config import CONF_DIR, ConfigError
+from dqnrepro.config import CONF_DIR, ConfigError, DebugSettings
 from dqnrepro.console import say
 from dqnrepro.costs import CpuShare, SolveTimes
 from dqnrepro.ending import TrainResult, report
 from dqnrepro.envs import final_observations, step_only_active
 from dqnrepro.hydra_folder import run_folder
 from dqnrepro.job import Job, prepare_job, variant_of
-from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
+from dqnrepro.lifecycle import AgentLifecycle, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
+from dqnrepro.observers import LoopObserver, Phases, TrackerHeartbeat
 from dqnrepro.population import Population
 from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
@@ -83,9 +85,12 @@ def run_training(
             lock.release()
 
 
-def train_job(job: Job, components: Components) -> TrainResult:
-    """Restore the prepared job if it resumes, run the loop, return what the agents reached."""
+def train_job(job: Job, components: Components, observers: Sequence[LoopObserver] = ()) -> TrainResult:
+    """Restore the prepared job if it resumes, run the loop, return what the agents reached. The loop
+    tells its phases to ``observers`` (``observers.py``: they change nothing), then to the tracker's
+    heartbeat and to what a ``debug.*`` key asks for."""
     state = initial_state(job, components)
+    phases = Phases([*observers, TrackerHeartbeat(job.tracker), *debug_observers(job.settings.debug)], state)
     checkpointer = PopulationCheckpointer(
         job.checkpoint_path,
         job.tracker,
@@ -94,7 +99,7 @@ def train_job(job: Job, components: Components) -> TrainResult:
         job.study,
         job.settings.checkpoint.every_env_steps,
     )
-    lifecycle = AgentLifecycle(job, job.settings.budget, job.settings.eval, state, checkpointer)
+    lifecycle = AgentLifecycle(job, job.settings.budget, job.settings.eval, state, checkpointer, phases)
     monitor = Monitor(job.tracker, job.seeds, job.display_name, job.settings, state, lifecycle)
     with stop_signals() as stop:
         try:
@@ -113,6 +118,16 @@ def train_job(job: Job, components: Components) -> TrainResult:
             components.envs.close()
         lifecycle.close(stop)
     return result_of(job, state)
+
+
+def debug_observers(debug: DebugSettings) -> list[LoopObserver]:
+    """The test-only observers the ``debug.*`` keys ask for (``dqnrepro.testing``); with none set, that
+    module is not even imported."""
+    if debug.nan_weights_at_env_step is None:
+        return []
+    from dqnrepro.testing.faults import FaultInjection
+
+    return [FaultInjection(debug)]
 
 
 def initial_state(job: Job, components: Components) -> LoopState:
@@ -160,36 +175,37 @@ def train_loop(
 ) -> None:
     """Every env step of every agent until each has spent its budget (or failed): each iteration steps
     every agent's E envs once."""
-    c, population = state.components, state.population
-    inject_faults = FaultInjection(job.settings.debug)
+    c, population, phases = state.components, state.population, lifecycle.phases
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
         schedule = population.clock(state.env_step).per_row(c.exploration.schedule)  # one per row
         actions = population.act(c.learner, c.exploration, state.obs, schedule)
+        phases.env_step_start()
         next_obs, reward, terminated, truncated, info = c.envs.step(actions)
         state.env_step += population.envs_per_agent
         clock = population.clock(state.env_step)  # each row's agent's own env steps
         done = terminated | truncated
+        phases.env_step_end(done)
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
         episode_ends = monitor.count_episodes(reward, done, clock)
         state.obs = next_obs
-        learn(state, clock)
+        learn(state, clock, phases)
         c.target_update.maybe_update(
             clock,
             episode_ends.live_part(None if population.all_live else population.live),
             c.learner.online,
             c.learner.target,
         )
-        inject_faults(state, clock)
+        phases.learning_end(clock)
         monitor.log(schedule, clock)
         lifecycle.finish_spent(clock, any_episode_ended=bool(done.any()))
         lifecycle.refill()  # a queued seed takes the row of each agent that finished
         population.drop_retired(holders)
-        job.tracker.maybe_flush()
         if stop and population.active.any():
             lifecycle.interrupt(stop[0])
         lifecycle.checkpoint_if_due(clock)
         monitor.progress(schedule)
+        phases.iteration_end(clock)  # the tracker's flush and lease heartbeat among them
 
 
 def store(
@@ -219,7 +235,7 @@ def store(
     c.replay.add(*(population.live_envs_part(x) for x in transition))
 
 
-def learn(state: LoopState, clock: Clock) -> None:
+def learn(state: LoopState, clock: Clock, phases: Phases) -> None:
     """A learning phase of ``updates.steps`` gradient updates every ``updates.every`` env steps (an
     agent's E envs summed: due when the count crosses a multiple), once learning started: on each
     agent's own clock (rows whose agent is not due sit the update out). A replay's schedule is
@@ -234,9 +250,11 @@ def learn(state: LoopState, clock: Clock) -> None:
         return
     rows = due.index  # None: every row
     for _ in range(updates.steps):
+        phases.update_start()
         batch = replay.sample(updates.batch_size, rows)
         stats = learner.update(batch, rows)
         replay.update_priorities(batch, stats.priority, rows)  # prioritized replay only
+        phases.update_end(stats)
         state.window.add(stats, rows)
 
 
