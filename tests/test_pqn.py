@@ -12,9 +12,15 @@ import torch
 
 from conftest import compose_config
 from dqnrepro.checkpoint import load_checkpoint
-from dqnrepro.config import ConfigError
+from dqnrepro.clocks import Clock
+from dqnrepro.collection import collector_of
+from dqnrepro.collectors import ReplayCollector, RolloutCollector
+from dqnrepro.config import AgentSettings, ConfigError
+from dqnrepro.learners import UpdateStats
 from dqnrepro.learners.pqn import q_lambda_returns
 from dqnrepro.losses import discount
+from dqnrepro.observers import Phases
+from dqnrepro.replay import PrioritizedReplay, UniformReplay
 from dqnrepro.rollout import RolloutStore
 from dqnrepro.train import run_training
 
@@ -103,10 +109,35 @@ def _store(K=2, T=4, E=3, epochs=2, minibatches=3):
     )
 
 
-def test_each_epoch_hands_out_every_transition_once_with_its_own_target():
+class NamingLearner:
+    """A learner over rollouts whose targets name their transitions (ten times the reward) and whose
+    update keeps each minibatch it learns from (what the collector hands it, in order)."""
+
+    def __init__(self) -> None:
+        self.batches: list = []
+
+    def rollout_targets(self, rollout):
+        return rollout.reward * 10
+
+    def update(self, batch, rows=None):
+        self.batches.append(batch)
+        return UpdateStats(torch.zeros(2), torch.zeros(2))
+
+
+class Window:
+    def __init__(self) -> None:
+        self.added = 0
+
+    def add(self, stats, rows=None) -> None:
+        self.added += 1
+
+
+def test_each_epoch_learns_every_transition_once_with_its_own_target():
+    """The rollout collector's learning phase: the learner's targets over the full rollout, then each
+    epoch a fresh permutation per agent cut into minibatches, each transition once with its target."""
     K, T, E = 2, 4, 3
-    store = _store(K, T, E)
-    store.bind(lambda rollout: rollout.reward * 10)  # a target that names its transition
+    store, learner = _store(K, T, E), NamingLearner()
+    collector = store.collector(store, learner, AgentSettings())
     for t in range(T):
         ids = np.arange(K * E, dtype=np.float32) + 100 * t  # transition id: agent, env and step
         store.add(
@@ -117,12 +148,13 @@ def test_each_epoch_hands_out_every_transition_once_with_its_own_target():
             np.zeros(K * E, bool),
             np.zeros(K * E, bool),
         )
-    assert (
-        store.updates.every == T * E and store.updates.batch_size == T * E // 3 and store.updates.steps == 6
-    )
+    updates = collector.updates
+    assert updates.every == T * E and updates.batch_size == T * E // 3 and updates.steps == 6
+    window = Window()
+    collector.learn(Clock.of_rows([T * E] * K), window, Phases([], None))
+    assert len(learner.batches) == window.added == 6
     epochs = []
-    for _ in range(2):
-        seen = [store.sample(store.updates.batch_size) for _ in range(3)]
+    for seen in (learner.batches[:3], learner.batches[3:]):
         rewards = torch.cat([b.reward for b in seen], dim=1)  # [K, T * E]
         for b in seen:
             assert torch.equal(b.target, b.reward * 10) and torch.equal(b.obs[..., 0], b.reward)
@@ -133,7 +165,13 @@ def test_each_epoch_hands_out_every_transition_once_with_its_own_target():
     assert not torch.equal(epochs[0], epochs[1])  # a fresh permutation per epoch
     assert len(store) == 0  # the phase is over: the next rollout begins
     with pytest.raises(RuntimeError, match="full rollout"):
-        store.sample(4)
+        store.permutation()
+
+
+def test_the_store_type_not_the_option_name_chooses_the_collector():
+    assert RolloutStore.collector is RolloutCollector
+    assert UniformReplay.collector is PrioritizedReplay.collector is ReplayCollector
+    assert collector_of("dqnrepro.rollout.RolloutStore") is RolloutCollector
 
 
 PQN = [

@@ -18,6 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from dqnrepro.clocks import Updates
+from dqnrepro.collectors import Collector
 from dqnrepro.config import ConfigError, TopLevel, build, default_config, resolve_target
 from dqnrepro.console import say
 from dqnrepro.envs import EnvSpec, env_state
@@ -27,9 +28,8 @@ from dqnrepro.fast.optimizers import plain_optimizer
 from dqnrepro.learners import AgentStreams, PopulationLearner
 from dqnrepro.memory import check_memory, video_bytes
 from dqnrepro.networks import flatten_parameters
-from dqnrepro.replay import ReplayMemory
+from dqnrepro.replay import TransitionStore
 from dqnrepro.reward_clip import RewardTransform
-from dqnrepro.rollout import RolloutStore
 from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
 from dqnrepro.target_update import TargetUpdate
 from dqnrepro.video import as_frame
@@ -52,7 +52,7 @@ class Components:
     envs: gym.vector.VectorEnv
     n_actions: int
     learner: PopulationLearner
-    replay: ReplayMemory
+    replay: TransitionStore  # a replay memory or a rollout store: its collector reads it
     exploration: ActionRule
     target_update: TargetUpdate
     reward_clip: RewardTransform
@@ -60,7 +60,7 @@ class Components:
     evaluator: Evaluator
     device: torch.device
     newcomer: Callable[[int], Newcomer]  # seed -> what it starts from in a refilled row
-    updates: Updates  # when learning phases come and what each holds
+    collector: Collector  # how the replay's data is learned from: when learning phases come, what each holds
     memory_bytes: int = 0  # the job's memory estimate (memory.check_memory)
 
 
@@ -108,7 +108,7 @@ def build_components(
         frame_stack=spec.frame_stack,
         envs_per_agent=spec.num_envs,
     )
-    updates = updates_of(replay, settings)
+    collector_class = type(replay).collector  # the store's type says what learns from it (collectors.py)
     network = make_network(first)
     make_optimizer = build(cfg, "optimizer")
     if not settings.fast_paths:  # torch.optim's own class for the fast path's bit-identical one
@@ -120,7 +120,7 @@ def build_components(
             network=network,
             make_optimizer=make_optimizer,
             loss=build(cfg, "loss"),
-            make_lr_schedule=build_lr_schedule(cfg, settings, updates),
+            make_lr_schedule=build_lr_schedule(cfg, settings, collector_class.schedule(replay, agent)),
             gamma=agent.gamma,
             double_dqn=agent.double_dqn,
             bootstrap_on_truncation=agent.bootstrap_on_truncation,
@@ -132,7 +132,7 @@ def build_components(
         )
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
         raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
-    bind_collection(replay, learner)
+    collector = collector_class(replay, learner, agent)
     evaluator = Evaluator(
         [spec.make(render_mode) for _ in range(K)],
         [stream_seed(s, "eval") for s in seeds],
@@ -158,7 +158,7 @@ def build_components(
             functools.partial(torch_generators, [seed]),
             numpy_generators([seed], "replay")[0],
         ),
-        updates,
+        collector,
         memory,
     )
 
@@ -188,32 +188,6 @@ def check_env_state(env: gym.Env) -> None:
     env.reset(seed=0)
     env.step(0)
     env_state(env)
-
-
-def updates_of(replay: ReplayMemory, settings: TopLevel) -> Updates:
-    """When learning phases come: a replay memory on ``agent.*``'s schedule, a rollout store on its own."""
-    if isinstance(replay, RolloutStore):
-        return replay.updates
-    a = settings.agent
-    return Updates(a.train_every, a.learning_starts, a.batch_size, a.gradient_steps)
-
-
-def bind_collection(replay: ReplayMemory, learner: PopulationLearner) -> None:
-    """The two shapes of collection meet their learners: a replay memory is sampled by any learner but
-    one over rollouts; a rollout store takes each rollout's targets from its learner (PQN)."""
-    rollout_learner = callable(getattr(learner, "rollout_targets", None))
-    if isinstance(replay, RolloutStore):
-        if not rollout_learner:
-            raise ConfigError(
-                f"replay=rollout keeps only the last rollout, which learner {type(learner).__name__} does "
-                "not learn from: choose learner=pqn, or a replay memory (e.g. replay=uniform)"
-            )
-        replay.bind(learner.rollout_targets)  # type: ignore[attr-defined]
-    elif rollout_learner:
-        raise ConfigError(
-            f"learner {type(learner).__name__} learns over rollouts, not from {type(replay).__name__}: "
-            "choose replay=rollout"
-        )
 
 
 def build_lr_schedule(cfg: DictConfig, settings: TopLevel, updates: Updates) -> Callable:

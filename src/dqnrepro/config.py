@@ -31,6 +31,7 @@ from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 from pydantic import ConfigDict, TypeAdapter, ValidationError
 
 from dqnrepro import plugins, registry
+from dqnrepro.collection import collector_of
 from dqnrepro.config_files import CONF_DIR  # package data; the checkout's conf/ links to it
 from dqnrepro.errors import ConfigError
 from dqnrepro.uris import MLFLOW_TABLES, check_sqlite_owner, parse_store, without_credentials
@@ -162,8 +163,9 @@ def apply_command_line_choices(
 
 
 # smoke=true: any preset in seconds, to check that it runs (never a result): 300 env steps per agent,
-# 150-step episodes, one eval episode, a 2,000-transition replay (an Atari preset otherwise allocates
-# Nature's 1M frames) and 20 single updates of 32 from env step 280; a rollout store one step per env.
+# 150-step episodes, one eval episode; and the store's collector's own (collectors.Collector.SMOKE): a
+# 2,000-transition replay (an Atari preset otherwise allocates Nature's 1M frames) and 20 single updates
+# of 32 from env step 280, or a rollout of one step per env.
 SMOKE_SETTINGS = {
     "budget.env_steps": 300,
     "budget.episodes": None,
@@ -174,14 +176,6 @@ SMOKE_SETTINGS = {
     "logging.train_every_env_steps": 50,
     "checkpoint.every_env_steps": None,
 }
-SMOKE_REPLAY = {
-    "replay.capacity": 2_000,
-    "agent.learning_starts": 280,
-    "agent.batch_size": 32,
-    "agent.train_every": 1,
-    "agent.gradient_steps": 1,
-}
-SMOKE_ROLLOUT = {"replay.num_steps": 1}
 
 
 def apply_smoke(cfg: DictConfig) -> DictConfig:
@@ -190,8 +184,8 @@ def apply_smoke(cfg: DictConfig) -> DictConfig:
     if not cfg.get("smoke"):
         return cfg
     cfg = cfg.copy()
-    rollout = OmegaConf.select(cfg, "replay._target_") == ROLLOUT_STORE
-    for key, value in {**SMOKE_SETTINGS, **(SMOKE_ROLLOUT if rollout else SMOKE_REPLAY)}.items():
+    collector = collector_of(OmegaConf.select(cfg, "replay._target_"))
+    for key, value in {**SMOKE_SETTINGS, **collector.SMOKE}.items():
         OmegaConf.update(cfg, key, value, merge=True, force_add=True)
     return cfg
 
@@ -625,18 +619,10 @@ def validate(cfg: DictConfig) -> TopLevel:
         "must be 'iqm' or 'mean' (of the final greedy evals; maximise) or 'unsolved_then_core_s' (minimise)",
     )
     _check_budget(top)
-    b, a = top.budget, top.agent
+    a = top.agent
     _require(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "must be in [0, 1]")
     _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "must be >= 1")
     _require(a.learning_starts >= 0, "agent.learning_starts", a.learning_starts, "must be >= 0 env steps")
-    rollout = str(cfg.replay.get("_target_")) == ROLLOUT_STORE
-    if rollout:
-        _check_rollout(top)
-    elif b.env_steps is not None and b.episodes is None and a.learning_starts > b.env_steps:
-        raise ConfigError(
-            f"agent.learning_starts ({a.learning_starts}) is beyond budget.env_steps ({b.env_steps}): the "
-            "agents would never learn; lower agent.learning_starts or raise budget.env_steps"
-        )
     _require(a.train_every >= 1, "agent.train_every", a.train_every, "must be >= 1 env steps")
     _require(a.gradient_steps >= 1, "agent.gradient_steps", a.gradient_steps, "must be >= 1")
     for key in ("grad_clip_value", "grad_clip_norm"):
@@ -665,12 +651,7 @@ def validate(cfg: DictConfig) -> TopLevel:
 
     for group in COMPONENT_GROUPS:
         check_component_keys(cfg, group)
-    capacity = cfg.replay.get("capacity")
-    if capacity is not None and a.batch_size > capacity and not rollout:
-        raise ConfigError(
-            f"replay.capacity ({capacity}) is smaller than agent.batch_size ({a.batch_size}): "
-            "raise replay.capacity or lower agent.batch_size"
-        )
+    collector_of(cfg.replay.get("_target_")).check_settings(top, cfg.replay)  # the keys it reads, or refuses
     lr = cfg.optimizer.get("lr")
     _require(lr is None or (_finite(lr) and lr > 0), "optimizer.lr", lr, "must be a finite number > 0")
     for key in ("eps", "weight_decay", "momentum", "alpha"):
@@ -679,31 +660,6 @@ def validate(cfg: DictConfig) -> TopLevel:
     if top.rows < top.num_seeds:
         _check_refilling(top, str(cfg.optimizer.get("_target_")))
     return top
-
-
-ROLLOUT_STORE = "dqnrepro.rollout.RolloutStore"  # replay=rollout: the store, not agent.*, says when to learn
-ROLLOUT_IGNORES = ("batch_size", "learning_starts", "train_every", "gradient_steps")
-
-
-def _check_rollout(top: TopLevel) -> None:
-    """replay=rollout learns once per full rollout, in minibatches of its own: agent.* keys that would
-    say otherwise are refused (at their defaults they are unused), and so is refilling (the rows of a
-    rollout fill in lockstep)."""
-    defaults = AgentSettings()
-    changed = [k for k in ROLLOUT_IGNORES if getattr(top.agent, k) != getattr(defaults, k)]
-    if changed:
-        given = ", ".join(f"agent.{k}={getattr(top.agent, k)}" for k in changed)
-        raise ConfigError(
-            f"{given}: replay=rollout learns once per full rollout, in minibatches of its own "
-            "(replay.num_steps, replay.update_epochs, replay.num_minibatches); leave "
-            f"{', '.join('agent.' + k for k in changed)} at the default"
-        )
-    if top.rows < top.num_seeds:
-        raise ConfigError(
-            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}): replay=rollout fills "
-            "every row's rollout in lockstep and cannot hand a row to a new agent mid-rollout; leave "
-            "population_size at null (all seeds at once) or launch the seeds as separate jobs"
-        )
 
 
 def _check_refilling(top: TopLevel, optimizer: str) -> None:

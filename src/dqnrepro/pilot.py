@@ -39,6 +39,7 @@ import numpy as np
 from hydra import compose, initialize_config_dir
 
 from dqnrepro.build import Components
+from dqnrepro.collection import collector_of
 from dqnrepro.config import CONF_DIR, TopLevel, validate
 from dqnrepro.job import Job, prepare_job
 from dqnrepro.learners import UpdateStats
@@ -109,7 +110,7 @@ def pilot_overrides(overrides: list[str], scratch: Path, learn_early: list[str])
 
 
 def shape_of(settings, components: Components, real_starts: int) -> Shape:
-    updates = components.updates
+    updates = components.collector.updates
     limit = components.evaluator.envs[0].spec.max_episode_steps if components.evaluator.envs[0].spec else None
     b = settings.budget
     return Shape(
@@ -198,12 +199,10 @@ def prepare_pilot(overrides: list[str], scratch: Path) -> tuple[Job, Components,
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         real = compose("train", overrides=[*overrides, "plan=false"])
         settings = validate(real)
-        rollout = "rollout" in str(real.replay.get("_target_", "")).lower()
-        learn_early = [] if rollout else [f"agent.learning_starts={settings.agent.batch_size}"]
+        learn_early, real_starts = collector_of(real.replay.get("_target_")).pilot_schedule(settings)
         piloted = pilot_overrides(overrides, scratch, learn_early)
         cfg = compose("train", overrides=piloted)
     job, components = prepare_job(cfg, piloted)
-    real_starts = components.updates.starts if rollout else settings.agent.learning_starts
     return job, components, settings, shape_of(settings, components, real_starts)
 
 

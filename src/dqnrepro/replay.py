@@ -4,7 +4,9 @@ Interface: ``add(obs, action, reward, next_obs, terminated, truncated)`` stores 
 env of every agent (numpy arrays ``[K * E, ...]``, agent k's E envs at ``k * E ...``);
 ``sample(batch_size, rows)`` returns a ``Batch`` of tensors ``[K, B, ...]`` on the replay's device
 (``rows``: only those rows draw; the others get placeholder transitions and their generators do not
-move); ``state_dict()`` / ``load_state_dict()`` for checkpoints.
+move); ``state_dict()`` / ``load_state_dict()`` for checkpoints. A replay memory is learned from by
+``collectors.ReplayCollector`` (the class's ``collector``), on ``agent.*``'s schedule; the family's
+interface (``TransitionStore``) is what every store shares, a rollout store too.
 
 A refilling population hands a row to a new agent mid-job (``reset_row``): the row keeps the shared
 write pointer but remembers where its agent's ring starts (``offsets``) and how many transitions it
@@ -35,6 +37,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from dqnrepro.collectors import ReplayCollector
 from dqnrepro.registry import declare_interface, register
 
 
@@ -57,8 +60,13 @@ class Batch(NamedTuple):
 
 
 @runtime_checkable
-class ReplayMemory(Protocol):
+class TransitionStore(Protocol):
+    """The replay family's interface: what the loop, the population and checkpoints call of a store, and
+    the collector that learns from it (``collectors.py``: ``ReplayCollector`` for a replay memory, which
+    also samples, below; ``RolloutCollector`` for ``rollout.RolloutStore``)."""
+
     capacity: int
+    collector: type
 
     def __len__(self) -> int: ...
 
@@ -73,24 +81,29 @@ class ReplayMemory(Protocol):
         episode_end: np.ndarray | None = None,
     ) -> None: ...
 
-    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch: ...
-
     def row_sizes(self) -> np.ndarray: ...
 
     def keep_agents(self, index: np.ndarray) -> None: ...
 
     def reset_row(self, row: int, sample_generator: np.random.Generator) -> None: ...
 
-    def update_priorities(
-        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
-    ) -> None: ...
-
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
 
 
-declare_interface("replay", ReplayMemory)
+@runtime_checkable
+class ReplayMemory(TransitionStore, Protocol):
+    """A replay memory: a store that samples minibatches of old transitions (``ReplayCollector``'s)."""
+
+    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch: ...
+
+    def update_priorities(
+        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
+    ) -> None: ...
+
+
+declare_interface("replay", TransitionStore)
 
 
 def _flat_index(indices: np.ndarray, capacity: int, device: torch.device) -> torch.Tensor:
@@ -273,6 +286,8 @@ class UniformReplay:
     ends the episode (terminated or truncated) and at the newest stored step, with that last step's
     next observation and flags; the learner discounts the bootstrap by gamma^(steps summed).
     """
+
+    collector = ReplayCollector  # what learns from it: agent.*'s schedule, sampled minibatches
 
     def __init__(
         self,

@@ -1,31 +1,30 @@
 """The rollout store (``replay=rollout``): the ``replay`` group's option for learners that learn over
 their last rollout instead of sampling a replay of old transitions (PQN, Gallici et al. 2024).
 
-Interface (the replay memories', ``replay.ReplayMemory``): ``add(...)`` writes one step of every env of
+Interface (the replay family's, ``replay.TransitionStore``): ``add(...)`` writes one step of every env of
 every agent (numpy arrays ``[K * E, ...]``, agent k's E envs at ``k * E ...``) at the rollout's next
-position; ``sample(batch_size, rows)`` hands out the minibatches of the learning phase in order;
-``row_sizes()`` says how much of the rollout is written; ``state_dict()`` / ``load_state_dict()`` keep a
-rollout half written (a checkpoint may fall anywhere inside one). Plus ``updates``: when learning phases
-come and what each holds (``Updates``), which for a rollout the store says, not ``agent.*``.
+position; ``row_sizes()`` says how much of the rollout is written; ``state_dict()`` /
+``load_state_dict()`` keep a rollout half written (a checkpoint may fall anywhere inside one). What its
+collector (``collectors.RolloutCollector``, the class's ``collector``) reads in a learning phase:
+``rollout()`` (the full rollout), ``permutation()`` (each agent's own order of its transitions, from
+its ``replay`` stream), ``minibatch(index, targets)`` (those transitions with their targets) and
+``clear()`` (the next rollout begins).
 
 A rollout is ``num_steps`` steps of each of an agent's E envs (``[K, T, E, ...]`` tensors). When it is
-full, a learning phase runs ``update_epochs`` passes over it, each a fresh permutation of its T x E
-transitions (drawn from the agent's own ``replay`` stream) cut into ``num_minibatches`` minibatches. At
-the phase's first minibatch the store asks the learner for the rollout's regression targets
-(``targets_of``, bound at build time: PQN's Q(lambda) returns from the network as it is before the
-phase's first update), and every minibatch carries its transitions' targets (``Batch.target``). After
-the phase's last minibatch the rollout starts afresh.
+full, its collector asks the learner for the rollout's regression targets (PQN's Q(lambda) returns), then
+runs ``update_epochs`` passes over it, each a fresh permutation of its T x E transitions cut into
+``num_minibatches`` minibatches; every minibatch carries its transitions' targets (``Batch.target``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
-from dqnrepro.clocks import Updates
+from dqnrepro.collectors import RolloutCollector
 from dqnrepro.registry import register
 from dqnrepro.replay import Batch
 
@@ -42,13 +41,12 @@ class Rollout(NamedTuple):
     episode_end: torch.Tensor  # bool: the env's episode ended here (the next step is another episode's)
 
 
-TargetsOf = Callable[[Rollout], torch.Tensor]  # a rollout -> its regression targets [K, T, E]
-
-
 @register("replay")
 class RolloutStore:
     """The last ``num_steps`` steps of each env of each agent, learned over in ``update_epochs`` passes
     of ``num_minibatches`` minibatches."""
+
+    collector = RolloutCollector  # what learns from it: a phase per full rollout
 
     def __init__(
         self,
@@ -100,22 +98,6 @@ class RolloutStore:
             torch.zeros((K, T, E), dtype=torch.bool, device=device),
         )
         self.pos = 0  # steps of the rollout written
-        self.handed_out = 0  # minibatches of this learning phase handed out
-        self.targets_of: TargetsOf | None = None
-        self._targets: torch.Tensor | None = None  # [K, T * E], this phase's
-        self._order: torch.Tensor | None = None  # [K, T * E], this epoch's permutation per agent
-
-    @property
-    def updates(self) -> Updates:
-        """A learning phase per full rollout (T steps of E envs), from the first one on."""
-        return Updates(self.capacity, 0, self.capacity // self.num_minibatches, self.phase_length)
-
-    @property
-    def phase_length(self) -> int:
-        return self.update_epochs * self.num_minibatches
-
-    def bind(self, targets_of: TargetsOf) -> None:
-        self.targets_of = targets_of
 
     def __len__(self) -> int:
         return self.pos * self.envs
@@ -146,36 +128,22 @@ class RolloutStore:
             buffer[:, self.pos] = torch.as_tensor(np.asarray(value)).view(*shape, *buffer.shape[3:])
         self.pos += 1
 
-    def sample(self, batch_size: int, rows: np.ndarray | None = None) -> Batch:
-        """The learning phase's next minibatch: ``batch_size`` transitions of each agent's rollout, the
-        next slice of its epoch's permutation, with their targets."""
-        if rows is not None:
-            raise ValueError("a rollout learns all its rows at once (refilling is refused at build time)")
+    def rollout(self) -> Rollout:
+        """The rollout, ``[K, T, E, ...]``; its learning phase needs every step written."""
         if self.pos != self.num_steps:
             raise RuntimeError(
                 f"a learning phase needs a full rollout ({self.pos} of {self.num_steps} steps)"
             )
-        if batch_size * self.num_minibatches != self.capacity:
-            raise ValueError(
-                f"a rollout's minibatch holds {self.capacity // self.num_minibatches} transitions"
-            )
-        if self.handed_out == 0:
-            assert self.targets_of is not None, "the store's targets come from its learner (bind)"
-            self._targets = self.targets_of(self.buffers).reshape(self.num_agents, -1)
-        minibatch = self.handed_out % self.num_minibatches
-        if minibatch == 0:  # a new epoch: each agent's own permutation of its rollout
-            self._order = torch.from_numpy(np.stack([g.permutation(self.capacity) for g in self.rngs])).to(
-                self.device
-            )
-        assert self._order is not None and self._targets is not None
-        index = self._order[:, minibatch * batch_size : (minibatch + 1) * batch_size]  # [K, B]
-        batch = self._gather(index)
-        self.handed_out += 1
-        if self.handed_out == self.phase_length:  # the phase is over: the next rollout begins
-            self.pos, self.handed_out, self._targets, self._order = 0, 0, None, None
-        return batch
+        return self.buffers
 
-    def _gather(self, index: torch.Tensor) -> Batch:
+    def permutation(self) -> torch.Tensor:
+        """An epoch's order of each agent's T x E transitions ``[K, T * E]``, drawn from its own stream."""
+        self.rollout()  # (full)
+        return torch.from_numpy(np.stack([g.permutation(self.capacity) for g in self.rngs])).to(self.device)
+
+    def minibatch(self, index: torch.Tensor, targets: torch.Tensor) -> Batch:
+        """The transitions at ``index`` ``[K, B]`` (positions in each agent's flattened rollout), with
+        their ``targets`` (``[K, T * E]``: the rollout's)."""
         flat = [b.reshape(self.num_agents, self.capacity, *b.shape[3:]) for b in self.buffers]
 
         def pick(buffer: torch.Tensor) -> torch.Tensor:
@@ -183,13 +151,11 @@ class RolloutStore:
             return buffer.gather(1, at)
 
         obs, action, reward, next_obs, terminated, truncated, _ = (pick(b) for b in flat)
-        assert self._targets is not None
-        return Batch(obs, action, reward, next_obs, terminated, truncated, target=pick(self._targets))
+        return Batch(obs, action, reward, next_obs, terminated, truncated, target=pick(targets))
 
-    def update_priorities(
-        self, batch: Batch, priority: torch.Tensor | None, rows: np.ndarray | None = None
-    ) -> None:
-        return None
+    def clear(self) -> None:
+        """The learning phase is over: the next rollout begins (its slots are written before read)."""
+        self.pos = 0
 
     def keep_agents(self, index: np.ndarray) -> None:
         """Keep the agents at positions ``index`` (in that order): their rollouts and generators."""
@@ -212,7 +178,7 @@ class RolloutStore:
     def load_state_dict(self, state: dict) -> None:
         for name, buffer in self.buffers._asdict().items():
             buffer.copy_(state[name].to(self.device))
-        self.pos, self.handed_out = int(state["pos"]), 0
+        self.pos = int(state["pos"])
         if len(state["rng_states"]) != len(self.rngs):
             raise ValueError(f"rng_states holds {len(state['rng_states'])} streams, not {len(self.rngs)}")
         for rng, rng_state in zip(self.rngs, state["rng_states"], strict=True):

@@ -11,7 +11,9 @@ loop never branches on a variant's name. All K agents step in lockstep, each in 
 axis. With ``population_size`` S < K, S rows train at once and a queued seed takes the
 row of each agent that finishes; every per-agent decision (exploration, learning, target updates, budget)
 then reads that agent's own clock (``population.clock``). The loop's state is one object
-(``state.LoopState``).
+(``state.LoopState``). Learning is the store's collector's (``collectors.py``: a replay memory's on
+``agent.*``'s schedule, a rollout store's once per full rollout with its learner's targets), and the
+loop tells its phases to observers (``observers.py``), which change nothing.
 """
 
 # ruff: noqa: E402  (a command-line job starts MLflow's process before the imports below)
@@ -49,7 +51,6 @@ from omegaconf import DictConfig
 from dqnrepro.build import Components
 from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
-from dqnrepro.clocks import Clock, Rows
 from dqnrepro.config import CONF_DIR, ConfigError, DebugSettings
 from dqnrepro.console import say
 from dqnrepro.costs import CpuShare, SolveTimes
@@ -189,7 +190,7 @@ def train_loop(
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
         episode_ends = monitor.count_episodes(reward, done, clock)
         state.obs = next_obs
-        learn(state, clock, phases)
+        c.collector.learn(clock, state.window, phases)  # a learning phase if one is due: the store's own
         c.target_update.maybe_update(
             clock,
             episode_ends.live_part(None if population.all_live else population.live),
@@ -233,29 +234,6 @@ def store(
         done,
     )
     c.replay.add(*(population.live_envs_part(x) for x in transition))
-
-
-def learn(state: LoopState, clock: Clock, phases: Phases) -> None:
-    """A learning phase of ``updates.steps`` gradient updates every ``updates.every`` env steps (an
-    agent's E envs summed: due when the count crosses a multiple), once learning started: on each
-    agent's own clock (rows whose agent is not due sit the update out). A replay's schedule is
-    ``agent.*``'s (an update of ``agent.batch_size`` sampled transitions per phase, by default); a
-    rollout store's is one phase per full rollout, in epochs of minibatches over it."""
-    replay, learner, updates = state.components.replay, state.components.learner, state.components.updates
-    due = clock.due(updates.every) & clock.reached(updates.starts)
-    if not due:
-        return
-    due &= Rows.where(replay.row_sizes() >= updates.batch_size)
-    if not due:
-        return
-    rows = due.index  # None: every row
-    for _ in range(updates.steps):
-        phases.update_start()
-        batch = replay.sample(updates.batch_size, rows)
-        stats = learner.update(batch, rows)
-        replay.update_priorities(batch, stats.priority, rows)  # prioritized replay only
-        phases.update_end(stats)
-        state.window.add(stats, rows)
 
 
 def result_of(job: Job, state: LoopState) -> TrainResult:
