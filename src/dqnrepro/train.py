@@ -108,7 +108,7 @@ def train_job(job: Job, components: Components, observers: Sequence[LoopObserver
             state.obs, _ = components.envs.reset(seed=seeds)  # type: ignore[arg-type]
             if job.resumed is not None:
                 restore(job, state, lifecycle)
-            train_loop(job, state, monitor, lifecycle, stop)
+            train_loop(state, monitor, lifecycle, stop)
         except TrainingInterrupted:
             raise
         except BaseException as err:
@@ -171,9 +171,7 @@ def restore(job: Job, state: LoopState, lifecycle: AgentLifecycle) -> None:
     say(f"dqnrepro: resumed {job.resumed['path']} at env step {state.env_step}", error=True)
 
 
-def train_loop(
-    job: Job, state: LoopState, monitor: Monitor, lifecycle: AgentLifecycle, stop: list[str]
-) -> None:
+def train_loop(state: LoopState, monitor: Monitor, lifecycle: AgentLifecycle, stop: list[str]) -> None:
     """Every env step of every agent until each has spent its budget (or failed): each iteration steps
     every agent's E envs once."""
     c, population, phases = state.components, state.population, lifecycle.phases
