@@ -11,7 +11,9 @@ loop never branches on a variant's name. All K agents step in lockstep, each in 
 axis. With ``population_size`` S < K, S rows train at once and a queued seed takes the
 row of each agent that finishes; every per-agent decision (exploration, learning, target updates, budget)
 then reads that agent's own clock (``population.clock``). The loop's state is one object
-(``state.LoopState``).
+(``state.LoopState``). Learning is the store's collector's (``collectors.py``: a replay memory's on
+``agent.*``'s schedule, a rollout store's once per full rollout with its learner's targets), and the
+loop tells its phases to observers (``observers.py``), which change nothing.
 """
 
 # ruff: noqa: E402  (a command-line job starts MLflow's process before the imports below)
@@ -37,6 +39,7 @@ import errno
 import gc
 import signal
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
 
 import hydra
@@ -48,16 +51,18 @@ from omegaconf import DictConfig
 from dqnrepro.build import Components
 from dqnrepro.checkpoint import CheckpointError
 from dqnrepro.checkpointer import PopulationCheckpointer
-from dqnrepro.clocks import Clock, Rows
-from dqnrepro.config import CONF_DIR, ConfigError
+from dqnrepro.config.schema import DebugSettings
+from dqnrepro.config_files import CONF_DIR
 from dqnrepro.console import say
 from dqnrepro.costs import CpuShare, SolveTimes
 from dqnrepro.ending import TrainResult, report
 from dqnrepro.envs import final_observations, step_only_active
+from dqnrepro.errors import ConfigError
 from dqnrepro.hydra_folder import run_folder
 from dqnrepro.job import Job, prepare_job, variant_of
-from dqnrepro.lifecycle import AgentLifecycle, FaultInjection, TrainingInterrupted, stop_signals
+from dqnrepro.lifecycle import AgentLifecycle, TrainingInterrupted, stop_signals
 from dqnrepro.monitor import Monitor
+from dqnrepro.observers import LoopObserver, Phases, TrackerHeartbeat
 from dqnrepro.population import Population
 from dqnrepro.seeding import env_seeds
 from dqnrepro.state import AgentResult, Episodes, LogWindow, LoopState
@@ -83,9 +88,12 @@ def run_training(
             lock.release()
 
 
-def train_job(job: Job, components: Components) -> TrainResult:
-    """Restore the prepared job if it resumes, run the loop, return what the agents reached."""
+def train_job(job: Job, components: Components, observers: Sequence[LoopObserver] = ()) -> TrainResult:
+    """Restore the prepared job if it resumes, run the loop, return what the agents reached. The loop
+    tells its phases to ``observers`` (``observers.py``: they change nothing), then to the tracker's
+    heartbeat and to what a ``debug.*`` key asks for."""
     state = initial_state(job, components)
+    phases = Phases([*observers, TrackerHeartbeat(job.tracker), *debug_observers(job.settings.debug)], state)
     checkpointer = PopulationCheckpointer(
         job.checkpoint_path,
         job.tracker,
@@ -94,7 +102,7 @@ def train_job(job: Job, components: Components) -> TrainResult:
         job.study,
         job.settings.checkpoint.every_env_steps,
     )
-    lifecycle = AgentLifecycle(job, job.settings.budget, job.settings.eval, state, checkpointer)
+    lifecycle = AgentLifecycle(job, job.settings.budget, job.settings.eval, state, checkpointer, phases)
     monitor = Monitor(job.tracker, job.seeds, job.display_name, job.settings, state, lifecycle)
     with stop_signals() as stop:
         try:
@@ -102,7 +110,7 @@ def train_job(job: Job, components: Components) -> TrainResult:
             state.obs, _ = components.envs.reset(seed=seeds)  # type: ignore[arg-type]
             if job.resumed is not None:
                 restore(job, state, lifecycle)
-            train_loop(job, state, monitor, lifecycle, stop)
+            train_loop(state, monitor, lifecycle, stop)
         except TrainingInterrupted:
             raise
         except BaseException as err:
@@ -113,6 +121,16 @@ def train_job(job: Job, components: Components) -> TrainResult:
             components.envs.close()
         lifecycle.close(stop)
     return result_of(job, state)
+
+
+def debug_observers(debug: DebugSettings) -> list[LoopObserver]:
+    """The test-only observers the ``debug.*`` keys ask for (``dqnrepro.testing``); with none set, that
+    module is not even imported."""
+    if debug.nan_weights_at_env_step is None:
+        return []
+    from dqnrepro.testing.faults import FaultInjection
+
+    return [FaultInjection(debug)]
 
 
 def initial_state(job: Job, components: Components) -> LoopState:
@@ -155,41 +173,40 @@ def restore(job: Job, state: LoopState, lifecycle: AgentLifecycle) -> None:
     say(f"dqnrepro: resumed {job.resumed['path']} at env step {state.env_step}", error=True)
 
 
-def train_loop(
-    job: Job, state: LoopState, monitor: Monitor, lifecycle: AgentLifecycle, stop: list[str]
-) -> None:
+def train_loop(state: LoopState, monitor: Monitor, lifecycle: AgentLifecycle, stop: list[str]) -> None:
     """Every env step of every agent until each has spent its budget (or failed): each iteration steps
     every agent's E envs once."""
-    c, population = state.components, state.population
-    inject_faults = FaultInjection(job.settings.debug)
+    c, population, phases = state.components, state.population, lifecycle.phases
     holders = state.holders()  # the same objects all along (a window replaces its tensors, not itself)
     while population.active.any():
         schedule = population.clock(state.env_step).per_row(c.exploration.schedule)  # one per row
         actions = population.act(c.learner, c.exploration, state.obs, schedule)
+        phases.env_step_start()
         next_obs, reward, terminated, truncated, info = c.envs.step(actions)
         state.env_step += population.envs_per_agent
         clock = population.clock(state.env_step)  # each row's agent's own env steps
         done = terminated | truncated
+        phases.env_step_end(done)
         store(c, population, state.obs, actions, reward, next_obs, terminated, truncated, done, info)
         episode_ends = monitor.count_episodes(reward, done, clock)
         state.obs = next_obs
-        learn(state, clock)
+        c.collector.learn(clock, state.window, phases)  # a learning phase if one is due: the store's own
         c.target_update.maybe_update(
             clock,
             episode_ends.live_part(None if population.all_live else population.live),
             c.learner.online,
             c.learner.target,
         )
-        inject_faults(state, clock)
+        phases.learning_end(clock)
         monitor.log(schedule, clock)
         lifecycle.finish_spent(clock, any_episode_ended=bool(done.any()))
         lifecycle.refill()  # a queued seed takes the row of each agent that finished
         population.drop_retired(holders)
-        job.tracker.maybe_flush()
         if stop and population.active.any():
             lifecycle.interrupt(stop[0])
         lifecycle.checkpoint_if_due(clock)
         monitor.progress(schedule)
+        phases.iteration_end(clock)  # the tracker's flush and lease heartbeat among them
 
 
 def store(
@@ -217,27 +234,6 @@ def store(
         done,
     )
     c.replay.add(*(population.live_envs_part(x) for x in transition))
-
-
-def learn(state: LoopState, clock: Clock) -> None:
-    """A learning phase of ``updates.steps`` gradient updates every ``updates.every`` env steps (an
-    agent's E envs summed: due when the count crosses a multiple), once learning started: on each
-    agent's own clock (rows whose agent is not due sit the update out). A replay's schedule is
-    ``agent.*``'s (an update of ``agent.batch_size`` sampled transitions per phase, by default); a
-    rollout store's is one phase per full rollout, in epochs of minibatches over it."""
-    replay, learner, updates = state.components.replay, state.components.learner, state.components.updates
-    due = clock.due(updates.every) & clock.reached(updates.starts)
-    if not due:
-        return
-    due &= Rows.where(replay.row_sizes() >= updates.batch_size)
-    if not due:
-        return
-    rows = due.index  # None: every row
-    for _ in range(updates.steps):
-        batch = replay.sample(updates.batch_size, rows)
-        stats = learner.update(batch, rows)
-        replay.update_priorities(batch, stats.priority, rows)  # prioritized replay only
-        state.window.add(stats, rows)
 
 
 def result_of(job: Job, state: LoopState) -> TrainResult:

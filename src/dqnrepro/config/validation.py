@@ -5,8 +5,9 @@ Interface:
   (``schema.TopLevel``).
 - ``check_name(key, value, what)``: a study, experiment or option name that would be a path is refused.
 - ``check_device(device)``: the torch device a ``device`` value names, refused where this machine has none.
-- ``ROLLOUT_STORE``, ``ROLLOUT_IGNORES``: replay=rollout's store, and the ``agent.*`` keys it refuses off
-  their defaults.
+
+The replay group's store declares how a step's data is learned from (``collection.collector_of``); its
+collector checks the keys it reads and refuses those it does not use (``collectors``).
 
 Two layers: the plain sections (``budget``, ``agent``, ``eval``, ``logging`` and the top-level keys) are
 checked against their typed dataclasses (``schema``: unknown keys and wrong types) and then against
@@ -26,12 +27,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigKeyError, OmegaConfBaseException
 
+from dqnrepro.collection import collector_of
 from dqnrepro.config.components import COMPONENT_GROUPS, check_component_keys, check_targets
 from dqnrepro.config.schema import (
     MLFLOW_PROCESS,
     OBJECTIVES,
     PRECISIONS,
-    AgentSettings,
     EvalSettings,
     LoggingSettings,
     TopLevel,
@@ -227,18 +228,10 @@ def validate(cfg: DictConfig) -> TopLevel:
         "must be 'iqm' or 'mean' (of the final greedy evals; maximise) or 'unsolved_then_core_s' (minimise)",
     )
     _check_budget(top)
-    b, a = top.budget, top.agent
+    a = top.agent
     _require(0.0 <= a.gamma <= 1.0, "agent.gamma", a.gamma, "must be in [0, 1]")
     _require(a.batch_size >= 1, "agent.batch_size", a.batch_size, "must be >= 1")
     _require(a.learning_starts >= 0, "agent.learning_starts", a.learning_starts, "must be >= 0 env steps")
-    rollout = str(cfg.replay.get("_target_")) == ROLLOUT_STORE
-    if rollout:
-        _check_rollout(top)
-    elif b.env_steps is not None and b.episodes is None and a.learning_starts > b.env_steps:
-        raise ConfigError(
-            f"agent.learning_starts ({a.learning_starts}) is beyond budget.env_steps ({b.env_steps}): the "
-            "agents would never learn; lower agent.learning_starts or raise budget.env_steps"
-        )
     _require(a.train_every >= 1, "agent.train_every", a.train_every, "must be >= 1 env steps")
     _require(a.gradient_steps >= 1, "agent.gradient_steps", a.gradient_steps, "must be >= 1")
     for key in ("grad_clip_value", "grad_clip_norm"):
@@ -267,12 +260,7 @@ def validate(cfg: DictConfig) -> TopLevel:
 
     for group in COMPONENT_GROUPS:
         check_component_keys(cfg, group)
-    capacity = cfg.replay.get("capacity")
-    if capacity is not None and a.batch_size > capacity and not rollout:
-        raise ConfigError(
-            f"replay.capacity ({capacity}) is smaller than agent.batch_size ({a.batch_size}): "
-            "raise replay.capacity or lower agent.batch_size"
-        )
+    collector_of(cfg.replay.get("_target_")).check_settings(top, cfg.replay)  # the keys it reads, or refuses
     lr = cfg.optimizer.get("lr")
     _require(lr is None or (_finite(lr) and lr > 0), "optimizer.lr", lr, "must be a finite number > 0")
     for key in ("eps", "weight_decay", "momentum", "alpha"):
@@ -281,31 +269,6 @@ def validate(cfg: DictConfig) -> TopLevel:
     if top.rows < top.num_seeds:
         _check_refilling(top, str(cfg.optimizer.get("_target_")))
     return top
-
-
-ROLLOUT_STORE = "dqnrepro.rollout.RolloutStore"  # replay=rollout: the store, not agent.*, says when to learn
-ROLLOUT_IGNORES = ("batch_size", "learning_starts", "train_every", "gradient_steps")
-
-
-def _check_rollout(top: TopLevel) -> None:
-    """replay=rollout learns once per full rollout, in minibatches of its own: agent.* keys that would
-    say otherwise are refused (at their defaults they are unused), and so is refilling (the rows of a
-    rollout fill in lockstep)."""
-    defaults = AgentSettings()
-    changed = [k for k in ROLLOUT_IGNORES if getattr(top.agent, k) != getattr(defaults, k)]
-    if changed:
-        given = ", ".join(f"agent.{k}={getattr(top.agent, k)}" for k in changed)
-        raise ConfigError(
-            f"{given}: replay=rollout learns once per full rollout, in minibatches of its own "
-            "(replay.num_steps, replay.update_epochs, replay.num_minibatches); leave "
-            f"{', '.join('agent.' + k for k in changed)} at the default"
-        )
-    if top.rows < top.num_seeds:
-        raise ConfigError(
-            f"population_size ({top.population_size}) < num_seeds ({top.num_seeds}): replay=rollout fills "
-            "every row's rollout in lockstep and cannot hand a row to a new agent mid-rollout; leave "
-            "population_size at null (all seeds at once) or launch the seeds as separate jobs"
-        )
 
 
 def _check_refilling(top: TopLevel, optimizer: str) -> None:
