@@ -2,7 +2,7 @@
 
     python benchmarks/revisions.py --old <git revision> [--new <revision, default: the working tree>]
 
-Each side runs bench.py's dqnrepro cases from its own checkout (a detached ``git worktree`` for a
+Each side runs this tree's bench.py cases on its own checkout's package (a detached ``git worktree`` for a
 revision), every measurement in a fresh process, alternating old and new (A B A B, ``--pairs`` times),
 and reports the median of each side and new/old. Cases: the paper's cadence for one agent with MLflow
 on and with ``logging.mlflow=false``, for ten agents in one process, the whole process of a
@@ -14,6 +14,7 @@ by a word of their names. Writes ``benchmarks/results/revisions.md``.
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
 import subprocess
 import sys
@@ -31,6 +32,9 @@ def checkout(revision: str | None, parent: Path) -> Path:
         return ROOT
     tree = parent / revision.replace("/", "_")
     subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), revision], check=True)
+    # Both sides measured by this tree's harness (benchmarks/), each on its own package and presets
+    # (bench.py puts its tree's src/ first): a revision whose own scripts no longer run is still timed.
+    shutil.copytree(ROOT / "benchmarks", tree / "benchmarks", dirs_exist_ok=True)
     return tree
 
 
