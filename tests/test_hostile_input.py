@@ -395,7 +395,11 @@ class _Planted:
         ],
         ["reward_clip._target_=dqnrepro.train.os.system", "+reward_clip.command=touch STOLEN"],
         # the same kind through paths nobody listed: a module's imported name, a nested keyword argument
-        ["reward_clip._target_=dqnrepro.envs.np.save", "+reward_clip.file=STOLEN", "+reward_clip.arr=[1]"],
+        [
+            "reward_clip._target_=dqnrepro.envs.specs.np.save",
+            "+reward_clip.file=STOLEN",
+            "+reward_clip.arr=[1]",
+        ],
         ["network._target_=dqnrepro.networks.torch.save", "+network.obj=1", "+network.f=STOLEN"],
         [
             "+env.kwargs.inner._target_=dqnrepro.checkpoint.shutil.copyfile",

@@ -33,6 +33,7 @@ from dqnrepro.envs.episode_state import StateByReplay, env_state, set_env_state,
 from dqnrepro.envs.episode_state import _plain as _plain  # the checkpoint's encoding, which tests read
 from dqnrepro.envs.episode_state import _unplain as _unplain
 from dqnrepro.envs.specs import AtariSpec, EnvSpec, MinAtarSpec, Seed32
+from dqnrepro.envs.specs import _require_package as _require_package  # a helper, never a component
 from dqnrepro.envs.wrappers import (
     FLATTENED,
     LifeLossSignal,
