@@ -400,7 +400,7 @@ class _Planted:
             "+reward_clip.file=STOLEN",
             "+reward_clip.arr=[1]",
         ],
-        ["network._target_=dqnrepro.networks.torch.save", "+network.obj=1", "+network.f=STOLEN"],
+        ["network._target_=dqnrepro.networks.torsos.torch.save", "+network.obj=1", "+network.f=STOLEN"],
         [
             "+env.kwargs.inner._target_=dqnrepro.checkpoint.shutil.copyfile",
             "+env.kwargs.inner.src=SOURCE",
