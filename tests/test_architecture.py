@@ -48,6 +48,9 @@ def test_every_module_has_its_place_in_the_layers():
     modules = {f"dqnrepro.{p.stem}" for p in SRC.glob("*.py") if p.name != "__init__.py"}
     for package in (p for p in SRC.iterdir() if (p / "__init__.py").is_file()):
         inner = {f"dqnrepro.{package.name}.{p.stem}" for p in package.glob("*.py") if p.name != "__init__.py"}
+        inner |= {
+            f"dqnrepro.{package.name}.{p.name}" for p in package.iterdir() if (p / "__init__.py").is_file()
+        }
         if f"dqnrepro.{package.name}" in placed:
             modules.add(f"dqnrepro.{package.name}")
         else:  # placed module by module, its __init__ importing nothing of the project (no layer of its own)
