@@ -6,8 +6,8 @@ replaces, and one switch, ``fast_paths`` (default ``true``), turns them all off:
   hand (plain path: autograd of ``learners.dqn.td_loss``; tests/test_fast_paths.py compares them);
 - ``optimizers/``: torch's Adam, AdamW, RMSprop and RAdam on the learner's one flat tensor without
   ``torch.optim.Optimizer.step``'s per-call machinery, a package of one module per idea (plain path:
-  ``torch.optim``'s own, bit for bit; tests/test_optimizers.py); their per-row step counts are what a refilling population needs, so
-  ``population_size`` < ``num_seeds`` is refused with ``fast_paths=false``;
+  ``torch.optim``'s own, bit for bit; tests/test_optimizers.py); their per-row step counts are what a
+  refilling population needs, so ``population_size`` < ``num_seeds`` is refused with ``fast_paths=false``;
 - ``tracker_process.py``: MLflow's client in a process of its own, started by the command line before
   ``train.py`` imports torch (plain path: the client in the job's process, ``logging.mlflow_process``).
 
