@@ -115,7 +115,7 @@ def test_option_composes_and_instantiates(group, option):
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
 def test_every_experiment_preset_runs_in_smoke_mode(experiment, train, client):
     # smoke=true (config.smoke.SMOKE_SETTINGS): a small replay (Nature's 1M frames would take 7 GB per agent),
-    # episodes cut at 150 steps (an evaluation game of Pong lasts thousands) and 20 updates (an IQN Atari
+    # episodes cut at 150 steps (an evaluation game of Pong lasts thousands) and 5 updates (an IQN Atari
     # update is ~0.4 s here); a rollout of one step per env, learned over at every iteration
     result = train([f"+experiment={experiment}", "num_seeds=2", "smoke=true"])
     # E envs per agent step E env steps per iteration: the budget ends at the first multiple of E past 300

@@ -89,10 +89,10 @@ class ReplayCollector(Collector):
     sampled from its replay row; each on the agent's own clock (rows whose agent is not due, or whose
     row holds less than a batch, sit the update out)."""
 
-    # smoke=true: 20 single updates of 32 from env step 280, a 2,000-transition replay
+    # smoke=true: 5 single updates of 32 from env step 295, a 2,000-transition replay
     SMOKE: ClassVar[dict[str, Any]] = {
         "replay.capacity": 2_000,
-        "agent.learning_starts": 280,
+        "agent.learning_starts": 295,
         "agent.batch_size": 32,
         "agent.train_every": 1,
         "agent.gradient_steps": 1,

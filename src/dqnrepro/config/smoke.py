@@ -15,8 +15,8 @@ from dqnrepro.collection import collector_of
 
 # smoke=true: any preset in seconds, to check that it runs (never a result): 300 env steps per agent,
 # 150-step episodes, one eval episode; and the store's collector's own (collectors.Collector.SMOKE): a
-# 2,000-transition replay (an Atari preset otherwise allocates Nature's 1M frames) and 20 single updates
-# of 32 from env step 280, or a rollout of one step per env.
+# 2,000-transition replay (an Atari preset otherwise allocates Nature's 1M frames) and 5 single updates
+# of 32 from env step 295, or a rollout of one step per env.
 SMOKE_SETTINGS = {
     "budget.env_steps": 300,
     "budget.episodes": None,
