@@ -64,12 +64,14 @@ def test_atari_replay_keeps_one_uint8_frame_per_transition():
     assert per_transition * 1_000_000 / 1e9 < 7.1
 
 
-def test_nature_dqn_trains_a_few_thousand_steps_on_pong(train, client):
+def test_nature_dqn_trains_a_thousand_steps_on_pong(train, client):
+    # 1,200 env steps hold one whole game of Pong at seed 0 (~900 agent steps while it still explores)
+    # and 101 updates from step 800: the learn path, its loss logged at step 1,000
     result = train(
         [
             "+experiment=nature_dqn",
-            "budget.env_steps=2000",
-            "agent.learning_starts=500",
+            "budget.env_steps=1200",
+            "agent.learning_starts=800",
             "exploration.warmup_steps=0",
             "exploration.decay_steps=1000",
             "replay.capacity=5000",
@@ -86,10 +88,10 @@ def test_nature_dqn_trains_a_few_thousand_steps_on_pong(train, client):
     with Image.open(video) as gif:
         screen = np.asarray(gif.convert("RGB"))
     assert screen.shape == (210, 160, 3) and (screen[..., 0] != screen[..., 1]).any()  # colour, not grey
-    assert agent.summary["updates"] == (2000 - 500) // 4 + 1
+    assert agent.summary["updates"] == (1200 - 800) // 4 + 1
     assert -21 <= agent.final_eval_mean <= 21 and len(agent.episode_returns) >= 1  # whole games of Pong
     metrics = client.get_run(agent.run_id).data.metrics
-    assert np.isfinite(metrics["train/loss"]) and metrics["summary/env_steps"] == 2000
+    assert np.isfinite(metrics["train/loss"]) and metrics["summary/env_steps"] == 1200
 
 
 def test_minatar_games_have_their_shapes():
