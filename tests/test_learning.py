@@ -63,10 +63,16 @@ def test_each_distributional_learner_learns_cartpole(train, name):
 
 @pytest.mark.slow
 def test_acrobot_learns_to_swing_up(train):
-    # the acrobot preset on a fifth of its budget: a random policy almost never swings up within the
-    # 500-step limit (return -500); a learned one does it in about a hundred steps
-    result = train(["+experiment=acrobot", "budget.env_steps=20000", "seed=0"])
+    # the acrobot preset on a tenth of its budget, its epsilon decay cut to 5k env steps in proportion (half
+    # the run, as 12k of a 20k run was). Random play times out at the 500-step limit (return -500; the
+    # first five episodes, at epsilon near 1); a net that never learns is no random policy: with
+    # optimizer.lr=1e-12 seed 0 ends at a greedy -347.1 and training's last 100 episodes at -354.9
+    result = train(
+        ["+experiment=acrobot", "budget.env_steps=10000", "exploration.decay_steps=5000", "seed=0"]
+    )
     agent = result.agents[0]
-    # seed 0 ends at -229.6: most greedy episodes swing up in ~100 steps, a few still time out
-    assert agent.final_eval_mean >= -300, agent.final_eval_mean
+    # seed 0 (the fixed seed as before, not chosen) ends at -108.9, last 100 at -212.0: most greedy episodes
+    # swing up in ~100 steps. Seeds 1-3 at this budget: -388.1, -90.5, -428.0 greedy, last 100 -279 to -261
+    assert agent.final_eval_mean >= -250, agent.final_eval_mean
+    assert agent.summary["last100_mean"] >= -300, agent.summary["last100_mean"]
     assert agent.summary["last100_mean"] > agent.episode_returns[:5].mean() + 100
