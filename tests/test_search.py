@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
+from benchmarks.search_trials import enqueue
 from conftest import SMOKE, subprocess_env
 from dqnrepro.costs import solve_cost
 from dqnrepro.ending import TrainResult, report, verdict
@@ -198,10 +199,9 @@ def test_search_trials_fails_a_cut_off_pieces_trials_and_queues_informed_ones(tm
     trial = optuna.load_study(study_name="s", storage=storage).ask()  # the next piece's first trial
     assert trial.suggest_float("lr", 1e-4, 1e-2, log=True) == 2.5e-4  # what the sweeper's ask gives
     assert trial.user_attrs["why"] == "the paper's lr"
-    again = subprocess.run(  # the next piece's file keeps the earlier entries: only new ones queue
-        [*cmd, "--enqueue", str(queued)], capture_output=True, text=True, env=subprocess_env(), check=True
-    ).stdout
-    assert "queued 0 informed trials" in again
+    # the next piece's file keeps the earlier entries: only new ones queue (the script's own function,
+    # in this process: the script's start, its printing and a study it creates are the runs around it)
+    assert enqueue(optuna.load_study(study_name="s", storage=storage), str(queued)) == 0
     fresh = f"sqlite:///{tmp_path / 'fresh.db'}"  # a search's first piece: the study does not exist yet
     subprocess.run(
         [sys.executable, str(script), "--storage", fresh, "--study", "new", "--enqueue", str(queued)],
@@ -213,10 +213,8 @@ def test_search_trials_fails_a_cut_off_pieces_trials_and_queues_informed_ones(tm
     assert new.direction == optuna.study.StudyDirection.MINIMIZE and len(new.trials) == 2
     bad = tmp_path / "bad.yaml"
     bad.write_text("lr: 1.0\n")
-    refused = subprocess.run(
-        [*cmd, "--enqueue", str(bad)], capture_output=True, text=True, env=subprocess_env()
-    )
-    assert refused.returncode != 0 and "expected a list of entries" in refused.stderr
+    with pytest.raises(SystemExit, match="bad.yaml: expected a list of entries"):
+        enqueue(optuna.load_study(study_name="s", storage=storage), str(bad))
     bad.write_text("- why: a: b\n")  # a colon in an unquoted why: said with the file, not a traceback
     refused = subprocess.run(
         [*cmd, "--enqueue", str(bad)], capture_output=True, text=True, env=subprocess_env()
