@@ -41,9 +41,19 @@ def _runs(tmp_path: Path, result) -> list:
     return [client.get_run(a.run_id) for a in result.agents]
 
 
+@pytest.fixture(scope="module")
+def empty_store(tmp_path_factory) -> Path:
+    """An MLflow SQLite store as a first run creates it (its schema migrated: ~0.7 s each time)."""
+    path = tmp_path_factory.mktemp("empty_store") / "mlflow.db"
+    MlflowClient(f"sqlite:///{path}").search_experiments()
+    return path
+
+
 @pytest.fixture
-def finished_job(tmp_path):
-    """A short job that finished; its checkpoint.pt is the one of env step 200."""
+def finished_job(tmp_path, empty_store):
+    """A short job that finished; its checkpoint.pt is the one of env step 200. Its store starts as a
+    copy of ``empty_store``: these tests are about the files a job leaves, not about creating a store."""
+    shutil.copyfile(empty_store, tmp_path / "mlflow.db")
     return _run(tmp_path, out=tmp_path / "job")
 
 
