@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sqlite3
 import subprocess
 import sys
@@ -15,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, subprocess_env
+from conftest import ROOT, compose_config, subprocess_env
+from dqnrepro.config.before_hydra import check_stores
 from dqnrepro.errors import ConfigError
 from dqnrepro.uris import parse_store
 
@@ -82,22 +84,34 @@ def _train(cwd: Path, *args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(
-    "store",
+    ("store", "end_to_end"),
     [
-        "sqlite:///{d}/foreign.db?timeout=5",
-        "sqlite:///{d}/foreign.db?mode=rwc",
-        "sqlite:///{d}/app#data.db",  # the check once opened (and created) a stray file "app"
-        "sqlite:///{d}/link.db",  # a link to the foreign database: its real file is checked
-        "sqlite:///{d}//./foreign.db",
+        ("sqlite:///{d}/foreign.db?timeout=5", True),  # a query string: the command, as a user runs it
+        ("sqlite:///{d}/foreign.db?mode=rwc", False),
+        ("sqlite:///{d}/app#data.db", False),  # the check once opened (and created) a stray file "app"
+        ("sqlite:///{d}/link.db", True),  # a link to the foreign database: its real file is checked
+        ("sqlite:///{d}//./foreign.db", False),
     ],
 )
-def test_training_never_writes_into_another_applications_database(tmp_path, store):
+def test_training_never_writes_into_another_applications_database(tmp_path, store, end_to_end, monkeypatch):
+    """Each spelling refused both ways (on the command line, in ``MLFLOW_TRACKING_URI``); one of each kind
+    of refusal through the command, the others through its check before Hydra writes anything
+    (``check_stores``, what the command calls) on the config Hydra composes, in this process."""
     work = tmp_path / "work"
     work.mkdir()
     before = _foreign(tmp_path / "foreign.db")
     (tmp_path / "link.db").symlink_to(tmp_path / "foreign.db")
+    refused = "query string|something else"
     for how in ([f"tracking_uri='{store.format(d=tmp_path)}'"], []):  # quoted as Hydra's grammar wants
         env_store = {} if how else {"MLFLOW_TRACKING_URI": store.format(d=tmp_path)}
+        if not end_to_end:
+            with monkeypatch.context() as env:
+                env.chdir(work)
+                for key, value in env_store.items():
+                    env.setenv(key, value)
+                with pytest.raises(ConfigError, match=refused):
+                    check_stores(compose_config(["+experiment=cartpole", "smoke=true", *how]))
+            continue
         done = subprocess.run(
             [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "smoke=true", *how],
             cwd=work,
@@ -107,9 +121,7 @@ def test_training_never_writes_into_another_applications_database(tmp_path, stor
             timeout=300,
         )
         assert done.returncode == 2, done.stderr[-2000:]
-        assert "configuration error" in done.stderr and (
-            "query string" in done.stderr or "something else" in done.stderr
-        )
+        assert "configuration error" in done.stderr and re.search(refused, done.stderr)
     assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.db", "link.db", "work"]  # no stray "app"
     assert list(work.iterdir()) == []  # nothing written
