@@ -15,9 +15,11 @@ import time
 from pathlib import Path
 
 import pytest
+from hydra import compose, initialize_config_dir
 
 from conftest import ROOT, compose_config, subprocess_env
 from dqnrepro.config.before_hydra import check_stores
+from dqnrepro.config_files import CONF_DIR
 from dqnrepro.errors import ConfigError
 from dqnrepro.uris import parse_store
 
@@ -133,9 +135,24 @@ def test_the_optuna_storage_is_checked_as_its_real_file(tmp_path):
         con.execute("CREATE TABLE experiments (id INTEGER)")
         con.execute("CREATE TABLE runs (id INTEGER)")
     mlflow_before = hashlib.sha256((tmp_path / "mlflow.db").read_bytes()).hexdigest()
-    for storage in (
+    # an MLflow store named as the storage: through the check the command makes before Hydra writes
+    # (check_stores), on the config Hydra composes with its own section, in this process
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+        composed = compose(
+            "train",
+            overrides=[
+                "+experiment=cartpole",
+                "smoke=true",
+                "+hparams_search=cartpole_optuna",
+                f"hydra.sweeper.storage=sqlite:///{tmp_path}/mlflow.db",
+                f"tracking_uri=sqlite:///{tmp_path}/store/mlflow.db",
+            ],
+            return_hydra_config=True,
+        )
+    with pytest.raises(ConfigError, match=r"hydra\.sweeper\.storage .* not an Optuna store"):
+        check_stores(composed)
+    for storage in (  # a foreign database, and a spelling Hydra's grammar refuses: the command itself
         f"sqlite:///{tmp_path}/foreign.db",
-        f"sqlite:///{tmp_path}/mlflow.db",
         "sqlite:///x.db?timeout=1",
     ):
         done = _train(
