@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sqlite3
 import subprocess
 import sys
@@ -14,8 +15,11 @@ import time
 from pathlib import Path
 
 import pytest
+from hydra import compose, initialize_config_dir
 
-from conftest import ROOT, subprocess_env
+from conftest import ROOT, compose_config, subprocess_env
+from dqnrepro.config.before_hydra import check_stores
+from dqnrepro.config_files import CONF_DIR
 from dqnrepro.errors import ConfigError
 from dqnrepro.uris import parse_store
 
@@ -82,22 +86,34 @@ def _train(cwd: Path, *args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize(
-    "store",
+    ("store", "end_to_end"),
     [
-        "sqlite:///{d}/foreign.db?timeout=5",
-        "sqlite:///{d}/foreign.db?mode=rwc",
-        "sqlite:///{d}/app#data.db",  # the check once opened (and created) a stray file "app"
-        "sqlite:///{d}/link.db",  # a link to the foreign database: its real file is checked
-        "sqlite:///{d}//./foreign.db",
+        ("sqlite:///{d}/foreign.db?timeout=5", True),  # a query string: the command, as a user runs it
+        ("sqlite:///{d}/foreign.db?mode=rwc", False),
+        ("sqlite:///{d}/app#data.db", False),  # the check once opened (and created) a stray file "app"
+        ("sqlite:///{d}/link.db", True),  # a link to the foreign database: its real file is checked
+        ("sqlite:///{d}//./foreign.db", False),
     ],
 )
-def test_training_never_writes_into_another_applications_database(tmp_path, store):
+def test_training_never_writes_into_another_applications_database(tmp_path, store, end_to_end, monkeypatch):
+    """Each spelling refused both ways (on the command line, in ``MLFLOW_TRACKING_URI``); one of each kind
+    of refusal through the command, the others through its check before Hydra writes anything
+    (``check_stores``, what the command calls) on the config Hydra composes, in this process."""
     work = tmp_path / "work"
     work.mkdir()
     before = _foreign(tmp_path / "foreign.db")
     (tmp_path / "link.db").symlink_to(tmp_path / "foreign.db")
+    refused = "query string|something else"
     for how in ([f"tracking_uri='{store.format(d=tmp_path)}'"], []):  # quoted as Hydra's grammar wants
         env_store = {} if how else {"MLFLOW_TRACKING_URI": store.format(d=tmp_path)}
+        if not end_to_end:
+            with monkeypatch.context() as env:
+                env.chdir(work)
+                for key, value in env_store.items():
+                    env.setenv(key, value)
+                with pytest.raises(ConfigError, match=refused):
+                    check_stores(compose_config(["+experiment=cartpole", "smoke=true", *how]))
+            continue
         done = subprocess.run(
             [sys.executable, "-m", "dqnrepro.train", "+experiment=cartpole", "smoke=true", *how],
             cwd=work,
@@ -107,9 +123,7 @@ def test_training_never_writes_into_another_applications_database(tmp_path, stor
             timeout=300,
         )
         assert done.returncode == 2, done.stderr[-2000:]
-        assert "configuration error" in done.stderr and (
-            "query string" in done.stderr or "something else" in done.stderr
-        )
+        assert "configuration error" in done.stderr and re.search(refused, done.stderr)
     assert hashlib.sha256((tmp_path / "foreign.db").read_bytes()).hexdigest() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["foreign.db", "link.db", "work"]  # no stray "app"
     assert list(work.iterdir()) == []  # nothing written
@@ -121,9 +135,24 @@ def test_the_optuna_storage_is_checked_as_its_real_file(tmp_path):
         con.execute("CREATE TABLE experiments (id INTEGER)")
         con.execute("CREATE TABLE runs (id INTEGER)")
     mlflow_before = hashlib.sha256((tmp_path / "mlflow.db").read_bytes()).hexdigest()
-    for storage in (
+    # an MLflow store named as the storage: through the check the command makes before Hydra writes
+    # (check_stores), on the config Hydra composes with its own section, in this process
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+        composed = compose(
+            "train",
+            overrides=[
+                "+experiment=cartpole",
+                "smoke=true",
+                "+hparams_search=cartpole_optuna",
+                f"hydra.sweeper.storage=sqlite:///{tmp_path}/mlflow.db",
+                f"tracking_uri=sqlite:///{tmp_path}/store/mlflow.db",
+            ],
+            return_hydra_config=True,
+        )
+    with pytest.raises(ConfigError, match=r"hydra\.sweeper\.storage .* not an Optuna store"):
+        check_stores(composed)
+    for storage in (  # a foreign database, and a spelling Hydra's grammar refuses: the command itself
         f"sqlite:///{tmp_path}/foreign.db",
-        f"sqlite:///{tmp_path}/mlflow.db",
         "sqlite:///x.db?timeout=1",
     ):
         done = _train(
