@@ -9,9 +9,12 @@ from typing import Any
 import pytest
 
 from conftest import compose_config
-from dqnrepro.config import ConfigError, build
+from dqnrepro.collection import collector_of
+from dqnrepro.collectors import ReplayCollector, RolloutCollector
+from dqnrepro.config import ConfigError, build, validate
 from dqnrepro.learners.qr import QRLearner
 from dqnrepro.registry import declared_settings, register, registered_name
+from dqnrepro.replay import UniformReplay
 
 
 class Base:
@@ -85,3 +88,30 @@ def test_a_component_that_breaks_its_familys_interface_is_refused_when_built():
         build(cfg, "exploration")
     cfg.exploration = {"_target_": "dqnrepro.exploration.ConstantEpsilon", "value": 0.2}
     assert build(cfg, "exploration").schedule(10) == 0.2  # the project's own keep it
+
+
+@register("replay")
+class ReplayOfMyOwn(UniformReplay):
+    """A researcher's replay memory: a subclass inherits its collector (the replay schedule)."""
+
+
+@register("replay")
+class StoreWithoutCollector:
+    """A store class that forgot to say what learns from it."""
+
+    def __init__(self, capacity: int = 10) -> None:
+        self.capacity = capacity
+
+
+def test_the_store_class_a_config_names_chooses_its_collector_and_one_that_declares_none_is_refused():
+    cfg = compose_config([])
+    cfg.replay = {"_target_": registered_name(ReplayOfMyOwn), "capacity": 100}
+    assert collector_of(cfg.replay._target_) is ReplayCollector
+    assert collector_of("dqnrepro.rollout.RolloutStore") is RolloutCollector
+    with pytest.raises(
+        ConfigError, match=r"replay._target_ \(.*StoreWithoutCollector\) declares no collector"
+    ):
+        collector_of(registered_name(StoreWithoutCollector))
+    cfg.replay = {"_target_": registered_name(StoreWithoutCollector), "capacity": 10}
+    with pytest.raises(ConfigError, match="declares no collector"):
+        validate(cfg)  # refused by the config's checks, before anything is built
