@@ -147,10 +147,36 @@ class ConvQNetwork(QNetwork):
         if self.channels_last:
             x = x.permute(0, 1, 4, 2, 3)
         features, activation, norms = [], torso_activation(self.activation_name), self.torso_norms
+        last = len(self.convs) - 1
         for agent in range(k):
             h = x[agent].contiguous(memory_format=torch.channels_last)
             for j, conv in enumerate(self.convs):
                 h = conv(h, agent)
-                h = activation(norms[j].channels(h, agent) if norms else h)
-            features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order, whatever the memory layout
+                h = norms[j].channels(h, agent) if norms else h
+                h = activation(_in_chw(h) if j == last else h)
+            features.append(h.flatten(1))  # [B, C * H * W] in (C, H, W) order
         return torch.stack(features)  # [K, B, features]
+
+
+class _GradientChannelsLast(torch.autograd.Function):
+    """The identity, whose backward hands on its gradient in channels-last layout: the layout the
+    layers below met when the last activation ran on the channels-last conv output, so their
+    reductions (a layer norm's affine gradient) sum in the same order and give the same bits."""
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        return grad.contiguous(memory_format=torch.channels_last)
+
+
+def _in_chw(h: torch.Tensor) -> torch.Tensor:
+    """The last conv output ``[B, C, H, W]`` (channels-last in memory) copied to (C, H, W) order before
+    its activation, not after: the activation and its backward then run on contiguous tensors (a
+    mixed-layout ReLU backward was the torso's slowest kernel), and the flattening after it is a view.
+    The same values and gradients, bit for bit (tests/test_network_state_dict.py)."""
+    if torch.is_grad_enabled() and h.requires_grad:
+        h = _GradientChannelsLast.apply(h)
+    return h.contiguous()
