@@ -83,7 +83,7 @@ def test_option_composes_and_instantiates(group, option):
     component = build(cfg, group, **runtime)
     if group == "learner":
         assert component.num_agents == 2
-        assert component.greedy_actions(torch.zeros(2, 4)).shape == (2,)
+        assert component.greedy_actions(torch.zeros(2, 3, 4)).shape == (2, 3)
     if group == "optimizer":
         flat = torch.zeros(2, 10, requires_grad=True)  # the learner's one flat parameter tensor
         component = component([flat])

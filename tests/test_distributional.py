@@ -108,7 +108,7 @@ def test_iqn_each_agents_taus_come_from_its_own_stream():
     taus3, taus1 = three.sample_taus(4, 8), one.sample_taus(4, 8)
     assert taus3.shape == (3, 4, 8) and torch.all((taus3 >= 0) & (taus3 < 1))
     torch.testing.assert_close(taus3[1:2], taus1, rtol=0, atol=0)
-    obs = torch.randn(3, 4)
+    obs = torch.randn(3, 2, 4)
     assert torch.equal(three.greedy_actions(obs), three.greedy_actions(obs))  # evaluation draws nothing
     state = three.streams["tau_rng"][0].get_state()
     three.greedy_actions(obs)
@@ -312,7 +312,7 @@ def test_a_gradient_reaches_only_its_own_agent(name):
     assert not torch.equal(grads[0][1], grads[1][1])
     stats = learner.update(batch)
     assert stats.loss.shape == stats.q_mean.shape == (3,) and torch.isfinite(stats.loss).all()
-    assert learner.greedy_actions(torch.zeros(3, 4)).shape == (3,)
+    assert learner.greedy_actions(torch.zeros(3, 5, 4)).shape == (3, 5)
 
 
 @pytest.mark.parametrize("name", ["iqn", "rainbow"])

@@ -120,6 +120,9 @@ class NamingLearner:
     def rollout_targets(self, rollout):
         return rollout.reward * 10
 
+    def take_acting_values(self):
+        return None  # it keeps none: its targets are computed from the rollout alone
+
     def update(self, batch, rows=None):
         self.batches.append(batch)
         return UpdateStats(torch.zeros(2), torch.zeros(2))
@@ -204,6 +207,22 @@ def test_agents_train_in_a_population_as_each_alone(train):
     # 3200 env steps = 50 rollouts of 16 x 4, each two epochs of two minibatches
     assert ours.summary["updates"] == 50 * 4
     assert not np.array_equal(population.agents[0].episode_returns, ours.episode_returns)
+
+
+def test_targets_from_the_acting_values_equal_the_plain_pass_over_the_rollout(train):
+    """fast_paths=true keeps each step's acting values as the previous step's next-state values and
+    recomputes only episodes' last states (here cut by a 20-step limit, so bootstrapped) and the rollout's
+    last; fast_paths=false runs the whole pass over the rollout. Equal to 1e-5 (bit for bit where a row's
+    product does not depend on how many rows are computed with it, as on the CPUs tried: AVX2, AVX-512)."""
+    args = [*PQN, "network.layer_norm=true", "env.max_episode_steps=20", "budget.env_steps=1600", "seed=5"]
+    fast, plain = (
+        train([*args, f"fast_paths={f}"], study=f"pqn-acted-{f}").agents[0] for f in ("true", "false")
+    )
+    assert len(fast.episode_returns) > 20 and max(fast.episode_returns) == 20  # truncated episodes
+    np.testing.assert_allclose(fast.episode_returns, plain.episode_returns)
+    weights = [load_checkpoint(a.checkpoint)["online"] for a in (fast, plain)]
+    for name, tensor in weights[0].items():
+        torch.testing.assert_close(tensor, weights[1][name], rtol=1e-5, atol=1e-5)
 
 
 def test_a_job_stopped_mid_rollout_and_resumed_equals_the_uninterrupted_job(tmp_path):

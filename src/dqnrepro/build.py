@@ -33,7 +33,7 @@ from dqnrepro.memory import check_memory, video_bytes
 from dqnrepro.networks import flatten_parameters
 from dqnrepro.replay import TransitionStore
 from dqnrepro.reward_clip import RewardTransform
-from dqnrepro.seeding import numpy_generators, stream_seed, torch_generators
+from dqnrepro.seeding import env_seeds, numpy_generators, torch_generators
 from dqnrepro.target_update import TargetUpdate
 from dqnrepro.video import as_frame
 
@@ -136,9 +136,9 @@ def build_components(
     except ConfigError as err:  # the optimiser and its schedule are built inside the learner
         raise ConfigError(f"learner, optimizer or lr_schedule: {err}") from None
     collector = collector_class(replay, learner, agent)
-    evaluator = Evaluator(
-        [spec.make(render_mode) for _ in range(K)],
-        [stream_seed(s, "eval") for s in seeds],
+    evaluator = Evaluator(  # agent k's eval.envs evaluation envs at k * E ...
+        [spec.make(render_mode) for _ in range(K * settings.eval.envs)],
+        [seed for s in seeds for seed in env_seeds(s, settings.eval.envs, "eval")],
         numpy_generators(seeds, "eval"),
         obs_shape,
         obs_space.dtype,

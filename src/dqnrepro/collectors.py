@@ -204,10 +204,17 @@ class RolloutCollector(Collector):
         return [], 0
 
     def learn(self, clock: Clock, window: StatsWindow, phases: UpdatesSeen) -> None:
+        store, learner = self.store, self.learner
+        values = learner.take_acting_values()  # this step's acting values: the last step's next states'
+        if values is not None:
+            store.note_acting_values(values)
         if not clock.due(self.updates.every):  # the rollout is full
             return
-        store, learner = self.store, self.learner
-        targets: torch.Tensor = learner.rollout_targets(store.rollout())  # [K, T, E]
+        acted = store.acting_values() if values is not None else None
+        rollout = store.rollout()
+        targets: torch.Tensor = (  # [K, T, E]
+            learner.rollout_targets(rollout) if acted is None else learner.rollout_targets(rollout, acted)
+        )
         targets = targets.reshape(store.num_agents, -1)
         for _ in range(store.update_epochs):
             order = store.permutation()  # [K, T * E]: each agent's own

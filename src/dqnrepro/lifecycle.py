@@ -197,7 +197,7 @@ class AgentLifecycle:
         paths = []
         for i, frames in enumerate(c.evaluator.recorded.get(k, [])):
             path = agent_dir / ("eval_video.gif" if i == 0 else f"eval_video_{i}.gif")
-            fps = c.spec.video_fps(c.evaluator.envs[k])
+            fps = c.spec.video_fps(c.evaluator.env_of(k))
             paths.append(write_gif(frames, path, fps, settings.video_max_width))
         c.evaluator.recorded.pop(k, None)  # the frames are written: free them
         return paths

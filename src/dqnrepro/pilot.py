@@ -134,17 +134,18 @@ def shape_of(settings, components: Components, real_starts: int) -> Shape:
 
 
 def timed_evaluation(components: Components, rows: int, epsilon: float) -> tuple[float, float, float]:
-    """One greedy episode with every row at once (a periodic evaluation), then one with the first agent
-    alone (a final one): seconds per agent env step of each, and the mean episode length."""
+    """A greedy episode on each evaluation env (``eval.envs`` per agent, at once) with every row at once
+    (a periodic evaluation), then with the first agent alone (a final one): seconds per agent env step of
+    each, and the mean episode length."""
     evaluator = components.evaluator
-    agents, before = list(range(rows)), evaluator.env_steps
+    agents, before, envs = list(range(rows)), evaluator.env_steps, evaluator.envs_per_agent
     began = time.perf_counter()
-    evaluator.run(components.learner, agents, agents, 1, epsilon)
+    evaluator.run(components.learner, agents, agents, envs, epsilon)
     periodic_s, periodic_steps = time.perf_counter() - began, evaluator.env_steps - before
     began = time.perf_counter()
-    evaluator.run(components.learner, [0], [0], 1, epsilon)
+    evaluator.run(components.learner, [0], [0], envs, epsilon)
     final_s, final_steps = time.perf_counter() - began, evaluator.env_steps - before - periodic_steps
-    return periodic_s / max(1, periodic_steps), final_s / max(1, final_steps), periodic_steps / rows
+    return periodic_s / max(1, periodic_steps), final_s / max(1, final_steps), periodic_steps / (rows * envs)
 
 
 def run_pilot(overrides: list[str], scratch: Path, seconds: float, launched: float) -> str:

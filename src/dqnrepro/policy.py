@@ -185,8 +185,8 @@ class Policy:
 
     def act(self, obs: np.ndarray) -> int:
         """The greedy action for one observation (a noisy network with its mean weights)."""
-        batch = torch.as_tensor(np.asarray(obs)[None], device=self.device)
-        return int(self.learner.greedy_actions(batch)[0])
+        batch = torch.as_tensor(np.asarray(obs)[None, None], device=self.device)
+        return int(self.learner.greedy_actions(batch)[0, 0])
 
     @property
     def solved_score(self) -> float:

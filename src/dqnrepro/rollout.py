@@ -8,7 +8,8 @@ position; ``row_sizes()`` says how much of the rollout is written; ``state_dict(
 collector (``collectors.RolloutCollector``, the class's ``collector``) reads in a learning phase:
 ``rollout()`` (the full rollout), ``permutation()`` (each agent's own order of its transitions, from
 its ``replay`` stream), ``minibatch(index, targets)`` (those transitions with their targets) and
-``clear()`` (the next rollout begins).
+``clear()`` (the next rollout begins). A learner that keeps its acting values (PQN's fast path) hands
+them to ``note_acting_values(values)`` each step; ``acting_values()`` gives them back for the targets.
 
 A rollout is ``num_steps`` steps of each of an agent's E envs (``[K, T, E, ...]`` tensors). When it is
 full, its collector asks the learner for the rollout's regression targets (PQN's Q(lambda) returns), then
@@ -39,6 +40,16 @@ class Rollout(NamedTuple):
     terminated: torch.Tensor  # bool: no bootstrap (for learning: Atari's lost life too)
     truncated: torch.Tensor  # bool: cut by a time limit
     episode_end: torch.Tensor  # bool: the env's episode ended here (the next step is another episode's)
+
+
+class ActedValues(NamedTuple):
+    """The state values a rollout's steps were acted on with, as each step's next-state value:
+    ``values[k, t, e]`` = V(s_{t+1}) of agent k's env e where ``known[t]`` (that step's successor was
+    acted on in this rollout; where the episode ended there, the value is of the next episode's first
+    state, not of this one's last: a learner recomputes those)."""
+
+    values: torch.Tensor  # [K, T, E] float32
+    known: torch.Tensor  # [T] bool
 
 
 @register("replay")
@@ -97,6 +108,10 @@ class RolloutStore:
             torch.zeros((K, T, E), dtype=torch.bool, device=device),
             torch.zeros((K, T, E), dtype=torch.bool, device=device),
         )
+        self.acted = ActedValues(
+            torch.zeros((K, T, E), dtype=torch.float32, device=device),
+            torch.zeros(T, dtype=torch.bool, device=device),
+        )
         self.pos = 0  # steps of the rollout written
 
     def __len__(self) -> int:
@@ -126,7 +141,18 @@ class RolloutStore:
             self.buffers, (obs, action, reward, next_obs, terminated, truncated, episode_end), strict=True
         ):
             buffer[:, self.pos] = torch.as_tensor(np.asarray(value)).view(*shape, *buffer.shape[3:])
+        self.acted.known[self.pos] = False  # its successor is not acted on yet
         self.pos += 1
+
+    def note_acting_values(self, values: torch.Tensor) -> None:
+        """The state values ``[K, E]`` this step acted on: the next-state values of the step before it
+        (written after this step's ``add``)."""
+        if self.pos >= 2:
+            self.acted.values[:, self.pos - 2] = values
+            self.acted.known[self.pos - 2] = True
+
+    def acting_values(self) -> ActedValues:
+        return self.acted
 
     def rollout(self) -> Rollout:
         """The rollout, ``[K, T, E, ...]``; its learning phase needs every step written."""
@@ -161,6 +187,7 @@ class RolloutStore:
         """Keep the agents at positions ``index`` (in that order): their rollouts and generators."""
         rows = torch.as_tensor(index, dtype=torch.long, device=self.device)
         self.buffers = Rollout(*(b.index_select(0, rows) for b in self.buffers))
+        self.acted = ActedValues(self.acted.values.index_select(0, rows), self.acted.known)
         self.rngs = [self.rngs[i] for i in index]
         self.num_agents = len(index)
 
@@ -171,6 +198,8 @@ class RolloutStore:
         """The rollout so far (all T slots; those at and after ``pos`` are not read) and the streams."""
         return {
             **{name: t.cpu() for name, t in self.buffers._asdict().items()},
+            "acted_values": self.acted.values.cpu(),
+            "acted_known": self.acted.known.cpu(),
             "pos": self.pos,
             "rng_states": [rng.bit_generator.state for rng in self.rngs],
         }
@@ -179,6 +208,11 @@ class RolloutStore:
         for name, buffer in self.buffers._asdict().items():
             buffer.copy_(state[name].to(self.device))
         self.pos = int(state["pos"])
+        if "acted_values" in state:
+            self.acted.values.copy_(state["acted_values"].to(self.device))
+            self.acted.known.copy_(state["acted_known"].to(self.device))
+        else:  # a checkpoint from before acting values were kept: its steps' values are recomputed
+            self.acted.known.zero_()
         if len(state["rng_states"]) != len(self.rngs):
             raise ValueError(f"rng_states holds {len(state['rng_states'])} streams, not {len(self.rngs)}")
         for rng, rng_state in zip(self.rngs, state["rng_states"], strict=True):

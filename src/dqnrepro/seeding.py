@@ -33,11 +33,12 @@ def stream_seed(root_seed: int, stream: str) -> int:
     return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 
-def env_seeds(root_seed: int, num_envs: int) -> list[int]:
-    """The first-reset seeds of an agent's ``num_envs`` training envs, from its env stream: env 0 takes
-    the stream's own seed (so one env per agent trains as it always did), env e > 0 a child of it."""
-    first = stream_seed(root_seed, "env")
-    children = np.random.SeedSequence([root_seed, STREAMS["env"]]).spawn(num_envs)[1:]
+def env_seeds(root_seed: int, num_envs: int, stream: str = "env") -> list[int]:
+    """The first-reset seeds of an agent's ``num_envs`` training envs, from its env stream (``stream="eval"``:
+    its evaluation envs): env 0 takes the stream's own seed (so one env per agent trains and evaluates as
+    it always did), env e > 0 a child of it."""
+    first = stream_seed(root_seed, stream)
+    children = np.random.SeedSequence([root_seed, stream_number(stream)]).spawn(num_envs)[1:]
     return [first] + [int(c.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1)) for c in children]
 
 

@@ -73,6 +73,8 @@ eval:
   episodes: 10                  # greedy episodes at the end of each agent's budget
   epsilon: 0.0
   every_env_steps: null         # also evaluate periodically (env steps); null: only at the end
+  envs: 1                       # envs per agent playing its evaluation episodes at once (one forward per
+                                # step for all; env i plays episodes i, i + envs, ...); 1: one at a time
   keep_best: false              # true: seed<N>/best_policy.pt, the policy at its best periodic evaluation (a
                                 # second MLflow model, best_policy); needs every_env_steps
   video: false                  # a GIF of each agent's first final-evaluation episode(s), in seed<N>/ and MLflow

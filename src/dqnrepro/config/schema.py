@@ -46,6 +46,7 @@ class EvalSettings:
     episodes: int = 10
     epsilon: float = 0.0
     every_env_steps: int | None = None
+    envs: int = 1  # evaluation envs per agent, playing its episodes at once (one forward for all)
     video: bool = False  # record the first episodes of each agent's final evaluation as a GIF
     video_episodes: int = 1
     video_max_frames: int = 1_000  # per video: a longer episode's video stops there

@@ -148,6 +148,12 @@ def _check_eval(e: EvalSettings) -> None:
         "must be >= 1 or null",
     )
     _require(
+        1 <= e.envs <= max(e.episodes, 1),
+        "eval.envs",
+        e.envs,
+        f"must be >= 1 and at most eval.episodes ({e.episodes}): each env plays a share of the episodes",
+    )
+    _require(
         1 <= e.video_episodes <= max(e.episodes, 1),
         "eval.video_episodes",
         e.video_episodes,

@@ -23,10 +23,11 @@ Built by ``conf/learner/<name>.yaml`` with Hydra's ``instantiate``: the loop pas
 the shared ``agent.*`` settings as keyword arguments (``network``, ``make_optimizer``, ``make_lr_schedule``,
 ``loss``, ``gamma``, ``double_dqn``, ``bootstrap_on_truncation``, ``grad_clip_value``, ``grad_clip_norm``,
 ``agent_streams``, ``precision``, ``fast_paths``); the YAML holds only what is the learner's own. The loop
-calls ``greedy_actions(obs [K, *obs_shape]) -> [K]`` (evaluation; a noisy network with its mean weights),
-``behaviour_q(obs [K, E, *obs_shape]) -> [K, E, A]`` (the values the exploration rule acts on, fresh
-noise if noisy), ``update(batch, rows=None)`` and the machinery's ``keep_agents``, ``reset_row``,
-``state_dict`` / ``load_state_dict`` and ``agent_state``.
+calls ``greedy_actions(obs [K, E, *obs_shape]) -> [K, E]`` (evaluation, E episodes of each agent at
+once; a noisy network with its mean weights), ``behaviour_q(obs [K, E, *obs_shape]) -> [K, E, A]`` (the
+values the exploration rule acts on, fresh noise if noisy), ``take_acting_values()`` (those values' state
+values, where the learner keeps them: PQN), ``update(batch, rows=None)`` and the machinery's
+``keep_agents``, ``reset_row``, ``state_dict`` / ``load_state_dict`` and ``agent_state``.
 
 A new learner is a module (here or in a plugin package) with a subclass that implements
 ``compute_grads``, registered with ``@register("learner")``, plus one YAML in a ``conf/learner/``
@@ -163,11 +164,12 @@ class PopulationLearner(PopulationRows):
     # --- acting
     @torch.inference_mode()
     def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs ``[K, *obs_shape]`` (one per agent) -> argmax actions ``[K]`` of the policy itself (a noisy
-        network with its mean weights): evaluation, which must not draw from a training stream."""
+        """obs ``[K, E, *obs_shape]`` (E evaluation envs per agent) -> argmax actions ``[K, E]`` of the
+        policy itself (a noisy network with its mean weights): evaluation, which must not draw from a
+        training stream."""
         if self.noisy:
             clear_noise(self.online)
-        return self.q_values(self.online(obs.unsqueeze(1))).squeeze(1).argmax(dim=-1)
+        return self.q_values(self.online(obs)).argmax(dim=-1)
 
     @torch.inference_mode()
     def behaviour_q(self, obs: torch.Tensor) -> torch.Tensor:
@@ -177,6 +179,12 @@ class PopulationLearner(PopulationRows):
         if self.noisy:
             sample_noise(self.online, self.noise_generators)
         return self.q_values(self.online(obs))
+
+    def take_acting_values(self) -> torch.Tensor | None:
+        """The state values ``[K, E]`` of the last ``behaviour_q`` call's observations, handed over once,
+        where the learner keeps them to reuse as the previous step's next-state values (PQN's fast path:
+        ``rollout.RolloutStore.note_acting_values``); None (the default) where it does not."""
+        return None
 
 
 declare_interface("learner", PopulationLearner)

@@ -88,8 +88,8 @@ class IQNLearner(PopulationLearner):
     def greedy_actions(self, obs: torch.Tensor) -> torch.Tensor:
         if self.noisy:
             clear_noise(self.online)
-        taus = self.eval_taus.expand(self.num_agents, 1, -1)
-        return self.q_values(quantile_values(self.online, obs.unsqueeze(1), taus)).squeeze(1).argmax(dim=-1)
+        taus = self.eval_taus.expand(self.num_agents, obs.shape[1], -1)
+        return self.q_values(quantile_values(self.online, obs, taus)).argmax(dim=-1)
 
     @torch.inference_mode()
     def behaviour_q(self, obs: torch.Tensor) -> torch.Tensor:

@@ -21,7 +21,7 @@ from dqnrepro.losses import discount
 from dqnrepro.networks import clear_noise
 from dqnrepro.registry import register
 from dqnrepro.replay import Batch
-from dqnrepro.rollout import Rollout
+from dqnrepro.rollout import ActedValues, Rollout
 
 
 def q_lambda_returns(
@@ -60,6 +60,11 @@ class PQNLearner(PopulationLearner):
         self.network_settings(q_lambda)
         super().__init__(**shared)
         self.q_lambda = float(q_lambda)
+        # The fast path (fast_paths=true) keeps each acting step's state values for the rollout's targets:
+        # a rollout's network is the one that acted on it, so V(s') was computed when s' was acted on.
+        # Not for a noisy network, which acts under noise and targets with its mean weights.
+        self.keeps_acting_values = self.fast_paths and not self.noisy
+        self._acting_values: torch.Tensor | None = None
 
     @classmethod
     def network_settings(cls, q_lambda: float = 0.65, **_: Any) -> dict[str, int]:
@@ -68,15 +73,33 @@ class PQNLearner(PopulationLearner):
             raise ValueError(f"q_lambda ({q_lambda}) must be in [0, 1]")
         return {}
 
+    @torch.inference_mode()
+    def behaviour_q(self, obs: torch.Tensor) -> torch.Tensor:
+        q = super().behaviour_q(obs)
+        if self.keeps_acting_values:
+            self._acting_values = q.amax(dim=-1)  # [K, E]
+        return q
+
+    def take_acting_values(self) -> torch.Tensor | None:
+        values, self._acting_values = self._acting_values, None
+        return values
+
     @torch.no_grad()
-    def rollout_targets(self, rollout: Rollout) -> torch.Tensor:
+    def rollout_targets(self, rollout: Rollout, acted: ActedValues | None = None) -> torch.Tensor:
         """The rollout's Q(lambda) returns ``[K, T, E]``, every next state's value from the online
-        network in one pass (a noisy network with its mean weights)."""
+        network (a noisy network with its mean weights): in one pass over the rollout, or, given the
+        values its steps were acted on with (``acted``), a pass over only the next states no step acted
+        on: each episode's last, and the rollout's last step's."""
         K, T, E = rollout.reward.shape
         if self.noisy:
             clear_noise(self.online)
-        next_obs = rollout.next_obs.reshape(K, T * E, *rollout.next_obs.shape[3:])
-        next_value = self.q_values(self.online(next_obs)).amax(dim=-1).view(K, T, E)
+        if acted is None:
+            next_obs = rollout.next_obs.reshape(K, T * E, *rollout.next_obs.shape[3:])
+            next_value = self.q_values(self.online(next_obs)).amax(dim=-1).view(K, T, E)
+        else:
+            next_value = acted.values.clone()
+            fresh = ~acted.known[:, None].expand(T, E) | rollout.episode_end.any(dim=0)  # [T, E]
+            next_value[:, fresh] = self.q_values(self.online(rollout.next_obs[:, fresh])).amax(dim=-1)
         discount_t = discount(self.gamma, rollout.terminated, rollout.truncated, self.bootstrap_on_truncation)
         return q_lambda_returns(rollout.reward, discount_t, next_value, rollout.episode_end, self.q_lambda)
 
