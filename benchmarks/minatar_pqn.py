@@ -13,6 +13,7 @@ new/old, and the real job's wall time (``--steps`` env steps of one seed, MLflow
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import shlex
@@ -52,12 +53,56 @@ def plan_price(tree: Path, extra: list[str], cwd: Path) -> dict[str, float]:
     return {phase: float(parts[phase]) for phase in PHASES}
 
 
-def timed_job(tree: Path, extra: list[str], cwd: Path, steps: int) -> float:
-    """Wall seconds of a real one-seed job of ``steps`` env steps (MLflow off, no checkpoints)."""
-    args = [f"budget.env_steps={steps}", "logging.mlflow=false", "logging.progress=false"]
-    start = time.perf_counter()
-    _train(tree, [*args, "checkpoint.every_env_steps=null", f"output_dir={cwd / 'job'}", *extra], cwd)
-    return time.perf_counter() - start
+# One real job in this process, its phases timed by an observer of the loop (observers.py: it changes
+# nothing): acting (the action choice and the env step), learning (storing, the rollout's targets and
+# its updates), evaluation; the rest (logging, checkpoints, start-up) is the whole job's remainder.
+TIMED_JOB = """
+import json, sys, time
+from hydra import compose, initialize_config_dir
+from dqnrepro.config_files import CONF_DIR
+from dqnrepro.job import prepare_job
+from dqnrepro.observers import LoopObserver
+from dqnrepro.train import train_job
+
+class Timer(LoopObserver):
+    def __init__(self):
+        self.s = dict(acting=0.0, learning=0.0, evaluation=0.0)
+        self.mark = None
+    def on_env_step_end(self, state, done):
+        now = time.perf_counter()
+        if self.mark is not None:
+            self.s["acting"] += now - self.mark
+        self.mark = now
+    def on_learning_end(self, state, clock):
+        self.s["learning"] += time.perf_counter() - self.mark
+    def on_evaluation_start(self, state, agents):
+        self.began = time.perf_counter()
+    def on_evaluation_end(self, state, returns):
+        self.s["evaluation"] += time.perf_counter() - self.began
+    def on_iteration_end(self, state, clock):
+        self.mark = time.perf_counter()
+
+began = time.perf_counter()
+overrides = json.loads(sys.argv[1])
+with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+    cfg = compose("train", overrides=overrides)
+timer = Timer()
+train_job(*prepare_job(cfg, overrides), observers=[timer])
+print(json.dumps({**timer.s, "job": time.perf_counter() - began}))
+"""
+
+
+def timed_job(tree: Path, extra: list[str], cwd: Path, steps: int) -> dict[str, float]:
+    """Seconds of a real one-seed job of ``steps`` env steps (MLflow off, no checkpoints), by phase."""
+    args = [*PRESET, f"budget.env_steps={steps}", "logging.mlflow=false", "logging.progress=false"]
+    args += ["checkpoint.every_env_steps=null", f"output_dir={cwd / 'job'}", *extra]
+    env = {**os.environ, "PYTHONPATH": str(tree / "src"), "MLFLOW_DISABLE_TELEMETRY": "true"}
+    done = subprocess.run(
+        [sys.executable, "-c", TIMED_JOB, json.dumps(args)], cwd=cwd, env=env, capture_output=True, text=True
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"{args} in {tree} failed:\n{done.stderr[-3000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -75,7 +120,7 @@ def main() -> None:
         old, new = checkout(args.old, Path(tmp)), checkout(args.new, Path(tmp))
         sides = {"old": (old, []), "new": (new, extra)}
         prices: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
-        walls: dict[str, list[float]] = {"old": [], "new": []}
+        walls: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
         try:
             for pair in range(args.pairs):
                 for name, (tree, more) in sides.items():
@@ -84,7 +129,7 @@ def main() -> None:
                     prices[name].append(plan_price(tree, more, work))
                     walls[name].append(timed_job(tree, more, work, args.steps))
                     print(f"  pair {pair} {name}: plan {sum(prices[name][-1].values()):.0f} s, "
-                          f"job {walls[name][-1]:.1f} s", flush=True)  # fmt: skip
+                          f"job {walls[name][-1]}", flush=True)  # fmt: skip
         finally:
             for tree in {old, new} - {ROOT}:
                 remove = ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)]
@@ -92,16 +137,21 @@ def main() -> None:
     write(args, extra, prices, walls)
 
 
-def write(args, extra: list[str], prices: dict, walls: dict) -> None:
-    def med(name: str, phase: str | None) -> float:
-        return statistics.median(sum(p.values()) if phase is None else p[phase] for p in prices[name])
+def _table(
+    title: str, runs: dict[str, list[dict[str, float]]], keys: list[str | None], digits: int
+) -> list[str]:
+    def med(name: str, key: str | None) -> float:
+        return statistics.median(sum(r.values()) if key is None else r[key] for r in runs[name])
 
     rows = [
-        f"| {phase or 'whole job'} | {med('old', phase):.0f} | {med('new', phase):.0f} | "
-        f"{med('new', phase) / max(med('old', phase), 1e-9):.2f} |"
-        for phase in (*PHASES, None)
+        f"| {key or 'whole'} | {med('old', key):.{digits}f} | {med('new', key):.{digits}f} | "
+        f"{med('new', key) / max(med('old', key), 1e-9):.2f} |"
+        for key in keys
     ]
-    old_wall, new_wall = statistics.median(walls["old"]), statistics.median(walls["new"])
+    return [title, "", "| phase | old | new | new / old |", "|---|---|---|---|", *rows, ""]
+
+
+def write(args, extra: list[str], prices: dict, jobs: dict) -> None:
     new, day = args.new or "the working tree", time.strftime("%Y-%m-%d")
     text = "\n".join([
         f"# MinAtar PQN: {args.old} against {new} ({cpu_name()}, {day})",
@@ -110,15 +160,18 @@ def write(args, extra: list[str], prices: dict, walls: dict) -> None:
         f"--new-overrides \"{' '.join(extra)}\" --pairs {args.pairs} --steps {args.steps}`, "
         "A B A B, medians.",
         "",
-        "`plan=true`'s price of `+experiment=minatar_pqn num_seeds=5` (Breakout, 10M env steps), seconds:",
-        "",
-        "| phase | old | new | new / old |",
-        "|---|---|---|---|",
-        *rows,
-        "",
-        f"A real job of {args.steps:,} env steps, one seed, its final 30-episode evaluation included: "
-        f"{old_wall:.1f} s -> {new_wall:.1f} s (x{old_wall / new_wall:.2f}); "
-        f"every pair: old {[round(w, 1) for w in walls['old']]}, new {[round(w, 1) for w in walls['new']]}.",
+        *_table(
+            "`plan=true`'s price of `+experiment=minatar_pqn num_seeds=5` (Breakout, 10M env steps), "
+            "seconds:",
+            prices, [*PHASES, None], 0,
+        ),
+        *_table(
+            f"A real job of {args.steps:,} env steps, one seed, timed by phase (its final 30-episode "
+            "evaluation included; `job`: the whole process), seconds:",
+            jobs, ["acting", "learning", "evaluation", "job"], 1,
+        ),
+        f"Every pair's job: old {[round(j['job'], 1) for j in jobs['old']]}, "
+        f"new {[round(j['job'], 1) for j in jobs['new']]}.",
         "",
     ])  # fmt: skip
     args.out.write_text(text)
