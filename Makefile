@@ -18,7 +18,7 @@ REPORTS ?= reports
 # The values a user gives reach the recipes that use them as environment variables ("$$STORE"), never
 # pasted into a command line or into code: the store, its artifact root and the port are Python's to
 # parse and check. Exported by those targets alone (a make test must not hand its STORE to the tests).
-USER_VALUE_TARGETS := report ledger study zoo ui server screenshot revisions
+USER_VALUE_TARGETS := report ledger study zoo minatar ui server screenshot revisions
 $(USER_VALUE_TARGETS): export STORE := $(STORE)
 $(USER_VALUE_TARGETS): export REPORTS := $(REPORTS)
 $(USER_VALUE_TARGETS): export PORT := $(PORT)
@@ -32,7 +32,7 @@ export RAY_USAGE_STATS_ENABLED := 0
 export DO_NOT_TRACK := 1
 
 .DEFAULT_GOAL := help
-.PHONY: help install train test test-fast characterise lint report pages ledger study zoo bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot check-install clean
+.PHONY: help install train test test-fast characterise lint report pages ledger study zoo minatar bench bench-revisions bench-learners bench-atari bench-pqn bench-gpu ui server screenshot check-install clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -v port='$(PORT)' 'BEGIN {FS = ":.*## "}; {gsub(/\$$\(PORT\)/, port, $$2); printf "  make %-10s %s\n", $$1, $$2}'
@@ -87,6 +87,9 @@ study: install ## the paper's 10-round study beside the corrected and tuned pres
 zoo: install ## train what the ledger lacks of the classic-control zoo (vs SB3 / sb3-contrib, RL Zoo's settings), then docs/zoo.md (ARGS=--plan: what is missing, its cost)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	MLFLOW_TRACKING_URI="$$STORE" $(BIN)/python benchmarks/zoo.py $(ARGS)
+
+minatar: install ## the five MinAtar games with minatar_pqn, what the ledger lacks, one seed per job, two at once, each seed into results/ and docs/minatar.md as it ends (ARGS=--plan: what is missing, its price; --commit)
+	MLFLOW_TRACKING_URI="$$STORE" $(BIN)/python benchmarks/minatar_ledger.py $(ARGS)
 
 bench: install ## dqnrepro vs SB3 DQN, A B A B (~17 min; ARGS=--quick), then time to a solved seed, 20 seeds per row (~60 min; SOLVE_ARGS) -> benchmarks/results/
 	$(BIN)/python -m pip install --quiet -e ".[bench]"

@@ -3,9 +3,10 @@
 An MLflow store is a build output (the next checkout starts without it); the ledger is what lasts. One
 row per trained agent in ``results/agents.csv`` (study, task, preset, variant and its hash, seed, peer,
 learner, budget, code commit, CPU, final greedy evaluation, solved, time to solve, the share of training
-episodes at the env's maximum score, env steps, wall and core seconds) and each agent's learning curve
-thinned to at most ``CURVE_POINTS`` points in ``results/curves.csv``. Written from a store by one
-command, read back without MLflow:
+episodes at the env's maximum score, env steps, wall and core seconds), each agent's learning curve
+thinned to at most ``CURVE_POINTS`` points in ``results/curves.csv``, and its periodic greedy
+evaluations (``eval.every_env_steps``: env step, mean return) in ``results/evals.csv``. Written from a
+store by one command, read back without MLflow:
 
     python -m analysis.ledger export --study zoo-cartpole [--store sqlite:///mlflow.db] [--ledger results]
     python -m analysis.ledger show [--ledger results]
@@ -29,7 +30,7 @@ import os
 import sys
 import tempfile
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -41,7 +42,7 @@ from dqnrepro.files import check_user_file
 
 ROOT = Path(__file__).resolve().parents[1]
 LEDGER = ROOT / "results"
-AGENTS, CURVES = "agents.csv", "curves.csv"
+AGENTS, CURVES, EVALS = "agents.csv", "curves.csv", "evals.csv"
 CURVE_POINTS = 100  # per agent: enough for the curve and profile figures, small enough for git
 LEDGER_MAX_BYTES = 512 * 2**20  # a ledger of every study so far is a few MiB
 MOVING_AVERAGE = 100  # episodes: each curve point is the mean of the last 100 episodes' returns
@@ -81,6 +82,7 @@ AGENT_COLUMNS = [
     "plugins",  # the installed plugins whose components trained it (JSON: distribution -> version, commit)
 ]
 CURVE_COLUMNS = [*KEY, "episode", "env_step", "return_mean100"]
+EVAL_COLUMNS = [*KEY, "env_step", "eval_mean"]  # each periodic greedy evaluation of an agent
 ADDED_COLUMNS = {"plugins": ""}  # columns a ledger written before them lacks, and what they held then
 
 
@@ -88,11 +90,13 @@ ADDED_COLUMNS = {"plugins": ""}  # columns a ledger written before them lacks, a
 class Ledger:
     agents: pd.DataFrame  # AGENT_COLUMNS, one row per cell
     curves: pd.DataFrame  # CURVE_COLUMNS, at most CURVE_POINTS rows per cell
+    evals: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=EVAL_COLUMNS))  # EVAL_COLUMNS
 
     def study(self, study: str) -> Ledger:
         return Ledger(
             self.agents[self.agents["study"] == study].reset_index(drop=True),
             self.curves[self.curves["study"] == study].reset_index(drop=True),
+            self.evals[self.evals["study"] == study].reset_index(drop=True),
         )
 
     def missing_seeds(
@@ -122,16 +126,18 @@ def read(folder: Path = LEDGER) -> Ledger:
     (``check_schema``); no MLflow involved."""
     agents = _read_csv(folder / AGENTS, AGENT_COLUMNS)
     curves = _read_csv(folder / CURVES, CURVE_COLUMNS)
+    evals = _read_csv(folder / EVALS, EVAL_COLUMNS)
     check_schema(agents, folder / AGENTS, unique=True)
     check_schema(curves, folder / CURVES, unique=False)
-    return Ledger(agents, curves)
+    check_schema(evals, folder / EVALS, unique=False)
+    return Ledger(agents, curves, evals)
 
 
-INTEGER_COLUMNS = ("seed", "numerics", "episode", "episodes", "env_steps", "cpu_cores")
+INTEGER_COLUMNS = ("seed", "numerics", "episode", "episodes", "env_steps", "cpu_cores", "env_step")
 NUMBER_COLUMNS = ("final_eval_mean", "final_eval_std", "solved_score", "success_score", "success_rate",
                   "last100_mean", "wall_s", "core_s", "return_mean100", "time_to_solve_env_steps",
                   "time_to_solve_wall_s", "time_to_solve_core_s", "budget_env_steps",
-                  "budget_episodes")  # fmt: skip
+                  "budget_episodes", "eval_mean")  # fmt: skip
 MUST_BE_FINITE = ("final_eval_mean",)  # what every page quotes of a row
 
 
@@ -231,7 +237,11 @@ def _with_added_columns(path: Path, old: list[str], columns: list[str]) -> list[
 
 
 def _files(ledger: Ledger) -> list[tuple[pd.DataFrame, str, list[str]]]:
-    return [(ledger.agents, AGENTS, AGENT_COLUMNS), (ledger.curves, CURVES, CURVE_COLUMNS)]
+    return [
+        (ledger.agents, AGENTS, AGENT_COLUMNS),
+        (ledger.curves, CURVES, CURVE_COLUMNS),
+        (ledger.evals, EVALS, EVAL_COLUMNS),
+    ]
 
 
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r", "'")  # what a spreadsheet would run as a formula
@@ -323,9 +333,15 @@ def merged(ledger: Ledger, new: Ledger) -> Ledger:
             return table
         return table[[tuple(row) not in cells for row in table[KEY].astype(str).to_numpy()]]
 
-    agents = pd.concat([t for t in (kept(ledger.agents), new.agents) if not t.empty], ignore_index=True)
-    curves = pd.concat([t for t in (kept(ledger.curves), new.curves) if not t.empty], ignore_index=True)
-    return Ledger(agents.reindex(columns=AGENT_COLUMNS), curves.reindex(columns=CURVE_COLUMNS))
+    def joined(old: pd.DataFrame, fresh: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
+        parts = [t for t in (kept(old), fresh) if not t.empty]
+        return (pd.concat(parts, ignore_index=True) if parts else fresh).reindex(columns=columns)
+
+    return Ledger(
+        joined(ledger.agents, new.agents, AGENT_COLUMNS),
+        joined(ledger.curves, new.curves, CURVE_COLUMNS),
+        joined(ledger.evals, new.evals, EVAL_COLUMNS),
+    )
 
 
 def machines(agents: pd.DataFrame) -> str:
@@ -365,7 +381,7 @@ def export(client, study: str, experiment: str | None = None) -> Ledger:
     from analysis.runs import load_study
 
     data = load_study(client, study, experiment)
-    rows, curves = [], []
+    rows, curves, evals = [], [], []
     for r in data.runs.itertuples():
         run = client.get_run(r.run_id)
         tags, params, metrics = run.data.tags, run.data.params, run.data.metrics
@@ -415,9 +431,18 @@ def export(client, study: str, experiment: str | None = None) -> Ledger:
         )
         curve = thinned_curve(scores, episodes["env_step"].to_numpy())
         curves.append(curve.assign(**cell))
+        history = client.get_metric_history(r.run_id, "eval/return_mean")  # the final one too, at its end
+        points = [(m.step, m.value) for m in sorted(history, key=lambda m: (m.step, m.timestamp))]
+        evals.append(pd.DataFrame(points, columns=["env_step", "eval_mean"]).assign(**cell))
     agents = pd.DataFrame(rows, columns=AGENT_COLUMNS)
-    curve_table = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(columns=CURVE_COLUMNS)
-    return Ledger(agents, curve_table.reindex(columns=CURVE_COLUMNS))
+
+    def table(parts: list[pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+        parts = [p for p in parts if not p.empty]
+        return (pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=columns)).reindex(
+            columns=columns
+        )
+
+    return Ledger(agents, table(curves, CURVE_COLUMNS), table(evals, EVAL_COLUMNS))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -280,7 +280,7 @@ def _safe_text(ledger: Ledger) -> Ledger:
     def safe(value: Any) -> Any:
         return html.escape(value, quote=False).replace("|", "&#124;") if isinstance(value, str) else value
 
-    return Ledger(ledger.agents.map(safe), ledger.curves.map(safe))
+    return Ledger(ledger.agents.map(safe), ledger.curves.map(safe), ledger.evals.map(safe))
 
 
 def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool = True) -> dict[Path, str]:
@@ -306,6 +306,16 @@ def generate(folder: Path = ledger_module.LEDGER, docs: Path = DOCS, draw: bool 
         written[docs / f"{stem}.csv"] = profile.to_csv(index=False, float_format="%.6g", lineterminator="\n")
         if draw:
             draw_profile(profile, docs / f"{stem}.png")
+    from analysis import minatar
+
+    if not ledger.study(minatar.STUDY).agents.empty:
+        text, curves = minatar.render(ledger, minatar.read_estimate(folder))
+        written[docs / "minatar.md"] = text
+        written[docs / "minatar_curves.csv"] = curves.to_csv(
+            index=False, float_format="%.6g", lineterminator="\n"
+        )
+        if draw:
+            minatar.draw_curves(curves, docs / "minatar_curves.png")
     return written
 
 

@@ -26,10 +26,16 @@ def test_a_study_exported_reads_back_without_mlflow_and_a_cell_is_replaced_not_d
     train, client, tmp_path, monkeypatch
 ):
     study = "ledger-e2e"
-    base = [*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2"]
+    base = [*SMOKE, "+experiment=cartpole_corrected", "num_seeds=2", "eval.every_env_steps=100"]
     first = train(base, study=study)
     new = export(client, study)
     assert len(new.agents) == 2 and set(new.agents["peer"]) == {"dqnrepro"}
+    for agent in first.agents:  # each periodic greedy evaluation, as MLflow has it
+        history = client.get_metric_history(agent.run_id, "eval/return_mean")
+        evals = new.evals[new.evals["seed"] == agent.seed]
+        assert len(history) >= 2 and evals["env_step"].tolist() == sorted(m.step for m in history)
+        in_order = sorted(history, key=lambda m: (m.step, m.timestamp))  # the final evaluation last
+        assert evals["eval_mean"].tolist() == [m.value for m in in_order]
     by_seed = new.agents.set_index("seed")
     for agent in first.agents:
         row = by_seed.loc[agent.seed]

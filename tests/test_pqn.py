@@ -312,6 +312,7 @@ def test_the_minatar_pqn_preset_learns_breakout_above_random(train):
             "budget.env_steps=40960",
             "exploration.decay_steps=20000",
             "eval.episodes=20",
+            "eval.envs=20",
             "checkpoint.every_env_steps=null",
         ]
     )

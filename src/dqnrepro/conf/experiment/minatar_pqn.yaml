@@ -64,6 +64,8 @@ agent:
 eval:
   episodes: 30
   epsilon: 0.0
+  every_env_steps: 500_000    # 20 periodic greedy evaluations: the learning curves of docs/minatar.md
+  envs: 30                    # each evaluation's 30 episodes played at once (one forward per step)
 
 checkpoint:
   every_env_steps: 500_000
