@@ -94,11 +94,16 @@ def finished(
     added = append_to_ledger(store, minatar.STUDY, vh, [seed], "dqnrepro")
     subprocess.run([sys.executable, "-m", "analysis.pages"], cwd=ROOT, check=True, env=_env(store))
     print(f"minatar: {game.title} seed {seed} done: {added} row(s) -> results/", flush=True)
-    if commit:
+    if commit:  # a failed commit (another git command holding the index) leaves the cell in results/
         paths = [p for p in COMMITTED if (ROOT / p).exists()]
-        subprocess.run(["git", "-C", str(ROOT), "add", *paths], check=True)
         message = f"results: minatar_pqn on {game.title}, seed {seed} (10M env steps), and docs/minatar.md"
-        subprocess.run(["git", "-C", str(ROOT), "commit", "-q", "-m", message, "--", *paths], check=True)
+        for command in (["add", *paths], ["commit", "-q", "-m", message, "--", *paths]):
+            if subprocess.run(["git", "-C", str(ROOT), *command]).returncode != 0:
+                print(
+                    f"minatar: git {command[0]} failed: the cell is in results/, commit it by hand",
+                    flush=True,
+                )
+                break
 
 
 def main() -> None:
@@ -111,6 +116,7 @@ def main() -> None:
         "--plan", action="store_true", help="say what is missing and its price; train nothing"
     )
     parser.add_argument("--commit", action="store_true", help="commit each finished seed's cell and page")
+    parser.add_argument("--limit", type=int, default=None, help="train at most this many missing seeds")
     parser.add_argument(
         "--store", default=os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{ROOT}/mlflow.db"
     )
@@ -118,7 +124,7 @@ def main() -> None:
     args = parser.parse_args()
     wanted = set(filter(None, args.games.split(",")))
     games = [g for g in minatar.GAMES if not wanted or g.name in wanted]
-    todo = missing(games)
+    todo = missing(games)[: args.limit]
     priced = {game.name: price(game, args.store) for game in dict.fromkeys(g for g, _, _ in todo)}
     total = sum(priced[g.name] for g, _, _ in todo)
     print(f"minatar: {len(todo)} seed(s) missing, about {total / 60:.1f} h of one core each", flush=True)
