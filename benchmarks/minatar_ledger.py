@@ -76,9 +76,11 @@ def price(game: minatar.Game, store: str) -> float:
 
 
 def launch(game: minatar.Game, seed: int, store: str, folder: Path) -> subprocess.Popen:
+    """The job in ``folder``/job (a folder of its own: a job never writes into one that holds files),
+    its console in ``folder``/train.out."""
     cmd = [sys.executable, "-m", "dqnrepro.train", *game.overrides, f"seed={seed}", "num_seeds=1"]
-    cmd += [f"study={minatar.STUDY}", "logging.progress=false", f"output_dir={folder}"]
-    cmd += [f"hydra.run.dir={folder}"]
+    cmd += [f"study={minatar.STUDY}", "logging.progress=false", f"output_dir={folder / 'job'}"]
+    cmd += [f"hydra.run.dir={folder / 'job'}"]
     log = (folder / "train.out").open("w")
     print(f"minatar: {game.title} seed {seed} starts ({folder})", flush=True)
     return subprocess.Popen(cmd, env=_env(store), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
