@@ -36,7 +36,9 @@ class Game:
 
     @property
     def overrides(self) -> list[str]:
-        return [PRESET, f"env=minatar_{self.name}"]
+        # a game chosen on the command line starts from its env option's own settings (one env per
+        # agent: config/choices.py), so the preset's 128 envs per agent are said again
+        return [PRESET, f"env=minatar_{self.name}", "env.num_envs=128"]
 
 
 GAMES = [

@@ -75,14 +75,18 @@ def test_the_runner_trains_only_the_cells_the_ledger_lacks(tmp_path):
     import sys
 
     from analysis import ledger as ledger_module
-    from conftest import ROOT
+    from conftest import ROOT, compose_config
     from dqnrepro import NUMERICS_REVISION
+    from dqnrepro.config.trained import trained_config
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import minatar_ledger as runner  # benchmarks/minatar_ledger.py
 
     todo = runner.missing(minatar.GAMES, tmp_path)
     assert len(todo) == 5 * len(minatar.SEEDS) and len({vh for _, vh, _ in todo}) == 5  # a hash per game
+    for game in minatar.GAMES:  # each game as the preset trains Breakout: 128 envs per agent
+        cfg = trained_config(compose_config(game.overrides), game.overrides).composed  # as a job builds it
+        assert cfg.env.id == game.env_id and cfg.env.num_envs == 128 and cfg.eval.envs == 30
     breakout_hash = next(vh for game, vh, _ in todo if game is BREAKOUT)
     done = [
         {**_agent(s, 1.0, 60.0), "variant_hash": breakout_hash, "numerics": NUMERICS_REVISION}

@@ -1,7 +1,8 @@
 # @package _global_
 # PQN on MinAtar (Gallici et al. 2024, "Simplifying Deep Temporal Difference Learning", arXiv
 # 2407.04811), Breakout by default (env=minatar_space_invaders | minatar_asterix | minatar_freeway |
-# minatar_seaquest for the others): no replay memory, no target network, Q(lambda) over each rollout.
+# minatar_seaquest env.num_envs=128 for the others: a game chosen on the command line starts from its
+# env option's own one env per agent): no replay memory, no target network, Q(lambda) over each rollout.
 #   python -m dqnrepro.train +experiment=minatar_pqn                       # purejaxql's 10M frames
 #   python -m dqnrepro.train +experiment=minatar_pqn budget.env_steps=2_000_000 num_seeds=5
 # Values: purejaxql's MinAtar config (purejaxql/config/alg/pqn_minatar.yaml, "adapted from Atari"):
