@@ -50,6 +50,14 @@ BAD = [
         r"budget\.stop_when_solved \(true\) needs a periodic evaluation.*eval\.every_env_steps \(None\)",
     ),
     (["budget.stop_score=nan"], r"budget\.stop_score \(nan\) must be a finite return or null"),
+    (
+        ["budget.confirm_episodes=10"],
+        r"budget\.confirm_episodes \(10\) must be 0, or >= 1 with budget\.stop_when",
+    ),
+    (
+        ["budget.stop_when_solved=true", "eval.every_env_steps=1000", "budget.confirm_episodes=-1"],
+        r"budget\.confirm_episodes \(-1\) must be 0, or >= 1",
+    ),
     (["objective=median"], r"objective \('median'\) must be 'iqm' or 'mean'.*'unsolved_then_core_s'"),
     (
         ["agent.batch_size=256", "replay.capacity=100"],

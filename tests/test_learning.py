@@ -76,3 +76,46 @@ def test_acrobot_learns_to_swing_up(train):
     assert agent.final_eval_mean >= -250, agent.final_eval_mean
     assert agent.summary["last100_mean"] >= -300, agent.summary["last100_mean"]
     assert agent.summary["last100_mean"] > agent.episode_returns[:5].mean() + 100
+
+
+def test_a_stop_needs_its_policy_to_reach_the_bar_again_on_fresh_episodes(train, client):
+    """budget.confirm_episodes: a periodic evaluation at the bar stops an agent only if the same policy
+    reaches the bar again over that many fresh episodes (logged as eval/confirm_mean at that step);
+    otherwise it trains on. A low bar and noisy evaluations on CartPole, so that both happen among eight
+    agents."""
+    bar, budget = 60, 6_000
+    result = train(
+        [
+            "+experiment=cartpole",
+            "seed=40",
+            "num_seeds=8",
+            f"budget.env_steps={budget}",
+            f"budget.stop_score={bar}",
+            "budget.confirm_episodes=10",
+            "eval.every_env_steps=250",
+            "eval.episodes=2",
+            "eval.epsilon=0.5",  # noisy episodes: a two-episode mean at the bar is often luck
+        ]
+    )
+    confirmed = unconfirmed = 0
+    for agent in result.agents:
+        history = sorted(
+            client.get_metric_history(agent.run_id, "eval/return_mean"), key=lambda m: m.timestamp
+        )
+        evals: dict[int, float] = {}
+        for m in history:  # the periodic evaluation of each step (at the stop, the final one follows it)
+            evals.setdefault(m.step, m.value)
+        confirms = {m.step: m.value for m in client.get_metric_history(agent.run_id, "eval/confirm_mean")}
+        stop = agent.summary["env_steps"]
+        # a confirmation comes only after a periodic evaluation at the bar, at the same step
+        assert all(step in evals and evals[step] >= bar for step in confirms), (agent.seed, evals, confirms)
+        for step, value in confirms.items():
+            if value >= bar:  # confirmed: the agent stopped there
+                assert step == stop, (agent.seed, step, stop)
+                confirmed += 1
+            else:  # not confirmed: it trained on, and was evaluated again later
+                assert step < stop and max(evals) > step, (agent.seed, step, stop)
+                unconfirmed += 1
+        if stop < budget:
+            assert confirms.get(stop, -1) >= bar  # no stop without its confirmation
+    assert confirmed >= 1 and unconfirmed >= 1, (confirmed, unconfirmed)

@@ -48,6 +48,8 @@ class Monitor:
         self.eval_every = settings.eval.every_env_steps
         self.stop_when_solved = settings.budget.stop_when_solved
         self.stop_score = settings.budget.stop_score
+        self.confirm_episodes = settings.budget.confirm_episodes
+        self.last_confirm: dict[int, float] = {}  # each agent's last confirming evaluation's mean
         self.divergence_every = settings.divergence.check_every_env_steps
         budget = settings.budget
         self.bar_counts_episodes = bool(budget.episodes and not budget.env_steps)
@@ -150,12 +152,45 @@ class Monitor:
                 self.lifecycle.keep_if_best(k, float(ret.mean()), clock.agent(k))
             if ret.mean() >= threshold and not state.solve.reached(k):  # its time to solve
                 state.solve.record(k, clock.agent(k), state.agent_elapsed_s(k), float(state.cpu.core_s[k]))
-            if self.stop_when_solved and ret.mean() >= stop_at:
+            if self.stop_when_solved and ret.mean() >= stop_at and self.confirmed(k, stop_at, clock):
                 self.say_above_bar(
                     f"seed {self.seeds[k]}: stops at env step {clock.agent(k):,}: periodic greedy eval "
-                    f"{ret.mean():.1f} >= {stop_at:g} (budget.stop_when_solved); its final evaluation follows"
+                    f"{ret.mean():.1f} >= {stop_at:g} (budget.stop_when_solved{self.confirmation(k)}); "
+                    "its final evaluation follows"
                 )
                 self.lifecycle.finish(k)  # its final evaluation, on fresh episodes, says solved
+
+    def confirmed(self, k: int, stop_at: float, clock: Clock) -> bool:
+        """Whether agent k's policy, at the bar in a periodic evaluation, reaches it again over
+        ``budget.confirm_episodes`` fresh episodes (logged as ``eval/confirm_mean``); always, with none."""
+        if not self.confirm_episodes:
+            return True
+        state = self.state
+        self.lifecycle.phases.evaluation_start([k])
+        returns = state.components.evaluator.run(
+            state.components.learner,
+            [k],
+            state.population.rows([k]),
+            self.confirm_episodes,
+            self.eval_settings.epsilon,
+        )
+        self.lifecycle.phases.evaluation_end(returns)
+        state.cpu.charge(state.population.active)
+        mean = float(returns[k].mean())
+        self.tracker.log_metrics(self.seeds[k], {"eval/confirm_mean": mean}, clock.agent(k))
+        self.last_confirm[k] = mean
+        if mean < stop_at:
+            self.say_above_bar(
+                f"seed {self.seeds[k]}: at the bar at env step {clock.agent(k):,}, not confirmed: "
+                f"{mean:.1f} < {stop_at:g} over {self.confirm_episodes} fresh episodes "
+                "(budget.confirm_episodes); it trains on"
+            )
+        return mean >= stop_at
+
+    def confirmation(self, k: int) -> str:
+        if not self.confirm_episodes:
+            return ""
+        return f", confirmed: {self.last_confirm[k]:.1f} over {self.confirm_episodes} fresh episodes"
 
     def progress(self, schedule: list[float]) -> None:
         """The progress bar, redrawn at most twice a second (and once at the end)."""

@@ -57,6 +57,8 @@ budget:                    # per agent; whichever is reached first ends that age
   episodes: null
   stop_when_solved: false  # true: an agent ends at its first periodic greedy eval >= stop_score
   stop_score: null         # null: env.solved_score; higher (CartPole: 500): fewer stops on a lucky eval
+  confirm_episodes: 0      # > 0: a periodic eval at stop_score stops the agent only if the same policy
+                           # reaches it again over this many fresh episodes (0: it stops at once)
 
 agent:
   gamma: 0.99

@@ -26,6 +26,9 @@ class Budget:
     # the periodic eval's mean that stops it; None: the env's solved_score. A higher bar trades later
     # stops for fewer agents stopped on a lucky evaluation that their final one, on fresh episodes, misses
     stop_score: float | None = None
+    # a periodic eval at stop_score stops the agent only if its policy also reaches it over this many
+    # fresh episodes at once (0: it stops at once); time to solve still counts from the first eval there
+    confirm_episodes: int = 0
 
 
 @dataclass(frozen=True)

@@ -194,6 +194,12 @@ def _check_budget(top: TopLevel) -> None:
         b.stop_score,
         "must be a finite return or null (the env's solved_score)",
     )
+    _require(
+        b.confirm_episodes == 0 or (b.stop_when_solved and b.confirm_episodes >= 1),
+        "budget.confirm_episodes",
+        b.confirm_episodes,
+        "must be 0, or >= 1 with budget.stop_when_solved=true (it confirms a stop; nothing else reads it)",
+    )
 
 
 def validate(cfg: DictConfig) -> TopLevel:
