@@ -266,8 +266,12 @@ def append_to_ledger(store: str, study: str, variant_hash: str, seeds: list[int]
     a = new.agents
     keep = (a["variant_hash"] == variant_hash) & (a["peer"] == peer) & a["seed"].isin(seeds)
     cells = set(map(tuple, a.loc[keep, ledger_module.KEY].astype(str).to_numpy()))
-    curves = new.curves[[tuple(r) in cells for r in new.curves[ledger_module.KEY].astype(str).to_numpy()]]
-    ledger_module.add(ledger_module.Ledger(a[keep], curves))  # the ledger's one writer, under its lock
+
+    def of_cells(table):
+        return table[[tuple(r) in cells for r in table[ledger_module.KEY].astype(str).to_numpy()]]
+
+    # the ledger's one writer, under its lock: the cells' rows, curves and periodic evaluations
+    ledger_module.add(ledger_module.Ledger(a[keep], of_cells(new.curves), of_cells(new.evals)))
     return int(keep.sum())
 
 
