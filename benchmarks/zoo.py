@@ -257,7 +257,14 @@ def train_dqnrepro(
     return time.perf_counter() - start
 
 
-def append_to_ledger(store: str, study: str, variant_hash: str, seeds: list[int], peer: str) -> int:
+def append_to_ledger(
+    store: str,
+    study: str,
+    variant_hash: str,
+    seeds: list[int],
+    peer: str,
+    folder: Path = ledger_module.LEDGER,
+) -> int:
     """The cells just trained, from the store into the ledger (only those: the store may hold others)."""
     import mlflow
 
@@ -271,7 +278,7 @@ def append_to_ledger(store: str, study: str, variant_hash: str, seeds: list[int]
         return table[[tuple(r) in cells for r in table[ledger_module.KEY].astype(str).to_numpy()]]
 
     # the ledger's one writer, under its lock: the cells' rows, curves and periodic evaluations
-    ledger_module.add(ledger_module.Ledger(a[keep], of_cells(new.curves), of_cells(new.evals)))
+    ledger_module.add(ledger_module.Ledger(a[keep], of_cells(new.curves), of_cells(new.evals)), folder)
     return int(keep.sum())
 
 

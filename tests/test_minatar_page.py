@@ -97,3 +97,22 @@ def test_the_runner_trains_only_the_cells_the_ledger_lacks(tmp_path):
     )
     left = [seed for game, _, seed in runner.missing([BREAKOUT], tmp_path)]
     assert left == [1001, 1002, 1004]
+
+
+def test_a_finished_cell_goes_into_the_ledger_with_its_periodic_evaluations(train, store_uri, tmp_path):
+    import sys
+
+    from analysis import ledger as ledger_module
+    from conftest import ROOT, SMOKE
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from zoo import append_to_ledger, variant_hash_of
+
+    args = [*SMOKE, "+experiment=cartpole_corrected", "eval.every_env_steps=100"]
+    train([*args, "num_seeds=2"], study="cell-evals")
+    vh = variant_hash_of(args)
+    assert append_to_ledger(store_uri, "cell-evals", vh, [1], "dqnrepro", tmp_path) == 1  # seed 1 alone
+    back = ledger_module.read(tmp_path)
+    assert back.agents["seed"].tolist() == [1] and set(back.curves["seed"]) == {1}
+    assert back.evals["seed"].tolist() == [1, 1, 1, 1]  # 100, 200, 300 and the final one at 300
+    assert back.evals["env_step"].tolist() == [100, 200, 300, 300]
