@@ -359,10 +359,10 @@ def _recorded_by_reference(work: Path, out: Path) -> dict[str, Any]:
 def pinned_presets() -> list[str]:
     """The overrides whose settings hash is pinned: every experiment preset, and every variant the results
     ledger holds rows of (the ablations' options included)."""
-    import pandas as pd
+    from analysis import ledger  # its reader: a cell that starts like a formula (+experiment=...) unescaped
 
     presets = [f"+experiment={p.stem}" for p in sorted((ROOT / "conf" / "experiment").glob("*.yaml"))]
-    agents = pd.read_csv(ROOT / "results" / "agents.csv", usecols=["peer", "variant"])
+    agents = ledger.read(ROOT / "results").agents
     return sorted({*presets, *agents.loc[agents["peer"] == "dqnrepro", "variant"]})
 
 
