@@ -134,13 +134,7 @@ class Monitor:
         state, settings = self.state, self.eval_settings
         if not agents:
             return
-        rows = state.population.rows(agents)
-        self.lifecycle.phases.evaluation_start(agents)
-        returns = state.components.evaluator.run(
-            state.components.learner, agents, rows, settings.episodes, settings.epsilon
-        )
-        self.lifecycle.phases.evaluation_end(returns)
-        state.cpu.charge(state.population.active)  # the evaluation is the agents' cost
+        returns = self.play(agents, settings.episodes)
         threshold = state.components.spec.solved_score
         stop_at = threshold if self.stop_score is None else self.stop_score
         for k, ret in returns.items():
@@ -160,23 +154,28 @@ class Monitor:
                 )
                 self.lifecycle.finish(k)  # its final evaluation, on fresh episodes, says solved
 
+    def play(self, agents: list[int], episodes: int) -> dict[int, np.ndarray]:
+        """Greedy episodes of ``agents`` (at the eval epsilon), told to the observers and charged to the
+        agents' cost."""
+        state = self.state
+        self.lifecycle.phases.evaluation_start(agents)
+        returns = state.components.evaluator.run(
+            state.components.learner,
+            agents,
+            state.population.rows(agents),
+            episodes,
+            self.eval_settings.epsilon,
+        )
+        self.lifecycle.phases.evaluation_end(returns)
+        state.cpu.charge(state.population.active)  # the evaluation is the agents' cost
+        return returns
+
     def confirmed(self, k: int, stop_at: float, clock: Clock) -> bool:
         """Whether agent k's policy, at the bar in a periodic evaluation, reaches it again over
         ``budget.confirm_episodes`` fresh episodes (logged as ``eval/confirm_mean``); always, with none."""
         if not self.confirm_episodes:
             return True
-        state = self.state
-        self.lifecycle.phases.evaluation_start([k])
-        returns = state.components.evaluator.run(
-            state.components.learner,
-            [k],
-            state.population.rows([k]),
-            self.confirm_episodes,
-            self.eval_settings.epsilon,
-        )
-        self.lifecycle.phases.evaluation_end(returns)
-        state.cpu.charge(state.population.active)
-        mean = float(returns[k].mean())
+        mean = float(self.play([k], self.confirm_episodes)[k].mean())
         self.tracker.log_metrics(self.seeds[k], {"eval/confirm_mean": mean}, clock.agent(k))
         self.last_confirm[k] = mean
         if mean < stop_at:
